@@ -1,0 +1,585 @@
+"""The case model: what a case file may say, checked at load time.
+
+A case is one TOML file (DESIGN §3). This module turns such a file into a validated,
+immutable :class:`Case`, or refuses it with a :class:`CaseError` that names the file, the
+key and what was expected. Defaults are OpenGL's: no culling, no depth test, no stencil,
+no blending, smooth interpolation, the whole output as viewport, depth range [0, 1], the GL
+default material and scene ambient, an infinite viewer.
+
+Conventions fixed here and used everywhere:
+- colours are linear light, RGB or RGBA; alpha defaults to 1;
+- a light's ``direction`` is the direction the light *travels* (from the light into the
+  scene); the course's ``l`` (towards the light) is ``-direction``;
+- matrices are 4×4, row-major lists, applied to column vectors (``clip = P @ V @ M @ x``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+STAGES = (
+    "transform",
+    "culling",
+    "clipping",
+    "rasterization",
+    "interpolation",
+    "shading",
+    "visibility",
+    "color",
+)
+CHECKS = ("coverage", "color", "depth", "perceptual")
+
+Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+Mat4 = tuple[Vec4, Vec4, Vec4, Vec4]
+IDENTITY: Mat4 = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
+Colour = Annotated[tuple[float, ...], Field(min_length=3, max_length=4)]
+Position = Annotated[tuple[float, ...], Field(min_length=3, max_length=4)]
+
+CompareFunc = Literal["never", "less", "equal", "lequal", "greater", "notequal", "gequal", "always"]
+StencilOp = Literal["keep", "zero", "replace", "incr", "decr", "invert", "incr_wrap", "decr_wrap"]
+BlendEquation = Literal["add", "subtract", "reverse_subtract", "min", "max"]
+BlendFactor = Literal[
+    "zero",
+    "one",
+    "src_color",
+    "one_minus_src_color",
+    "dst_color",
+    "one_minus_dst_color",
+    "src_alpha",
+    "one_minus_src_alpha",
+    "dst_alpha",
+    "one_minus_dst_alpha",
+    "constant_color",
+    "one_minus_constant_color",
+    "constant_alpha",
+    "one_minus_constant_alpha",
+    "src_alpha_saturate",
+]
+
+
+class CaseError(Exception):
+    """A case that cannot be used: which file, which key, what was expected."""
+
+    def __init__(self, file: str | Path | None, problems: list[tuple[str, str]]) -> None:
+        self.file = str(file) if file is not None else "<case>"
+        self.problems = problems
+        super().__init__(self.describe())
+
+    def describe(self) -> str:
+        lines = [f"{self.file}: {key}: {what}" if key else f"{self.file}: {what}"
+                 for key, what in self.problems]
+        return "\n".join(lines)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+def _rgba(value: tuple[float, ...], alpha: float = 1.0) -> Vec4:
+    return (value[0], value[1], value[2], value[3] if len(value) == 4 else alpha)
+
+
+class CaseInfo(_Strict):
+    """The ``[case]`` table: identity and intent."""
+
+    id: Annotated[str, Field(pattern=r"^[a-z0-9_]+(\.[a-z0-9_\-]+)+$")]
+    title: Annotated[str, Field(min_length=1)]
+    stage: Literal[
+        "transform",
+        "culling",
+        "clipping",
+        "rasterization",
+        "interpolation",
+        "shading",
+        "visibility",
+        "color",
+    ]
+    why: Annotated[str, Field(min_length=1)]
+    checks: Annotated[list[Literal["coverage", "color", "depth", "perceptual"]],
+                      Field(min_length=1)]
+    requires: list[str] = []
+    tags: list[str] = []
+
+
+class Output(_Strict):
+    """The ``[output]`` table: the framebuffer's size, storage and encoding."""
+
+    width: Annotated[int, Field(ge=1, le=8192)]
+    height: Annotated[int, Field(ge=1, le=8192)]
+    format: Literal["float32", "unorm8"] = "float32"
+    encoding: Literal["linear", "srgb", "gamma"] = "linear"
+    gamma: Annotated[float, Field(gt=0)] = 2.2
+    clear_color: Colour = (0.0, 0.0, 0.0, 1.0)
+    clear_depth: Annotated[float, Field(ge=0, le=1)] = 1.0
+    clear_stencil: Annotated[int, Field(ge=0, le=255)] = 0
+
+    @field_validator("clear_color")
+    @classmethod
+    def _clear_rgba(cls, v: tuple[float, ...]) -> Vec4:
+        return _rgba(v)
+
+
+class ClipCamera(_Strict):
+    """Positions are given in clip space as they are: P = V = I."""
+
+    type: Literal["clip"] = "clip"
+
+
+class _LookAt(_Strict):
+    eye: Vec3 = (0.0, 0.0, 0.0)
+    target: Vec3 = (0.0, 0.0, -1.0)
+    up: Vec3 = (0.0, 1.0, 0.0)
+
+    @model_validator(mode="after")
+    def _frame(self) -> _LookAt:
+        f = [t - e for t, e in zip(self.target, self.eye, strict=True)]
+        if math.hypot(*f) == 0:
+            raise ValueError("expected eye and target to differ")
+        cross = (f[1] * self.up[2] - f[2] * self.up[1],
+                 f[2] * self.up[0] - f[0] * self.up[2],
+                 f[0] * self.up[1] - f[1] * self.up[0])
+        if math.hypot(*cross) == 0:
+            raise ValueError("expected up not parallel to the viewing direction")
+        return self
+
+
+class PerspectiveCamera(_LookAt):
+    """gluPerspective + gluLookAt."""
+
+    type: Literal["perspective"]
+    fovy_deg: Annotated[float, Field(gt=0, lt=180)]
+    aspect: Annotated[float, Field(gt=0)] | None = None
+    near: Annotated[float, Field(gt=0)]
+    far: float
+
+    @model_validator(mode="after")
+    def _depth(self) -> PerspectiveCamera:
+        if not self.far > self.near:
+            raise ValueError(f"expected far > near (got near={self.near}, far={self.far})")
+        return self
+
+
+class OrthographicCamera(_LookAt):
+    """glOrtho + gluLookAt."""
+
+    type: Literal["orthographic"]
+    left: float
+    right: float
+    bottom: float
+    top: float
+    near: float
+    far: float
+
+    @model_validator(mode="after")
+    def _box(self) -> OrthographicCamera:
+        for a, b in (("left", "right"), ("bottom", "top"), ("near", "far")):
+            if getattr(self, a) == getattr(self, b):
+                raise ValueError(f"expected {a} != {b}")
+        return self
+
+
+class MatricesCamera(_Strict):
+    """Explicit matrices, row-major: clip = projection @ view @ model @ x."""
+
+    type: Literal["matrices"]
+    projection: Mat4
+    view: Mat4 = IDENTITY
+
+
+Camera = Annotated[
+    ClipCamera | PerspectiveCamera | OrthographicCamera | MatricesCamera,
+    Field(discriminator="type"),
+]
+
+
+class UVSphere(_Strict):
+    """A UV sphere: ``rings`` bands of latitude, ``segments`` of longitude, outward normals."""
+
+    type: Literal["uv_sphere"]
+    radius: Annotated[float, Field(gt=0)] = 1.0
+    rings: Annotated[int, Field(ge=2, le=1024)] = 16
+    segments: Annotated[int, Field(ge=3, le=2048)] = 32
+    center: Vec3 = (0.0, 0.0, 0.0)
+    color: Colour = (1.0, 1.0, 1.0, 1.0)
+
+
+class Grid(_Strict):
+    """A ``size`` rectangle in the z = 0 plane, centred at the origin, split into nx × ny
+    quads of two CCW triangles each, normal +z."""
+
+    type: Literal["grid"]
+    size: tuple[float, float] = (2.0, 2.0)
+    nx: Annotated[int, Field(ge=1, le=4096)] = 1
+    ny: Annotated[int, Field(ge=1, le=4096)] = 1
+    color: Colour = (1.0, 1.0, 1.0, 1.0)
+
+
+class RandomTriangles(_Strict):
+    """``count`` small triangles at reproducible random places in clip space (x, y in
+    [-1, 1], z in [-1, 1], w = 1), each ``size`` wide in NDC, random colours; for scale
+    tests. The generator is numpy's PCG64 seeded with ``seed``."""
+
+    type: Literal["random_triangles"]
+    count: Annotated[int, Field(ge=1, le=10_000_000)]
+    size: Annotated[float, Field(gt=0)] = 0.02
+    seed: int = 0
+
+
+Generator = Annotated[UVSphere | Grid | RandomTriangles, Field(discriminator="type")]
+
+
+class DepthState(_Strict):
+    test: bool = False
+    func: CompareFunc = "less"
+    write: bool = True
+
+
+class StencilState(_Strict):
+    test: bool = False
+    func: CompareFunc = "always"
+    ref: Annotated[int, Field(ge=0, le=255)] = 0
+    read_mask: Annotated[int, Field(ge=0, le=255)] = 255
+    write_mask: Annotated[int, Field(ge=0, le=255)] = 255
+    fail: StencilOp = "keep"
+    depth_fail: StencilOp = "keep"
+    pass_: StencilOp = Field("keep", alias="pass")
+
+
+class BlendState(_Strict):
+    enabled: bool = False
+    equation: BlendEquation = "add"
+    equation_alpha: BlendEquation | None = None
+    src: BlendFactor = "one"
+    dst: BlendFactor = "zero"
+    src_alpha: BlendFactor | None = None
+    dst_alpha: BlendFactor | None = None
+    constant: Colour = (0.0, 0.0, 0.0, 0.0)
+    space: Literal["linear", "encoded"] = "linear"
+
+    @field_validator("constant")
+    @classmethod
+    def _const_rgba(cls, v: tuple[float, ...]) -> Vec4:
+        return _rgba(v)
+
+
+class State(_Strict):
+    """Fixed-function state of a draw (DESIGN §3 ``[state]``)."""
+
+    cull: Literal["none", "back", "front", "front_and_back"] = "none"
+    front_face: Literal["ccw", "cw"] = "ccw"
+    depth: DepthState = DepthState()
+    stencil: StencilState = StencilState()
+    blend: BlendState = BlendState()
+    color_mask: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    line_width: Annotated[float, Field(gt=0, le=64)] = 1.0
+    point_size: Annotated[float, Field(gt=0, le=64)] = 1.0
+    viewport: tuple[int, int, int, int] | None = None
+    depth_range: tuple[float, float] = (0.0, 1.0)
+
+    @field_validator("viewport")
+    @classmethod
+    def _viewport(cls, v: tuple[int, int, int, int] | None) -> tuple[int, int, int, int] | None:
+        if v is not None and (v[2] <= 0 or v[3] <= 0):
+            raise ValueError("expected [x, y, width, height] with width and height > 0")
+        return v
+
+    @field_validator("depth_range")
+    @classmethod
+    def _depth_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not all(0.0 <= d <= 1.0 for d in v):
+            raise ValueError("expected [near, far] each in [0, 1]")
+        return v
+
+
+class Mesh(_Strict):
+    """One draw call: a primitive list with per-vertex attributes and its own state."""
+
+    primitive: Literal["triangles", "lines", "points"] = "triangles"
+    name: str | None = None
+    positions: list[Position] | None = None
+    colors: list[Colour] | None = None
+    normals: list[Vec3] | None = None
+    indices: list[list[Annotated[int, Field(ge=0)]]] | None = None
+    model: Mat4 = IDENTITY
+    material: str | None = None
+    generator: Generator | None = None
+    state: State = State()
+
+    @property
+    def vertices_per_primitive(self) -> int:
+        return {"triangles": 3, "lines": 2, "points": 1}[self.primitive]
+
+    @model_validator(mode="after")
+    def _attributes(self) -> Mesh:
+        if (self.positions is None) == (self.generator is None):
+            raise ValueError("expected exactly one of 'positions' or 'generator'")
+        if self.generator is not None:
+            for key in ("colors", "normals", "indices"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"expected no '{key}' with a generator (it makes them)")
+            if self.primitive != "triangles":
+                raise ValueError("expected primitive 'triangles' with a generator")
+            return self
+        assert self.positions is not None
+        n = len(self.positions)
+        if n == 0:
+            raise ValueError("expected at least one position")
+        for key in ("colors", "normals"):
+            values = getattr(self, key)
+            if values is not None and len(values) != n:
+                raise ValueError(f"expected '{key}' to have one entry per position "
+                                 f"({n}), got {len(values)}")
+        k = self.vertices_per_primitive
+        if self.indices is None:
+            if n % k:
+                raise ValueError(f"expected the number of positions ({n}) to be a multiple "
+                                 f"of {k} for {self.primitive} without 'indices'")
+        else:
+            for i, prim in enumerate(self.indices):
+                if len(prim) != k:
+                    raise ValueError(f"expected indices[{i}] to list {k} vertices for "
+                                     f"{self.primitive}, got {len(prim)}")
+                bad = [j for j in prim if j >= n]
+                if bad:
+                    raise ValueError(f"expected indices[{i}] in 0..{n - 1}, got {bad[0]}")
+        return self
+
+
+class Material(_Strict):
+    """Phong / GL material; defaults are GL's (glMaterial)."""
+
+    ambient: Colour = (0.2, 0.2, 0.2, 1.0)
+    diffuse: Colour = (0.8, 0.8, 0.8, 1.0)
+    specular: Colour = (0.0, 0.0, 0.0, 1.0)
+    emission: Colour = (0.0, 0.0, 0.0, 1.0)
+    shininess: Annotated[float, Field(ge=0)] = 0.0
+
+    @field_validator("ambient", "diffuse", "specular", "emission")
+    @classmethod
+    def _mat_rgba(cls, v: tuple[float, ...]) -> Vec4:
+        return _rgba(v)
+
+
+class Light(_Strict):
+    """A light (the ``[[light]]`` array); defaults are GL's for GL_LIGHT0, in world space.
+
+    - ``directional``: ``direction`` (where the light travels);
+    - ``point``: ``position``, attenuation ``1 / (k_c + k_l d + k_q d²)``;
+    - ``spot``: a point light with ``direction``; ``spot_model = "gl"`` uses
+      ``spot_cutoff_deg`` and ``spot_exponent``; ``"mitsuba"`` uses ``spot_cutoff_deg`` and
+      ``spot_beam_width_deg`` (flat inside the beam, linear in angle to 0 at the cutoff).
+    """
+
+    type: Literal["directional", "point", "spot"]
+    direction: Vec3 | None = None
+    position: Vec3 | None = None
+    ambient: Vec3 = (0.0, 0.0, 0.0)
+    diffuse: Vec3 = (1.0, 1.0, 1.0)
+    specular: Vec3 = (1.0, 1.0, 1.0)
+    attenuation: Vec3 = (1.0, 0.0, 0.0)
+    spot_model: Literal["gl", "mitsuba"] = "gl"
+    spot_cutoff_deg: Annotated[float, Field(gt=0, le=90)] = 90.0
+    spot_exponent: Annotated[float, Field(ge=0)] = 0.0
+    spot_beam_width_deg: Annotated[float, Field(ge=0, le=90)] | None = None
+
+    @model_validator(mode="after")
+    def _geometry(self) -> Light:
+        if self.type in ("directional", "spot"):
+            if self.direction is None:
+                raise ValueError(f"expected 'direction' for a {self.type} light")
+            if math.hypot(*self.direction) == 0:
+                raise ValueError("expected a non-zero 'direction'")
+        if self.type in ("point", "spot") and self.position is None:
+            raise ValueError(f"expected 'position' for a {self.type} light")
+        if self.type == "directional" and self.position is not None:
+            raise ValueError("expected no 'position' for a directional light")
+        if any(k < 0 for k in self.attenuation) or not any(k > 0 for k in self.attenuation):
+            raise ValueError("expected attenuation [k_c, k_l, k_q] >= 0, not all zero")
+        if self.type == "spot" and self.spot_model == "mitsuba":
+            bw = self.spot_beam_width_deg
+            if bw is None or not bw < self.spot_cutoff_deg:
+                raise ValueError("expected spot_beam_width_deg < spot_cutoff_deg for "
+                                 "spot_model 'mitsuba'")
+        return self
+
+
+class Shading(_Strict):
+    """How fragments get their colour (DESIGN §2.4)."""
+
+    model: Literal["unlit", "phong", "blinn-phong", "gl-fixed-function", "lambert"] = "unlit"
+    frequency: Literal["per-vertex", "per-fragment"] = "per-fragment"
+    interpolation: Literal["smooth", "noperspective", "flat"] = "smooth"
+    scene_ambient: Colour = (0.2, 0.2, 0.2, 1.0)
+    hdr: Literal["clamp", "max-normalize", "none"] = "clamp"
+    viewer: Literal["infinite", "local"] = "infinite"
+    color_material: Literal[
+        "none", "ambient", "diffuse", "specular", "emission", "ambient_and_diffuse"
+    ] = "none"
+
+    @field_validator("scene_ambient")
+    @classmethod
+    def _amb_rgba(cls, v: tuple[float, ...]) -> Vec4:
+        return _rgba(v)
+
+
+class Tolerance(_Strict):
+    """Precision model for the value intervals (docs/precision.md).
+
+    ``profile`` names the defaults; any override must come with its ``reason``.
+    """
+
+    profile: Literal["strict", "weak", "perceptual"] = "strict"
+    color_abs: Annotated[float, Field(ge=0)] | None = None
+    color_rel: Annotated[float, Field(ge=0)] | None = None
+    position_px: Annotated[float, Field(ge=0, le=4)] | None = None
+    depth_abs: Annotated[float, Field(ge=0)] | None = None
+    reason: str | None = None
+
+    @model_validator(mode="after")
+    def _reasoned(self) -> Tolerance:
+        overridden = [k for k in ("color_abs", "color_rel", "position_px", "depth_abs")
+                      if getattr(self, k) is not None]
+        if overridden and not self.reason:
+            raise ValueError(f"expected a 'reason' for the override of {', '.join(overridden)}")
+        return self
+
+
+class Grading(_Strict):
+    category: str | None = None
+    points: Annotated[float, Field(ge=0)] = 1.0
+
+
+class Case(_Strict):
+    """A whole case file."""
+
+    case: CaseInfo
+    output: Output
+    camera: Camera = ClipCamera()
+    mesh: Annotated[list[Mesh], Field(min_length=1)]
+    materials: dict[str, Material] = {}
+    light: list[Light] = []
+    shading: Shading = Shading()
+    state: State = State()
+    tolerance: Tolerance = Tolerance()
+    grading: Grading = Grading()
+
+    @property
+    def id(self) -> str:
+        return self.case.id
+
+    @property
+    def stage(self) -> str:
+        return self.case.stage
+
+    @model_validator(mode="after")
+    def _references(self) -> Case:
+        for i, mesh in enumerate(self.mesh):
+            if mesh.material is not None and mesh.material not in self.materials:
+                known = ", ".join(sorted(self.materials)) or "none defined"
+                raise ValueError(f"mesh[{i}].material: expected a name in [materials] "
+                                 f"({known}), got {mesh.material!r}")
+        lit = self.shading.model != "unlit"
+        if lit and isinstance(self.camera, ClipCamera):
+            raise ValueError(f"shading.model: '{self.shading.model}' lights in world space "
+                             "and needs a camera of type perspective, orthographic or matrices")
+        if lit:
+            for i, mesh in enumerate(self.mesh):
+                if mesh.primitive == "triangles" and mesh.generator is None \
+                        and mesh.normals is None:
+                    raise ValueError(f"mesh[{i}].normals: expected per-vertex normals for "
+                                     f"shading.model '{self.shading.model}'")
+        return self
+
+
+def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep-merge ``over`` into ``base`` (tables merge key by key; other values replace)."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _key(loc: tuple[int | str, ...]) -> str:
+    """Render a pydantic location as a TOML-ish key path: ``mesh[0].positions[2]``."""
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        else:
+            if item in ("ClipCamera", "PerspectiveCamera", "OrthographicCamera",
+                        "MatricesCamera", "clip", "perspective", "orthographic", "matrices",
+                        "uv_sphere", "grid", "random_triangles"):
+                continue
+            parts.append(("." if parts else "") + str(item))
+    return "".join(parts)
+
+
+def _expected(error: Mapping[str, Any]) -> str:
+    msg = str(error["msg"])
+    msg = msg.removeprefix("Value error, ")
+    if error["type"] == "extra_forbidden":
+        return "unknown key (not part of the case format; see docs/cases.md)"
+    if error["type"] == "missing":
+        return "required key is missing"
+    got = error.get("input")
+    if error["type"] not in ("value_error", "assertion_error") and not isinstance(
+            got, (dict, list)):
+        return f"{msg} (got {got!r})"
+    return msg
+
+
+def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
+    """Validate a case given as a mapping (the parsed TOML), with mesh states merged over
+    the case's ``[state]``."""
+    data = dict(data)
+    base_state = data.get("state", {})
+    if isinstance(base_state, Mapping) and isinstance(data.get("mesh"), list):
+        data["mesh"] = [
+            _merge(m, {"state": _merge(base_state, m.get("state", {}))})
+            if isinstance(m, Mapping) and isinstance(m.get("state", {}), Mapping) else m
+            for m in data["mesh"]
+        ]
+    try:
+        return Case.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        seen = set()
+        for err in exc.errors():
+            entry = (_key(err["loc"]), _expected(err))
+            if entry not in seen:
+                seen.add(entry)
+                problems.append(entry)
+        raise CaseError(file, problems) from None
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and validate one case file; raises :class:`CaseError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CaseError(path, [("", f"cannot read the file ({exc.strerror})")]) from None
+    except UnicodeDecodeError:
+        raise CaseError(path, [("", "expected a UTF-8 text file")]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(path, [("", f"not valid TOML: {exc}")]) from None
+    return parse_case(data, path)

@@ -1,0 +1,49 @@
+"""Frames: what any renderer hands back, and what the reference adds to it.
+
+A :class:`Frame` is an H×W×4 float32 array, **row 0 at the top**, holding the values as the
+case's output encoding says (linear, sRGB- or gamma-encoded; for ``unorm8`` the 8-bit
+values divided by 255), plus depth when there is one, and metadata.
+
+A :class:`ReferenceFrame` also carries, for every pixel, the coverage class (:data:`MUST`,
+:data:`MAY`, :data:`MUST_NOT`), the tolerance interval ``[lo, hi]`` per channel, and the mask
+of pixels whose value is checked (docs/precision.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+MUST_NOT = 0
+MAY = 1
+MUST = 2
+COVERAGE_NAMES = {MUST_NOT: "must-not", MAY: "may", MUST: "must"}
+
+
+@dataclass
+class Frame:
+    color: np.ndarray  # H×W×4 float32, row 0 at the top
+    encoding: str = "linear"
+    depth: np.ndarray | None = None  # H×W float32 window-space depth, row 0 at the top
+    stencil: np.ndarray | None = None  # H×W uint8
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def height(self) -> int:
+        return int(self.color.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.color.shape[1])
+
+
+@dataclass
+class ReferenceFrame(Frame):
+    coverage: np.ndarray | None = None  # H×W uint8: MUST_NOT / MAY / MUST
+    lo: np.ndarray | None = None  # H×W×4 float32
+    hi: np.ndarray | None = None  # H×W×4 float32
+    value_mask: np.ndarray | None = None  # H×W bool: where [lo, hi] is checked
+    depth_lo: np.ndarray | None = None  # H×W float32
+    depth_hi: np.ndarray | None = None  # H×W float32

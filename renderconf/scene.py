@@ -1,0 +1,230 @@
+"""A case resolved into arrays: the fully determined scene every renderer draws.
+
+:func:`resolve` expands generators, fills defaults (white vertex colours, the GL default
+material), builds the camera matrices and merges each mesh's state; the reference pipeline,
+every adapter and the job file of DESIGN §6 all start from this one :class:`Scene`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from renderconf.case import (
+    Case,
+    ClipCamera,
+    Grid,
+    Light,
+    Material,
+    MatricesCamera,
+    Mesh,
+    OrthographicCamera,
+    PerspectiveCamera,
+    RandomTriangles,
+    Shading,
+    State,
+    UVSphere,
+)
+from renderconf.reference_impl import transform
+
+Array = np.ndarray
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One draw call, resolved: object-space attributes as float64 arrays."""
+
+    index: int
+    primitive: str
+    positions: Array  # N×4 homogeneous, object space
+    colors: Array  # N×4 linear RGBA
+    normals: Array | None  # N×3 object space
+    indices: Array  # K×k int64, k = vertices per primitive
+    model: Array  # 4×4
+    material: Material
+    state: State
+
+
+@dataclass(frozen=True)
+class Scene:
+    case: Case
+    width: int
+    height: int
+    projection: Array  # 4×4
+    view: Array  # 4×4
+    eye: Array  # camera position in world space
+    draws: tuple[Draw, ...]
+    lights: tuple[Light, ...]
+    shading: Shading
+
+    @property
+    def viewer_direction(self) -> Array:
+        """The infinite viewer's direction (towards the viewer, world space): the eye-space
+        +z axis, ``V⁻¹·(0, 0, 1, 0)``."""
+        d = np.linalg.inv(self.view)[:3, 2]
+        return d / np.linalg.norm(d)
+
+
+def camera_matrices(case: Case) -> tuple[Array, Array]:
+    """(P, V) for the case's camera."""
+    cam = case.camera
+    w, h = case.output.width, case.output.height
+    if isinstance(cam, ClipCamera):
+        return np.identity(4), np.identity(4)
+    if isinstance(cam, MatricesCamera):
+        return np.array(cam.projection, dtype=np.float64), np.array(cam.view, dtype=np.float64)
+    view = transform.look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up))
+    if isinstance(cam, PerspectiveCamera):
+        aspect = cam.aspect if cam.aspect is not None else w / h
+        return transform.perspective(cam.fovy_deg, aspect, cam.near, cam.far), view
+    assert isinstance(cam, OrthographicCamera)
+    return transform.orthographic(cam.left, cam.right, cam.bottom, cam.top,
+                                  cam.near, cam.far), view
+
+
+def uv_sphere(gen: UVSphere) -> tuple[Array, Array, Array]:
+    """Positions, outward normals and CCW (seen from outside) triangle indices.
+
+    Vertex (r, s) sits at polar angle θ = π·r/rings and azimuth φ = 2π·s/segments:
+    ``p = c + R·(sin θ cos φ, cos θ, −sin θ sin φ)``; the seam column is duplicated.
+    """
+    rings, segs = gen.rings, gen.segments
+    theta = np.pi * np.arange(rings + 1) / rings
+    phi = 2.0 * np.pi * np.arange(segs + 1) / segs
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    normals = np.stack([np.sin(t) * np.cos(p), np.cos(t), -np.sin(t) * np.sin(p)], axis=-1)
+    normals = normals.reshape(-1, 3)
+    positions = np.asarray(gen.center) + gen.radius * normals
+    r, s = np.meshgrid(np.arange(rings), np.arange(segs), indexing="ij")
+    a = (r * (segs + 1) + s).ravel()
+    b = a + segs + 1  # next ring down
+    tris = []
+    top = r.ravel() > 0
+    bottom = r.ravel() < rings - 1
+    tris.append(np.stack([a, b, a + 1], axis=1)[top])
+    tris.append(np.stack([a + 1, b, b + 1], axis=1)[bottom])
+    return positions, normals, np.concatenate(tris).astype(np.int64)
+
+
+def grid(gen: Grid) -> tuple[Array, Array, Array]:
+    """A subdivided rectangle in z = 0, normal +z, two CCW triangles per cell."""
+    sx, sy = gen.size
+    xs = np.linspace(-sx / 2, sx / 2, gen.nx + 1)
+    ys = np.linspace(-sy / 2, sy / 2, gen.ny + 1)
+    x, y = np.meshgrid(xs, ys, indexing="xy")
+    positions = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    normals = np.tile([0.0, 0.0, 1.0], (len(positions), 1))
+    j, i = np.meshgrid(np.arange(gen.ny), np.arange(gen.nx), indexing="ij")
+    a = (j * (gen.nx + 1) + i).ravel()
+    b, c, d = a + 1, a + gen.nx + 2, a + gen.nx + 1
+    indices = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return positions, normals, indices.astype(np.int64)
+
+
+def random_triangles(gen: RandomTriangles) -> tuple[Array, Array, Array]:
+    """``count`` small CCW triangles in clip space with random colours (PCG64(seed))."""
+    rng = np.random.Generator(np.random.PCG64(gen.seed))
+    centres = rng.uniform(-1.0, 1.0, (gen.count, 3))
+    shape = np.array([[-0.5, -0.4], [0.5, -0.5], [0.1, 0.5]]) * gen.size
+    jitter = rng.uniform(-0.25, 0.25, (gen.count, 3, 2)) * gen.size
+    xy = centres[:, None, :2] + shape[None] + jitter
+    z = np.repeat(centres[:, None, 2:3], 3, axis=1)
+    positions = np.concatenate([xy, z, np.ones((gen.count, 3, 1))], axis=2).reshape(-1, 4)
+    colors = np.concatenate([rng.uniform(0, 1, (gen.count * 3, 3)),
+                             np.ones((gen.count * 3, 1))], axis=1)
+    return positions, colors, np.arange(gen.count * 3, dtype=np.int64).reshape(-1, 3)
+
+
+def resolve_mesh(index: int, mesh: Mesh, case: Case) -> Draw:
+    material = case.materials[mesh.material] if mesh.material else Material()
+    normals: Array | None
+    gen = mesh.generator
+    if isinstance(gen, RandomTriangles):
+        positions, colors, indices = random_triangles(gen)
+        normals = None
+    elif gen is not None:
+        positions, normals, indices = uv_sphere(gen) if isinstance(gen, UVSphere) else grid(gen)
+        rgba = tuple(gen.color) + ((1.0,) if len(gen.color) == 3 else ())
+        colors = np.tile(np.asarray(rgba, dtype=np.float64), (len(positions), 1))
+    else:
+        assert mesh.positions is not None
+        positions = np.array([list(p) + ([1.0] if len(p) == 3 else []) for p in mesh.positions],
+                             dtype=np.float64)
+        n = len(positions)
+        colors = (np.array([list(c) + ([1.0] if len(c) == 3 else []) for c in mesh.colors],
+                           dtype=np.float64)
+                  if mesh.colors is not None else np.ones((n, 4)))
+        normals = np.array(mesh.normals, dtype=np.float64) if mesh.normals is not None else None
+        k = mesh.vertices_per_primitive
+        indices = (np.array(mesh.indices, dtype=np.int64).reshape(-1, k)
+                   if mesh.indices is not None else np.arange(n, dtype=np.int64).reshape(-1, k))
+    return Draw(
+        index=index,
+        primitive=mesh.primitive,
+        positions=transform.to_homogeneous(positions),
+        colors=np.asarray(colors, dtype=np.float64),
+        normals=None if normals is None else np.asarray(normals, dtype=np.float64),
+        indices=indices,
+        model=np.array(mesh.model, dtype=np.float64),
+        material=material,
+        state=mesh.state,
+    )
+
+
+def resolve(case: Case) -> Scene:
+    """The case as arrays: camera matrices, eye, and one :class:`Draw` per mesh."""
+    projection, view = camera_matrices(case)
+    eye = np.linalg.inv(view)[:3, 3]
+    return Scene(
+        case=case,
+        width=case.output.width,
+        height=case.output.height,
+        projection=projection,
+        view=view,
+        eye=eye,
+        draws=tuple(resolve_mesh(i, m, case) for i, m in enumerate(case.mesh)),
+        lights=tuple(case.light),
+        shading=case.shading,
+    )
+
+
+def _listify(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+def scene_to_job(scene: Scene) -> dict[str, Any]:
+    """The fully resolved scene as plain JSON data (the job of DESIGN §6): explicit
+    matrices M, V, P (row-major) beside the camera parameters, every vertex attribute,
+    materials, lights, state, and the output."""
+    case = scene.case
+    return {
+        "case": case.case.model_dump(mode="json"),
+        "output": case.output.model_dump(mode="json"),
+        "camera": {
+            "parameters": case.camera.model_dump(mode="json"),
+            "projection": _listify(scene.projection),
+            "view": _listify(scene.view),
+            "eye": _listify(scene.eye),
+            "viewer_direction": _listify(scene.viewer_direction),
+        },
+        "shading": case.shading.model_dump(mode="json"),
+        "lights": [light.model_dump(mode="json") for light in scene.lights],
+        "draws": [
+            {
+                "primitive": d.primitive,
+                "model": _listify(d.model),
+                "positions": _listify(d.positions),
+                "colors": _listify(d.colors),
+                "normals": _listify(d.normals),
+                "indices": _listify(d.indices),
+                "material": d.material.model_dump(mode="json"),
+                "state": d.state.model_dump(mode="json", by_alias=True),
+            }
+            for d in scene.draws
+        ],
+        "tolerance": case.tolerance.model_dump(mode="json"),
+    }
