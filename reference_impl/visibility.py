@@ -1,0 +1,232 @@
+"""Stage 5 — visibility tests and blending.
+
+Each fragment that leaves the fragment shader meets, in GL's order (OpenGL 4.6 §17.3):
+
+1. the **stencil test** — ``(ref & mask) FUNC (stencil & mask)``;
+2. the **depth test** — ``z_fragment FUNC z_buffer`` (the Z-buffer);
+3. the stencil update: ``fail`` if the stencil test failed, else ``depth_fail`` if the
+   depth test failed, else ``pass``, written through ``write_mask``;
+4. the depth write, when the depth test is on, passed, and writes are enabled;
+5. **blending** ``result = src·F_src ⊕ dst·F_dst`` (⊕ the blend equation), then the write
+   through the colour mask.
+
+Fragments of one draw must meet the buffers in primitive order. Rather than loop over
+fragments, the fragments of a draw are sorted by pixel (stably, so primitive order is kept)
+and processed in *layers*: layer k holds the k-th fragment of every pixel, at most one per
+pixel, so each layer is one vectorised step and the loop runs only as many times as the
+deepest pixel is covered.
+
+Every buffer here carries a leading *variant* axis V: the same fragments evaluated at
+slightly moved sample positions (the reference's tolerance model, docs/precision.md) go
+through the tests side by side, since a moved sample can change a depth test's outcome.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from renderconf.case import BlendState, DepthState, Output, StencilState
+from renderconf.reference_impl import color
+
+Array = np.ndarray
+
+
+def compare(func: str, a: Array, b: Array) -> Array:
+    """``a FUNC b`` for the eight GL comparison functions."""
+    if func == "never":
+        return np.zeros(np.broadcast(a, b).shape, dtype=bool)
+    if func == "always":
+        return np.ones(np.broadcast(a, b).shape, dtype=bool)
+    ops = {"less": np.less, "lequal": np.less_equal, "equal": np.equal,
+           "greater": np.greater, "gequal": np.greater_equal, "notequal": np.not_equal}
+    return ops[func](a, b)
+
+
+def stencil_op(op: str, s: Array, ref: int) -> Array:
+    """The new stencil value for an 8-bit buffer (OpenGL 4.6 §17.3.3): ``incr``/``decr``
+    saturate at 255/0, the ``_wrap`` forms wrap around, ``invert`` flips every bit."""
+    s = s.astype(np.int64)
+    if op == "keep":
+        return s
+    if op == "zero":
+        return np.zeros_like(s)
+    if op == "replace":
+        return np.full_like(s, ref)
+    if op == "incr":
+        return np.minimum(s + 1, 255)
+    if op == "decr":
+        return np.maximum(s - 1, 0)
+    if op == "invert":
+        return 255 - s
+    if op == "incr_wrap":
+        return (s + 1) % 256
+    return (s - 1) % 256  # decr_wrap
+
+
+def blend_factor(name: str, src: Array, dst: Array, constant: Array) -> Array:
+    """The RGBA blend factor called ``name`` (OpenGL 4.6 Table 17.2)."""
+    one = np.ones_like(src)
+    a_s, a_d = src[..., 3:4], dst[..., 3:4]
+    table = {
+        "zero": 0 * one,
+        "one": one,
+        "src_color": src,
+        "one_minus_src_color": 1 - src,
+        "dst_color": dst,
+        "one_minus_dst_color": 1 - dst,
+        "src_alpha": a_s * one,
+        "one_minus_src_alpha": (1 - a_s) * one,
+        "dst_alpha": a_d * one,
+        "one_minus_dst_alpha": (1 - a_d) * one,
+        "constant_color": constant * one,
+        "one_minus_constant_color": (1 - constant) * one,
+        "constant_alpha": constant[3] * one,
+        "one_minus_constant_alpha": (1 - constant[3]) * one,
+    }
+    if name == "src_alpha_saturate":
+        f = np.minimum(a_s, 1 - a_d)
+        return np.concatenate([f, f, f, np.ones_like(f)], axis=-1)
+    return table[name]
+
+
+def blend_equation(name: str, s: Array, d: Array, fs: Array, fd: Array) -> Array:
+    """``add``: s·F_s + d·F_d; ``subtract``: s·F_s − d·F_d; ``reverse_subtract``:
+    d·F_d − s·F_s; ``min``/``max``: of s and d, factors ignored."""
+    if name == "add":
+        return s * fs + d * fd
+    if name == "subtract":
+        return s * fs - d * fd
+    if name == "reverse_subtract":
+        return d * fd - s * fs
+    if name == "min":
+        return np.minimum(s, d)
+    return np.maximum(s, d)
+
+
+def blend(src: Array, dst: Array, state: BlendState) -> Array:
+    """Blend ``src`` onto ``dst`` (both RGBA in the blending space), with separate
+    alpha factors and equation when the state gives them."""
+    const = np.asarray(state.constant, dtype=np.float64)
+    rgb = blend_equation(state.equation, src, dst,
+                         blend_factor(state.src, src, dst, const),
+                         blend_factor(state.dst, src, dst, const))
+    alpha = blend_equation(state.equation_alpha or state.equation, src, dst,
+                           blend_factor(state.src_alpha or state.src, src, dst, const),
+                           blend_factor(state.dst_alpha or state.dst, src, dst, const))
+    return np.concatenate([rgb[..., :3], alpha[..., 3:4]], axis=-1)
+
+
+def layer_ranks(pixel: Array) -> tuple[Array, Array]:
+    """Stable order of fragments by pixel, and each fragment's rank among those of its pixel
+    (0 for the first fragment a pixel gets)."""
+    order = np.argsort(pixel, kind="stable")
+    p = pixel[order]
+    starts = np.r_[0, np.flatnonzero(p[1:] != p[:-1]) + 1]
+    first = np.repeat(starts, np.diff(np.r_[starts, len(p)]))
+    rank = np.arange(len(p)) - first
+    return order, rank
+
+
+@dataclass
+class Framebuffer:
+    """Colour (stored as the output says: encoded, and 8-bit-quantised for ``unorm8``),
+    depth and stencil; each with the leading variant axis, pixels flattened (y-up rows)."""
+
+    color: Array  # V×N×4 float64
+    depth: Array  # V×N float64
+    stencil: Array  # V×N int64
+    output: Output
+
+    @classmethod
+    def cleared(cls, output: Output, variants: int) -> Framebuffer:
+        n = output.width * output.height
+        clear = color.encode(np.asarray(output.clear_color, dtype=np.float64)[None],
+                             output.encoding, output.gamma)
+        fb = cls(np.zeros((variants, n, 4)), np.full((variants, n), output.clear_depth),
+                 np.full((variants, n), output.clear_stencil, dtype=np.int64), output)
+        fb.color[:] = fb.store(clear)
+        return fb
+
+    def store(self, encoded: Array) -> Array:
+        """What the buffer keeps of an encoded value: float32 as is; ``unorm8`` clamped to
+        [0, 1] and quantised to 8 bits."""
+        if self.output.format == "unorm8":
+            return color.quantize_unorm8(encoded).astype(np.float64) / 255.0
+        return encoded
+
+    def encode(self, linear: Array) -> Array:
+        return color.encode(linear, self.output.encoding, self.output.gamma)
+
+    def decode(self, encoded: Array) -> Array:
+        return color.decode(encoded, self.output.encoding, self.output.gamma)
+
+
+@dataclass(frozen=True)
+class DrawState:
+    depth: DepthState
+    stencil: StencilState
+    blend: BlendState
+    color_mask: tuple[bool, bool, bool, bool]
+
+
+def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
+                    state: DrawState) -> Array:
+    """Run a draw's fragments (in primitive order) through the tests and into ``fb``.
+
+    ``pixel`` F (flattened index), ``rgba`` V×F×4 linear colour, ``z`` V×F window depth.
+    Returns V×F bool: which fragments were written (passed every test).
+    """
+    passed_all = np.zeros(z.shape, dtype=bool)
+    if len(pixel) == 0:
+        return passed_all
+    order, rank = layer_ranks(pixel)
+    mask = np.asarray(state.color_mask)
+    for k in range(int(rank.max()) + 1):
+        sel = order[rank == k]
+        p = pixel[sel]
+        zf, src = z[:, sel], rgba[:, sel]
+        ok = np.ones(zf.shape, dtype=bool)
+        st = state.stencil
+        if st.test:
+            s_buf = fb.stencil[:, p]
+            s_ok = compare(st.func, st.ref & st.read_mask, s_buf & st.read_mask)
+        else:
+            s_ok = ok
+        d_ok = compare(state.depth.func, zf, fb.depth[:, p]) if state.depth.test else ok
+        if st.test:
+            new = np.where(~s_ok, stencil_op(st.fail, s_buf, st.ref),
+                           np.where(~d_ok, stencil_op(st.depth_fail, s_buf, st.ref),
+                                    stencil_op(st.pass_, s_buf, st.ref)))
+            fb.stencil[:, p] = (s_buf & ~st.write_mask & 255) | (new & st.write_mask)
+        passed = s_ok & d_ok
+        if state.depth.test and state.depth.write:
+            fb.depth[:, p] = np.where(passed, zf, fb.depth[:, p])
+        result = _shade_into(fb, p, src, state.blend)
+        current = fb.color[:, p]
+        written = np.where(mask[None, None, :], result, current)
+        fb.color[:, p] = np.where(passed[..., None], written, current)
+        passed_all[:, sel] = passed
+    return passed_all
+
+
+def _shade_into(fb: Framebuffer, p: Array, src_linear: Array, state: BlendState) -> Array:
+    """The value a fragment leaves in the colour buffer, before the colour mask: blended
+    in linear light (decode the destination, blend, encode — an sRGB framebuffer) or in
+    encoded values (encode the source, blend with the stored value)."""
+    clamp = fb.output.format == "unorm8"
+    if not state.enabled:
+        return fb.store(fb.encode(src_linear))
+    dst_stored = fb.color[:, p]
+    if state.space == "linear":
+        src, dst = src_linear, fb.decode(dst_stored)
+        if clamp:
+            src = np.clip(src, 0.0, 1.0)
+        out = blend(src, dst, state)
+        return fb.store(fb.encode(np.clip(out, 0.0, 1.0) if clamp else out))
+    src = fb.encode(src_linear)
+    if clamp:
+        src = np.clip(src, 0.0, 1.0)
+    out = blend(src, dst_stored, state)
+    return fb.store(np.clip(out, 0.0, 1.0) if clamp else out)
