@@ -224,3 +224,10 @@ def test_npy_of_the_wrong_shape(tmp_path: Path) -> None:
 def test_wrong_array_shape_is_a_programming_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="H×W×4"):
         write_image(tmp_path / "x.npy", np.zeros((4, 4, 2)))
+
+
+def test_quantize_ties_round_up() -> None:
+    """Exact ties (255·v = k + ½) go up, as floor(255·v + 0.5) says; round-half-even would
+    send 2.5 to 2."""
+    ties = np.array([(k + 0.5) / 255 for k in range(8)], dtype=np.float64)
+    assert quantize8(ties).tolist() == list(range(1, 9))

@@ -1,0 +1,83 @@
+# renderconf: set-up, the main job, the tests. Every target is idempotent: run it again and
+# it only does what is missing.
+#
+#   make run    system packages, .venv, the package; then every case rendered with the
+#               reference into out/reference/ (NPY + PNG each) and a summary
+#   make test   the same set-up; then ruff and the test suite
+#   make bench  the reference benchmark (benchmarks/reference.py)
+
+SHELL := /bin/bash
+.SHELLFLAGS := -euo pipefail -c
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed
+OUT := out/reference
+
+# EGL/Mesa (llvmpipe) for the OpenGL cross-checks; python3-venv so that `python3 -m venv`
+# works on a fresh Debian 12.
+APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 python3-venv
+
+# Private caches: Mesa, Chromium and Blender write there, never to $HOME.
+CACHE := $(CURDIR)/.cache
+export XDG_CACHE_HOME := $(CACHE)/xdg
+export XDG_RUNTIME_DIR := $(CACHE)/runtime
+export COLOUR_SCIENCE__FILTER_USAGE_WARNINGS := True
+
+.PHONY: help setup system run test bench clean
+
+help:
+	@echo "make run    set up and render every case with the reference into $(OUT)/"
+	@echo "make test   set up and run ruff and the tests"
+	@echo "make bench  run the reference benchmark"
+
+setup: system $(STAMP) | dirs
+
+# (a) system packages: checked with dpkg every time (fast); apt-get only when one is missing.
+system:
+	@if ! command -v dpkg >/dev/null 2>&1; then \
+	  echo "make: no dpkg here (not Debian/Ubuntu); install EGL/Mesa yourself:" \
+	       "$(APT_PACKAGES)" >&2; exit 0; \
+	fi; \
+	missing=""; \
+	for p in $(APT_PACKAGES); do \
+	  dpkg -s "$$p" >/dev/null 2>&1 || missing="$$missing $$p"; \
+	done; \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if [ "$$(id -u)" -ne 0 ]; then \
+	  echo "make: missing system packages:$$missing" >&2; \
+	  echo "make: run this, then make again:" >&2; \
+	  echo "  sudo apt-get update && sudo apt-get install -y --no-install-recommends$$missing" >&2; \
+	  exit 1; \
+	fi; \
+	echo "make: installing system packages:$$missing"; \
+	DEBIAN_FRONTEND=noninteractive apt-get update -qq; \
+	DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing
+
+# (b) the virtual environment, only when it is missing.
+$(VENV)/bin/python: | system
+	$(PYTHON) -m venv $(VENV)
+
+# (c) the package and its dev extras, only when pyproject.toml is newer than the stamp.
+$(STAMP): pyproject.toml | $(VENV)/bin/python
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	touch $@
+
+.PHONY: dirs
+dirs:
+	@mkdir -p $(XDG_CACHE_HOME) $(XDG_RUNTIME_DIR) && chmod 700 $(XDG_RUNTIME_DIR)
+
+run: setup
+	$(VENV)/bin/renderconf render --all --format npy,png -o $(OUT)
+
+test: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/pytest -n 2
+
+bench: setup
+	$(VENV)/bin/python benchmarks/reference.py
+
+clean:
+	rm -rf out .cache .pytest_cache .ruff_cache

@@ -1,0 +1,315 @@
+"""The ``renderconf`` command line.
+
+Commands: ``list`` (the case library), ``show`` (a case fully resolved, as the JSON job of
+DESIGN §6) and ``render`` (cases through a target into image files). A malformed case or a
+usage mistake prints what is wrong (``file: key: expected``) on stderr and exits with status
+2, never with a traceback; a case that fails to render is reported and the others go on
+(exit status 1 at the end). Set ``RENDERCONF_DEBUG=1`` to get the traceback of a failing
+render instead.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from renderconf.case import STAGES, Case, CaseError
+from renderconf.errors import UsageError
+from renderconf.imageio import FORMATS, write_image
+from renderconf.library import Entry, LibraryError, find_entries
+
+TARGETS: tuple[str, ...] = ("reference",)
+"""The targets ``render`` knows (adapters for real renderers come later)."""
+
+EXIT_USAGE = 2
+EXIT_RENDER_FAILED = 1
+
+
+class _Group(click.Group):
+    """A click group that turns the errors a user can fix into a message and exit status 2."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (CaseError, LibraryError) as exc:
+            click.echo(str(exc), err=True)  # one "file: key: expected" line per problem
+            ctx.exit(EXIT_USAGE)
+        except UsageError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(EXIT_USAGE)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="renderconf")
+def cli() -> None:
+    """renderconf: a conformance suite for renderers.
+
+    A library of small declarative cases (cases/<stage>/*.toml) says what a correct
+    renderer must draw; a readable reference pipeline (renderconf.reference_impl) renders
+    the exact expected image for each. A CASE is a case id (raster.fill_rule.shared_diagonal),
+    a glob on ids ('raster.*') or the path of a case file anywhere on disk.
+
+    \b
+    Examples:
+      renderconf list --stage rasterization
+      renderconf show raster.fill_rule.shared_diagonal
+      renderconf render raster.fill_rule.shared_diagonal -o diagonal.png
+      renderconf render --all --format npy,png -o out/reference
+    """
+
+
+# --- list --------------------------------------------------------------------------------
+
+
+def _entry_json(entry: Entry) -> dict[str, Any]:
+    info = entry.case.case
+    return {
+        "id": info.id,
+        "stage": info.stage,
+        "title": info.title,
+        "checks": list(info.checks),
+        "requires": list(info.requires),
+        "tags": list(info.tags),
+        "file": entry.source,
+    }
+
+
+@cli.command("list")
+@click.argument("patterns", nargs=-1, metavar="[PATTERN]...")
+@click.option("--stage", type=click.Choice(STAGES), help="Only cases of this pipeline stage.")
+@click.option("--tag", help="Only cases with this tag.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list instead of a table.")
+def list_cases(patterns: tuple[str, ...], stage: str | None, tag: str | None,
+               as_json: bool) -> None:
+    """List the cases of the library (or those PATTERNs name): id, stage, checks, title."""
+    entries = find_entries(patterns, stage=stage, tag=tag)
+    if as_json:
+        click.echo(json.dumps([_entry_json(e) for e in entries], indent=2, ensure_ascii=False))
+        return
+    table = Table(caption=f"{len(entries)} case{'s' if len(entries) != 1 else ''}",
+                  caption_justify="left")
+    table.add_column("id", no_wrap=True, style="bold")
+    table.add_column("stage", no_wrap=True)
+    table.add_column("checks")
+    table.add_column("title")
+    for e in entries:
+        table.add_row(e.id, e.case.stage, ", ".join(e.case.case.checks), e.case.case.title)
+    Console().print(table)
+
+
+# --- show --------------------------------------------------------------------------------
+
+
+def _one(pattern: str) -> Entry:
+    entries = find_entries([pattern])
+    if len(entries) != 1:
+        ids = ", ".join(e.id for e in entries[:8]) + (", …" if len(entries) > 8 else "")
+        raise UsageError(f"{pattern!r} names {len(entries)} cases ({ids}); expected one")
+    return entries[0]
+
+
+@cli.command()
+@click.argument("case")
+def show(case: str) -> None:
+    """Print CASE fully resolved, as JSON: the job an external renderer gets (explicit
+    matrices M, V, P beside the camera parameters, every vertex attribute, materials,
+    lights, state, output size and encoding)."""
+    from renderconf.scene import resolve, scene_to_job
+
+    job = scene_to_job(resolve(_one(case).case))
+    click.echo(json.dumps(job, indent=2, ensure_ascii=False))
+
+
+# --- render ------------------------------------------------------------------------------
+
+
+@dataclass
+class _Rendered:
+    entry: Entry
+    seconds: float
+    files: list[Path]
+
+
+def _check_target(target: str) -> None:
+    if target not in TARGETS:
+        raise UsageError(f"unknown target {target!r}; known targets: {', '.join(TARGETS)}")
+
+
+def _renderer(target: str) -> Callable[[Case], Any]:
+    """The ``render(case) -> Frame`` function of ``target``."""
+    _check_target(target)
+    try:
+        from renderconf.reference_impl.pipeline import render
+    except ImportError as exc:
+        raise UsageError(f"the reference renderer is not available ({exc})") from None
+    return render
+
+
+def _formats(spec: str) -> list[str]:
+    formats = [f.strip().lower().lstrip(".") for f in spec.split(",") if f.strip()]
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise UsageError(f"--format: expected one or more of {', '.join(FORMATS)} "
+                         f"(comma-separated), got {spec!r}")
+    return list(dict.fromkeys(formats))
+
+
+def _plan(entries: list[Entry], out: Path, format_spec: str | None) -> list[tuple[Entry,
+                                                                              list[Path]]]:
+    """Which files each case is written to."""
+    ext = out.suffix.lower().lstrip(".")
+    if ext in FORMATS and not out.is_dir():
+        if len(entries) != 1:
+            raise UsageError(f"{out}: one image file, but {len(entries)} cases are selected; "
+                             "give a folder as -o to write one file per case")
+        if format_spec is not None and _formats(format_spec) != [ext]:
+            raise UsageError(f"--format {format_spec} disagrees with the extension of {out}")
+        return [(entries[0], [out])]
+    if ext and not out.is_dir() and len(entries) == 1:
+        known = ", ".join(f".{f}" for f in FORMATS)
+        raise UsageError(f"{out}: unknown image format '.{ext}'; expected one of {known} "
+                         "(or a folder)")
+    formats = _formats(format_spec or "npy")
+    seen: dict[str, str] = {}
+    for e in entries:
+        if e.id in seen and seen[e.id] != e.source:
+            raise UsageError(f"two selected cases share the id {e.id!r} ({seen[e.id]} and "
+                             f"{e.source}); their files would overwrite each other")
+        seen[e.id] = e.source
+    return [(e, [out / f"{e.id}.{f}" for f in formats]) for e in entries]
+
+
+def _check_frame(case: Case, frame: Any) -> Any:
+    color = getattr(frame, "color", None)
+    expected = (case.output.height, case.output.width, 4)
+    if color is None or tuple(color.shape) != expected:
+        got = None if color is None else tuple(color.shape)
+        raise RuntimeError(f"the renderer returned an image of shape {got}, expected {expected}")
+    return color
+
+
+def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str,
+             total: float, out: Path, directory: bool) -> None:
+    console = Console()
+    n = len(done)
+    if not directory and n == 1 and not failed:
+        r = done[0]
+        console.print(f"{r.entry.id}: wrote {r.files[0]} ({r.seconds:.2f} s, target {target})",
+                      highlight=False)
+        return
+    table = Table(title=f"{n} case{'s' if n != 1 else ''} rendered with {target} "
+                        f"in {total:.2f} s", title_justify="left")
+    table.add_column("stage")
+    table.add_column("cases", justify="right")
+    table.add_column("failed", justify="right")
+    table.add_column("time", justify="right")
+    for stage in STAGES:
+        ok = [r for r in done if r.entry.case.stage == stage]
+        bad = [f for f in failed if f[0].case.stage == stage]
+        if ok or bad:
+            table.add_row(stage, str(len(ok)), str(len(bad)),
+                          f"{sum(r.seconds for r in ok):.2f} s")
+    console.print(table)
+    files = sum(len(r.files) for r in done)
+    console.print(f"{files} file{'s' if files != 1 else ''} in {out}/", highlight=False)
+    if failed:
+        console.print(f"[red]{len(failed)} case{'s' if len(failed) != 1 else ''} failed:[/] "
+                      + ", ".join(e.id for e, _ in failed), highlight=False)
+
+
+@cli.command()
+@click.argument("cases", nargs=-1, metavar="[CASE]...")
+@click.option("--all", "all_cases", is_flag=True, help="Every case of the library.")
+@click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
+@click.option("--tag", help="Only cases with this tag.")
+@click.option("-t", "--target", default="reference", show_default=True,
+              help=f"The renderer ({', '.join(TARGETS)}).")
+@click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path),
+              help="An image file (.npy, .pfm, .exr, .png) for one case, else a folder.")
+@click.option("-f", "--format", "format_spec", metavar="FORMATS",
+              help="With a folder as -o: npy, pfm, exr, png, comma-separated for several "
+                   "[default: npy].")
+def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str | None,
+           target: str, out: Path, format_spec: str | None) -> None:
+    """Render cases with a target into image files.
+
+    With one case and -o ending in .npy, .pfm, .exr or .png, that one file is written; else
+    -o is a folder and each case becomes <case id>.<ext> there, one file per --format.
+    Files hold the frame as the case's output encoding says, row 0 at the top: .npy (H×W×4
+    float32), .pfm (RGB float32, no alpha), .exr (RGBA float32), .png (8-bit RGBA, each value
+    clamped to [0, 1] and quantised to floor(255·v + 0.5), so a float32 case loses
+    precision there).
+
+    \b
+    Examples:
+      renderconf render raster.fill_rule.shared_diagonal -o diagonal.exr
+      renderconf render 'raster.*' my_case.toml -o out/ --format npy,png
+      renderconf render --all --format npy,png -o out/reference
+    """
+    if all_cases and cases:
+        raise UsageError("give CASE arguments or --all, not both")
+    if not (cases or all_cases or stage or tag):
+        raise UsageError("name at least one CASE (an id, a glob on ids or a .toml file), "
+                         "or use --all, --stage or --tag")
+    _check_target(target)
+    entries = find_entries(cases, stage=stage, tag=tag)
+    if not entries:
+        raise UsageError("no case matches the selection")
+    plan = _plan(entries, out, format_spec)
+    renderer = _renderer(target)
+    directory = not (len(plan) == 1 and plan[0][1] == [out])
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    err = Console(stderr=True)
+    done: list[_Rendered] = []
+    failed: list[tuple[Entry, str]] = []
+    debug = os.environ.get("RENDERCONF_DEBUG", "") not in ("", "0")
+    start = time.perf_counter()
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("{task.fields[case]}"), console=err, transient=True,
+                        disable=len(plan) < 2 or not err.is_terminal)
+    with progress:
+        task = progress.add_task(f"rendering ({target})", total=len(plan), case="")
+        for entry, files in plan:
+            progress.update(task, case=entry.id)
+            t0 = time.perf_counter()
+            try:
+                color = _check_frame(entry.case, renderer(entry.case))
+                seconds = time.perf_counter() - t0
+                for file in files:
+                    write_image(file, color, encoding_done=True)
+            except UsageError:
+                raise
+            except Exception as exc:
+                if debug:
+                    raise
+                message = f"{type(exc).__name__}: {exc}"
+                failed.append((entry, message))
+                progress.console.print(f"[red]{entry.id}[/]: {escape(message)}",
+                                       highlight=False)
+            else:
+                done.append(_Rendered(entry, seconds, files))
+            progress.advance(task)
+    _summary(done, failed, target, time.perf_counter() - start, out, directory)
+    if failed:
+        click.get_current_context().exit(EXIT_RENDER_FAILED)
+
+
+def main() -> None:
+    """The ``renderconf`` console script."""
+    cli(prog_name="renderconf")
+
+
+if __name__ == "__main__":
+    main()
