@@ -200,12 +200,11 @@ def _check_frame(case: Case, frame: Any) -> Any:
 
 def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str,
              total: float, out: Path, directory: bool) -> None:
-    console = Console()
+    """Plain lines for paths (never wrapped, easy to copy), a rich table per stage."""
     n = len(done)
     if not directory and n == 1 and not failed:
         r = done[0]
-        console.print(f"{r.entry.id}: wrote {r.files[0]} ({r.seconds:.2f} s, target {target})",
-                      highlight=False)
+        click.echo(f"{r.entry.id}: wrote {r.files[0]} ({r.seconds:.2f} s, target {target})")
         return
     table = Table(title=f"{n} case{'s' if n != 1 else ''} rendered with {target} "
                         f"in {total:.2f} s", title_justify="left")
@@ -219,12 +218,14 @@ def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str
         if ok or bad:
             table.add_row(stage, str(len(ok)), str(len(bad)),
                           f"{sum(r.seconds for r in ok):.2f} s")
-    console.print(table)
+    Console().print(table)
     files = sum(len(r.files) for r in done)
-    console.print(f"{files} file{'s' if files != 1 else ''} in {out}/", highlight=False)
+    formats = sorted({f.suffix.lstrip(".") for r in done for f in r.files})
+    click.echo(f"{files} file{'s' if files != 1 else ''} ({', '.join(formats) or 'none'}) "
+               f"in {out}{os.sep}")
     if failed:
-        console.print(f"[red]{len(failed)} case{'s' if len(failed) != 1 else ''} failed:[/] "
-                      + ", ".join(e.id for e, _ in failed), highlight=False)
+        click.echo(f"{len(failed)} case{'s' if len(failed) != 1 else ''} failed: "
+                   + ", ".join(e.id for e, _ in failed))
 
 
 @cli.command()
@@ -297,7 +298,7 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
                 message = f"{type(exc).__name__}: {exc}"
                 failed.append((entry, message))
                 progress.console.print(f"[red]{entry.id}[/]: {escape(message)}",
-                                       highlight=False)
+                                       highlight=False, soft_wrap=True)
             else:
                 done.append(_Rendered(entry, seconds, files))
             progress.advance(task)
