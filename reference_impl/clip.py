@@ -103,9 +103,13 @@ def clip_triangles(vertices: Array) -> Clipped:
     Triangles wholly inside pass untouched; only those that cross a plane are cut. A
     triangle clipped against seven planes has at most 3 + 7 vertices.
     """
-    d_all = np.stack([plane_distances(vertices, p, W_EPSILON if name == "w" else 0.0)
-                      for name, p in PLANES], axis=-1)  # K×3×planes
-    crossing = np.any(d_all < 0.0, axis=(1, 2))
+    crossing = np.zeros(len(vertices), dtype=bool)
+    for name, p in PLANES:
+        crossing |= np.any(plane_distances(vertices, p, W_EPSILON if name == "w" else 0.0)
+                           < 0.0, axis=1)
+    if not crossing.any():
+        n = len(vertices)
+        return Clipped(vertices, np.arange(n), np.zeros((n, 3), dtype=bool))
     inside = np.flatnonzero(~crossing)
     parts_v = [vertices[inside]]
     parts_src = [inside]

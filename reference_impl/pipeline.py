@@ -18,7 +18,8 @@ per-pixel coverage classes and tolerance intervals (:mod:`.precision`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,7 +48,7 @@ class Settings:
     tie_rule: str = raster.DEFAULT_TIE_RULE
 
 
-def _vertex_stage(scene: Scene, draw: Draw) -> Array:
+def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
     """Per-vertex attributes: clip position, colour, world position and normal. With
     per-vertex (Gouraud) lighting the colour is already the lit, HDR-corrected colour."""
     world_h = draw.positions @ draw.model.T
@@ -65,48 +66,67 @@ def _vertex_stage(scene: Scene, draw: Draw) -> Array:
     if sh.model != "unlit" and sh.frequency == "per-vertex" and draw.primitive == "triangles":
         lit = shade.shade(sh.model, world, normals, draw.colors, draw.material, scene.lights,
                           sh, scene.eye, scene.viewer_direction)
-        attrs[:, COLOR] = shade.apply_hdr(lit, sh.hdr, _hdr_max(scene, draw))
+        attrs[:, COLOR] = shade.apply_hdr(lit, sh.hdr, hdr_max)
     return attrs
 
 
-def _hdr_max(scene: Scene, draw: Draw) -> float:
-    return shade.hdr_max(draw.material, scene.lights, scene.shading)
+def _hdr_max(scene: Scene) -> float:
+    """The largest value the scene's lighting can reach, over all its draws (the divisor
+    of HDR ``max-normalize``, the course's "aperture" correction)."""
+    return max(shade.hdr_max(d.material, scene.lights, scene.shading, d.colors)
+               for d in scene.draws)
 
 
-def _fragment_stage(scene: Scene, draw: Draw, values: Array) -> Array:
-    """Fragment colour (linear RGBA, HDR-corrected) from interpolated attributes F×A."""
+def _lit_per_fragment(scene: Scene, draw: Draw) -> bool:
     sh = scene.shading
-    rgba = values[:, COLOR]
-    if sh.model != "unlit" and (sh.frequency == "per-fragment" or draw.primitive != "triangles"):
-        rgba = shade.shade(sh.model, values[:, WORLD], values[:, NORMAL], rgba, draw.material,
+    return sh.model != "unlit" and (sh.frequency == "per-fragment"
+                                    or draw.primitive != "triangles")
+
+
+def _fragment_stage(scene: Scene, draw: Draw, values: Array, hdr_max: float) -> Array:
+    """Fragment colour (linear RGBA, HDR-corrected) from the interpolated varyings: colour,
+    and for per-fragment lighting world position and normal (:data:`VARYINGS`)."""
+    sh = scene.shading
+    rgba = values[:, 0:4]
+    if _lit_per_fragment(scene, draw):
+        rgba = shade.shade(sh.model, values[:, 4:7], values[:, 7:10], rgba, draw.material,
                            scene.lights, sh, scene.eye, scene.viewer_direction)
-        return shade.apply_hdr(rgba, sh.hdr, _hdr_max(scene, draw))
+        return shade.apply_hdr(rgba, sh.hdr, hdr_max)
     if sh.model == "unlit":
-        return shade.apply_hdr(rgba, sh.hdr, 1.0)
+        return shade.apply_hdr(rgba, sh.hdr, hdr_max)
     return rgba  # per-vertex lighting: already corrected at the vertices
 
 
-def _interpolate(mode: str, weights: Array, verts: Array, flat_values: Array) -> Array:
-    """Attributes at the fragments from the F×k weights and F×k×A vertex values."""
-    inv_w = 1.0 / verts[:, :, 3]
-    if mode == "flat":
-        out = raster.interpolate_smooth(weights, inv_w, verts)
-        out[:, COLOR] = flat_values[:, COLOR]
-        return out
+#: The varyings a fragment needs: its colour, and for per-fragment lighting also the world
+#: position and normal (in this order).
+VARYINGS = np.r_[np.arange(4, 8), np.arange(8, 14)]
+
+
+def _interpolate(mode: str, weights: Array, inv_w: Array, values: Array,
+                 flat_color: Array) -> Array:
+    """Varyings at the fragments from F×k weights, F×k 1/w and F×k×A vertex values; with
+    ``flat`` the colour is the provoking vertex's, position and normal stay smooth."""
     if mode == "noperspective":
-        out = raster.interpolate_noperspective(weights, verts)
-        out[:, CLIP] = raster.interpolate_smooth(weights, inv_w, verts[:, :, CLIP])
-        return out
-    return raster.interpolate_smooth(weights, inv_w, verts)
+        return raster.interpolate_noperspective(weights, values)
+    out = raster.interpolate_smooth(weights, inv_w, values)
+    if mode == "flat":
+        out[:, 0:4] = flat_color
+    return out
 
 
 @dataclass
-class _DrawFragments:
-    pixel: Array  # F, flattened y-up index
-    uncertain: Array  # F bool
-    may_pixels: Array  # pixels the target may cover although the reference does not
-    rgba: Array  # V×F×4
-    z: Array  # V×F
+class _Chunk:
+    """Rasterized fragments of one draw, a memory-bounded piece at a time."""
+
+    prim: Array  # F, index into the clipped primitives
+    x: Array
+    y: Array
+    weights: Array  # F×k screen-space weights of the primitive's vertices
+    dw_dx: Array  # F×k their change per pixel along x
+    dw_dy: Array
+    uncertain: Array  # F bool: coverage could differ on the target
+    may_x: Array  # pixels the target may cover although the reference does not
+    may_y: Array
 
 
 def _window(verts: Array, state_viewport: tuple[int, int, int, int] | None,
@@ -118,71 +138,109 @@ def _window(verts: Array, state_viewport: tuple[int, int, int, int] | None,
     return transform.viewport_transform(ndc, vp, depth_range).reshape(-1, k, 3)
 
 
-def _draw(scene: Scene, draw: Draw, settings: Settings, target: Precision,
-          offsets: Array) -> _DrawFragments:
-    """Everything from vertices to shaded fragments, for one draw."""
+@dataclass
+class _Primitives:
+    """A draw after clipping and culling: P×k×A vertex values, P×k×3 window positions,
+    the provoking vertex's values, and the rasterized fragment chunks."""
+
+    verts: Array
+    win: Array
+    flat: Array
+    chunks: Iterator[_Chunk]
+    varyings: Array = field(init=False)  # k×P×A: what the fragment stage interpolates
+    inv_w: Array = field(init=False)  # P×k: 1/w_clip of each vertex
+
+    def __post_init__(self) -> None:
+        cols = VARYINGS[: self.verts.shape[2] - 4]
+        self.varyings = np.ascontiguousarray(self.verts[:, :, cols].transpose(1, 0, 2))
+        self.inv_w = 1.0 / self.verts[:, :, 3]
+
+
+def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
+              hdr_max: float) -> _Primitives:
+    """Stages 1–3 for one draw: vertex transform, culling and clipping, viewport, snapping,
+    back-face culling and rasterization (lazily, chunk by chunk)."""
     W, H = scene.width, scene.height
     st = draw.state
-    attrs = _vertex_stage(scene, draw)
+    attrs = _vertex_stage(scene, draw, hdr_max)
+    if not _lit_per_fragment(scene, draw):
+        attrs = attrs[:, :8]  # world position and normal are not needed past the vertices
     prims = attrs[draw.indices]  # K×k×A
-    prims = prims[clip.frustum_cull(prims[..., CLIP])]
+    del attrs
+    visible = clip.frustum_cull(prims[..., CLIP])
+    if not visible.all():
+        prims = prims[visible]
     clipper = {"triangles": clip.clip_triangles, "lines": clip.clip_lines,
                "points": clip.clip_points}[draw.primitive]
     clipped = clipper(prims)
     verts = clipped.vertices
-    flat_values = prims[clipped.source, -1]  # the provoking vertex: last of the primitive
-    win = _window(verts, st.viewport, st.depth_range, W, H) if len(verts) else \
-        np.zeros((0, verts.shape[1], 3))
+    flat = prims[clipped.source, -1]  # the provoking vertex: the last of the primitive
+    del prims
+    win = (_window(verts, st.viewport, st.depth_range, W, H) if len(verts)
+           else np.zeros((0, verts.shape[1], 3)))
     bits = settings.subpixel_bits
-    v = len(offsets)
+    unc_px = 0.0 if target.subpixel_bits == bits else 2.0**-bits
     if draw.primitive == "triangles":
         fixed = raster.snap(win[..., :2], bits)
+        area2 = raster.setup_triangles(fixed, bits).area2
+        keep_mask = clip.backface_keep(area2, st.cull, st.front_face) & (area2 != 0)
+        keep = np.flatnonzero(keep_mask)
+        if not keep_mask.all():
+            fixed, verts, win, flat = fixed[keep], verts[keep], win[keep], flat[keep]
         setup = raster.setup_triangles(fixed, bits)
-        keep = clip.backface_keep(setup.area2, st.cull, st.front_face) & (setup.area2 != 0)
-        keep_idx = np.flatnonzero(keep)
-        fixed, verts, win = fixed[keep_idx], verts[keep_idx], win[keep_idx]
-        flat_values = flat_values[keep_idx]
-        generated = clipped.generated[keep_idx]
-        setup = raster.setup_triangles(fixed, bits)
-        unc = raster.vertex_uncertainty(win[..., :2], generated, bits, target)
-        shared = raster.shared_edges(fixed, setup.orient)
-        frags = raster.rasterize_triangles(setup, unc, shared, W, H, bits, settings.tie_rule,
-                                           target)
-        prim = frags.prim
-        base_w = frags.bary
-        dwx, dwy = setup.dbary_dx[prim], setup.dbary_dy[prim]
-        x, y, uncertain = frags.x, frags.y, frags.uncertain
-        may_x, may_y = frags.may_x, frags.may_y
-    else:
-        xy = win[..., :2]
-        if draw.primitive == "lines":
-            unc_px = 0.0 if target.subpixel_bits == bits else 2.0 ** -bits
-            snapped = raster.snap(xy, bits) / raster.fixed_scale(bits)
-            lf = raster.rasterize_lines(snapped, W, H, st.line_width, unc_px)
-            prim, x, y, uncertain = lf.prim, lf.x, lf.y, lf.uncertain
-            may_x, may_y = lf.may_x, lf.may_y
-            base_w = raster.line_weights(lf.t)
-            d = snapped[prim, 1] - snapped[prim, 0]
-            dt = d / np.maximum((d * d).sum(axis=1, keepdims=True), 1e-300)
-            dwx = np.stack([-dt[:, 0], dt[:, 0]], axis=1)
-            dwy = np.stack([-dt[:, 1], dt[:, 1]], axis=1)
-        else:
-            unc_px = 0.0 if target.subpixel_bits == bits else 2.0 ** -bits
-            pf = raster.rasterize_points(xy[:, 0], st.point_size, W, H, unc_px)
-            prim, x, y, uncertain = pf.prim, pf.x, pf.y, pf.uncertain
-            may_x = may_y = np.zeros(0, dtype=np.int64)
-            base_w = np.ones((len(prim), 1))
-            dwx = dwy = np.zeros((len(prim), 1))
-    fv = verts[prim]
-    fz = win[prim, :, 2]
-    rgba = np.empty((v, len(prim), 4))
-    z = np.empty((v, len(prim)))
+        unc = raster.vertex_uncertainty(win[..., :2], clipped.generated[keep], bits, target)
+        # inner mesh edges matter only where the target could disagree on the edge
+        ambiguous = (unc[:, [1, 2, 0]] + unc[:, [2, 0, 1]]) > 0
+        if target.tie_rule != settings.tie_rule:
+            ambiguous[:] = True
+        shared = raster.shared_edges(fixed, setup.orient, ambiguous)
+
+        def triangle_chunks() -> Iterator[_Chunk]:
+            for f in raster.triangle_fragment_chunks(setup, unc, shared, W, H, bits,
+                                                     settings.tie_rule, target):
+                yield _Chunk(f.prim, f.x, f.y, f.bary, setup.dbary_dx[f.prim],
+                             setup.dbary_dy[f.prim], f.uncertain, f.may_x, f.may_y)
+
+        return _Primitives(verts, win, flat, triangle_chunks())
+    if draw.primitive == "lines":
+        snapped = raster.snap(win[..., :2], bits) / raster.fixed_scale(bits)
+        lf = raster.rasterize_lines(snapped, W, H, st.line_width, unc_px)
+        d = snapped[lf.prim, 1] - snapped[lf.prim, 0]
+        dt = d / np.maximum((d * d).sum(axis=1, keepdims=True), 1e-300)  # ∂t/∂(x, y)
+        chunk = _Chunk(lf.prim, lf.x, lf.y, raster.line_weights(lf.t),
+                       np.stack([-dt[:, 0], dt[:, 0]], axis=1),
+                       np.stack([-dt[:, 1], dt[:, 1]], axis=1),
+                       lf.uncertain, lf.may_x, lf.may_y)
+        return _Primitives(verts, win, flat, iter([chunk]))
+    pf = raster.rasterize_points(win[:, 0, :2], st.point_size, W, H, bits,
+                                 settings.tie_rule, target)
+    ones, zeros = np.ones((len(pf.prim), 1)), np.zeros((len(pf.prim), 1))
+    chunk = _Chunk(pf.prim, pf.x, pf.y, ones, zeros, zeros, pf.uncertain, pf.may_x, pf.may_y)
+    return _Primitives(verts, win, flat, iter([chunk]))
+
+
+def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
+                 offsets: Array, hdr_max: float) -> tuple[Array, Array]:
+    """Stage 4 for a chunk, at every sample offset: V×F×4 colours and V×F depths.
+
+    Depth is affine in window space (interpolated with the screen-space weights) and
+    clamped to the depth range; colours and the lighting varyings are interpolated as the
+    case's interpolation mode says."""
+    prim = chunk.prim
+    # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
+    values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
+    inv_w = prims.inv_w[prim]
+    flat_color = prims.flat[prim][:, COLOR]
+    fz = prims.win[prim, :, 2]
+    lo, hi = sorted(draw.state.depth_range)
+    rgba = np.empty((len(offsets), len(prim), 4))
+    z = np.empty((len(offsets), len(prim)))
     for i, (ox, oy) in enumerate(offsets):
-        w = base_w + dwx * ox + dwy * oy
-        values = _interpolate(scene.shading.interpolation, w, fv, flat_values[prim])
-        rgba[i] = _fragment_stage(scene, draw, values)
-        z[i] = np.clip(np.einsum("fk,fk->f", w, fz), *sorted(st.depth_range))
-    return _DrawFragments(y * W + x, uncertain, may_y * W + may_x, rgba, z)
+        w = chunk.weights + chunk.dw_dx * ox + chunk.dw_dy * oy
+        varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
+        rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max)
+        z[i] = np.clip(raster.weighted_sum(w, fz[..., None])[:, 0], lo, hi)
+    return rgba, z
 
 
 def render(case: Case, settings: Settings | None = None, target: Precision | None = None,
@@ -206,15 +264,19 @@ def render(case: Case, settings: Settings | None = None, target: Precision | Non
     fb = Framebuffer.cleared(out, len(offsets))
     written = np.zeros(W * H, dtype=bool)
     unsure = np.zeros(W * H, dtype=bool)
+    hdr_max = _hdr_max(scene)
     for draw in scene.draws:
-        frags = _draw(scene, draw, settings, target, offsets)
+        prims = _geometry(scene, draw, settings, target, hdr_max)
         ds = DrawState(draw.state.depth, draw.state.stencil, draw.state.blend,
                        draw.state.color_mask)
-        passed = write_fragments(fb, frags.pixel, frags.rgba, frags.z, ds)
-        if any(draw.state.color_mask):
-            written[frags.pixel[passed[0]]] = True
-        unsure[frags.pixel[frags.uncertain]] = True
-        unsure[frags.may_pixels] = True
+        for chunk in prims.chunks:
+            rgba, z = _shade_chunk(scene, draw, prims, chunk, offsets, hdr_max)
+            pixel = chunk.y * W + chunk.x
+            passed = write_fragments(fb, pixel, rgba, z, ds)
+            if any(draw.state.color_mask):
+                written[pixel[passed[0]]] = True
+            unsure[pixel[chunk.uncertain]] = True
+            unsure[chunk.may_y * W + chunk.may_x] = True
     coverage = np.where(unsure, MAY, np.where(written, MUST, MUST_NOT)).astype(np.uint8)
 
     def top_down(a: Array, *trail: int) -> Array:

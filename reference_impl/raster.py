@@ -137,29 +137,43 @@ def tie_bias(fixed: Array, orient: Array, tie_rule: str) -> Array:
     return np.where(included, 0, 1).astype(np.int64)
 
 
-def shared_edges(fixed: Array, orient: Array) -> Array:
+def shared_edges(fixed: Array, orient: Array, wanted: Array | None = None) -> Array:
     """Per triangle and edge: True when the same edge, traversed the other way round after
     making both triangles counter-clockwise, belongs to another triangle of the list — an
-    inner edge of a mesh, whose pixels one of the two neighbours is sure to cover."""
+    inner edge of a mesh, whose pixels one of the two neighbours is sure to cover.
+
+    Only the edges marked in ``wanted`` (P×3) are looked up; the others come back False.
+    Edges are found by a 64-bit hash of their end points and confirmed by comparing the end
+    points; a hash collision can only make an edge look unshared (its pixels then count as
+    ``may``), never the reverse.
+    """
     n = len(fixed)
-    if n == 0:
-        return np.zeros((0, 3), dtype=bool)
+    out = np.zeros((n, 3), dtype=bool)
+    look = np.ones(3 * n, dtype=bool) if wanted is None else wanted.ravel()
+    if n == 0 or not look.any():
+        return out
     a = fixed[:, [1, 2, 0]]
     b = fixed[:, [2, 0, 1]]
-    ccw_a = np.where(orient[:, None, None] > 0, a, b)
-    ccw_b = np.where(orient[:, None, None] > 0, b, a)
+    ccw = orient[:, None, None] > 0
+    ends = np.concatenate([np.where(ccw, a, b), np.where(ccw, b, a)], axis=2).reshape(-1, 4)
+    reverse = ends[look][:, [2, 3, 0, 1]]
 
-    def key(p: Array, q: Array) -> Array:
-        return np.stack([p[..., 0], p[..., 1], q[..., 0], q[..., 1]], axis=-1).reshape(-1, 4)
+    def edge_hash(e: Array) -> Array:
+        h = np.zeros(len(e), dtype=np.uint64)
+        with np.errstate(over="ignore"):
+            for c in range(4):
+                h = (h ^ e[:, c].astype(np.uint64)) * np.uint64(0x100000001B3)
+        return h
 
-    fwd = key(ccw_a, ccw_b)
-    rev = key(ccw_b, ccw_a)
-    both = np.concatenate([fwd, rev])
-    _, inverse = np.unique(both, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    present = np.zeros(inverse.max() + 1, dtype=bool)
-    present[inverse[: len(fwd)]] = True
-    return present[inverse[len(fwd):]].reshape(n, 3)
+    h_all = edge_hash(ends)
+    order = np.argsort(h_all, kind="stable")
+    h_sorted = h_all[order]
+    h_q = edge_hash(reverse)
+    pos = np.minimum(np.searchsorted(h_sorted, h_q), len(h_sorted) - 1)
+    cand = order[pos]
+    found = (h_sorted[pos] == h_q) & np.all(ends[cand] == reverse, axis=1)
+    out.ravel()[np.flatnonzero(look)] = found
+    return out
 
 
 @dataclass
@@ -264,82 +278,107 @@ def _pieces(sel: Array, i0: Array, i1: Array, j0: Array, j1: Array
             yield sel[a:b], i0[sel[a:b]], j0[sel[a:b]], w[a:b], h[a:b]
 
 
-def rasterize_triangles(setup: TriangleSetup, uncertainty: Array, shared: Array,
-                        width: int, height: int, bits: int, tie_rule: str,
-                        target: Precision) -> TriangleFragments:
+def triangle_fragment_chunks(setup: TriangleSetup, uncertainty: Array, shared: Array,
+                             width: int, height: int, bits: int, tie_rule: str,
+                             target: Precision) -> Iterator[TriangleFragments]:
     """Cover pixel centres with triangles by edge functions (module docstring).
 
     ``uncertainty`` (P×3, fixed units) bounds how far the target's snapped vertices may
     lie from ours (:func:`vertex_uncertainty`). Under a perturbation of ``a`` and ``b`` by
     at most ``r_a``, ``r_b`` (L∞) an edge function changes by at most
-    ``(r_a + r_b)(|p_x − a_x| + |p_y − a_y|) + r_a(|b_x − a_x| + |b_y − a_y|) + 2r_a(r_a + r_b)``;
+    ``(r_a + r_b)(|p_x − a_x| + |p_y − a_y|) + r_a(|b_x − a_x| + |b_y − a_y|) + 2r_a(r_a + r_b)``
+    (and the same with a and b exchanged; the smaller of the two is used);
     a centre within that bound of an edge is ``may`` (so is one exactly on an edge when the
     target's tie rule is not ours). Zero-area triangles produce nothing.
+
+    Fragments come in memory-bounded chunks, in primitive order.
     """
     fixed, orient = setup.fixed, setup.orient
     live = np.flatnonzero(setup.area2 != 0)
     bias = tie_bias(fixed, orient, tie_rule)
     same_ties = target.tie_rule == tie_rule
+    # triangles whose coverage on the target could differ from ours at all
+    doubtful = ~same_ties | (uncertainty.max(axis=1) > 0) if len(uncertainty) else \
+        np.zeros(0, dtype=bool)
     margin = uncertainty.max(axis=1) * 2 + 1 if len(uncertainty) else np.zeros(0)
     i0, i1, j0, j1 = _bboxes(fixed, margin, bits, width, height)
     live = live[(i1[live] >= i0[live]) & (j1[live] >= j0[live])]
-    out: dict[str, list[Array]] = {k: [] for k in ("prim", "x", "y", "bary", "unc", "mx", "my")}
-    ea = [1, 2, 0]
-    eb = [2, 0, 1]
     for ids, bi0, bj0, bw, bh in _pieces(live, i0, i1, j0, j1):
         prim, px, py = _expand(ids, bi0, bj0, bw, bh)
         cx = pixel_centre_fixed(px, bits)
         cy = pixel_centre_fixed(py, bits)
         f = fixed[prim]
+        values = [edge_function(f[:, a, 0], f[:, a, 1], f[:, b, 0], f[:, b, 1], cx, cy)
+                  for a, b in _EDGES]
         o = orient[prim]
-        values, undecided_open = [], np.zeros(len(prim), dtype=bool)
-        sure_out = np.zeros(len(prim), dtype=bool)
-        sure_in = np.ones(len(prim), dtype=bool)
-        for e in range(3):
-            ax, ay = f[:, ea[e], 0], f[:, ea[e], 1]
-            bx, by = f[:, eb[e], 0], f[:, eb[e], 1]
-            E = edge_function(ax, ay, bx, by, cx, cy)
-            values.append(E)
-            ra = uncertainty[prim, ea[e]]
-            rb = uncertainty[prim, eb[e]]
-            bound = ((ra + rb) * (np.abs(cx - ax) + np.abs(cy - ay))
-                     + ra * (np.abs(bx - ax) + np.abs(by - ay)) + 2 * ra * (ra + rb))
-            val = o * E - bias[prim, e]
-            decided = (np.abs(E) > bound) | ((bound == 0) & same_ties)
-            sure_out |= decided & (val < 0)
-            sure_in &= decided & (val >= 0)
-            undecided_open |= ~decided & ~shared[prim, e]
         inside = np.ones(len(prim), dtype=bool)
         for e in range(3):
-            inside &= orient[prim] * values[e] - bias[prim, e] >= 0
-        may = ~sure_out & ~sure_in
-        uncertain = may & undecided_open
+            inside &= o * values[e] - bias[prim, e] >= 0
+        uncertain = np.zeros(len(prim), dtype=bool)
+        d = np.flatnonzero(doubtful[prim])
+        if len(d):
+            uncertain[d] = _uncertain(f[d], [v[d] for v in values], o[d], bias[prim[d]],
+                                      uncertainty[prim[d]], shared[prim[d]], cx[d], cy[d],
+                                      same_ties)
         k = np.flatnonzero(inside)
         area = setup.area2[prim[k]].astype(np.float64)
         bary = np.stack([values[e][k] / area for e in range(3)], axis=1)
-        out["prim"].append(prim[k])
-        out["x"].append(px[k])
-        out["y"].append(py[k])
-        out["bary"].append(bary)
-        out["unc"].append(uncertain[k])
         m = np.flatnonzero(uncertain & ~inside)
-        out["mx"].append(px[m])
-        out["my"].append(py[m])
+        yield TriangleFragments(prim[k], px[k], py[k], bary, uncertain[k], px[m], py[m])
 
-    def cat(key: str, shape: tuple[int, ...] = (0,), dtype: type = np.int64) -> Array:
-        return np.concatenate(out[key]) if out[key] else np.zeros(shape, dtype=dtype)
 
-    return TriangleFragments(cat("prim"), cat("x"), cat("y"), cat("bary", (0, 3), np.float64),
-                             cat("unc", (0,), bool), cat("mx"), cat("my"))
+#: Edge e of a triangle runs from vertex _EDGES[e][0] to _EDGES[e][1], opposite vertex e.
+_EDGES = ((1, 2), (2, 0), (0, 1))
+
+
+def _uncertain(f: Array, values: list[Array], o: Array, bias: Array, r: Array,
+               shared: Array, cx: Array, cy: Array, same_ties: bool) -> Array:
+    """Which candidate centres a target could classify differently from us, other than
+    across an inner mesh edge (see :func:`triangle_fragment_chunks` for the bound)."""
+    open_doubt = np.zeros(len(o), dtype=bool)
+    sure_out = np.zeros(len(o), dtype=bool)
+    sure_in = np.ones(len(o), dtype=bool)
+    for e, (a, b) in enumerate(_EDGES):
+        ax, ay, bx, by = f[:, a, 0], f[:, a, 1], f[:, b, 0], f[:, b, 1]
+        E = values[e]
+        ra, rb = r[:, a], r[:, b]
+        u = np.abs(bx - ax) + np.abs(by - ay)
+        bound = np.minimum(  # the bound from either end, so it does not depend on direction
+            (ra + rb) * (np.abs(cx - ax) + np.abs(cy - ay)) + ra * u + 2 * ra * (ra + rb),
+            (ra + rb) * (np.abs(cx - bx) + np.abs(cy - by)) + rb * u + 2 * rb * (ra + rb))
+        val = o * E - bias[:, e]
+        decided = (np.abs(E) > bound) | ((bound == 0) & same_ties)
+        sure_out |= decided & (val < 0)
+        sure_in &= decided & (val >= 0)
+        open_doubt |= ~decided & ~shared[:, e]
+    return ~sure_out & ~sure_in & open_doubt
+
+
+def rasterize_triangles(setup: TriangleSetup, uncertainty: Array, shared: Array,
+                        width: int, height: int, bits: int, tie_rule: str,
+                        target: Precision) -> TriangleFragments:
+    """All fragments of :func:`triangle_fragment_chunks` at once (for small inputs)."""
+    chunks = list(triangle_fragment_chunks(setup, uncertainty, shared, width, height, bits,
+                                           tie_rule, target))
+    if not chunks:
+        empty = np.zeros(0, dtype=np.int64)
+        return TriangleFragments(empty, empty, empty, np.zeros((0, 3)), np.zeros(0, bool),
+                                 empty, empty)
+    return TriangleFragments(*(np.concatenate([getattr(c, f) for c in chunks])
+                               for f in ("prim", "x", "y", "bary", "uncertain", "may_x",
+                                         "may_y")))
 
 
 # --------------------------------------------------------------------------------------
 # Lines: the diamond-exit rule
 # --------------------------------------------------------------------------------------
 
-#: The GL specification perturbs line endpoints by −(ε, ε²) to settle endpoints and
-#: segments that touch a diamond's boundary exactly. Snapped coordinates are multiples of
-#: 2^-8 pixel, so a perturbation far below that settles every such case the same way.
+#: The GL specification settles endpoints and segments that touch a diamond's boundary
+#: exactly by perturbing both endpoints by an infinitesimal (ε, ε²), and lets
+#: implementations differ at the endpoints. The reference perturbs by +(ε, ε²), which
+#: settles these cases as Mesa does (a segment from x = 2.0 to 6.0 on a row of centres
+#: draws pixels 2..5). Snapped coordinates are multiples of 2^-8 pixel, so a perturbation
+#: far below that acts as an infinitesimal one.
 _LINE_EPS = (2.0**-20, 2.0**-40)
 
 
@@ -369,18 +408,27 @@ class LineFragments:
 
 def rasterize_lines(xy: Array, width: int, height: int, line_width: float,
                     uncertainty_px: float) -> LineFragments:
-    """Diamond exit (OpenGL 4.6 §14.5.1): segment ``a → b`` produces a fragment for pixel
-    f when the perturbed segment meets the open diamond ``|x − x_f| + |y − y_f| < ½``, unless
-    its perturbed end ``b`` lies inside that diamond (so that joined segments share no
-    fragment). The fragment's parameter is the projection of the centre onto the segment,
-    ``t = (p − a)·(b − a) / |b − a|²``.
+    """Diamond exit (OpenGL 4.6 §14.5.1).
+
+    Segment ``a → b`` produces a fragment for pixel f when the perturbed segment
+    (:data:`_LINE_EPS`) meets the open diamond ``|x − x_f| + |y − y_f| < ½``, unless its
+    perturbed end ``b`` lies inside that diamond (so joined segments share no fragment).
+    The fragment's parameter is the projection of the centre onto the segment,
+    ``t = (p − a)·(b − a) / |b − a|²``. Each segment is drawn in the direction of growing
+    major-axis coordinate (x for x-major segments, |Δx| ≥ |Δy|), as Mesa does, so that the
+    fragments do not depend on the order of the two vertices.
 
     Wide lines (non-antialiased, §14.5.2.1) repeat each fragment ``round(width)`` times
     across the minor axis. Pixels whose centre lies within ``½ ± m`` of the segment (L1),
     or within ``½ + m`` of an endpoint, are ``may`` (``m`` = ``uncertainty_px`` + 1/64):
     the specification lets implementations differ there.
     """
-    a, b = xy[:, 0] - np.array(_LINE_EPS), xy[:, 1] - np.array(_LINE_EPS)
+    d = xy[:, 1] - xy[:, 0]
+    x_major = np.abs(d[:, 0]) >= np.abs(d[:, 1])
+    flip = np.where(x_major, d[:, 0] < 0, d[:, 1] < 0)  # draw along +x (+y), as Mesa does
+    start = np.where(flip[:, None], xy[:, 1], xy[:, 0])
+    end = np.where(flip[:, None], xy[:, 0], xy[:, 1])
+    a, b = start + np.array(_LINE_EPS), end + np.array(_LINE_EPS)
     wi = max(1, round(line_width))
     margin = uncertainty_px + 2.0**-6
     lo = np.floor(np.minimum(a, b) - 1 - wi / 2).astype(np.int64)
@@ -402,6 +450,7 @@ def rasterize_lines(xy: Array, width: int, height: int, line_width: float,
         k = np.flatnonzero(hit)
         dx, dy = bx[k] - ax[k], by[k] - ay[k]
         t = np.clip(((cx[k] - ax[k]) * dx + (cy[k] - ay[k]) * dy) / (dx * dx + dy * dy), 0, 1)
+        t = np.where(flip[prim[k]], 1.0 - t, t)  # back to the segment's own a → b
         fx, fy, fu, fp, ft = px[k], py[k], uncertain[k], prim[k], t
         if wi > 1:
             x_major = np.abs(dx) >= np.abs(dy)
@@ -438,27 +487,56 @@ class PointFragments:
     x: Array
     y: Array
     uncertain: Array
+    may_x: Array
+    may_y: Array
 
 
-def rasterize_points(xy: Array, size: float, width: int, height: int,
-                     uncertainty_px: float) -> PointFragments:
-    """Non-antialiased points (OpenGL 4.6 §14.4): with ``s = max(1, round(size))``, an odd
-    size covers the s×s pixels centred on ``(⌊x⌋, ⌊y⌋)``, an even size those centred on the
-    pixel corner nearest ``(x, y)``. Where the point lies within ``m`` of the boundary that
-    decides its pixels, they are ``may``."""
-    s = max(1, round(size))
-    shift = 0.0 if s % 2 else 0.5
-    base = np.floor(xy + shift).astype(np.int64) - s // 2
-    frac = (xy + shift) - np.floor(xy + shift)
-    m = uncertainty_px + 2.0**-12
-    unsure = np.any((frac < m) | (frac > 1 - m), axis=1)
-    off = np.arange(s)
-    ox, oy = np.meshgrid(off, off, indexing="xy")
-    prim = np.repeat(np.arange(len(xy)), s * s)
-    x = (base[:, 0:1] + ox.ravel()[None]).ravel()
-    y = (base[:, 1:2] + oy.ravel()[None]).ravel()
-    ok = (x >= 0) & (x < width) & (y >= 0) & (y < height)
-    return PointFragments(prim[ok], x[ok], y[ok], np.repeat(unsure, s * s)[ok])
+def rasterize_points(xy: Array, size: float, width: int, height: int, bits: int,
+                     tie_rule: str, target: Precision) -> PointFragments:
+    """Points (OpenGL 4.6 §14.4): a fragment for every pixel whose centre lies inside the
+    square of side ``size`` centred at the snapped point. Centres exactly on the square's
+    sides follow the tie rule, as for triangles: with GL's rule the left and bottom sides are
+    in, the right and top sides out (so ``left ≤ c_x < right``, ``bottom ≤ c_y < top``).
+
+    A centre on a side is ``may`` when the target's tie rule is not ours, and so is one
+    within the vertex uncertainty of a side (:func:`vertex_uncertainty`).
+    """
+    hx, vy = TIE_RULES[tie_rule]
+    fixed = snap(xy, bits)
+    unit = fixed_scale(bits)
+    half = size * unit / 2.0
+    unc = vertex_uncertainty(xy[:, None], np.zeros((len(xy), 1), dtype=bool), bits, target)[:, 0]
+    lo = fixed - half - unc[:, None]
+    hi = fixed + half + unc[:, None]
+    centre0 = 1 << bits
+    i0 = np.maximum(np.ceil((lo[:, 0] - centre0) / unit), 0).astype(np.int64)
+    i1 = np.minimum(np.floor((hi[:, 0] - centre0) / unit), width - 1).astype(np.int64)
+    j0 = np.maximum(np.ceil((lo[:, 1] - centre0) / unit), 0).astype(np.int64)
+    j1 = np.minimum(np.floor((hi[:, 1] - centre0) / unit), height - 1).astype(np.int64)
+    live = np.flatnonzero((i1 >= i0) & (j1 >= j0))
+    hits: list[tuple[Array, Array, Array, Array]] = []
+    maybes: list[tuple[Array, Array]] = []
+    for ids, bi0, bj0, bw, bh in _pieces(live, i0, i1, j0, j1):
+        prim, px, py = _expand(ids, bi0, bj0, bw, bh)
+        inside = np.ones(len(prim), dtype=bool)
+        doubt = np.zeros(len(prim), dtype=bool)
+        r = unc[prim]
+        for axis, c, pref in ((0, pixel_centre_fixed(px, bits), hx),
+                              (1, pixel_centre_fixed(py, bits), vy)):
+            d_lo = c - (fixed[prim, axis] - half)  # ≥ 0 inside the low side
+            d_hi = (fixed[prim, axis] + half) - c  # ≥ 0 inside the high side
+            inside &= (d_lo >= 0) & (d_hi > 0) if pref > 0 else (d_lo > 0) & (d_hi >= 0)
+            near = (np.abs(d_lo) <= r) | (np.abs(d_hi) <= r)
+            doubt |= near & ((r > 0) | (target.tie_rule != tie_rule))
+        hits.append((prim[inside], px[inside], py[inside], doubt[inside]))
+        maybes.append((px[~inside & doubt], py[~inside & doubt]))
+    e = np.zeros(0, dtype=np.int64)
+
+    def cat(rows: list[tuple[Array, ...]], i: int, empty: Array) -> Array:
+        return np.concatenate([row[i] for row in rows]) if rows else empty
+
+    return PointFragments(cat(hits, 0, e), cat(hits, 1, e), cat(hits, 2, e),
+                          cat(hits, 3, np.zeros(0, bool)), cat(maybes, 0, e), cat(maybes, 1, e))
 
 
 # --------------------------------------------------------------------------------------
@@ -473,13 +551,20 @@ def interpolate_smooth(weights: Array, inv_w: Array, values: Array) -> Array:
     ``weights`` F×k (screen-space λ), ``inv_w`` F×k, ``values`` F×k×A.
     """
     q = weights * inv_w
-    q = q / q.sum(axis=1, keepdims=True)
-    return np.einsum("fk,fka->fa", q, values)
+    return weighted_sum(q / q.sum(axis=1, keepdims=True), values)
 
 
 def interpolate_noperspective(weights: Array, values: Array) -> Array:
     """Screen-linear interpolation (GLSL ``noperspective``): ``f = Σ λᵢ·fᵢ``."""
-    return np.einsum("fk,fka->fa", weights, values)
+    return weighted_sum(weights, values)
+
+
+def weighted_sum(weights: Array, values: Array) -> Array:
+    """``Σₖ weights[:, k]·values[:, k]`` for F×k weights and F×k×A values."""
+    out = weights[:, 0, None] * values[:, 0]
+    for k in range(1, weights.shape[1]):
+        out += weights[:, k, None] * values[:, k]
+    return out
 
 
 def interpolate_flat(values: Array) -> Array:

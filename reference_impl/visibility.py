@@ -181,6 +181,15 @@ def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
     passed_all = np.zeros(z.shape, dtype=bool)
     if len(pixel) == 0:
         return passed_all
+    if not (state.stencil.test or state.depth.test or state.blend.enabled):
+        # nothing reads the buffers: each pixel simply keeps its last fragment
+        last = len(pixel) - 1 - np.unique(pixel[::-1], return_index=True)[1]
+        p = pixel[last]
+        stored = fb.store(fb.encode(rgba[:, last]))
+        mask = np.asarray(state.color_mask)
+        fb.color[:, p] = np.where(mask[None, None, :], stored, fb.color[:, p])
+        passed_all[:] = True
+        return passed_all
     order, rank = layer_ranks(pixel)
     mask = np.asarray(state.color_mask)
     for k in range(int(rank.max()) + 1):
