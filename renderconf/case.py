@@ -16,6 +16,7 @@ Conventions fixed here and used everywhere:
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -148,12 +149,12 @@ class _LookAt(_Strict):
     def _frame(self) -> _LookAt:
         f = [t - e for t, e in zip(self.target, self.eye, strict=True)]
         if math.hypot(*f) == 0:
-            raise ValueError("expected eye and target to differ")
+            raise ValueError("target: expected eye and target to differ")
         cross = (f[1] * self.up[2] - f[2] * self.up[1],
                  f[2] * self.up[0] - f[0] * self.up[2],
                  f[0] * self.up[1] - f[1] * self.up[0])
         if math.hypot(*cross) == 0:
-            raise ValueError("expected up not parallel to the viewing direction")
+            raise ValueError("up: expected up not parallel to the viewing direction")
         return self
 
 
@@ -169,7 +170,7 @@ class PerspectiveCamera(_LookAt):
     @model_validator(mode="after")
     def _depth(self) -> PerspectiveCamera:
         if not self.far > self.near:
-            raise ValueError(f"expected far > near (got near={self.near}, far={self.far})")
+            raise ValueError(f"far: expected far > near (got near={self.near}, far={self.far})")
         return self
 
 
@@ -188,7 +189,7 @@ class OrthographicCamera(_LookAt):
     def _box(self) -> OrthographicCamera:
         for a, b in (("left", "right"), ("bottom", "top"), ("near", "far")):
             if getattr(self, a) == getattr(self, b):
-                raise ValueError(f"expected {a} != {b}")
+                raise ValueError(f"{b}: expected {a} != {b}")
         return self
 
 
@@ -341,7 +342,7 @@ class Mesh(_Strict):
         for key in ("colors", "normals"):
             values = getattr(self, key)
             if values is not None and len(values) != n:
-                raise ValueError(f"expected '{key}' to have one entry per position "
+                raise ValueError(f"{key}: expected one entry per position "
                                  f"({n}), got {len(values)}")
         k = self.vertices_per_primitive
         if self.indices is None:
@@ -351,11 +352,11 @@ class Mesh(_Strict):
         else:
             for i, prim in enumerate(self.indices):
                 if len(prim) != k:
-                    raise ValueError(f"expected indices[{i}] to list {k} vertices for "
+                    raise ValueError(f"indices[{i}]: expected {k} vertex indices for "
                                      f"{self.primitive}, got {len(prim)}")
                 bad = [j for j in prim if j >= n]
                 if bad:
-                    raise ValueError(f"expected indices[{i}] in 0..{n - 1}, got {bad[0]}")
+                    raise ValueError(f"indices[{i}]: expected indices in 0..{n - 1}, got {bad[0]}")
         return self
 
 
@@ -400,19 +401,33 @@ class Light(_Strict):
     def _geometry(self) -> Light:
         if self.type in ("directional", "spot"):
             if self.direction is None:
-                raise ValueError(f"expected 'direction' for a {self.type} light")
+                raise ValueError(f"direction: expected a direction for a {self.type} light")
             if math.hypot(*self.direction) == 0:
-                raise ValueError("expected a non-zero 'direction'")
+                raise ValueError("direction: expected a non-zero vector")
         if self.type in ("point", "spot") and self.position is None:
-            raise ValueError(f"expected 'position' for a {self.type} light")
+            raise ValueError(f"position: expected a position for a {self.type} light")
         if self.type == "directional" and self.position is not None:
-            raise ValueError("expected no 'position' for a directional light")
+            raise ValueError("position: expected no position for a directional light "
+                             "(it is at infinity; give its direction)")
         if any(k < 0 for k in self.attenuation) or not any(k > 0 for k in self.attenuation):
-            raise ValueError("expected attenuation [k_c, k_l, k_q] >= 0, not all zero")
+            raise ValueError("attenuation: expected [k_c, k_l, k_q] >= 0, not all zero")
+        given = self.model_fields_set
+        ignored = {
+            "directional": {"spot_model", "spot_cutoff_deg", "spot_exponent",
+                            "spot_beam_width_deg", "attenuation"},
+            "point": {"direction", "spot_model", "spot_cutoff_deg", "spot_exponent",
+                      "spot_beam_width_deg"},
+            "spot": {"spot_beam_width_deg"} if self.spot_model == "gl" else {"spot_exponent"},
+        }[self.type] & given
+        if ignored:
+            key = sorted(ignored)[0]
+            what = f"spot_model '{self.spot_model}'" if self.type == "spot" else \
+                f"a {self.type} light"
+            raise ValueError(f"{key}: expected no {key} for {what} (it would be ignored)")
         if self.type == "spot" and self.spot_model == "mitsuba":
             bw = self.spot_beam_width_deg
             if bw is None or not bw < self.spot_cutoff_deg:
-                raise ValueError("expected spot_beam_width_deg < spot_cutoff_deg for "
+                raise ValueError("spot_beam_width_deg: expected a beam width < spot_cutoff_deg for "
                                  "spot_model 'mitsuba'")
         return self
 
@@ -454,7 +469,8 @@ class Tolerance(_Strict):
         overridden = [k for k in ("color_abs", "color_rel", "position_px", "depth_abs")
                       if getattr(self, k) is not None]
         if overridden and not self.reason:
-            raise ValueError(f"expected a 'reason' for the override of {', '.join(overridden)}")
+            raise ValueError(f"reason: expected the reason for the override of "
+                             f"{', '.join(overridden)}")
         return self
 
 
@@ -498,8 +514,7 @@ class Case(_Strict):
                              "and needs a camera of type perspective, orthographic or matrices")
         if lit:
             for i, mesh in enumerate(self.mesh):
-                if mesh.primitive == "triangles" and mesh.generator is None \
-                        and mesh.normals is None:
+                if mesh.generator is None and mesh.normals is None:
                     raise ValueError(f"mesh[{i}].normals: expected per-vertex normals for "
                                      f"shading.model '{self.shading.model}'")
         return self
@@ -545,6 +560,10 @@ def _expected(error: Mapping[str, Any]) -> str:
     return msg
 
 
+_KEY_PREFIX = re.compile(r"^(?P<key>[a-z_]+(\[\d+\])?(\.[a-z_]+(\[\d+\])?)*): (?P<rest>.+)$",
+                         re.DOTALL)
+
+
 def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
     """Validate a case given as a mapping (the parsed TOML), with mesh states merged over
     the case's ``[state]``."""
@@ -562,7 +581,12 @@ def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
         problems = []
         seen = set()
         for err in exc.errors():
-            entry = (_key(err["loc"]), _expected(err))
+            key, what = _key(err["loc"]), _expected(err)
+            sub = _KEY_PREFIX.match(what)
+            if sub and err["type"] in ("value_error", "assertion_error"):
+                key = ".".join(k for k in (key, sub["key"]) if k)
+                what = sub["rest"]
+            entry = (key, what)
             if entry not in seen:
                 seen.add(entry)
                 problems.append(entry)

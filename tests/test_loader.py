@@ -70,8 +70,8 @@ BAD_CASES: list[tuple[str, str, str, str]] = [
      "mesh[0].state.depth.test", "valid boolean"),
     ("unknown_light_type", BASE + LIT + "\n[[light]]\ntype = 'area'\n"
      "direction = [0.0, 0.0, -1.0]\n", "light[0].type", "'directional', 'point' or 'spot'"),
-    ("index_out_of_range", BASE + "indices = [[0, 1, 3]]\n", "mesh[0]",
-     "expected indices[0] in 0..2, got 3"),
+    ("index_out_of_range", BASE + "indices = [[0, 1, 3]]\n", "mesh[0].indices[0]",
+     "expected indices in 0..2, got 3"),
     ("zero_size_output", _replace("width = 8", "width = 0"), "output.width",
      "greater than or equal to 1"),
     ("unknown_material", BASE + 'material = "gold"\n', "mesh[0].material",

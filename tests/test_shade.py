@@ -184,7 +184,8 @@ def test_general_attenuation_hand_computed():
 
 
 def test_directional_light_is_not_attenuated():
-    light = sun(Z, attenuation=(0, 0, 1))
+    # the case loader refuses attenuation on a directional light; shade ignores it anyway
+    light = sun(Z).model_copy(update={"attenuation": (0.0, 0.0, 1.0)})
     p = np.array([[0.0, 0.0, -100.0]])
     assert run("phong", [light], DIFFUSE_ONLY, positions=p)[0, 0] == pytest.approx(1.0)
 
