@@ -1,0 +1,222 @@
+"""Benchmark of the reference pipeline: numbers to read, not a test (nothing is asserted).
+
+(a) The case library: every ``cases/*/*.toml``, its time with tolerances (the default: five
+    sample positions) and without, and the totals.
+(b) A scale series: N random small triangles (``random_triangles``, size 0.02, seed 1,
+    unlit, clip camera) at 512×512, each size in a fresh subprocess so that its peak RSS is
+    its own: time, peak traced memory (tracemalloc sees NumPy's buffers), peak RSS, the
+    fragments the rasterizer produced, and the time per (triangle + fragment) — constant
+    when the cost grows linearly with both.
+
+Targets (issue 2, this 2-core machine): the library under 10 s; 1M triangles under 30 s and
+2 GB. PASS/MISS is printed next to each, for information.
+
+    python benchmarks/reference.py                      # library + 1k, 10k, 100k, 1M
+    python benchmarks/reference.py --no-library --sizes 1000,100000
+    python benchmarks/reference.py --no-tolerances      # the scale series without them
+    python benchmarks/reference.py --profile            # cProfile of the largest size
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import pstats
+import resource
+import subprocess
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
+LIBRARY_TARGET_S = 10.0
+SCALE_TARGET_N = 1_000_000
+SCALE_TARGET_S = 30.0
+SCALE_TARGET_BYTES = 2 * 1024**3
+SIZE_PX = 512
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "MISS"
+
+
+# --------------------------------------------------------------------------------------
+# (a) the library
+# --------------------------------------------------------------------------------------
+
+def best_of(fn: Callable[[], object], repeats: int) -> float:
+    """The fastest of ``repeats`` timed calls (the least disturbed by other processes)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def bench_library(repeats: int = 3) -> float:
+    """Render every library case with and without tolerances (best of ``repeats`` each);
+    returns the total with tolerances."""
+    from renderconf.case import load_case
+    from renderconf.reference_impl.pipeline import render
+
+    files = sorted((ROOT / "cases").glob("*/*.toml"))
+    if not files:
+        print("no case files under cases/*/*.toml")
+        return 0.0
+    cases = [load_case(f) for f in files]
+    render(cases[0], tolerances=False)  # warm imports and caches
+    rows: list[tuple[str, float, float]] = []
+    for case in cases:
+        rows.append((case.id, best_of(lambda c=case: render(c), repeats),
+                     best_of(lambda c=case: render(c, tolerances=False), repeats)))
+    width = max(len(r[0]) for r in rows)
+    print(f"\n(a) library: {len(rows)} cases, best of {repeats} runs each\n")
+    print(f"  {'case':<{width}}  {'tolerances':>10}  {'no tol.':>8}")
+    for cid, with_t, without_t in sorted(rows, key=lambda r: -r[1]):
+        print(f"  {cid:<{width}}  {with_t * 1e3:8.1f}ms  {without_t * 1e3:6.1f}ms")
+    total = sum(r[1] for r in rows)
+    total_no = sum(r[2] for r in rows)
+    print(f"\n  total with tolerances    {total:7.2f} s   target < {LIBRARY_TARGET_S:g} s: "
+          f"{verdict(total < LIBRARY_TARGET_S)}")
+    print(f"  total without tolerances {total_no:7.2f} s")
+    return total
+
+
+# --------------------------------------------------------------------------------------
+# (b) the scale series
+# --------------------------------------------------------------------------------------
+
+def scale_case(count: int) -> Any:
+    from renderconf.case import parse_case
+
+    return parse_case({
+        "case": {"id": f"bench.random_triangles.n{count}",
+                 "title": f"{count} random small triangles", "stage": "rasterization",
+                 "why": "Scale benchmark of the reference pipeline.", "checks": ["coverage"]},
+        "output": {"width": SIZE_PX, "height": SIZE_PX},
+        "camera": {"type": "clip"},
+        "mesh": [{"generator": {"type": "random_triangles", "count": count, "size": 0.02,
+                                "seed": 1}}],
+    })
+
+
+def worker(count: int, tolerances: bool, profile: bool) -> dict[str, Any]:
+    """One size, in this (fresh) process: time, memory and the fragment count."""
+    from renderconf.reference_impl import pipeline
+
+    fragments = 0
+    write = pipeline.write_fragments
+
+    def counting_write(fb: Any, pixel: Any, *args: Any, **kwargs: Any) -> Any:
+        nonlocal fragments
+        fragments += len(pixel)
+        return write(fb, pixel, *args, **kwargs)
+
+    pipeline.write_fragments = counting_write  # observe only: count what reaches the writes
+    case = scale_case(count)
+    profiler = cProfile.Profile() if profile else None
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    if profiler is not None:
+        profiler.enable()
+    pipeline.render(case, tolerances=tolerances)
+    if profiler is not None:
+        profiler.disable()
+    seconds = time.perf_counter() - t0
+    _, traced_peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    out: dict[str, Any] = {"count": count, "seconds": seconds, "traced_peak": traced_peak,
+                           "rss_peak": rss_kib * 1024, "fragments": fragments}
+    if profiler is not None:
+        buf = io.StringIO()
+        stats = pstats.Stats(profiler, stream=buf)
+        stats.sort_stats("tottime").print_stats(18)
+        stats.sort_stats("cumulative").print_stats(18)
+        out["profile"] = buf.getvalue()
+    return out
+
+
+def run_worker(count: int, tolerances: bool, profile: bool) -> dict[str, Any]:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", str(count),
+           "--tolerances" if tolerances else "--no-tolerances"]
+    if profile:
+        cmd.append("--profile")
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise SystemExit(f"worker for {count} triangles failed (exit {proc.returncode}):\n"
+                         f"{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def mib(n: float) -> str:
+    return f"{n / 1024**2:8.0f} MiB"
+
+
+def bench_scale(sizes: list[int], tolerances: bool, profile: bool) -> None:
+    print(f"\n(b) scale series: random_triangles size 0.02 at {SIZE_PX}×{SIZE_PX}, unlit, "
+          f"tolerances {'on' if tolerances else 'off'}, one fresh process per size\n")
+    print(f"  {'triangles':>10}  {'time':>8}  {'traced peak':>12}  {'RSS peak':>12}  "
+          f"{'fragments':>11}  {'ns/(tri+frag)':>13}  {'marginal':>8}")
+    results: list[dict[str, Any]] = []
+    for n in sorted(sizes):
+        r = run_worker(n, tolerances, profile and n == max(sizes))
+        work = r["count"] + r["fragments"]
+        per = r["seconds"] / work * 1e9
+        marginal = ""
+        if results:
+            prev = results[-1]
+            slope = (r["seconds"] - prev["seconds"]) / max(1, work - prev["work"])
+            marginal = f"{slope * 1e9:8.1f}"
+        r["work"] = work
+        results.append(r)
+        print(f"  {n:>10,}  {r['seconds']:7.2f}s  {mib(r['traced_peak']):>12}  "
+              f"{mib(r['rss_peak']):>12}  {r['fragments']:>11,}  {per:13.1f}  {marginal:>8}",
+              flush=True)
+    print("\n  ns/(tri+frag): time / (triangles + fragments); marginal: the same between this "
+          "size and the previous one\n  (constant when the cost is linear in both; the "
+          "small sizes carry a fixed start-up cost)")
+    for r in results:
+        if r["count"] == SCALE_TARGET_N:
+            print(f"\n  {SCALE_TARGET_N:,} triangles: time {r['seconds']:.2f} s, target < "
+                  f"{SCALE_TARGET_S:g} s: {verdict(r['seconds'] < SCALE_TARGET_S)}; "
+                  f"RSS peak {r['rss_peak'] / 1024**3:.2f} GiB, target < 2 GiB: "
+                  f"{verdict(r['rss_peak'] < SCALE_TARGET_BYTES)}")
+    for r in results:
+        if "profile" in r:
+            print(f"\n  profile of {r['count']:,} triangles (cProfile; it slows the run):\n")
+            print(r["profile"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default=",".join(str(s) for s in DEFAULT_SIZES),
+                   help="comma-separated triangle counts (default: %(default)s)")
+    p.add_argument("--no-library", action="store_true", help="skip the library timings")
+    p.add_argument("--tolerances", action=argparse.BooleanOptionalAction, default=True,
+                   help="evaluate tolerance intervals in the scale series (default: on)")
+    p.add_argument("--profile", action="store_true",
+                   help="cProfile the largest size and print where the time goes")
+    p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.worker is not None:
+        print(json.dumps(worker(args.worker, args.tolerances, args.profile)))
+        return 0
+    sizes = [int(s.replace("_", "")) for s in args.sizes.split(",") if s.strip()]
+    print(f"renderconf reference benchmark — Python {sys.version.split()[0]}")
+    if not args.no_library:
+        bench_library()
+    if sizes:
+        bench_scale(sizes, args.tolerances, args.profile)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
