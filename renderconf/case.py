@@ -31,6 +31,8 @@ from pydantic import (
     model_validator,
 )
 
+from renderconf.features import FEATURES
+
 STAGES = (
     "transform",
     "culling",
@@ -114,6 +116,15 @@ class CaseInfo(_Strict):
                       Field(min_length=1)]
     requires: list[str] = []
     tags: list[str] = []
+
+    @field_validator("requires")
+    @classmethod
+    def _known_capabilities(cls, v: list[str]) -> list[str]:
+        unknown = [name for name in v if name not in FEATURES]
+        if unknown:
+            raise ValueError(f"expected capability names from the vocabulary "
+                             f"(docs/cases.md), got {', '.join(map(repr, unknown))}")
+        return v
 
 
 class Output(_Strict):

@@ -1,0 +1,128 @@
+"""Capabilities: what a case needs from a renderer, and what a renderer can express.
+
+A case's needs are *derived from its content* (:func:`requirements`) — a case that blends
+additively needs ``additive-blend`` whether or not its author wrote it down — and united
+with the names its ``requires`` lists (for needs the content cannot show, such as reading
+back depth). A target declares the names it supports in :class:`Capabilities`; a case
+that needs a name the target lacks is ``not-supported`` there, with the reason, and is
+never approximated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from renderconf.case import Case, ClipCamera, MatricesCamera, OrthographicCamera
+from renderconf.features import FEATURES
+
+__all__ = ["FEATURES", "Capabilities", "requirements"]
+
+def requirements(case: Case) -> set[str]:
+    """The capabilities the case's content needs, plus those its ``requires`` names."""
+    need = set(case.case.requires)
+    out = case.output
+    need.add("float-output" if out.format == "float32" else "unorm8-output")
+    if out.encoding == "srgb":
+        need.add("srgb-encoding")
+    elif out.encoding == "gamma":
+        need.add("gamma-encoding")
+    cam = case.camera
+    if isinstance(cam, ClipCamera):
+        need.add("clip-space-input")
+    elif isinstance(cam, MatricesCamera):
+        need.add("explicit-matrices")
+    elif isinstance(cam, OrthographicCamera):
+        need.add("orthographic-camera")
+    else:
+        need.add("perspective-camera")
+    sh = case.shading
+    if sh.model != "unlit":
+        need.add(sh.model)
+        need.add(f"{sh.frequency}-lighting")
+    if sh.interpolation != "smooth":
+        need.add(f"{sh.interpolation}-interpolation")
+    if sh.hdr == "max-normalize":
+        need.add("hdr-max-normalize")
+    if sh.color_material != "none" and sh.model != "unlit":
+        need.add("color-material")
+    if sh.model != "unlit":
+        if len(case.light) > 1:
+            need.add("multiple-lights")
+        for light in case.light:
+            if light.type == "directional":
+                need.add("directional-light")
+                continue
+            need.add("point-light" if light.type == "point" else f"spot-light-{light.spot_model}")
+            if tuple(light.attenuation) != (0.0, 0.0, 1.0):
+                need.add("attenuation-klq")
+    for mesh in case.mesh:
+        st = mesh.state
+        if mesh.primitive == "lines":
+            need.add("lines")
+            if round(st.line_width) > 1:
+                need.add("wide-lines")
+        elif mesh.primitive == "points":
+            need.add("points")
+        if st.cull != "none":
+            need.add("cull-face")
+        if st.front_face == "cw" and st.cull != "none":
+            need.add("front-face-cw")
+        if st.depth.test:
+            need.add("depth-test")
+            if st.depth.func != "less":
+                need.add("depth-functions")
+            if not st.depth.write:
+                need.add("depth-write-mask")
+        if st.stencil.test:
+            need.add("stencil")
+        if not all(st.color_mask):
+            need.add("color-mask")
+        if st.viewport is not None and tuple(st.viewport) != (0, 0, out.width, out.height):
+            need.add("viewport-offset")
+        if tuple(st.depth_range) != (0.0, 1.0):
+            need.add("depth-range")
+        b = st.blend
+        if b.enabled:
+            factors = {b.src, b.dst, b.src_alpha or b.src, b.dst_alpha or b.dst}
+            if factors <= {"one", "zero"}:
+                need.add("additive-blend")
+            else:
+                need.add("alpha-blend")
+            if {b.equation, b.equation_alpha or b.equation} != {"add"}:
+                need.add("blend-equations")
+            if b.space == "encoded" and out.encoding != "linear":
+                need.add("blend-encoded-space")
+    if "depth" in case.case.checks:
+        need.add("depth-readback")
+    return need
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a target can express and how precisely it rasterizes.
+
+    ``features`` — the :data:`FEATURES` it supports; ``reasons`` — for features it lacks,
+    why (shown in ``not-supported`` verdicts); ``subpixel_bits`` (None: unsnapped floating
+    point) and ``tie_rule`` (None: unknown) decide the reference's coverage classes;
+    ``output`` is the precision of its colour readback; ``stochastic`` targets are judged
+    statistically.
+    """
+
+    features: frozenset[str]
+    subpixel_bits: int | None = 8
+    tie_rule: str | None = "left-bottom"
+    output: str = "float32"
+    stochastic: bool = False
+    reasons: dict[str, str] = field(default_factory=dict)
+
+    def missing(self, case: Case) -> list[str]:
+        """The case's requirements this target lacks, sorted."""
+        return sorted(requirements(case) - self.features)
+
+    def why_not(self, case: Case) -> str | None:
+        """A sentence saying why the case is not supported here, or None."""
+        missing = self.missing(case)
+        if not missing:
+            return None
+        parts = [f"{m} ({self.reasons[m]})" if m in self.reasons else m for m in missing]
+        return "needs " + ", ".join(parts)
