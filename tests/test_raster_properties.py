@@ -30,8 +30,17 @@ def counts(tris: list[Tri], size: int = SIZE) -> np.ndarray:
     return yup(render(c, tolerances=False).color)[..., 0]
 
 
-def q(v: float) -> Fraction:
-    return Fraction(round(v * GRID), GRID)
+def q(v: float, grid: int = GRID) -> Fraction:
+    return Fraction(round(v * grid), grid)
+
+
+#: a coarse grid (half pixels: many pixel centres exactly on shared edges) or a fine one
+grids = st.sampled_from([2, GRID])
+
+
+def orient(t: Tri) -> Fraction:
+    (ax, ay), (bx, by), (cx, cy) = t
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
 def check_each_pixel_once(tris: list[Tri]) -> None:
@@ -39,7 +48,7 @@ def check_each_pixel_once(tris: list[Tri]) -> None:
     union: set[tuple[int, int]] = set()
     for t in tris:
         union |= exact_coverage(t, SIZE, SIZE)
-    assert union, "the mesh should cover some pixel centre"
+    assume(union)  # a mesh that covers no pixel centre at all says nothing
     assert got.max() == 1.0
     j, i = np.nonzero(got)
     assert set(zip(i.tolist(), j.tolist(), strict=True)) == union
@@ -49,16 +58,17 @@ def check_each_pixel_once(tris: list[Tri]) -> None:
 @settings(max_examples=25, deadline=None)
 @given(cx=st.floats(5, 11), cy=st.floats(5, 11),
        cuts=st.lists(st.floats(0, 1), min_size=3, max_size=9, unique=True),
-       radii=st.lists(st.floats(2.0, 4.9), min_size=9, max_size=9))
+       radii=st.lists(st.floats(2.0, 4.9), min_size=9, max_size=9), grid=grids)
 def test_fan_covers_each_pixel_once(cx: float, cy: float, cuts: list[float],
-                                    radii: list[float]) -> None:
+                                    radii: list[float], grid: int) -> None:
     angles = sorted(2 * math.pi * c for c in cuts)
     gaps = np.diff([*angles, angles[0] + 2 * math.pi])
     assume(gaps.max() < math.pi * 0.95)  # a proper fan: every triangle CCW
-    centre = (q(cx), q(cy))
-    rim = [(q(cx + r * math.cos(a)), q(cy + r * math.sin(a)))
+    centre = (q(cx, grid), q(cy, grid))
+    rim = [(q(cx + r * math.cos(a), grid), q(cy + r * math.sin(a), grid))
            for a, r in zip(angles, radii, strict=False)]
     tris = [(centre, rim[k], rim[(k + 1) % len(rim)]) for k in range(len(rim))]
+    assume(all(orient(t) > 0 for t in tris))  # rounding to the grid kept every one CCW
     check_each_pixel_once(tris)
 
 
@@ -91,10 +101,10 @@ def test_jittered_grid_covers_each_pixel_once(n: int, jitter: list[float], flip:
 
 @settings(max_examples=30, deadline=None)
 @given(pts=st.lists(st.tuples(st.floats(0, SIZE), st.floats(0, SIZE)), min_size=4, max_size=4),
-       diagonal=st.booleans())
+       diagonal=st.booleans(), grid=grids)
 def test_convex_quad_covers_each_pixel_once(pts: list[tuple[float, float]],
-                                            diagonal: bool) -> None:
-    p = [(q(x), q(y)) for x, y in pts]
+                                            diagonal: bool, grid: int) -> None:
+    p = [(q(x, grid), q(y, grid)) for x, y in pts]
     mx = sum(x for x, _ in p) / 4
     my = sum(y for _, y in p) / 4
     p.sort(key=lambda v: math.atan2(v[1] - my, v[0] - mx))
