@@ -204,3 +204,48 @@ def test_backface_culling_by_winding(cull: str, front_face: str, ccw_drawn: bool
     assert bool(lit(img, 0)) == ccw_drawn
     assert bool(lit(img, 1)) == cw_drawn
     assert not (lit(img, 0) and max(i for i, _ in lit(img, 0)) > 8)  # each stays in its half
+
+
+# --------------------------------------------------------------------------------------
+# Attributes of clipped triangles, through the whole pipeline
+# --------------------------------------------------------------------------------------
+
+# v1 lies beyond the right plane (x_ndc = 1.5) with w = 2; the colours are the unit RGB
+CLIPPED_TRI = [[-0.5, -0.5, 0.0, 1.0], [3.0, -0.5, 0.0, 2.0], [-0.5, 0.8, 0.0, 1.0]]
+RGB = [(1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 0.0, 1.0), (0.0, 0.0, 1.0, 1.0)]
+
+
+def _screen_barycentrics(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel indices inside the *unclipped* triangle's window projection and their
+    screen-space barycentric coordinates there (solved in float64, independently)."""
+    win = np.array([[(x / w + 1) * size / 2, (y / w + 1) * size / 2]
+                    for x, y, _, w in CLIPPED_TRI])
+    j, i = np.mgrid[0:size, 0:size]
+    p = np.stack([i.ravel() + 0.5, j.ravel() + 0.5], axis=1)
+    m = np.array([win[1] - win[0], win[2] - win[0]]).T
+    lam12 = np.linalg.solve(m, (p - win[0]).T).T
+    lam = np.concatenate([1 - lam12.sum(axis=1, keepdims=True), lam12], axis=1)
+    inside = np.all(lam > 1e-3, axis=1)
+    return i.ravel()[inside], j.ravel()[inside], lam[inside]
+
+
+@pytest.mark.parametrize("interpolation", ["smooth", "noperspective"])
+def test_clipped_triangle_attributes_match_the_unclipped_triangle(interpolation: str) -> None:
+    """Clipping must not change what a pixel gets: the colour equals the interpolation over
+    the original triangle — screen-linear (``Σ λᵢ cᵢ``) for noperspective, and
+    ``Σ (λᵢ/wᵢ) cᵢ / Σ λᵢ/wᵢ`` for smooth. (On the clipped edge v0 → v1 the new vertex is
+    at clip t = 0.6, but at screen parameter 0.75: noperspective needs the latter, GL 4.6
+    §13.7.1.)"""
+    size = 16
+    c = make_case(mesh(CLIPPED_TRI, colors=RGB), width=size, height=size, stage="clipping",
+                  shading={"interpolation": interpolation})
+    img = yup(render(c, tolerances=False).color)
+    i, j, lam = _screen_barycentrics(size)
+    keep = (i < size) & (j < size)
+    i, j, lam = i[keep], j[keep], lam[keep]
+    assert len(i) > 20
+    if interpolation == "smooth":
+        q = lam / np.array([w for *_, w in CLIPPED_TRI])
+        lam = q / q.sum(axis=1, keepdims=True)
+    expected = lam  # the colours are the unit vectors: RGB = the weights
+    np.testing.assert_allclose(img[j, i, :3], expected, atol=2e-3)
