@@ -53,7 +53,8 @@ def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
     per-vertex (Gouraud) lighting the colour is already the lit, HDR-corrected colour."""
     world_h = draw.positions @ draw.model.T
     w = np.where(world_h[:, 3:4] != 0, world_h[:, 3:4], 1.0)
-    world = world_h[:, :3] / w
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        world = world_h[:, :3] / w  # points at infinity stay infinite
     normals = (draw.normals @ transform.normal_matrix(draw.model).T
                if draw.normals is not None else np.zeros((len(world), 3)))
     mvp = transform.model_view_projection(scene.projection, scene.view, draw.model)
@@ -172,10 +173,20 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
         prims = prims[visible]
     clipper = {"triangles": clip.clip_triangles, "lines": clip.clip_lines,
                "points": clip.clip_points}[draw.primitive]
+    screen_linear = scene.shading.interpolation == "noperspective"
+    if screen_linear:
+        # A clipped vertex must get the value a screen-linear interpolation of the original
+        # primitive has there: interpolate f·w in clip space and divide by w afterwards
+        # (at clip parameter t the screen parameter is t·w_b / ((1 − t)·w_a + t·w_b)).
+        prims = prims.copy()
+        prims[..., 4:] *= prims[..., 3:4]
     clipped = clipper(prims)
     verts = clipped.vertices
     flat = prims[clipped.source, -1]  # the provoking vertex: the last of the primitive
     del prims
+    if screen_linear:
+        verts[..., 4:] /= verts[..., 3:4]
+        flat[..., 4:] /= flat[..., 3:4]
     win = (_window(verts, st.viewport, st.depth_range, W, H) if len(verts)
            else np.zeros((0, verts.shape[1], 3)))
     bits = settings.subpixel_bits

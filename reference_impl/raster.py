@@ -373,13 +373,28 @@ def rasterize_triangles(setup: TriangleSetup, uncertainty: Array, shared: Array,
 # Lines: the diamond-exit rule
 # --------------------------------------------------------------------------------------
 
-#: The GL specification settles endpoints and segments that touch a diamond's boundary
-#: exactly by perturbing both endpoints by an infinitesimal (ε, ε²), and lets
-#: implementations differ at the endpoints. The reference perturbs by +(ε, ε²), which
-#: settles these cases as Mesa does (a segment from x = 2.0 to 6.0 on a row of centres
-#: draws pixels 2..5). Snapped coordinates are multiples of 2^-8 pixel, so a perturbation
-#: far below that acts as an infinitesimal one.
+#: The infinitesimal (ε, ε²) of the diamond-exit rule; snapped coordinates are multiples of
+#: 2^-8 pixel, so a perturbation far below that acts as an infinitesimal one.
 _LINE_EPS = (2.0**-20, 2.0**-40)
+
+
+def perturbed_endpoints(xy: Array) -> tuple[Array, Array]:
+    """The endpoints of each segment (K×2×2) moved by the diamond-exit rule's
+    infinitesimal: ``s·(ε, ε²)`` for an x-major segment, ``s·(ε², ε)`` for a y-major one,
+    with ``s`` the sign of the segment's travel along its major axis.
+
+    The specification writes the perturbation for x-major segments as a fixed −(ε, ε²) and
+    leaves the y-major case "self-evident"; taking it along the direction of travel is
+    what Mesa's rasterizers do (a segment from x = 2.0 to 6.0 on a row of centres draws
+    pixels 2..5 in either direction), and it only decides endpoints and segments that touch
+    a diamond's boundary exactly.
+    """
+    d = xy[:, 1] - xy[:, 0]
+    x_major = np.abs(d[:, 0]) >= np.abs(d[:, 1])
+    sign = np.where(np.where(x_major, d[:, 0], d[:, 1]) < 0, -1.0, 1.0)
+    big, small = _LINE_EPS
+    eps = np.where(x_major[:, None], [big, small], [small, big]) * sign[:, None]
+    return xy[:, 0] + eps, xy[:, 1] + eps
 
 
 def _l1_distance_to_segment(cx: Array, cy: Array, ax: Array, ay: Array, bx: Array, by: Array
@@ -414,21 +429,14 @@ def rasterize_lines(xy: Array, width: int, height: int, line_width: float,
     (:data:`_LINE_EPS`) meets the open diamond ``|x − x_f| + |y − y_f| < ½``, unless its
     perturbed end ``b`` lies inside that diamond (so joined segments share no fragment).
     The fragment's parameter is the projection of the centre onto the segment,
-    ``t = (p − a)·(b − a) / |b − a|²``. Each segment is drawn in the direction of growing
-    major-axis coordinate (x for x-major segments, |Δx| ≥ |Δy|), as Mesa does, so that the
-    fragments do not depend on the order of the two vertices.
+    ``t = (p − a)·(b − a) / |b − a|²``. A segment is x-major when ``|Δx| ≥ |Δy|``.
 
     Wide lines (non-antialiased, §14.5.2.1) repeat each fragment ``round(width)`` times
     across the minor axis. Pixels whose centre lies within ``½ ± m`` of the segment (L1),
     or within ``½ + m`` of an endpoint, are ``may`` (``m`` = ``uncertainty_px`` + 1/64):
     the specification lets implementations differ there.
     """
-    d = xy[:, 1] - xy[:, 0]
-    x_major = np.abs(d[:, 0]) >= np.abs(d[:, 1])
-    flip = np.where(x_major, d[:, 0] < 0, d[:, 1] < 0)  # draw along +x (+y), as Mesa does
-    start = np.where(flip[:, None], xy[:, 1], xy[:, 0])
-    end = np.where(flip[:, None], xy[:, 0], xy[:, 1])
-    a, b = start + np.array(_LINE_EPS), end + np.array(_LINE_EPS)
+    a, b = perturbed_endpoints(xy)
     wi = max(1, round(line_width))
     margin = uncertainty_px + 2.0**-6
     lo = np.floor(np.minimum(a, b) - 1 - wi / 2).astype(np.int64)
@@ -450,7 +458,6 @@ def rasterize_lines(xy: Array, width: int, height: int, line_width: float,
         k = np.flatnonzero(hit)
         dx, dy = bx[k] - ax[k], by[k] - ay[k]
         t = np.clip(((cx[k] - ax[k]) * dx + (cy[k] - ay[k]) * dy) / (dx * dx + dy * dy), 0, 1)
-        t = np.where(flip[prim[k]], 1.0 - t, t)  # back to the segment's own a → b
         fx, fy, fu, fp, ft = px[k], py[k], uncertain[k], prim[k], t
         if wi > 1:
             x_major = np.abs(dx) >= np.abs(dy)
