@@ -303,6 +303,7 @@ def triangle_fragment_chunks(setup: TriangleSetup, uncertainty: Array, shared: A
     margin = uncertainty.max(axis=1) * 2 + 1 if len(uncertainty) else np.zeros(0)
     i0, i1, j0, j1 = _bboxes(fixed, margin, bits, width, height)
     live = live[(i1[live] >= i0[live]) & (j1[live] >= j0[live])]
+    reach = _bound_over_box(fixed, uncertainty, margin)
     for ids, bi0, bj0, bw, bh in _pieces(live, i0, i1, j0, j1):
         prim, px, py = _expand(ids, bi0, bj0, bw, bh)
         cx = pixel_centre_fixed(px, bits)
@@ -315,7 +316,10 @@ def triangle_fragment_chunks(setup: TriangleSetup, uncertainty: Array, shared: A
         for e in range(3):
             inside &= o * values[e] - bias[prim, e] >= 0
         uncertain = np.zeros(len(prim), dtype=bool)
-        d = np.flatnonzero(doubtful[prim])
+        near = np.zeros(len(prim), dtype=bool)
+        for e in range(3):
+            near |= np.abs(values[e]) <= reach[prim, e]
+        d = np.flatnonzero(near & doubtful[prim])
         if len(d):
             uncertain[d] = _uncertain(f[d], [v[d] for v in values], o[d], bias[prim[d]],
                                       uncertainty[prim[d]], shared[prim[d]], cx[d], cy[d],
@@ -329,6 +333,22 @@ def triangle_fragment_chunks(setup: TriangleSetup, uncertainty: Array, shared: A
 
 #: Edge e of a triangle runs from vertex _EDGES[e][0] to _EDGES[e][1], opposite vertex e.
 _EDGES = ((1, 2), (2, 0), (0, 1))
+
+
+def _bound_over_box(fixed: Array, r: Array, margin: Array) -> Array:
+    """Per triangle and edge, the largest perturbation bound (see :func:`_uncertain`) any
+    candidate centre of the triangle's widened bounding box can have: ``|p − a|₁`` is at
+    most the box's L1 diameter. Centres farther than this from an edge are decided."""
+    if len(fixed) == 0:
+        return np.zeros((0, 3))
+    diameter = (fixed.max(axis=1) - fixed.min(axis=1)).sum(axis=1) + 4 * np.ceil(margin)
+    out = np.empty((len(fixed), 3))
+    for e, (a, b) in enumerate(_EDGES):
+        ra, rb = r[:, a], r[:, b]
+        u = np.abs(fixed[:, b] - fixed[:, a]).sum(axis=1)
+        out[:, e] = (ra + rb) * diameter + np.maximum(ra, rb) * u \
+            + 2 * np.maximum(ra, rb) * (ra + rb)
+    return out
 
 
 def _uncertain(f: Array, values: list[Array], o: Array, bias: Array, r: Array,
