@@ -1,0 +1,63 @@
+"""Targets: one module per renderer, all behind the small :class:`Adapter` protocol.
+
+An adapter turns a case into a :class:`~renderconf.frame.Frame` with a real renderer. It
+never judges: it declares what it can express (:class:`~renderconf.capabilities.Capabilities`),
+says whether it works on this machine (:meth:`Adapter.available`), renders, and reports
+its versions and renderer strings (:meth:`Adapter.info`). Expensive state (a GL context, a
+browser page) lives for the adapter's lifetime, which the runner makes a whole run.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Protocol, runtime_checkable
+
+from renderconf.capabilities import Capabilities
+from renderconf.case import Case
+from renderconf.frame import Frame
+
+
+class NotSupported(Exception):  # a verdict, not an error
+    """Raised by :meth:`Adapter.render` for a case the target cannot express, with the
+    reason; the runner records it as ``not-supported``."""
+
+
+@runtime_checkable
+class Adapter(Protocol):
+    name: str
+    capabilities: Capabilities
+
+    def available(self) -> tuple[bool, str]:
+        """Whether the target is installed and works here, and a sentence saying so."""
+        ...
+
+    def info(self) -> dict[str, str]:
+        """Versions, renderer and driver strings (shown by ``doctor`` and in reports)."""
+        ...
+
+    def render(self, case: Case) -> Frame:
+        """Render the case: H×W×4 float32, row 0 at the top, in the case's encoding."""
+        ...
+
+    def close(self) -> None:
+        """Release whatever the adapter holds."""
+        ...
+
+
+#: target name → "module:attribute" of a zero-argument factory (imported only when used,
+#: so that a missing optional dependency of one target never breaks another).
+TARGETS: dict[str, str] = {
+    "reference": "renderconf.adapters.reference:ReferenceAdapter",
+}
+
+
+def target_names() -> list[str]:
+    return list(TARGETS)
+
+
+def create(name: str) -> Adapter:
+    """A new adapter for the named target; KeyError names the known targets."""
+    if name not in TARGETS:
+        raise KeyError(f"unknown target {name!r}; known targets: {', '.join(TARGETS)}")
+    module, attr = TARGETS[name].split(":")
+    return getattr(importlib.import_module(module), attr)()

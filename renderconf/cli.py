@@ -307,6 +307,167 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
         click.get_current_context().exit(EXIT_RENDER_FAILED)
 
 
+# --- run ---------------------------------------------------------------------------------
+
+
+def _target_list(spec: str | None) -> list[str]:
+    from renderconf import adapters
+
+    if not spec:
+        return adapters.target_names()
+    names = [t.strip() for t in spec.split(",") if t.strip()]
+    unknown = [t for t in names if t not in adapters.TARGETS]
+    if unknown or not names:
+        raise UsageError(f"--targets: unknown target(s) {', '.join(unknown) or '(none)'}; "
+                         f"known targets: {', '.join(adapters.TARGETS)}")
+    return list(dict.fromkeys(names))
+
+
+_VERDICT_STYLE = {"pass": "green", "warn": "yellow", "fail": "red", "error": "magenta",
+                  "not-supported": "dim"}
+
+
+@cli.command()
+@click.argument("cases", nargs=-1, metavar="[CASE]...")
+@click.option("--targets", "targets_spec", metavar="A,B",
+              help="Targets to run, comma-separated [default: every target].")
+@click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
+@click.option("--tag", help="Only cases with this tag.")
+@click.option("-o", "--output", "out", default=Path("out/report"), show_default=True,
+              type=click.Path(path_type=Path), help="The report folder.")
+@click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(1, 64),
+              help="Cases rendered at once (each job has its own target processes).")
+@click.option("--timeout", "timeout_s", default=120.0, show_default=True,
+              type=click.FloatRange(min=0.1), help="Seconds a target may take for one case.")
+def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
+        out: Path, jobs: int, timeout_s: float) -> None:
+    """Render cases on targets, compare each with the reference, write the report.
+
+    Every selected case (all of them when none is named) runs on every target; each frame
+    is compared with the reference rendered for that target's declared precision, and the
+    case's policy gives the verdict: pass, warn, fail, not-supported or error. Results are
+    written as each case finishes, so an interrupted run keeps what it did. The folder gets
+    results.json, junit.xml and index.html with one page per case.
+
+    Exit status: 0 when every supported case passes (warnings included), 1 when anything
+    fails or errors, 2 for bad usage or a malformed case.
+
+    \b
+    Examples:
+      renderconf run
+      renderconf run 'raster.*' --targets reference -o out/raster
+      renderconf run --stage shading --jobs 2
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from renderconf import runner
+    from renderconf.results import Result
+
+    targets = _target_list(targets_spec)
+    entries = find_entries(cases, stage=stage, tag=tag) if (cases or stage or tag) \
+        else find_entries(["*"])
+    if not entries:
+        raise UsageError("no case matches the selection")
+    err = Console(stderr=True)
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("{task.fields[last]}"), console=err, transient=True,
+                        disable=not err.is_terminal)
+    options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s)
+    interrupted = False
+    with progress:
+        task = progress.add_task("running", total=len(entries) * len(targets), last="")
+
+        def step(result: Result) -> None:
+            progress.update(task, advance=1, last=f"{result.case_id} @ {result.target}: "
+                                                  f"{result.verdict}")
+
+        try:
+            the_run = runner.run([e.case for e in entries], options, progress=step)
+        except KeyboardInterrupt:
+            interrupted = True
+            the_run = runner.Run.load(out / "results.json")
+    _write_reports(out)
+    _run_summary(the_run, targets, out)
+    if interrupted:
+        click.echo("interrupted: the report holds the cases that finished", err=True)
+        click.get_current_context().exit(130)
+    bad = [r for r in the_run.results if r.verdict in ("fail", "error")]
+    click.get_current_context().exit(EXIT_RENDER_FAILED if bad else 0)
+
+
+def _write_reports(out: Path) -> None:
+    """index.html with its case pages and junit.xml, from results.json."""
+    try:
+        from renderconf import reports
+    except ImportError:  # the report writers are an optional part of the package
+        return
+    reports.write_all(out)
+
+
+def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
+    from renderconf.results import VERDICTS
+
+    table = Table(title=f"{len({r.case_id for r in the_run.results})} cases × "
+                        f"{len(targets)} target{'s' if len(targets) != 1 else ''}",
+                  title_justify="left")
+    table.add_column("target")
+    for v in VERDICTS:
+        table.add_column(v, justify="right", style=_VERDICT_STYLE[v])
+    for t in targets:
+        mine = [r for r in the_run.results if r.target == t]
+        table.add_row(t, *[str(sum(r.verdict == v for r in mine)) for v in VERDICTS])
+    Console().print(table)
+    bad = [r for r in the_run.results if r.verdict in ("fail", "error")]
+    for r in bad[:20]:
+        click.echo(f"{r.verdict.upper():5} {r.case_id} @ {r.target}: {r.reason}")
+    if len(bad) > 20:
+        click.echo(f"... and {len(bad) - 20} more (see the report)")
+    index = out / "index.html"
+    click.echo(f"report: {index if index.exists() else out / 'results.json'}")
+
+
+# --- doctor ------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
+def doctor(as_json: bool) -> None:
+    """Say which targets work on this machine, and why not where they do not.
+
+    Each target is started in a process of its own, as a run would start it, and asked
+    whether it is available; its versions and renderer strings are listed.
+    """
+    from renderconf import adapters
+    from renderconf.runner import TargetProcess
+
+    rows = []
+    for name in adapters.target_names():
+        proc = TargetProcess(name, timeout_s=120)
+        proc.ensure()
+        caps = proc.capabilities
+        rows.append({
+            "target": name, "available": proc.available, "why": proc.why, "info": proc.info,
+            "subpixel_bits": None if caps is None else caps.subpixel_bits,
+            "tie_rule": None if caps is None else caps.tie_rule,
+            "output": None if caps is None else caps.output,
+            "features": None if caps is None else len(caps.features),
+        })
+        proc.close()
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+        return
+    table = Table(title="targets on this machine", title_justify="left")
+    for col in ("target", "available", "renderer / versions", "precision"):
+        table.add_column(col)
+    for r in rows:
+        info = "\n".join(f"{k}: {v}" for k, v in r["info"].items()) or r["why"]
+        prec = (f"{r['subpixel_bits'] if r['subpixel_bits'] is not None else 'float'} "
+                f"subpixel bits, ties {r['tie_rule'] or 'unknown'}, {r['output']} output")
+        table.add_row(r["target"], "[green]yes[/]" if r["available"] else "[red]no[/]",
+                      escape(info if r["available"] else r["why"]), prec)
+    Console().print(table)
+
+
 def main() -> None:
     """The ``renderconf`` console script."""
     cli(prog_name="renderconf")
