@@ -55,9 +55,18 @@ def target_names() -> list[str]:
     return list(TARGETS)
 
 
+def is_target(name: str) -> bool:
+    """A built-in target name, or ``package.module:Factory`` — any importable adapter."""
+    return name in TARGETS or (":" in name and all(name.split(":", 1)))
+
+
 def create(name: str) -> Adapter:
-    """A new adapter for the named target; KeyError names the known targets."""
-    if name not in TARGETS:
-        raise KeyError(f"unknown target {name!r}; known targets: {', '.join(TARGETS)}")
-    module, attr = TARGETS[name].split(":")
+    """A new adapter for the named target: a built-in name, or ``module:Factory`` naming a
+    zero-argument callable that returns an adapter (your own renderer, in Python).
+    KeyError names the known targets."""
+    spec = TARGETS.get(name, name)
+    if ":" not in spec:
+        raise KeyError(f"unknown target {name!r}; known targets: {', '.join(TARGETS)}, "
+                       "or module:Factory")
+    module, attr = spec.split(":", 1)
     return getattr(importlib.import_module(module), attr)()

@@ -316,10 +316,11 @@ def _target_list(spec: str | None) -> list[str]:
     if not spec:
         return adapters.target_names()
     names = [t.strip() for t in spec.split(",") if t.strip()]
-    unknown = [t for t in names if t not in adapters.TARGETS]
+    unknown = [t for t in names if not adapters.is_target(t)]
     if unknown or not names:
         raise UsageError(f"--targets: unknown target(s) {', '.join(unknown) or '(none)'}; "
-                         f"known targets: {', '.join(adapters.TARGETS)}")
+                         f"known targets: {', '.join(adapters.TARGETS)}, or module:Factory "
+                         "for an adapter of your own")
     return list(dict.fromkeys(names))
 
 

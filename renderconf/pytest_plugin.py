@@ -129,7 +129,7 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     from renderconf.library import LibraryError, find_entries
 
     target = config.getoption("--renderconf-target")
-    if target not in adapters.TARGETS:
+    if not adapters.is_target(target):
         raise pytest.UsageError(f"--renderconf-target: unknown target {target!r}; known "
                                 f"targets: {', '.join(adapters.TARGETS)}")
     patterns = [p for spec in config.getoption("--renderconf-cases") for p in spec.split(",")
