@@ -20,7 +20,7 @@ import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import (
     BaseModel,
@@ -33,17 +33,11 @@ from pydantic import (
 
 from renderconf.features import FEATURES
 
-STAGES = (
-    "transform",
-    "culling",
-    "clipping",
-    "rasterization",
-    "interpolation",
-    "shading",
-    "visibility",
-    "color",
-)
-CHECKS = ("coverage", "color", "depth", "perceptual")
+Stage = Literal["transform", "culling", "clipping", "rasterization", "interpolation",
+                "shading", "visibility", "color"]
+CheckName = Literal["coverage", "color", "depth", "perceptual"]
+STAGES: tuple[str, ...] = get_args(Stage)
+CHECKS: tuple[str, ...] = get_args(CheckName)
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
@@ -101,19 +95,9 @@ class CaseInfo(_Strict):
 
     id: Annotated[str, Field(pattern=r"^[a-z0-9_]+(\.[a-z0-9_\-]+)+$")]
     title: Annotated[str, Field(min_length=1)]
-    stage: Literal[
-        "transform",
-        "culling",
-        "clipping",
-        "rasterization",
-        "interpolation",
-        "shading",
-        "visibility",
-        "color",
-    ]
+    stage: Stage
     why: Annotated[str, Field(min_length=1)]
-    checks: Annotated[list[Literal["coverage", "color", "depth", "perceptual"]],
-                      Field(min_length=1)]
+    checks: Annotated[list[CheckName], Field(min_length=1)]
     requires: list[str] = []
     tags: list[str] = []
 
