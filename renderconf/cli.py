@@ -28,9 +28,6 @@ from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_image
 from renderconf.library import Entry, LibraryError, find_entries
 
-TARGETS: tuple[str, ...] = ("reference",)
-"""The targets ``render`` knows (adapters for real renderers come later)."""
-
 EXIT_USAGE = 2
 EXIT_RENDER_FAILED = 1
 
@@ -141,18 +138,22 @@ class _Rendered:
 
 
 def _check_target(target: str) -> None:
-    if target not in TARGETS:
-        raise UsageError(f"unknown target {target!r}; known targets: {', '.join(TARGETS)}")
+    _target_list(target)
 
 
 def _renderer(target: str) -> Callable[[Case], Any]:
-    """The ``render(case) -> Frame`` function of ``target``."""
+    """The ``render(case) -> Frame`` function of ``target``, in this process."""
+    from renderconf import adapters
+
     _check_target(target)
     try:
-        from renderconf.reference_impl.pipeline import render
-    except ImportError as exc:
-        raise UsageError(f"the reference renderer is not available ({exc})") from None
-    return render
+        adapter = adapters.create(target)
+    except (ImportError, AttributeError) as exc:
+        raise UsageError(f"target {target!r} cannot be loaded ({exc})") from None
+    ok, why = adapter.available()
+    if not ok:
+        raise UsageError(f"target {target!r} is not available here: {why}")
+    return adapter.render
 
 
 def _formats(spec: str) -> list[str]:
@@ -234,7 +235,7 @@ def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str
 @click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
 @click.option("--tag", help="Only cases with this tag.")
 @click.option("-t", "--target", default="reference", show_default=True,
-              help=f"The renderer ({', '.join(TARGETS)}).")
+              help="The renderer: a target name (see `renderconf doctor`) or module:Factory.")
 @click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path),
               help="An image file (.npy, .pfm, .exr, .png) for one case, else a folder.")
 @click.option("-f", "--format", "format_spec", metavar="FORMATS",
