@@ -138,7 +138,7 @@ class _Rendered:
 
 
 def _check_target(target: str) -> None:
-    _target_list(target)
+    _target_list(target, option="--target")
 
 
 def _renderer(target: str) -> Callable[[Case], Any]:
@@ -311,7 +311,7 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
 # --- run ---------------------------------------------------------------------------------
 
 
-def _target_list(spec: str | None) -> list[str]:
+def _target_list(spec: str | None, option: str = "--targets") -> list[str]:
     from renderconf import adapters
 
     if not spec:
@@ -319,7 +319,7 @@ def _target_list(spec: str | None) -> list[str]:
     names = [t.strip() for t in spec.split(",") if t.strip()]
     unknown = [t for t in names if not adapters.is_target(t)]
     if unknown or not names:
-        raise UsageError(f"--targets: unknown target(s) {', '.join(unknown) or '(none)'}; "
+        raise UsageError(f"{option}: unknown target(s) {', '.join(unknown) or '(none)'}; "
                          f"known targets: {', '.join(adapters.TARGETS)}, or module:Factory "
                          "for an adapter of your own")
     return list(dict.fromkeys(names))
