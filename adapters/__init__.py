@@ -10,7 +10,8 @@ browser page) lives for the adapter's lifetime, which the runner makes a whole r
 from __future__ import annotations
 
 import importlib
-from typing import Protocol, runtime_checkable
+from collections.abc import Mapping
+from typing import Any, Protocol, runtime_checkable
 
 from renderconf.capabilities import Capabilities
 from renderconf.case import Case
@@ -60,13 +61,14 @@ def is_target(name: str) -> bool:
     return name in TARGETS or (":" in name and all(name.split(":", 1)))
 
 
-def create(name: str) -> Adapter:
+def create(name: str, options: Mapping[str, Any] | None = None) -> Adapter:
     """A new adapter for the named target: a built-in name, or ``module:Factory`` naming a
-    zero-argument callable that returns an adapter (your own renderer, in Python).
-    KeyError names the known targets."""
+    callable that returns an adapter (your own renderer, in Python). ``options`` are passed
+    to the factory as keyword arguments (e.g. a student's shaders). KeyError names the known
+    targets."""
     spec = TARGETS.get(name, name)
     if ":" not in spec:
         raise KeyError(f"unknown target {name!r}; known targets: {', '.join(TARGETS)}, "
                        "or module:Factory")
     module, attr = spec.split(":", 1)
-    return getattr(importlib.import_module(module), attr)()
+    return getattr(importlib.import_module(module), attr)(**dict(options or {}))

@@ -48,7 +48,8 @@ DEFAULT_TIMEOUT_S = 120.0
 # The worker process
 # --------------------------------------------------------------------------------------
 
-def _worker_main(target: str, conn: Connection, log_path: str) -> None:
+def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_path: str
+                 ) -> None:
     """Serve render requests for one target until told to stop. Everything the process
     prints, native libraries included, goes to ``log_path``."""
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -57,7 +58,7 @@ def _worker_main(target: str, conn: Connection, log_path: str) -> None:
     from renderconf import adapters
 
     try:
-        adapter = adapters.create(target)
+        adapter = adapters.create(target, options)
         ok, why = adapter.available()
         conn.send(("hello", ok, why, adapter.capabilities, _safe_info(adapter) if ok else {}))
         if not ok:
@@ -106,8 +107,9 @@ class TargetProcess:
     """One target's worker process: started lazily, restarted after a crash or a hang."""
 
     def __init__(self, target: str, timeout_s: float = DEFAULT_TIMEOUT_S,
-                 log_dir: Path | None = None) -> None:
+                 log_dir: Path | None = None, options: dict[str, Any] | None = None) -> None:
         self.target = target
+        self.options = dict(options or {})
         self.timeout_s = timeout_s
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="renderconf-worker-"))
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -127,7 +129,8 @@ class TargetProcess:
         self._log = self.log_dir / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', self.target)}-" \
                                    f"{os.getpid()}-{id(self)}-{self._starts}.log"
         self._log.write_text("")
-        self._proc = ctx.Process(target=_worker_main, args=(self.target, child, str(self._log)),
+        self._proc = ctx.Process(target=_worker_main, args=(self.target, self.options, child,
+                                                             str(self._log)),
                                  daemon=True)
         self._proc.start()
         child.close()
@@ -370,6 +373,8 @@ class RunOptions:
     jobs: int = 1
     timeout_s: float = DEFAULT_TIMEOUT_S
     argv: list[str] = field(default_factory=lambda: list(sys.argv))
+    #: per target, keyword arguments for its adapter's factory (e.g. ``shaders``)
+    target_options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def run(cases: Iterable[Case], options: RunOptions,
@@ -383,7 +388,8 @@ def run(cases: Iterable[Case], options: RunOptions,
     out = options.out
     out.mkdir(parents=True, exist_ok=True)
     jobs = max(1, options.jobs)
-    pools = [{t: TargetProcess(t, options.timeout_s, out / "logs") for t in options.targets}
+    pools = [{t: TargetProcess(t, options.timeout_s, out / "logs",
+                               options.target_options.get(t)) for t in options.targets}
              for _ in range(jobs)]
     for proc in pools[0].values():
         proc.ensure()
