@@ -19,6 +19,7 @@ import multiprocessing as mp
 import os
 import platform
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -52,6 +53,7 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
                  ) -> None:
     """Serve render requests for one target until told to stop. Everything the process
     prints, native libraries included, goes to ``log_path``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the parent's to handle
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -413,6 +415,8 @@ def run(cases: Iterable[Case], options: RunOptions,
                 if stop.is_set():
                     return
                 result = evaluate(case, pool[name], references, out)
+                if stop.is_set():  # interrupted mid-case: the shutdown's doing, not the target's
+                    return
                 with lock:
                     the_run.results.append(result)
                     the_run.save(results_path)
