@@ -138,9 +138,9 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
         entries = find_entries(patterns or ["*"])
     except (LibraryError, CaseError) as exc:
         raise pytest.UsageError(str(exc)) from None
-    collector = CaseCollector.from_parent(session, name="renderconf",
+    collector = CaseCollector.from_parent(session, name="renderconf", nodeid="renderconf",
                                           cases=[e.case for e in entries])
-    items.extend(collector.collect())
+    items.extend(session.genitems(collector))  # reported as collected, like any test
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
