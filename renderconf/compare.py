@@ -1,0 +1,584 @@
+"""Comparison: a target's frame against the reference's, as numbers and per-pixel maps.
+
+Every metric is always computed (DESIGN §5); whether a number is good enough is the
+verdict policy's question (:mod:`renderconf.policy`). Families, as nested in
+:attr:`Comparison.metrics`:
+
+- ``coverage`` — the target's coverage against the reference's classes: a pixel is *covered*
+  by the target when it differs from the case's clear colour (as stored: encoded, and for
+  ``unorm8`` quantised) by more than half an 8-bit step in any channel. Counts of ``must``
+  pixels missed, ``must-not`` pixels covered, ``may`` pixels filled and left empty. A
+  ``must`` pixel the reference itself draws in the clear colour cannot show coverage: it
+  is counted as ``must_hidden``, never as missed.
+- ``value`` — at the pixels the reference value-checks (``value_mask``), how many lie outside
+  the tolerance interval ``[lo, hi]`` in any channel (alpha included), by how much, and the
+  absolute error ``|test − reference|`` in the stored (encoded) values and in linear light.
+- ``depth`` — the same for window-space depth against ``[depth_lo, depth_hi]``, when both
+  frames have depth (``None`` otherwise).
+- ``ssim``, ``deltae``, ``flip`` — perceptual metrics on what a display shows: both images
+  decoded to linear light, clipped to [0, 1] and sRGB-encoded; alpha ignored.
+  SSIM (Wang et al. 2004, scikit-image), CIEDE2000 ΔE (Sharma, Wu & Dalal 2005;
+  colour-science, encoded → linear → CIE XYZ (D65) → CIE L*a*b*), and NVIDIA's FLIP
+  (Andersson et al. 2020, flip-evaluator, LDR).
+
+Pixel positions are ``[x, y]`` with ``y`` counted from the top (row 0 of the frame).
+Metrics hold only JSON-able finite numbers; what is undefined is ``None``.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import hashlib
+import os
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from renderconf.case import Case
+from renderconf.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
+from renderconf.reference_impl import color as rcolor
+
+Array = np.ndarray
+
+#: How many offending pixels the ``examples`` lists hold.
+EXAMPLES = 8
+#: A pixel is covered by the target when some channel differs from the clear colour by more
+#: than this (half an 8-bit step: below any visible difference, above float noise).
+COVERAGE_THRESHOLD = 0.5 / 255.0
+#: SSIM's window (Wang et al.'s 7×7 uniform window, scikit-image's default) and the smallest
+#: odd window still used on images smaller than that.
+SSIM_WIN = 7
+SSIM_MIN_WIN = 3
+CHANNELS = "RGBA"
+
+# coverage error map codes
+COVERAGE_OK = 0
+COVERAGE_MISSED_MUST = 1
+COVERAGE_EXTRA_MUST_NOT = 2
+COVERAGE_MAY_FILLED = 3
+COVERAGE_MAY_EMPTY = 4
+
+
+@dataclass
+class Comparison:
+    """The metrics of one comparison (JSON-able, nested by family) and its per-pixel maps
+    (row 0 at the top): ``coverage_errors`` (uint8 codes :data:`COVERAGE_OK` …
+    :data:`COVERAGE_MAY_EMPTY`), ``value_errors`` (bool), ``depth_errors`` (bool), ``diff``
+    (H×W×3 absolute difference of the stored values), ``ssim``, ``deltae``, ``flip``
+    (H×W float32)."""
+
+    metrics: dict[str, Any] = field(default_factory=dict)
+    maps: dict[str, Array] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------
+
+def _first_bad(bad: Array) -> str:
+    """``(x, y)`` (and the channel) of the first True element of an H×W(×C) mask."""
+    idx = np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape)
+    where = f"({int(idx[1])}, {int(idx[0])})"
+    if len(idx) == 3:
+        where += f" channel {CHANNELS[int(idx[2])] if idx[2] < 4 else idx[2]}"
+    return where
+
+
+def _non_finite(values: Array, what: str) -> str | None:
+    nan, inf = np.isnan(values), np.isinf(values)
+    n_nan, n_inf = int(nan.sum()), int(inf.sum())
+    if not (n_nan or n_inf):
+        return None
+    parts = []
+    if n_nan:
+        parts.append(f"{n_nan} NaN")
+    if n_inf:
+        parts.append(f"{n_inf} Inf")
+    return (f"{what} has {' and '.join(parts)} value{'s' if n_nan + n_inf > 1 else ''}, "
+            f"first at {_first_bad(nan | inf)} (x, y from the top)")
+
+
+def validate_frame(frame: Frame, case: Case) -> str | None:
+    """What is wrong with a target's frame for ``case``, as one line of text, or ``None``
+    when it can be compared: an H×W×4 floating-point colour array of the case's size,
+    in the case's encoding, all values finite; depth, when present, H×W and finite."""
+    out = case.output
+    c = frame.color
+    if not isinstance(c, np.ndarray):
+        return f"colour: expected a numpy array, got {type(c).__name__}"
+    if c.ndim != 3:
+        return f"colour: expected an H×W×4 array, got shape {tuple(c.shape)}"
+    h, w, ch = c.shape
+    if (h, w) != (out.height, out.width):
+        return (f"wrong size: expected {out.width}×{out.height} (width×height), "
+                f"got {w}×{h}")
+    if ch != 4:
+        return f"colour: expected 4 channels (RGBA), got {ch}"
+    if not np.issubdtype(c.dtype, np.floating):
+        return (f"colour: expected float32 values (unorm8 output as the 8-bit value / 255), "
+                f"got {c.dtype}")
+    if frame.encoding != out.encoding:
+        return (f"colour: expected values in the case's encoding {out.encoding!r}, "
+                f"the frame says {frame.encoding!r}")
+    bad = _non_finite(c, "colour")
+    if bad:
+        return bad
+    d = frame.depth
+    if d is not None:
+        if not isinstance(d, np.ndarray) or d.shape != (out.height, out.width):
+            shape = tuple(d.shape) if isinstance(d, np.ndarray) else type(d).__name__
+            return f"depth: expected an H×W array of {out.height}×{out.width}, got {shape}"
+        if not np.issubdtype(d.dtype, np.floating):
+            return f"depth: expected floating-point values, got {d.dtype}"
+        bad = _non_finite(d, "depth")
+        if bad:
+            return bad
+    return None
+
+
+# --------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------
+
+def _num(v: Any) -> float | None:
+    """A finite Python float, or None."""
+    if v is None:
+        return None
+    f = float(v)
+    return f if np.isfinite(f) else None
+
+
+def _xy_list(mask: Array, limit: int = EXAMPLES) -> list[list[int]]:
+    """The first ``limit`` True pixels of an H×W mask, row-major from the top, as [x, y]."""
+    ys, xs = np.nonzero(mask)
+    return [[int(x), int(y)] for y, x in zip(ys[:limit], xs[:limit], strict=True)]
+
+
+def _argmax_xy(a: Array) -> list[int]:
+    y, x = np.unravel_index(int(np.argmax(a)), a.shape[:2])
+    return [int(x), int(y)]
+
+
+def _argmin_xy(a: Array) -> list[int]:
+    y, x = np.unravel_index(int(np.argmin(a)), a.shape[:2])
+    return [int(x), int(y)]
+
+
+def clear_stored(case: Case) -> Array:
+    """The case's clear colour as a frame stores it: encoded, and for ``unorm8`` quantised
+    (and divided by 255 again)."""
+    out = case.output
+    v = rcolor.encode(np.asarray(out.clear_color, dtype=np.float64), out.encoding, out.gamma)
+    if out.format == "unorm8":
+        v = rcolor.dequantize_unorm8(rcolor.quantize_unorm8(v))
+    return v
+
+
+def covered(frame: Frame, case: Case) -> Array:
+    """H×W bool: where the frame differs from the stored clear colour by more than
+    :data:`COVERAGE_THRESHOLD` in any channel — the pixels the target drew."""
+    c = np.asarray(frame.color, dtype=np.float64)
+    return (np.abs(c - clear_stored(case)) > COVERAGE_THRESHOLD).any(axis=-1)
+
+
+def _rgb(a: Array) -> Array:
+    """H×W×C (C = 1, 3 or 4) or H×W → H×W×3 float64 (grey replicated, alpha dropped)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4):
+        raise ValueError(f"expected an H×W, H×W×1, H×W×3 or H×W×4 image, got {a.shape}")
+    if a.shape[2] <= 2:
+        return np.repeat(a[..., :1], 3, axis=2)
+    return a[..., :3]
+
+
+def to_linear(stored: Array, encoding: str, gamma: float = 2.2) -> Array:
+    """Stored (encoded) RGB → linear light (:func:`renderconf.reference_impl.color.decode`)."""
+    return rcolor.decode(_rgb(stored), encoding, gamma)
+
+
+def to_display(stored: Array, encoding: str, gamma: float = 2.2,
+               linear: Array | None = None) -> Array:
+    """What a display shows, as sRGB-encoded RGB in [0, 1]: decode with the frame's
+    encoding, clip the linear values to [0, 1], sRGB-encode (IEC 61966-2-1). For sRGB
+    frames that is clipping the stored values to [0, 1] (the decoding is monotonic and
+    fixes 0 and 1), done directly. ``linear`` is the decoded image when already at hand."""
+    if encoding == "srgb":
+        return np.clip(_rgb(stored), 0.0, 1.0)
+    lin = to_linear(stored, encoding, gamma) if linear is None else linear
+    return rcolor.srgb_encode(np.clip(lin, 0.0, 1.0))
+
+
+# --------------------------------------------------------------------------------------
+# Coverage, values, depth
+# --------------------------------------------------------------------------------------
+
+def coverage_metrics(ref_classes: Array, target_covered: Array,
+                     ref_visible: Array | None = None) -> tuple[dict[str, Any], Array]:
+    """Counts of the target's coverage against the reference's classes, and the H×W uint8
+    error map (:data:`COVERAGE_OK` … :data:`COVERAGE_MAY_EMPTY`).
+
+    ``ref_visible`` marks the pixels where the reference's own colour differs from the clear
+    colour: a ``must`` pixel that the reference draws in the clear colour (an unlit, black
+    part of a surface on a black background) cannot show whether the target drew it, so it
+    is counted as ``must_hidden`` and not as missed (the value check still applies there)."""
+    must, may, must_not = ref_classes == MUST, ref_classes == MAY, ref_classes == MUST_NOT
+    hidden = must & ~ref_visible if ref_visible is not None else np.zeros_like(must)
+    missed = must & ~target_covered & ~hidden
+    extra = must_not & target_covered
+    may_filled = may & target_covered
+    may_empty = may & ~target_covered
+    codes = np.zeros(ref_classes.shape, dtype=np.uint8)
+    codes[missed] = COVERAGE_MISSED_MUST
+    codes[extra] = COVERAGE_EXTRA_MUST_NOT
+    codes[may_filled] = COVERAGE_MAY_FILLED
+    codes[may_empty] = COVERAGE_MAY_EMPTY
+    metrics = {
+        "pixels": int(ref_classes.size),
+        "must": int(must.sum()),
+        "may": int(may.sum()),
+        "must_not": int(must_not.sum()),
+        "must_hidden": int(hidden.sum()),
+        "covered": int(target_covered.sum()),
+        "missed_must": int(missed.sum()),
+        "extra_must_not": int(extra.sum()),
+        "may_filled": int(may_filled.sum()),
+        "may_empty": int(may_empty.sum()),
+        "examples": {
+            "missed_must": _xy_list(missed),
+            "extra_must_not": _xy_list(extra),
+            "may_filled": _xy_list(may_filled),
+        },
+    }
+    return metrics, codes
+
+
+def _interval_metrics(v: Array, lo: Array, hi: Array, mask: Array,
+                      ref: Array) -> tuple[dict[str, Any], Array]:
+    """Values ``v`` (H×W×C) against ``[lo, hi]`` at the pixels of ``mask``."""
+    if v.ndim == 2:
+        v, lo, hi, ref = v[..., None], lo[..., None], hi[..., None], ref[..., None]
+    excess = np.maximum(np.maximum(lo - v, v - hi), 0.0)
+    excess[~mask] = 0.0
+    outside_c = excess > 0
+    outside = outside_c.any(axis=-1)
+    n_checked = int(mask.sum())
+    err = np.abs(v - ref)[mask]
+    ys, xs = np.nonzero(outside)
+    examples = []
+    for y, x in zip(ys[:EXAMPLES], xs[:EXAMPLES], strict=True):
+        c = int(np.argmax(excess[y, x]))
+        examples.append(_pixel_record(int(x), int(y), c, v, lo, hi, excess))
+    worst = None
+    if outside.any():
+        flat = int(np.argmax(excess))
+        y, x, c = np.unravel_index(flat, excess.shape)
+        worst = _pixel_record(int(x), int(y), int(c), v, lo, hi, excess)
+    metrics = {
+        "checked": n_checked,
+        "outside": int(outside.sum()),
+        "outside_fraction": _num(outside.sum() / n_checked) if n_checked else 0.0,
+        "max_abs_error": _num(err.max()) if err.size else 0.0,
+        "mean_abs_error": _num(err.mean()) if err.size else 0.0,
+        "max_excess": _num(excess.max()) if excess.size else 0.0,
+        "examples": examples,
+        "worst": worst,
+    }
+    return metrics, outside
+
+
+def _pixel_record(x: int, y: int, c: int, v: Array, lo: Array, hi: Array,
+                  excess: Array) -> dict[str, Any]:
+    rec: dict[str, Any] = {"x": x, "y": y}
+    if v.shape[-1] > 1:
+        rec["channel"] = CHANNELS[c] if c < 4 else str(c)
+    rec.update(value=_num(v[y, x, c]), lo=_num(lo[y, x, c]), hi=_num(hi[y, x, c]),
+               excess=_num(excess[y, x, c]))
+    return rec
+
+
+def value_metrics(ref: ReferenceFrame, test: Frame, encoding: str,
+                  gamma: float = 2.2) -> tuple[dict[str, Any], Array]:
+    """Stored values against the reference's intervals at its value-checked pixels (all four
+    channels), and the absolute errors, encoded and in linear light."""
+    t = np.asarray(test.color, dtype=np.float64)
+    r = np.asarray(ref.color, dtype=np.float64)
+    h, w = t.shape[:2]
+    mask = (np.asarray(ref.value_mask, dtype=bool) if ref.value_mask is not None
+            else np.ones((h, w), dtype=bool))
+    lo = np.asarray(ref.lo, dtype=np.float64) if ref.lo is not None else r
+    hi = np.asarray(ref.hi, dtype=np.float64) if ref.hi is not None else r
+    metrics, outside = _interval_metrics(t, lo, hi, mask, r)
+    lin_err = np.abs(rcolor.decode(t, encoding, gamma) - rcolor.decode(r, encoding, gamma))[mask]
+    metrics["max_abs_error_linear"] = _num(lin_err.max()) if lin_err.size else 0.0
+    metrics["mean_abs_error_linear"] = _num(lin_err.mean()) if lin_err.size else 0.0
+    return metrics, outside
+
+
+def depth_metrics(ref: ReferenceFrame, test: Frame) -> tuple[dict[str, Any] | None, Array | None]:
+    """Depth against ``[depth_lo, depth_hi]`` at the value-checked pixels; None when either
+    frame has no depth."""
+    if ref.depth is None or test.depth is None:
+        return None, None
+    d = np.asarray(test.depth, dtype=np.float64)
+    r = np.asarray(ref.depth, dtype=np.float64)
+    mask = (np.asarray(ref.value_mask, dtype=bool) if ref.value_mask is not None
+            else np.ones(d.shape, dtype=bool))
+    lo = np.asarray(ref.depth_lo, dtype=np.float64) if ref.depth_lo is not None else r
+    hi = np.asarray(ref.depth_hi, dtype=np.float64) if ref.depth_hi is not None else r
+    return _interval_metrics(d, lo, hi, mask, r)
+
+
+# --------------------------------------------------------------------------------------
+# Perceptual metrics
+# --------------------------------------------------------------------------------------
+
+def ssim(a: Array, b: Array) -> tuple[dict[str, Any], Array | None]:
+    """SSIM (Wang, Bovik, Sheikh & Simoncelli 2004) of two H×W×3 display images in [0, 1]:
+    scikit-image's ``structural_similarity`` with a 7×7 uniform window (``data_range=1``,
+    so ``C1 = (0.01)², C2 = (0.03)²``), the mean over channels. Images smaller than 7
+    pixels on a side use the largest odd window that fits, down to 3; below that SSIM is
+    undefined (``None``)."""
+    from skimage.metrics import structural_similarity
+
+    side = min(a.shape[0], a.shape[1])
+    win = SSIM_WIN if side >= SSIM_WIN else (side if side % 2 else side - 1)
+    if win < SSIM_MIN_WIN:
+        return {"mean": None, "min": None, "win_size": None}, None
+    # float32 is a third faster and changes the mean by ~1e-7
+    mean, full = structural_similarity(a.astype(np.float32), b.astype(np.float32),
+                                       channel_axis=-1, data_range=1.0, full=True,
+                                       win_size=win)
+    smap = full.mean(axis=-1).astype(np.float32)
+    return {"mean": _num(mean), "min": _num(smap.min()), "min_at": _argmin_xy(smap),
+            "win_size": int(win)}, smap
+
+
+@functools.cache
+def _colour() -> Any:
+    """colour-science, imported once, quietly (its import warns about optional packages
+    and changes numpy's print options globally: restored here)."""
+    os.environ.setdefault("COLOUR_SCIENCE__FILTER_USAGE_WARNINGS", "True")
+    saved = np.get_printoptions()
+    try:
+        import colour
+    finally:
+        np.set_printoptions(**saved)
+    return colour
+
+
+def linear_to_lab(linear: Array) -> Array:
+    """Linear sRGB (…×3, clipped at 0) → CIE L*a*b* (L in 0–100): ``XYZ = M·RGB`` with the
+    sRGB primaries and D65 (IEC 61966-2-1), then CIE 1976 L*a*b* relative to the D65 white
+    (colour-science's ``RGB_to_XYZ`` and ``XYZ_to_Lab``)."""
+    colour = _colour()
+    cs = colour.RGB_COLOURSPACES["sRGB"]
+    rgb = np.maximum(np.asarray(linear, dtype=np.float64), 0.0)
+    # colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False) with no chromatic adaptation is
+    # this product with the colourspace's matrix; spelled out it is 10× faster (512×512:
+    # 3 ms against 35 ms; benchmarks/compare.py), and a test holds the two equal.
+    xyz = rgb @ np.asarray(cs.matrix_RGB_to_XYZ).T
+    return colour.XYZ_to_Lab(xyz, cs.whitepoint)
+
+
+def stored_to_lab(stored: Array, encoding: str, gamma: float = 2.2) -> Array:
+    """Stored (encoded) RGB(A) → CIE L*a*b*: decode to linear (alpha dropped), then
+    :func:`linear_to_lab`."""
+    return linear_to_lab(to_linear(stored, encoding, gamma))
+
+
+def delta_e2000(lab_a: Array, lab_b: Array) -> Array:
+    """CIEDE2000 colour difference (CIE 142-2001; Sharma, Wu & Dalal 2005) of L*a*b*
+    colours on the last axis (colour-science's ``delta_E(method='CIE 2000')``)."""
+    return np.asarray(_colour().delta_E(lab_a, lab_b, method="CIE 2000"), dtype=np.float64)
+
+
+def deltae(a_linear: Array, b_linear: Array) -> tuple[dict[str, Any], Array]:
+    """ΔE2000 per pixel of two H×W×3 linear images: mean, 95th percentile, max, and where
+    the max is. Both images are converted in one call (half the fixed overhead)."""
+    lab = linear_to_lab(np.stack([a_linear, b_linear]))
+    de = delta_e2000(lab[0], lab[1]).astype(np.float32)
+    return {"mean": _num(de.mean()), "p95": _num(np.percentile(de, 95)),
+            "max": _num(de.max()), "max_at": _argmax_xy(de)}, de
+
+
+def flip(a: Array, b: Array) -> tuple[dict[str, Any], Array]:
+    """NVIDIA FLIP (LDR; Andersson et al. 2020) of reference ``a`` and test ``b``, H×W×3
+    sRGB-encoded display values in [0, 1]; default viewing conditions (67 pixels per
+    degree). The inputs are checked here because flip-evaluator calls ``sys.exit`` on bad
+    arguments."""
+    import flip_evaluator
+
+    for name, img in (("reference", a), ("test", b)):
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise ValueError(f"FLIP {name}: expected H×W×3, got {img.shape}")
+        if not np.isfinite(img).all() or img.min() < 0.0 or img.max() > 1.0:
+            raise ValueError(f"FLIP {name}: expected finite values in [0, 1]")
+    if a.shape != b.shape:
+        raise ValueError(f"FLIP: shapes differ: {a.shape} and {b.shape}")
+    ref = np.ascontiguousarray(a, dtype=np.float32)
+    test = np.ascontiguousarray(b, dtype=np.float32)
+    emap, mean, _ = flip_evaluator.evaluate(ref, test, "LDR", applyMagma=False)
+    emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
+    return {"mean": _num(mean), "p99": _num(np.percentile(emap, 99)),
+            "max": _num(emap.max()), "max_at": _argmax_xy(emap)}, emap
+
+
+#: The last few perceptual results, by the bytes of both images: the runner compares a
+#: frame once per tolerance profile, and the reference's image (its centre samples) is the
+#: same for every profile, so the perceptual metrics are computed once.
+_PERCEPTUAL_CACHE: OrderedDict[tuple[Any, ...], tuple[dict[str, Any], dict[str, Array]]] = \
+    OrderedDict()
+_PERCEPTUAL_CACHE_SIZE = 4
+
+
+def _digest(a: Array) -> tuple[Any, ...]:
+    a = np.ascontiguousarray(a)
+    return a.shape, a.dtype.str, hashlib.blake2b(a.data, digest_size=16).digest()
+
+
+def perceptual(a_stored: Array, b_stored: Array, encoding: str,
+               gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
+    """SSIM, ΔE2000 and FLIP of reference ``a`` and test ``b`` (stored values; alpha
+    ignored), and their maps (read-only: they may be shared between comparisons)."""
+    key = (_digest(a_stored), _digest(b_stored), encoding, float(gamma))
+    hit = _PERCEPTUAL_CACHE.get(key)
+    if hit is not None:
+        _PERCEPTUAL_CACHE.move_to_end(key)
+        return copy.deepcopy(hit[0]), dict(hit[1])
+    metrics, maps = _perceptual(a_stored, b_stored, encoding, gamma)
+    for m in maps.values():
+        m.flags.writeable = False
+    _PERCEPTUAL_CACHE[key] = (copy.deepcopy(metrics), dict(maps))
+    while len(_PERCEPTUAL_CACHE) > _PERCEPTUAL_CACHE_SIZE:
+        _PERCEPTUAL_CACHE.popitem(last=False)
+    return metrics, maps
+
+
+def _perceptual(a_stored: Array, b_stored: Array, encoding: str,
+                gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
+    a_lin, b_lin = to_linear(a_stored, encoding, gamma), to_linear(b_stored, encoding, gamma)
+    a_disp = to_display(a_stored, encoding, gamma, a_lin)
+    b_disp = to_display(b_stored, encoding, gamma, b_lin)
+    metrics: dict[str, Any] = {}
+    maps: dict[str, Array] = {}
+    metrics["ssim"], smap = ssim(a_disp, b_disp)
+    if smap is not None:
+        maps["ssim"] = smap
+    metrics["deltae"], maps["deltae"] = deltae(a_lin, b_lin)
+    metrics["flip"], maps["flip"] = flip(a_disp, b_disp)
+    return metrics, maps
+
+
+# --------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------
+
+def compare(ref: ReferenceFrame, test: Frame, case: Case) -> Comparison:
+    """Every metric of ``test`` against the reference frame ``ref`` of ``case``.
+
+    Raises ValueError when :func:`validate_frame` finds the test frame unusable (the runner
+    checks first and makes that an ``error`` verdict)."""
+    problem = validate_frame(test, case)
+    if problem:
+        raise ValueError(problem)
+    out = case.output
+    metrics: dict[str, Any] = {}
+    maps: dict[str, Array] = {}
+    t = np.asarray(test.color, dtype=np.float64)
+    r = np.asarray(ref.color, dtype=np.float64)
+
+    if ref.coverage is not None:
+        metrics["coverage"], maps["coverage_errors"] = coverage_metrics(
+            np.asarray(ref.coverage), covered(test, case), covered(ref, case))
+    else:
+        metrics["coverage"] = None
+    metrics["value"], maps["value_errors"] = value_metrics(ref, test, out.encoding, out.gamma)
+    maps["diff"] = np.abs(t[..., :3] - r[..., :3]).astype(np.float32)
+    metrics["depth"], depth_map = depth_metrics(ref, test)
+    if depth_map is not None:
+        maps["depth_errors"] = depth_map
+    pm, pmaps = perceptual(ref.color, test.color, out.encoding, out.gamma)
+    metrics.update(pm)
+    maps.update(pmaps)
+    return Comparison(metrics, maps)
+
+
+def compare_images(a: Array, b: Array, encoding: str = "srgb",
+                   gamma: float = 2.2) -> Comparison:
+    """Compare two images (``a`` the reference) without reference classes or intervals, as
+    ``renderconf compare A B`` does: absolute differences (stored and linear, alpha
+    included when both have it), SSIM, ΔE2000 and FLIP, and their maps."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape[:2] != b.shape[:2]:
+        raise ValueError(f"the images differ in size: {a.shape[1]}×{a.shape[0]} and "
+                         f"{b.shape[1]}×{b.shape[0]} (width×height)")
+    for name, img in (("first", a), ("second", b)):
+        bad = _non_finite(img, f"the {name} image")
+        if bad:
+            raise ValueError(bad)
+    both_alpha = a.ndim == 3 and b.ndim == 3 and a.shape[2] == 4 and b.shape[2] == 4
+    ea = a if both_alpha else _rgb(a)
+    eb = b if both_alpha else _rgb(b)
+    err = np.abs(ea - eb)
+    lin = np.abs(rcolor.decode(ea, encoding, gamma) - rcolor.decode(eb, encoding, gamma))
+    diff = np.abs(_rgb(a) - _rgb(b)).astype(np.float32)
+    metrics: dict[str, Any] = {
+        "value": {
+            "pixels": int(a.shape[0] * a.shape[1]),
+            "differing": int((err > 0).any(axis=-1).sum()),
+            "max_abs_error": _num(err.max()),
+            "mean_abs_error": _num(err.mean()),
+            "max_abs_error_linear": _num(lin.max()),
+            "mean_abs_error_linear": _num(lin.mean()),
+            "max_at": _argmax_xy(err.max(axis=-1)),
+        },
+    }
+    pm, pmaps = perceptual(_rgb(a), _rgb(b), encoding, gamma)
+    metrics.update(pm)
+    return Comparison(metrics, {"diff": diff, **pmaps})
+
+
+def suggest_tie_rule(case: Case, test: Frame, precision: Any) -> dict[str, Any]:
+    """Which tie rule the target's coverage agrees with best.
+
+    The reference is rendered once per rule of
+    :data:`renderconf.reference_impl.raster.TIE_RULES` (with the target's subpixel bits,
+    centre samples only); on the pixels where the rules' coverage differs (leaving out any
+    pixel whose coverage is uncertain for another reason, or drawn in the clear colour
+    under some rule, which no image can show), the target's coverage (pixels
+    differing from the clear colour) is compared with each rule's. ``best`` is the rule
+    with the highest agreement, None when no pixel tells the rules apart or several rules
+    agree equally well (those are listed in ``candidates``)."""
+    from renderconf.reference_impl import raster
+    from renderconf.reference_impl.pipeline import Settings, render
+
+    bits = getattr(precision, "subpixel_bits", None)
+    bits = raster.DEFAULT_SUBPIXEL_BITS if bits is None else int(bits)
+    rules = list(raster.TIE_RULES)
+    cov = {}
+    uncertain = np.zeros((case.output.height, case.output.width), dtype=bool)
+    for rule in rules:
+        frame = render(case, Settings(subpixel_bits=bits, tie_rule=rule),
+                       target=raster.Precision(bits, rule), tolerances=False)
+        classes = np.asarray(frame.coverage)
+        cov[rule] = classes == MUST
+        uncertain |= classes == MAY
+        uncertain |= cov[rule] & ~covered(frame, case)  # drawn in the clear colour: unseen
+    stack = np.stack([cov[r] for r in rules])
+    differ = (stack.any(axis=0) != stack.all(axis=0)) & ~uncertain
+    n = int(differ.sum())
+    if n == 0:
+        return {"best": None, "agreement": dict.fromkeys(rules), "pixels": 0,
+                "candidates": []}
+    target = covered(test, case)
+    agreement = {r: float((cov[r][differ] == target[differ]).mean()) for r in rules}
+    top = max(agreement.values())
+    candidates = [r for r in rules if agreement[r] == top]
+    return {"best": candidates[0] if len(candidates) == 1 else None,
+            "agreement": agreement, "pixels": n, "candidates": candidates}
