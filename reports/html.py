@@ -1,0 +1,491 @@
+"""The HTML report of a run folder: ``index.html`` and one page per case.
+
+Reads ``results.json`` and the NPY arrays each result lists (``Result.arrays``, paths
+relative to the run folder) and writes, beside them:
+
+``index.html``
+    The case × target matrix of verdicts, worst first, with a text filter (case id and
+    title), stage and verdict filters, the counts per verdict per target and the run's
+    metadata.
+``cases/<case>.html``
+    Per target: the reference and the target side by side, a flip view, the difference,
+    ΔE, SSIM and FLIP maps, coverage classes and errors, zoom with crisp pixels, the values
+    of both images under the cursor, the checks with limits and margins, the failures and
+    the log.
+
+Every page is one self-contained file (CSS, script and images inline as ``data:`` URIs; no
+network) that works from ``file://``. All text that comes from cases and results goes
+through Jinja2's autoescaping.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jinja2
+import numpy as np
+from markupsafe import Markup
+
+from renderconf.results import VERDICT_ORDER, VERDICTS, Result, Run
+
+from . import images
+
+#: Up to this many pixels (256×256) the page embeds the float values of the reference,
+#: the target and the maps for the readout; above it the readout uses the PNG's 8-bit values.
+FLOAT_PIXELS = 256 * 256
+#: Up to this many pixels (128×128) the tolerance intervals [lo, hi] are embedded too.
+INTERVAL_PIXELS = 128 * 128
+#: Zoom levels (display pixels per image pixel).
+ZOOMS = (0.125, 0.25, 0.5, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
+#: ΔE (CIEDE2000) shown from 0 (black) to this (brightest), clipped above.
+DELTAE_RANGE = 10.0
+
+_META_FIRST = ("time", "started", "finished", "git_commit", "git", "command", "command_line",
+               "machine", "versions", "renderers", "targets")
+
+
+# --- names -------------------------------------------------------------------------------
+
+
+def safe_name(text: str) -> str:
+    """``text`` as a file name or URL fragment: letters, digits, ``.``, ``_``, ``-``;
+    anything else becomes ``_`` and a short hash of the original keeps names distinct."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", text).strip(".")[:120] or "_"
+    if safe != text:
+        safe += "-" + hashlib.sha1(text.encode("utf-8")).hexdigest()[:8]
+    return safe
+
+
+def case_filename(case_id: str) -> str:
+    """The file name of a case's page inside ``cases/``."""
+    return safe_name(case_id) + ".html"
+
+
+def target_anchor(target: str) -> str:
+    """The fragment id of a target's section on a case page."""
+    return "t-" + safe_name(target)
+
+
+# --- formatting --------------------------------------------------------------------------
+
+
+def fmt_num(value: Any) -> str:
+    """A metric for people: integers as they are, floats to 4 significant digits."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value) or math.isinf(value):
+            return str(value)
+        if value == 0:
+            return "0"
+        if 1e-4 <= abs(value) < 1e6:
+            return f"{value:.4g}" if abs(value) < 1 else f"{value:.5g}"
+        return f"{value:.3e}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(fmt_num(v) for v in value) + "]"
+    return str(value)
+
+
+def flatten(metrics: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """Nested metrics → ``[("coverage.missed_must", "12"), …]`` (the ``case`` entry, which
+    holds the case's description, is left out)."""
+    out: list[tuple[str, str]] = []
+    for key, value in metrics.items():
+        if not prefix and key == "case":
+            continue
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.extend(flatten(value, name + "."))
+        else:
+            out.append((name, fmt_num(value)))
+    return out
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+
+
+def visible(text: str) -> str:
+    """A log for people: terminal colour codes dropped, other control characters shown as
+    ``\\xNN``."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", _ANSI.sub("", text))
+
+
+def paragraphs(text: str) -> list[str]:
+    """Text with hard line breaks (a TOML ``why``) → paragraphs, each on one line."""
+    return [" ".join(p.split()) for p in re.split(r"\n\s*\n", text.strip()) if p.strip()]
+
+
+# --- reading arrays ----------------------------------------------------------------------
+
+
+def _load_array(run_dir: Path, rel: str | None, notes: list[str], role: str) -> np.ndarray | None:
+    if not rel:
+        return None
+    path = (run_dir / rel)
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        notes.append(f"{role}: cannot read {rel} ({type(exc).__name__}: {exc})")
+        return None
+    if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiub":
+        notes.append(f"{role}: {rel} is not a numeric array")
+        return None
+    return arr
+
+
+def _hw(arr: np.ndarray | None) -> tuple[int, int] | None:
+    if arr is None or arr.ndim < 2:
+        return None
+    return int(arr.shape[0]), int(arr.shape[1])
+
+
+# --- one target's section ----------------------------------------------------------------
+
+
+@dataclass
+class Panel:
+    key: str
+    title: str
+    src: str
+    width: int
+    height: int
+    caption: str = ""
+    legend: list[tuple[str, str]] = field(default_factory=list)  # (colour, label)
+    ramp: tuple[str, str] | None = None  # (low label, high label) under a ramp legend
+
+
+@dataclass
+class Section:
+    result: Result
+    anchor: str
+    panels: list[Panel]
+    notes: list[str]
+    checks: list[dict[str, Any]]
+    metrics: list[tuple[str, str]]
+    data: dict[str, Any] | None
+    width: int = 0
+    height: int = 0
+    flip: bool = False
+
+
+def _default_zoom(width: int, height: int) -> float:
+    """The largest zoom at which the small panels are at most 192 px (the main view, at
+    twice the zoom, 384 px)."""
+    fit = [z for z in ZOOMS if max(width, height) * z <= 192]
+    return fit[-1] if fit else ZOOMS[0]
+
+
+def _stats(arr: np.ndarray) -> str:
+    finite = arr[np.isfinite(arr)]
+    if finite.size == 0:
+        return "no finite values"
+    return f"max {fmt_num(float(finite.max()))}, mean {fmt_num(float(finite.mean()))}"
+
+
+def _class_legend(labels: np.ndarray, classes: tuple[tuple[int, str, str], ...]
+                  ) -> list[tuple[str, str]]:
+    return [(colour, f"{name}: {int(np.count_nonzero(labels == number))}")
+            for number, name, colour in classes]
+
+
+def _section(run_dir: Path, r: Result) -> Section:
+    notes: list[str] = []
+    arrays = {role: _load_array(run_dir, rel, notes, role) for role, rel in r.arrays.items()}
+    ref = arrays.get("reference")
+    tgt = arrays.get("target")
+    if ref is not None and (ref.ndim != 3 or ref.shape[2] not in (3, 4)):
+        notes.append(f"reference: expected H×W×4, got shape {ref.shape}")
+        ref = None
+    if tgt is not None and (tgt.ndim != 3 or tgt.shape[2] not in (3, 4)):
+        notes.append(f"target: expected H×W×4, got shape {tgt.shape}")
+        tgt = None
+    size = _hw(ref) or _hw(tgt)
+    panels: list[Panel] = []
+    checks = [{"name": c.name, "policy": c.policy, "value": fmt_num(c.value),
+               "limit": fmt_num(c.limit), "margin": fmt_num(c.margin), "passed": c.passed,
+               "reason": c.reason} for c in r.checks]
+    section = Section(r, target_anchor(r.target), panels, notes, checks, flatten(r.metrics),
+                      None)
+    if size is None:
+        return section
+    H, W = size
+    section.height, section.width = H, W
+    same = ref is not None and tgt is not None and _hw(tgt) == (H, W)
+    if ref is not None and tgt is not None and not same:
+        notes.append(f"the target is {tgt.shape[1]}×{tgt.shape[0]}, the reference "
+                     f"{W}×{H}: no flip, difference or values under the cursor for it")
+
+    def fits(arr: np.ndarray | None, role: str) -> np.ndarray | None:
+        if arr is None:
+            return None
+        if _hw(arr) != (H, W):
+            notes.append(f"{role}: shape {arr.shape} does not match the image ({W}×{H})")
+            return None
+        return arr
+
+    alpha_note = ""
+    for arr in (ref, tgt):
+        if arr is not None and arr.shape[2] == 4 and not np.all(arr[..., 3] == 1):
+            alpha_note = "alpha not shown (it is in the values under the cursor)"
+    if ref is not None:
+        panels.append(Panel("reference", "Reference", images.png_data_uri(images.frame_rgb8(ref)),
+                            W, H, alpha_note))
+    if tgt is not None:
+        th, tw = _hw(tgt) or (H, W)
+        panels.append(Panel("target", f"Target: {r.target}",
+                            images.png_data_uri(images.frame_rgb8(tgt)), tw, th, alpha_note))
+    section.flip = same
+
+    diff = fits(arrays.get("diff"), "diff")
+    if diff is None and same:
+        assert ref is not None and tgt is not None
+        diff = np.abs(tgt[..., :3].astype(np.float64) - ref[..., :3].astype(np.float64))
+    if diff is not None:
+        d = images.difference(diff)
+        caption = (f"|target − reference| × {fmt_num(d.scale)} (max {fmt_num(d.maximum)} "
+                   "→ white)" if d.maximum > 0 else "no difference (all black)")
+        panels.append(Panel("diff", "Difference", images.png_data_uri(d.rgb8), W, H, caption))
+
+    deltae = fits(arrays.get("deltae"), "deltae")
+    if deltae is not None:
+        panels.append(Panel(
+            "deltae", "ΔE (CIEDE2000)",
+            images.png_data_uri(images.ramp(np.asarray(deltae, np.float64) / DELTAE_RANGE)),
+            W, H, f"0 → {fmt_num(DELTAE_RANGE)} (clipped); {_stats(deltae)}",
+            ramp=("0", f"≥ {fmt_num(DELTAE_RANGE)}")))
+    ssim = fits(arrays.get("ssim"), "ssim")
+    if ssim is not None:
+        ssim64 = np.asarray(ssim, np.float64)
+        panels.append(Panel(
+            "ssim", "SSIM", images.png_data_uri(images.ramp(1.0 - ssim64)), W, H,
+            f"bright = dissimilar (shows 1 − SSIM); mean SSIM {fmt_num(float(np.nanmean(ssim64)))}",
+            ramp=("SSIM 1", "≤ 0")))
+    flip = fits(arrays.get("flip"), "flip")
+    if flip is not None:
+        panels.append(Panel("flip", "FLIP", images.png_data_uri(images.ramp(flip)), W, H,
+                            f"0 → 1; {_stats(np.asarray(flip, np.float64))}",
+                            ramp=("0", "1")))
+    coverage = fits(arrays.get("coverage"), "coverage")
+    if coverage is not None:
+        panels.append(Panel("coverage", "Coverage classes",
+                            images.png_data_uri(images.classes_rgb8(coverage,
+                                                                    images.COVERAGE_CLASSES)),
+                            W, H, "what the reference allows",
+                            _class_legend(coverage, images.COVERAGE_CLASSES)))
+    cov_err = fits(arrays.get("coverage_errors"), "coverage_errors")
+    if cov_err is not None:
+        panels.append(Panel("coverage_errors", "Coverage errors",
+                            images.png_data_uri(images.classes_rgb8(cov_err,
+                                                                    images.ERROR_CLASSES)),
+                            W, H, "the target's coverage against the classes",
+                            _class_legend(cov_err, images.ERROR_CLASSES)))
+    value_mask = fits(arrays.get("value_mask"), "value_mask")
+    value_err = fits(arrays.get("value_errors"), "value_errors")
+    value_classes: np.ndarray | None = None
+    if value_err is not None or value_mask is not None:
+        checked = (np.asarray(value_mask, bool) if value_mask is not None
+                   else np.ones((H, W), bool))
+        outside = (np.asarray(value_err, bool) if value_err is not None
+                   else np.zeros((H, W), bool))
+        value_classes = np.where(outside, 2, np.where(checked, 1, 0)).astype(np.uint8)
+        caption = ("values against the tolerance interval [lo, hi]" if value_err is not None
+                   else "pixels whose values are checked")
+        panels.append(Panel("value_errors", "Value errors",
+                            images.png_data_uri(images.classes_rgb8(value_classes,
+                                                                    images.VALUE_CLASSES)),
+                            W, H, caption, _class_legend(value_classes, images.VALUE_CLASSES)))
+
+    depth_err = fits(arrays.get("depth_errors"), "depth_errors")
+    if depth_err is not None:
+        depth_classes = np.where(np.asarray(depth_err, bool), 2, 1).astype(np.uint8)
+        panels.append(Panel("depth_errors", "Depth errors",
+                            images.png_data_uri(images.classes_rgb8(depth_classes,
+                                                                    images.VALUE_CLASSES)),
+                            W, H, "depth against its tolerance interval",
+                            _class_legend(depth_classes, images.VALUE_CLASSES[:2])))
+
+    data: dict[str, Any] = {"w": W, "h": H, "zoom": _default_zoom(W, H), "zooms": list(ZOOMS),
+                            "floats": W * H <= FLOAT_PIXELS, "arrays": {}}
+    emb: dict[str, Any] = data["arrays"]
+
+    def put(name: str, arr: np.ndarray | None, kind: str, channels: int) -> None:
+        if arr is None:
+            return
+        a = np.asarray(arr)
+        if channels > 1:
+            a = a[..., :channels] if a.ndim == 3 else a
+            if a.ndim != 3 or a.shape[2] != channels:
+                return
+        elif a.ndim != 2:
+            return
+        emb[name] = {"kind": kind, "channels": channels,
+                     "b64": images.float_b64(a) if kind == "f32" else images.uint8_b64(a)}
+
+    ref_ch = ref.shape[2] if ref is not None else 4
+    if data["floats"]:
+        put("reference", ref, "f32", ref_ch)
+        if same and tgt is not None:
+            put("target", tgt, "f32", tgt.shape[2])
+        if W * H <= INTERVAL_PIXELS:
+            put("lo", fits(arrays.get("lo"), "lo"), "f32", ref_ch)
+            put("hi", fits(arrays.get("hi"), "hi"), "f32", ref_ch)
+        put("deltae", deltae, "f32", 1)
+        put("ssim", ssim, "f32", 1)
+        put("flip", flip, "f32", 1)
+    put("coverage", coverage, "u8", 1)
+    put("coverage_errors", cov_err, "u8", 1)
+    put("value_classes", value_classes, "u8", 1)
+    data["has_target"] = bool(same)
+    data["coverage_names"] = {str(n): name for n, name, _ in images.COVERAGE_CLASSES}
+    data["error_names"] = {str(n): name for n, name, _ in images.ERROR_CLASSES}
+    data["value_names"] = {str(n): name for n, name, _ in images.VALUE_CLASSES}
+    section.data = data
+    return section
+
+
+# --- pages -------------------------------------------------------------------------------
+
+
+def _env() -> jinja2.Environment:
+    env = jinja2.Environment(loader=jinja2.PackageLoader("renderconf.reports", "templates"),
+                             autoescape=True, trim_blocks=True, lstrip_blocks=True,
+                             undefined=jinja2.StrictUndefined)
+    env.filters["num"] = fmt_num
+    env.filters["visible"] = visible
+    env.globals["verdicts"] = VERDICTS
+    return env
+
+
+def _static(name: str) -> Markup:
+    """One of our own static files (CSS, script) to inline; never case text."""
+    text = resources.files("renderconf.reports").joinpath("static", name).read_text("utf-8")
+    if "</" + "script" in text.lower() or "</" + "style" in text.lower():
+        raise ValueError(f"static/{name} must not contain a closing script or style tag")
+    return Markup(text)
+
+
+def _targets(results: Iterable[Result]) -> list[str]:
+    return list(dict.fromkeys(r.target for r in results))
+
+
+def _ordered_meta(meta: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    first = [(k, meta[k]) for k in _META_FIRST if k in meta]
+    return first + [(k, v) for k, v in meta.items() if k not in _META_FIRST]
+
+
+def _renderer(run: Run, target: str) -> str:
+    for key in ("renderers", "targets"):
+        table = run.meta.get(key)
+        if isinstance(table, Mapping) and target in table:
+            value = table[target]
+            if isinstance(value, Mapping):
+                value = value.get("renderer") or value.get("name") or json.dumps(value)
+            return str(value)
+    for r in run.results:
+        if r.target == target and r.target_info.get("renderer"):
+            return r.target_info["renderer"]
+    return ""
+
+
+def _worst(verdicts: Iterable[str]) -> str:
+    return min(verdicts, key=lambda v: VERDICT_ORDER.get(v, -1), default="pass")
+
+
+def write_index(run_dir: str | Path, run: Run) -> Path:
+    """Write ``index.html`` of ``run`` into ``run_dir``; returns its path."""
+    run_dir = Path(run_dir)
+    targets = _targets(run.results)
+    cases: dict[str, dict[str, Result]] = {}
+    for r in run.results:
+        cases.setdefault(r.case_id, {})[r.target] = r
+    rows = []
+    for case_id, by_target in cases.items():
+        first = next(iter(by_target.values()))
+        worst = _worst(r.verdict for r in by_target.values())
+        page = "cases/" + case_filename(case_id)
+        cells = []
+        for t in targets:
+            r = by_target.get(t)
+            cells.append(None if r is None else
+                         {"target": t, "verdict": r.verdict, "reason": r.reason,
+                          "href": f"{page}#{target_anchor(t)}"})
+        rows.append({"case_id": case_id, "title": first.title, "stage": first.stage,
+                     "href": page, "worst": worst, "cells": cells,
+                     "verdicts": " ".join(sorted({r.verdict for r in by_target.values()}))})
+    rows.sort(key=lambda row: (VERDICT_ORDER.get(row["worst"], -1), row["stage"],
+                               row["case_id"]))
+    counts = []
+    for t in targets:
+        c = dict.fromkeys(VERDICTS, 0)
+        for r in run.results:
+            if r.target == t and r.verdict in c:
+                c[r.verdict] += 1
+        counts.append({"target": t, "renderer": _renderer(run, t), "counts": c,
+                       "total": sum(c.values())})
+    totals = run.counts()
+    html = _env().get_template("index.html.j2").render(
+        rows=rows, targets=targets, counts=counts, totals=totals,
+        stages=sorted({r.stage for r in run.results}), meta=_ordered_meta(run.meta),
+        css=_static("report.css"), script=_static("index.js"))
+    return _write(run_dir / "index.html", html)
+
+
+def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
+    """Write ``cases/<case>.html`` for one case of ``run`` (all its targets); returns it."""
+    run_dir = Path(run_dir)
+    results = [r for r in run.results if r.case_id == case_id]
+    if not results:
+        raise KeyError(f"no results for case {case_id!r}")
+    by_target: dict[str, Result] = {}
+    for r in results:
+        by_target[r.target] = r
+    results = list(by_target.values())
+    info: dict[str, Any] = {}
+    for r in results:
+        case = r.metrics.get("case")
+        if isinstance(case, Mapping):
+            info = {**dict(case), **info}
+    why = info.get("why")
+    case_checks = info.get("checks")
+    sections = [_section(run_dir, r) for r in results]
+    html = _env().get_template("case.html.j2").render(
+        case_id=case_id, title=results[0].title, stage=results[0].stage,
+        why=paragraphs(why) if isinstance(why, str) else [],
+        case_checks=[str(c) for c in case_checks] if isinstance(case_checks, list) else [],
+        requires=[str(c) for c in info.get("requires", []) or []]
+        if isinstance(info.get("requires"), list) else [],
+        sections=sections, worst=_worst(r.verdict for r in results),
+        css=_static("report.css"), script=_static("case.js"), ramp_css=images.ramp_css(),
+        float_pixels=FLOAT_PIXELS)
+    return _write(run_dir / "cases" / case_filename(case_id), html)
+
+
+def write_report(run_dir: str | Path, run: Run | None = None) -> Path:
+    """Write the HTML report of the run folder ``run_dir`` (``index.html`` and
+    ``cases/*.html``) from ``run`` or, by default, from its ``results.json``; returns the
+    path of ``index.html``."""
+    run_dir = Path(run_dir)
+    if run is None:
+        run = Run.load(run_dir / "results.json")
+    for case_id in dict.fromkeys(r.case_id for r in run.results):
+        write_case_page(run_dir, run, case_id)
+    return write_index(run_dir, run)
+
+
+def _write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,133 @@
+"""Images for the HTML report: NPY arrays of a run → 8-bit PNG ``data:`` URIs.
+
+Every picture on a report page comes from here: the reference and target frames (encoded
+values clipped to [0, 1], then 8-bit), the difference (scaled so that its maximum is white),
+the ΔE, SSIM and FLIP maps through one colour ramp (bright = different), and the coverage
+classes and error classes as flat colours. All arrays have row 0 at the top, like
+:class:`renderconf.frame.Frame`.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+from dataclasses import dataclass
+
+import numpy as np
+
+from renderconf.imageio import quantize8
+
+#: A perceptually ordered dark → bright ramp (sampled from matplotlib's "magma").
+RAMP_STOPS: tuple[tuple[float, tuple[int, int, int]], ...] = (
+    (0.0, (0, 0, 4)),
+    (0.125, (28, 16, 68)),
+    (0.25, (79, 18, 123)),
+    (0.375, (129, 37, 129)),
+    (0.5, (181, 54, 122)),
+    (0.625, (229, 80, 100)),
+    (0.75, (251, 135, 97)),
+    (0.875, (254, 194, 135)),
+    (1.0, (252, 253, 191)),
+)
+
+#: Coverage classes (renderconf.frame: 0 must-not, 1 may, 2 must) → colour and label.
+COVERAGE_CLASSES: tuple[tuple[int, str, str], ...] = (
+    (2, "must", "#f2f2f2"),
+    (1, "may", "#e69f00"),
+    (0, "must-not", "#2b3a55"),
+)
+
+#: Coverage errors (0 ok, 1 missed must, 2 extra must-not, 3 may filled, 4 may empty).
+ERROR_CLASSES: tuple[tuple[int, str, str], ...] = (
+    (1, "missed (must, not drawn)", "#ff4d2e"),
+    (2, "extra (must-not, drawn)", "#38b6ff"),
+    (3, "may, filled", "#7a8f5a"),
+    (4, "may, empty", "#8a6d8f"),
+    (0, "as expected", "#1b1b1b"),
+)
+
+#: Value errors: outside the tolerance interval, inside it, not checked.
+VALUE_CLASSES: tuple[tuple[int, str, str], ...] = (
+    (2, "outside the interval", "#ff4d2e"),
+    (1, "inside the interval", "#3a3a3a"),
+    (0, "not checked", "#101010"),
+)
+
+
+def png_data_uri(rgb8: np.ndarray) -> str:
+    """An H×W×3 or H×W×4 uint8 array as a ``data:image/png;base64,…`` URI."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb8)).save(buf, format="PNG", optimize=False)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def frame_rgb8(image: np.ndarray) -> np.ndarray:
+    """The colour of an H×W×4 (or ×3) frame as opaque 8-bit RGB: encoded values clipped to
+    [0, 1] (NaN → 0), ``floor(255·v + 0.5)``. Alpha is not shown."""
+    return quantize8(np.asarray(image)[..., :3])
+
+
+def ramp(values: np.ndarray) -> np.ndarray:
+    """Values in [0, 1] (clipped; NaN → 1, as bad as it gets) → H×W×3 uint8 through
+    :data:`RAMP_STOPS`."""
+    v = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64), nan=1.0), 0.0, 1.0)
+    xs = np.array([s[0] for s in RAMP_STOPS])
+    cols = np.array([s[1] for s in RAMP_STOPS], dtype=np.float64)
+    out = np.stack([np.interp(v, xs, cols[:, c]) for c in range(3)], axis=-1)
+    return np.floor(out + 0.5).astype(np.uint8)
+
+
+def ramp_css() -> str:
+    """The ramp as a CSS ``linear-gradient`` (for legends)."""
+    stops = ", ".join(f"rgb({r},{g},{b}) {x * 100:g}%" for x, (r, g, b) in RAMP_STOPS)
+    return f"linear-gradient(to right, {stops})"
+
+
+def classes_rgb8(labels: np.ndarray, classes: tuple[tuple[int, str, str], ...]) -> np.ndarray:
+    """An H×W array of class numbers → H×W×3 uint8 with each class's colour (unknown
+    numbers show as mid grey)."""
+    labels = np.asarray(labels)
+    out = np.full((*labels.shape, 3), 128, dtype=np.uint8)
+    for number, _, colour in classes:
+        out[labels == number] = _hex(colour)
+    return out
+
+
+def _hex(colour: str) -> tuple[int, int, int]:
+    c = colour.lstrip("#")
+    return int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16)
+
+
+@dataclass
+class Scaled:
+    """A difference image scaled for display, and what the scale was."""
+
+    rgb8: np.ndarray
+    scale: float  # displayed = |difference| · scale (clipped to 1)
+    maximum: float  # the largest |difference| over the channels shown
+
+
+def difference(diff: np.ndarray) -> Scaled:
+    """|diff| (H×W×3, or more channels: the first three) scaled so that its largest finite
+    value maps to white. Non-finite differences show as white."""
+    d = np.abs(np.asarray(diff, dtype=np.float64))
+    if d.ndim == 2:
+        d = np.repeat(d[..., None], 3, axis=2)
+    d = d[..., :3]
+    finite = np.isfinite(d)
+    maximum = float(d[finite].max()) if finite.any() else 0.0
+    scale = 1.0 / maximum if maximum > 0 else 1.0
+    shown = np.where(finite, d * scale, 1.0)
+    return Scaled(quantize8(shown), scale, maximum)
+
+
+def float_b64(array: np.ndarray) -> str:
+    """An array as base64 of little-endian float32 (row-major), for the page's script."""
+    return base64.b64encode(np.ascontiguousarray(array, dtype="<f4").tobytes()).decode("ascii")
+
+
+def uint8_b64(array: np.ndarray) -> str:
+    """An array as base64 of uint8 (row-major)."""
+    return base64.b64encode(np.ascontiguousarray(array, dtype=np.uint8).tobytes()).decode("ascii")

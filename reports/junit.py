@@ -1,0 +1,101 @@
+"""JUnit XML for a run: one ``<testsuite>`` per target, one ``<testcase>`` per case.
+
+``classname`` is the case's stage and ``name`` its id, so CI systems group the cases by
+stage. Verdicts map to JUnit as: ``fail`` → ``<failure>`` (message = the reason, text = the
+failures, one a line), ``error`` → ``<error>`` (message = the reason, text = the failures and
+the log), ``not-supported`` → ``<skipped>`` (message = the reason), ``warn`` → a passing test
+whose ``<system-out>`` says it warned and why, ``pass`` → a passing test. Each test case
+carries its title and verdict as ``<properties>``.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from renderconf.results import Result, Run
+
+# Characters XML 1.0 cannot hold at all (even escaped): most C0 controls, surrogates,
+# U+FFFE/U+FFFF. A target's log (ANSI colours, stray NULs) can contain them.
+_NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_text(text: str) -> str:
+    """``text`` with the characters XML cannot represent written as ``\\xNN`` escapes."""
+    return _NOT_XML.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
+def _seconds(result: Result) -> float:
+    return float(sum(v for v in result.seconds.values() if isinstance(v, int | float)))
+
+
+def _testcase(suite: ET.Element, r: Result) -> str:
+    """Append ``r`` to ``suite``; returns the JUnit outcome (pass/failure/error/skipped)."""
+    case = ET.SubElement(suite, "testcase", classname=xml_text(r.stage or "unknown"),
+                         name=xml_text(r.case_id), time=f"{_seconds(r):.3f}")
+    props = ET.SubElement(case, "properties")
+    ET.SubElement(props, "property", name="title", value=xml_text(r.title))
+    ET.SubElement(props, "property", name="verdict", value=r.verdict)
+    failures = "\n".join(r.failures)
+    if r.verdict == "fail":
+        el = ET.SubElement(case, "failure", message=xml_text(r.reason), type="fail")
+        el.text = xml_text(failures)
+        return "failure"
+    if r.verdict == "error":
+        el = ET.SubElement(case, "error", message=xml_text(r.reason), type="error")
+        parts = [p for p in (failures, r.log) if p]
+        el.text = xml_text("\n\n".join(parts))
+        return "error"
+    if r.verdict == "not-supported":
+        ET.SubElement(case, "skipped", message=xml_text(r.reason))
+        return "skipped"
+    if r.verdict == "warn":
+        out = ET.SubElement(case, "system-out")
+        lines = [f"warn: {r.reason}" if r.reason else "warn", *r.failures]
+        out.text = xml_text("\n".join(lines))
+    return "pass"
+
+
+def junit_tree(run: Run) -> ET.ElementTree:
+    """The JUnit document of ``run`` (targets in order of first appearance)."""
+    root = ET.Element("testsuites", name="renderconf")
+    by_target: dict[str, list[Result]] = {}
+    for r in run.results:
+        by_target.setdefault(r.target, []).append(r)
+    totals = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+    total_time = 0.0
+    for target, results in by_target.items():
+        suite = ET.SubElement(root, "testsuite", name=xml_text(target))
+        counts = {"failure": 0, "error": 0, "skipped": 0, "pass": 0}
+        for r in sorted(results, key=lambda r: (r.stage, r.case_id)):
+            counts[_testcase(suite, r)] += 1
+        seconds = sum(_seconds(r) for r in results)
+        total_time += seconds
+        suite.set("tests", str(len(results)))
+        suite.set("failures", str(counts["failure"]))
+        suite.set("errors", str(counts["error"]))
+        suite.set("skipped", str(counts["skipped"]))
+        suite.set("time", f"{seconds:.3f}")
+        stamp = run.meta.get("time")
+        if isinstance(stamp, str):
+            suite.set("timestamp", xml_text(stamp))
+        totals["tests"] += len(results)
+        totals["failures"] += counts["failure"]
+        totals["errors"] += counts["error"]
+        totals["skipped"] += counts["skipped"]
+    for key, value in totals.items():
+        root.set(key, str(value))
+    root.set("time", f"{total_time:.3f}")
+    ET.indent(root)
+    return ET.ElementTree(root)
+
+
+def write_junit(run: Run, path: str | Path) -> Path:
+    """Write ``run`` as JUnit XML to ``path`` (UTF-8, with an XML declaration); returns it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    junit_tree(run).write(tmp, encoding="utf-8", xml_declaration=True)
+    tmp.replace(path)
+    return path

@@ -1,0 +1,536 @@
+"""The report folder (index and case pages), JUnit XML and the results.json schema.
+
+:func:`build_run_folder` makes a realistic run folder: library cases rendered with the
+reference, a "target" made by perturbing each reference (so some pixels fail), the
+comparison maps a runner would save, and results of every verdict — including a case whose
+title is markup. The browser tests (test_report_browser.py) use it too.
+"""
+
+from __future__ import annotations
+
+import base64
+import copy
+import json
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import fields
+from html import escape as html_escape
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from renderconf.frame import MAY, MUST, MUST_NOT
+from renderconf.library import find_cases
+from renderconf.reference_impl.pipeline import render
+from renderconf.reports import (
+    case_filename,
+    images,
+    load_schema,
+    target_anchor,
+    validate_results,
+    write_junit,
+    write_report,
+)
+from renderconf.reports.html import FLOAT_PIXELS, fmt_num, paragraphs, safe_name
+from renderconf.results import VERDICTS, Check, Result, Run
+
+XSS_TITLE = '<script>alert(1)</script> & "friends" <b>bold</b>'
+XSS_CASE = "report.markup.title_is_text"
+#: A reference pixel with a known value: (x, y) from the top-left, and its RGBA.
+KNOWN_CASE = "raster.fill_rule.fan"
+KNOWN_XY = (3, 2)
+KNOWN_RGBA = (0.7354, 0.25, 0.5, 1.0)
+KNOWN_TARGET_RGBA = (0.6125, 0.25, 0.5, 1.0)
+CASES = ("raster.fill_rule.fan", "shade.phong.highlight_sphere", "color.srgb.half_grey",
+         "interp.smooth.tilted_gradient")
+TARGETS = ("copy", "mutant", "nosupport")
+BIG_CASE = "report.size.large_image"
+LOG = ("Traceback (most recent call last):\n  <module> & friends\n"
+       "\x1b[31mSegmentation fault\x1b[0m\x00")
+
+
+def _maps(ref: np.ndarray, tgt: np.ndarray, coverage: np.ndarray, lo: np.ndarray,
+          hi: np.ndarray, value_mask: np.ndarray, clear: np.ndarray) -> dict[str, np.ndarray]:
+    """What the comparison would save (stand-ins for ΔE, SSIM and FLIP, shaped like them)."""
+    diff = np.abs(tgt[..., :3] - ref[..., :3]).astype(np.float32)
+    covered = np.any(np.abs(tgt - clear) > 0.5 / 255, axis=2)
+    errors = np.zeros(coverage.shape, np.uint8)
+    errors[(coverage == MUST) & ~covered] = 1
+    errors[(coverage == MUST_NOT) & covered] = 2
+    errors[(coverage == MAY) & covered] = 3
+    errors[(coverage == MAY) & ~covered] = 4
+    outside = np.any((tgt < lo) | (tgt > hi), axis=2) & value_mask
+    return {
+        "diff": diff,
+        "deltae": (40.0 * diff.max(axis=2)).astype(np.float32),
+        "ssim": np.clip(1.0 - 4.0 * diff.mean(axis=2), -1, 1).astype(np.float32),
+        "flip": np.clip(2.0 * diff.max(axis=2), 0, 1).astype(np.float32),
+        "coverage_errors": errors,
+        "value_errors": outside,
+    }
+
+
+def _save(run_dir: Path, case_id: str, target: str, arrays: dict[str, np.ndarray]
+          ) -> dict[str, str]:
+    out = {}
+    for role, arr in arrays.items():
+        rel = f"arrays/{case_id}/{target}/{role}.npy"
+        (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+        np.save(run_dir / rel, arr, allow_pickle=False)
+        out[role] = rel
+    return out
+
+
+def _checks(maps: dict[str, np.ndarray]) -> list[Check]:
+    missed = int(np.count_nonzero(maps["coverage_errors"] == 1))
+    extra = int(np.count_nonzero(maps["coverage_errors"] == 2))
+    outside = int(np.count_nonzero(maps["value_errors"]))
+    p95 = float(np.percentile(maps["deltae"], 95))
+    return [
+        Check("coverage.missed_must", missed, 0, missed <= 0, "strict",
+              "every pixel whose centre is inside by more than the precision must be drawn"),
+        Check("coverage.extra_must_not", extra, 0, extra <= 0, "strict",
+              "no pixel whose centre is outside by more than the precision may be drawn"),
+        Check("value.outside", outside, 0, outside <= 0, "strict",
+              "values must lie in the tolerance interval"),
+        Check("deltae.p95", p95, 2.0, p95 <= 2.0, "strict", "ΔE 2 is about one JND"),
+    ]
+
+
+def _result(case_id: str, target: str, stage: str, title: str, why: str, run_dir: Path,
+            ref: np.ndarray, tgt: np.ndarray | None, frame: Any) -> Result:
+    arrays: dict[str, np.ndarray] = {"reference": ref}
+    info = {"why": why, "checks": ["coverage", "color"]}
+    if tgt is None:
+        return Result(case_id, target, stage, title, "not-supported",
+                      reason="needs capability 'additive-blend'",
+                      metrics={"case": info}, target_info={"renderer": "none"},
+                      arrays=_save(run_dir, case_id, target, arrays))
+    clear = np.asarray(frame.meta.get("clear", (0, 0, 0, 1)), np.float32)
+    maps = _maps(ref, tgt, frame.coverage, frame.lo, frame.hi, frame.value_mask,
+                 np.broadcast_to(np.asarray(ref[-1, -1]) * 0 + clear, ref.shape))
+    arrays.update({"target": tgt, "lo": frame.lo, "hi": frame.hi, "coverage": frame.coverage,
+                   "value_mask": frame.value_mask, **maps})
+    checks = _checks(maps)
+    failed = [c for c in checks if not c.passed]
+    verdict = "fail" if failed else "pass"
+    failures = [f"{c.name} = {fmt_num(c.value)} > {fmt_num(c.limit)}" for c in failed]
+    if verdict == "fail" and maps["value_errors"].any():
+        ys, xs = np.nonzero(maps["value_errors"])
+        failures.append(f"pixel ({xs[0]}, {ys[0]}) is outside its interval")
+    metrics = {"case": info,
+               "coverage": {"missed_must": checks[0].value, "extra_must_not": checks[1].value},
+               "value": {"outside": checks[2].value,
+                         "max_abs": float(np.abs(tgt - ref).max())},
+               "deltae": {"p95": checks[3].value, "max": float(maps["deltae"].max())},
+               "ssim": {"mean": float(maps["ssim"].mean())},
+               "flip": {"mean": float(maps["flip"].mean())}}
+    return Result(case_id, target, stage, title, verdict,
+                  reason=", ".join(c.name for c in failed), failures=failures, checks=checks,
+                  metrics=metrics, seconds={"reference": 0.01, "target": 0.02, "compare": 0.03},
+                  target_info={"renderer": f"{target} renderer 1.0"},
+                  arrays=_save(run_dir, case_id, target, arrays))
+
+
+def build_run_folder(run_dir: Path) -> Run:
+    """A run folder as the runner writes it (results.json and the arrays); returns the Run."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    results: list[Result] = []
+    rng = np.random.default_rng(7)
+    for case in find_cases(CASES):
+        frame = render(case)
+        ref = frame.color.copy()
+        clear = np.asarray(case.output.clear_color, np.float32)
+        frame.meta["clear"] = clear
+        if case.case.id == KNOWN_CASE:
+            x, y = KNOWN_XY
+            ref[y, x] = KNOWN_RGBA
+        good = ref.copy()
+        bad = ref.copy()
+        # the mutant: a shifted copy with noise, so coverage and values fail somewhere
+        bad[:, 1:] = ref[:, :-1]
+        bad = np.clip(bad + rng.normal(0, 0.01, bad.shape).astype(np.float32), 0, 1)
+        bad[..., 3] = ref[..., 3]
+        if case.case.id == KNOWN_CASE:
+            bad[KNOWN_XY[1], KNOWN_XY[0]] = KNOWN_TARGET_RGBA
+        for target, tgt in (("copy", good), ("mutant", bad), ("nosupport", None)):
+            results.append(_result(case.case.id, target, case.case.stage, case.case.title,
+                                   case.case.why, run_dir, ref, tgt, frame))
+    # a case whose title is markup, failing on the mutant and erroring on another target
+    fan = find_cases([KNOWN_CASE])[0]
+    frame = render(fan)
+    frame.meta["clear"] = np.asarray(fan.output.clear_color, np.float32)
+    ref = frame.color
+    bad = ref.copy()
+    bad[4:8, 4:8] = 0.0
+    why = "Markup in a case's text <em>must</em> show as text & never run: <script>x()</script>."
+    results.append(_result(XSS_CASE, "copy", "rasterization", XSS_TITLE, why, run_dir,
+                           ref, ref.copy(), frame))
+    results.append(_result(XSS_CASE, "mutant", "rasterization", XSS_TITLE, why, run_dir,
+                           ref, bad, frame))
+    results.append(Result(XSS_CASE, "nosupport", "rasterization", XSS_TITLE, "error",
+                          reason="the target crashed (exit code -11) <b>!</b>",
+                          failures=["no output"], log=LOG,
+                          arrays=_save(run_dir, XSS_CASE, "nosupport", {"reference": ref})))
+    # a warn, a result whose arrays are missing, and an image larger than 256×256
+    warn = copy.deepcopy(results[0])
+    warn.case_id, warn.verdict, warn.reason = "report.verdict.warn_only", "warn", "ssim.mean"
+    warn.failures = ["ssim.mean = 0.97 < 0.98 (a warning)"]
+    results.append(warn)
+    results.append(Result("report.arrays.missing", "copy", "transform", "Arrays gone", "error",
+                          reason="no output", arrays={"reference": "arrays/none/reference.npy"}))
+    h = w = 300
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    big = np.stack([xx / w, yy / h, np.full_like(xx, 0.25), np.ones_like(xx)], axis=2)
+    big_t = big.copy()
+    big_t[100:120, 100:120, :3] = 1.0
+    results.append(Result(BIG_CASE, "copy", "color", "A 300×300 gradient", "fail",
+                          reason="value.outside", failures=["400 pixels outside"],
+                          arrays=_save(run_dir, BIG_CASE, "copy",
+                                       {"reference": big, "target": big_t,
+                                        "diff": np.abs(big_t - big)[..., :3]})))
+    meta = {"time": "2025-01-02T03:04:05Z", "git_commit": "0123456789abcdef",
+            "command": ["renderconf", "run", "--targets", "copy,mutant,nosupport"],
+            "machine": {"os": "Debian 12", "cpu": "x86_64 × 2", "python": "3.11"},
+            "versions": {"renderconf": "0.1.0", "numpy": np.__version__},
+            "renderers": {"copy": "the reference, copied", "mutant": "a perturbed reference",
+                          "nosupport": "a renderer without blending"}}
+    run = Run(meta, results)
+    run.save(run_dir / "results.json")
+    return run
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Run]:
+    run_dir = tmp_path_factory.mktemp("run")
+    run = build_run_folder(run_dir)
+    write_report(run_dir)
+    return run_dir, run
+
+
+class _Cells(HTMLParser):
+    """Collects the matrix rows (data-case) and cells (data-target, data-verdict)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rows: list[str] = []
+        self.cells: list[tuple[str, str, str]] = []
+        self.srcs: list[str] = []
+        self.text: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if tag == "tr" and a.get("data-case"):
+            self.rows.append(a["data-case"] or "")
+        if tag == "td" and a.get("data-target") and self.rows:
+            self.cells.append((self.rows[-1], a["data-target"] or "", a.get("data-verdict") or ""))
+        for key in ("src", "href"):
+            if a.get(key):
+                self.srcs.append(a[key] or "")
+        if tag in ("link", "iframe", "object", "embed"):
+            self.srcs.append(f"<{tag}>")
+
+    def handle_data(self, data: str) -> None:
+        self.text.append(data)
+
+
+def _parse(path: Path) -> _Cells:
+    p = _Cells()
+    p.feed(path.read_text(encoding="utf-8"))
+    return p
+
+
+def test_index_has_a_cell_for_every_case_and_target_worst_first(report: tuple[Path, Run]
+                                                                 ) -> None:
+    run_dir, run = report
+    index = _parse(run_dir / "index.html")
+    case_ids = list(dict.fromkeys(r.case_id for r in run.results))
+    assert sorted(index.rows) == sorted(case_ids)
+    cells = {(c, t) for c, t, _ in index.cells}
+    assert cells == {(c, t) for c in case_ids for t in TARGETS}
+    verdict = {(r.case_id, r.target): r.verdict for r in run.results}
+    for c, t, v in index.cells:
+        assert v == verdict.get((c, t), "none")
+    order = {"error": 0, "fail": 1, "warn": 2, "not-supported": 3, "pass": 4}
+    worst = [min((order[v] for c, _, v in index.cells if c == row and v != "none"))
+             for row in index.rows]
+    assert worst == sorted(worst)
+    assert index.rows[0] in (XSS_CASE, "report.arrays.missing")
+
+
+def test_index_shows_counts_and_run_metadata(report: tuple[Path, Run]) -> None:
+    run_dir, run = report
+    html = (run_dir / "index.html").read_text(encoding="utf-8")
+    for needle in ("0123456789abcdef", "2025-01-02T03:04:05Z", "Debian 12", "a perturbed reference",
+                   "renderconf run --targets copy,mutant,nosupport", np.__version__):
+        assert needle in html
+    mutant_fails = sum(r.verdict == "fail" for r in run.results if r.target == "mutant")
+    m = re.search(r'<tr data-target="mutant">.*?data-verdict="fail">(\d+)<', html, re.S)
+    assert m and int(m.group(1)) == mutant_fails
+
+
+def test_every_case_has_a_page_and_cells_link_to_it(report: tuple[Path, Run]) -> None:
+    run_dir, run = report
+    index = _parse(run_dir / "index.html")
+    for r in run.results:
+        page = run_dir / "cases" / case_filename(r.case_id)
+        assert page.is_file()
+        assert f"cases/{case_filename(r.case_id)}#{target_anchor(r.target)}" in index.srcs
+        assert f'id="{target_anchor(r.target)}"' in page.read_text(encoding="utf-8")
+
+
+def test_case_text_is_escaped_everywhere(report: tuple[Path, Run]) -> None:
+    run_dir, _ = report
+    for path in [run_dir / "index.html", *sorted((run_dir / "cases").glob("*.html"))]:
+        html = path.read_text(encoding="utf-8")
+        assert "<script>alert" not in html and "<script>x()" not in html, path
+        assert "<b>bold</b>" not in html and "<em>must</em>" not in html
+        assert "<b>!</b>" not in html
+        assert len(re.findall(r"<script\b", html)) == (1 if path.name == "index.html"
+                                                       else 1 + html.count('class="section-data"'))
+    page = _parse(run_dir / "cases" / case_filename(XSS_CASE))
+    text = "".join(page.text)
+    assert XSS_TITLE in text  # decoded: the markup is there as text
+    assert "<script>x()</script>" in text
+    html = (run_dir / "cases" / case_filename(XSS_CASE)).read_text(encoding="utf-8")
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &#34;friends&#34;" in html
+
+
+def test_pages_are_self_contained(report: tuple[Path, Run]) -> None:
+    run_dir, _ = report
+    for path in [run_dir / "index.html", *sorted((run_dir / "cases").glob("*.html"))]:
+        page = _parse(path)
+        for ref in page.srcs:
+            assert not ref.startswith("<"), (path, ref)
+            assert re.match(r"^(data:image/png;base64,|#|cases/|\.\./index\.html$)", ref), ref
+        html = path.read_text(encoding="utf-8")
+        assert "http://" not in html and "https://" not in html
+        assert "@import" not in html and "url(" not in html
+
+
+def test_case_page_content(report: tuple[Path, Run]) -> None:
+    run_dir, run = report
+    r = next(r for r in run.results if r.case_id == KNOWN_CASE and r.target == "mutant")
+    html = (run_dir / "cases" / case_filename(KNOWN_CASE)).read_text(encoding="utf-8")
+    why = paragraphs(r.metrics["case"]["why"])[0]
+    assert why[:60] in html
+    for check in r.checks:
+        assert f"<code>{check.name}</code>" in html
+    assert "every pixel whose centre is inside" in html
+    for f in r.failures:
+        assert html_escape(f, quote=False) in html
+    for key in ("reference", "target", "diff", "deltae", "ssim", "flip", "coverage",
+                "coverage_errors", "value_errors"):
+        assert f'data-key="{key}"' in html
+    assert "image-rendering: pixelated" in html
+    assert "× " in html and "→ white" in html  # the difference's scale is stated
+    assert 'class="flip-btn"' in html
+
+
+def _section_data(html: str) -> list[dict[str, Any]]:
+    blocks = re.findall(r'<script type="application/json" class="section-data">(.*?)</script>',
+                        html, re.S)
+    return [json.loads(b) for b in blocks]
+
+
+def test_float_values_are_embedded_exactly(report: tuple[Path, Run]) -> None:
+    run_dir, run = report
+    html = (run_dir / "cases" / case_filename(KNOWN_CASE)).read_text(encoding="utf-8")
+    sections = _section_data(html)
+    results = [r for r in run.results if r.case_id == KNOWN_CASE]
+    assert len(sections) == len(results)
+    for r, data in zip(results, sections, strict=True):
+        assert data["floats"] is True
+        for role in ("reference", "target", "lo", "hi"):
+            if role not in r.arrays:
+                assert role not in data["arrays"]
+                continue
+            want = np.load(run_dir / r.arrays[role])
+            got = np.frombuffer(base64.b64decode(data["arrays"][role]["b64"]), "<f4")
+            np.testing.assert_array_equal(got.reshape(want.shape), want)
+    ref = np.frombuffer(base64.b64decode(sections[0]["arrays"]["reference"]["b64"]), "<f4")
+    x, y = KNOWN_XY
+    np.testing.assert_allclose(ref.reshape(16, 16, 4)[y, x], KNOWN_RGBA, rtol=1e-6)
+
+
+def test_large_images_use_8_bit_values_and_say_so(report: tuple[Path, Run]) -> None:
+    run_dir, _ = report
+    html = (run_dir / "cases" / case_filename(BIG_CASE)).read_text(encoding="utf-8")
+    (data,) = _section_data(html)
+    assert data["w"] * data["h"] > FLOAT_PIXELS
+    assert data["floats"] is False and "reference" not in data["arrays"]
+    assert "8-bit values read from the PNGs" in html
+    assert data["zoom"] < 1  # fits on screen at first
+
+
+def test_error_results_show_the_log_escaped_and_missing_arrays_are_noted(
+        report: tuple[Path, Run]) -> None:
+    run_dir, _ = report
+    html = (run_dir / "cases" / case_filename(XSS_CASE)).read_text(encoding="utf-8")
+    log = "Traceback (most recent call last):\n  &lt;module&gt; &amp; friends"
+    assert f'<pre class="log">{log}\nSegmentation fault\\x00</pre>' in html
+    assert "the target crashed (exit code -11) &lt;b&gt;!&lt;/b&gt;" in html
+    missing = (run_dir / "cases" / case_filename("report.arrays.missing")).read_text("utf-8")
+    assert "reference: cannot read arrays/none/reference.npy" in missing
+    assert "No images for this result." in missing
+
+
+def test_write_report_reads_results_json_and_is_repeatable(tmp_path: Path) -> None:
+    run = Run({"time": "now"}, [Result("a.b", "t", "color", "T", "pass")])
+    run.save(tmp_path / "results.json")
+    index = write_report(tmp_path)
+    first = index.read_text(encoding="utf-8")
+    assert write_report(tmp_path, run) == index
+    assert index.read_text(encoding="utf-8") == first
+    assert (tmp_path / "cases" / "a.b.html").is_file()
+    assert not list(tmp_path.rglob(".*.tmp"))
+
+
+# --- pieces ------------------------------------------------------------------------------
+
+
+def test_safe_names() -> None:
+    assert case_filename("raster.fill_rule.fan") == "raster.fill_rule.fan.html"
+    for nasty in ("../../etc/passwd", "a/b", "<x>", ".hidden", "a b", "é"):
+        name = case_filename(nasty)
+        assert re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9._-]*\.html", name), name
+    assert case_filename("a/b") != case_filename("a_b")
+    assert safe_name("x" * 500).__len__() < 140
+
+
+def test_images() -> None:
+    d = images.difference(np.array([[[0.0, 0.1, 0.2]], [[0.05, np.nan, 0.0]]]))
+    assert d.maximum == pytest.approx(0.2) and d.scale == pytest.approx(5.0)
+    assert d.rgb8[0, 0].tolist() == [0, 128, 255] and d.rgb8[1, 0, 1] == 255
+    zero = images.difference(np.zeros((2, 2, 3)))
+    assert zero.maximum == 0 and not zero.rgb8.any()
+    r = images.ramp(np.array([[0.0, 1.0, 2.0, np.nan]]))
+    assert r[0, 0].tolist() == list(images.RAMP_STOPS[0][1])
+    top = list(images.RAMP_STOPS[-1][1])
+    assert r[0, 1].tolist() == r[0, 2].tolist() == r[0, 3].tolist() == top
+    cls = images.classes_rgb8(np.array([[0, 1, 2, 9]]), images.COVERAGE_CLASSES)
+    assert cls[0, 2].tolist() == [0xf2, 0xf2, 0xf2] and cls[0, 3].tolist() == [128] * 3
+    rgb = images.frame_rgb8(np.array([[[1.5, -1.0, 0.5, 0.0]]], np.float32))
+    assert rgb.tolist() == [[[255, 0, 128]]]
+    assert images.png_data_uri(rgb).startswith("data:image/png;base64,iVBOR")
+    assert images.ramp_css().startswith("linear-gradient(to right, rgb(0,0,4) 0%")
+
+
+def test_fmt_num() -> None:
+    assert fmt_num(3) == "3" and fmt_num(0.0) == "0" and fmt_num(True) == "yes"
+    assert fmt_num(0.123456) == "0.1235" and fmt_num(12.3456) == "12.346"
+    assert fmt_num(1e-7) == "1.000e-07" and fmt_num([1, 0.5]) == "[1, 0.5]"
+    assert paragraphs("a\nb\n\n c ") == ["a b", "c"]
+
+
+# --- JUnit -------------------------------------------------------------------------------
+
+
+def test_junit(report: tuple[Path, Run], tmp_path: Path) -> None:
+    _, run = report
+    path = write_junit(run, tmp_path / "out" / "junit.xml")
+    root = ET.parse(path).getroot()
+    assert root.tag == "testsuites"
+    suites = {s.get("name"): s for s in root.findall("testsuite")}
+    assert set(suites) == set(TARGETS)
+    by = {(r.target, r.case_id): r for r in run.results}
+    total = 0
+    for target, suite in suites.items():
+        cases = suite.findall("testcase")
+        results = [r for r in run.results if r.target == target]
+        assert int(suite.get("tests", "-1")) == len(cases) == len(results)
+        total += len(cases)
+        for verdict, tag in (("fail", "failure"), ("error", "error"),
+                             ("not-supported", "skipped")):
+            n = sum(r.verdict == verdict for r in results)
+            assert int(suite.get({"failure": "failures", "error": "errors",
+                                  "skipped": "skipped"}[tag], "-1")) == n
+        for tc in cases:
+            r = by[(target, tc.get("name"))]
+            assert tc.get("classname") == r.stage
+            props = {p.get("name"): p.get("value") for p in tc.iter("property")}
+            assert props["title"] == r.title and props["verdict"] == r.verdict
+            outcome = [c.tag for c in tc if c.tag in ("failure", "error", "skipped")]
+            expected = {"fail": ["failure"], "error": ["error"], "not-supported": ["skipped"]}
+            assert outcome == expected.get(r.verdict, [])
+            if r.verdict == "fail":
+                f = tc.find("failure")
+                assert f is not None and f.get("message") == r.reason
+                assert (f.text or "") == "\n".join(r.failures)
+            if r.verdict == "not-supported":
+                s = tc.find("skipped")
+                assert s is not None and s.get("message") == r.reason
+            if r.verdict == "warn":
+                out = tc.find("system-out")
+                assert out is not None and (out.text or "").startswith("warn: ssim.mean")
+    assert int(root.get("tests", "-1")) == total == len(run.results)
+    raw = path.read_text(encoding="utf-8")
+    assert "<script>" not in raw and "&lt;script&gt;alert(1)&lt;/script&gt;" in raw
+    err = next(tc for tc in root.iter("testcase") if tc.get("name") == XSS_CASE
+               and tc.find("error") is not None)
+    text = err.find("error").text or ""  # type: ignore[union-attr]
+    assert "\\x1b[31mSegmentation fault" in text and "\\x00" in text
+
+
+# --- JSON Schema -------------------------------------------------------------------------
+
+
+def test_results_json_follows_the_schema(report: tuple[Path, Run]) -> None:
+    pytest.importorskip("jsonschema")
+    run_dir, _ = report
+    document = json.loads((run_dir / "results.json").read_text(encoding="utf-8"))
+    validate_results(document)
+
+
+def test_schema_matches_the_data_model() -> None:
+    schema = load_schema()
+    assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+    assert schema["properties"]["schema"]["const"] == "renderconf.results/1"
+    assert tuple(schema["$defs"]["verdict"]["enum"]) == VERDICTS
+    result = schema["$defs"]["result"]
+    assert set(result["required"]) == set(result["properties"]) == {f.name for f in
+                                                                    fields(Result)}
+    check = schema["$defs"]["check"]
+    assert set(check["required"]) == {f.name for f in fields(Check)} | {"margin"}
+
+
+@pytest.mark.parametrize("break_it", [
+    lambda d: d.update(schema="renderconf.results/0"),
+    lambda d: d.pop("run"),
+    lambda d: d["results"][0].update(verdict="passed"),
+    lambda d: d["results"][0].pop("failures"),
+    lambda d: d["results"][0].update(extra=1),
+    lambda d: d["results"][0]["checks"][0].update(value="12"),
+    lambda d: d["results"][0]["checks"][0].pop("margin"),
+    lambda d: d["results"][0]["arrays"].update(reference="/abs/path.npy"),
+    lambda d: d["results"][0]["seconds"].update(target=-1.0),
+], ids=["schema", "run", "verdict", "failures", "extra", "value", "margin", "abs-path",
+        "seconds"])
+def test_invalid_results_json_fails(report: tuple[Path, Run], break_it: Any) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    run_dir, _ = report
+    document = json.loads((run_dir / "results.json").read_text(encoding="utf-8"))
+    r0 = document["results"][0]
+    assert r0["checks"] and r0["seconds"], "the first result needs checks and timings"
+    break_it(document)
+    with pytest.raises(jsonschema.ValidationError):
+        validate_results(document)
+
+
+def test_depth_errors_and_odd_shapes(tmp_path: Path) -> None:
+    ref = np.zeros((4, 6, 4), np.float32)
+    ref[..., 3] = 0.5  # alpha that is not 1: said to be not shown
+    arrays = _save(tmp_path, "a.b", "t", {
+        "reference": ref, "target": np.zeros((5, 6, 4), np.float32),
+        "depth_errors": np.eye(4, 6, dtype=bool), "ssim": np.zeros((3, 3), np.float32)})
+    run = Run({}, [Result("a.b", "t", "visibility", "T", "error", reason="wrong size",
+                          arrays=arrays)])
+    write_report(tmp_path, run)
+    html = (tmp_path / "cases" / "a.b.html").read_text(encoding="utf-8")
+    assert 'data-key="depth_errors"' in html and "outside the interval: 4" in html
+    assert "the target is 6×5, the reference 6×4: no flip" in html
+    assert "ssim: shape (3, 3) does not match the image (6×4)" in html
+    assert 'class="flip-btn"' not in html and "alpha not shown" in html
