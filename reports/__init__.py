@@ -5,19 +5,34 @@
 - :func:`write_junit` — JUnit XML, one test suite per target.
 - :func:`validate_results` / :func:`load_schema` — results.json against
   ``renderconf/schema/results-1.json``.
+- :func:`write_all` — all of it for a run folder: the HTML pages and ``junit.xml``.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from .html import case_filename, target_anchor, write_case_page, write_index, write_report
 from .json_schema import load_schema, validate_results
 from .junit import write_junit
+
+
+def write_all(run_dir: Path) -> Path:
+    """The HTML report and ``junit.xml`` of the run in ``run_dir`` (from its
+    ``results.json``); returns the path of ``index.html``."""
+    from renderconf.results import Run
+
+    run_dir = Path(run_dir)
+    the_run = Run.load(run_dir / "results.json")
+    write_junit(the_run, run_dir / "junit.xml")
+    return write_report(run_dir, the_run)
 
 __all__ = [
     "case_filename",
     "load_schema",
     "target_anchor",
     "validate_results",
+    "write_all",
     "write_case_page",
     "write_index",
     "write_junit",
