@@ -13,7 +13,7 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
-OUT := out/reference
+OUT := out/report
 
 # EGL/Mesa (llvmpipe) for the OpenGL cross-checks; python3-venv so that `python3 -m venv`
 # works on a fresh Debian 12; chromium for the report's browser tests (Playwright drives it).
@@ -70,7 +70,7 @@ dirs:
 	@mkdir -p $(XDG_CACHE_HOME) $(XDG_RUNTIME_DIR) && chmod 700 $(XDG_RUNTIME_DIR)
 
 run: setup
-	$(VENV)/bin/renderconf render --all --format npy,png -o $(OUT)
+	$(VENV)/bin/renderconf run -o $(OUT)
 
 test: setup
 	$(VENV)/bin/ruff check .

@@ -428,6 +428,88 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
     click.echo(f"report: {index if index.exists() else out / 'results.json'}")
 
 
+# --- compare -----------------------------------------------------------------------------
+
+
+def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
+    else:
+        out[prefix] = value
+
+
+@cli.command("compare")
+@click.argument("first", type=click.Path(path_type=Path))
+@click.argument("second", type=click.Path(path_type=Path))
+@click.option("--encoding", type=click.Choice(["srgb", "linear", "gamma"]), default="srgb",
+              show_default=True, help="How both images' values are encoded.")
+@click.option("--gamma", default=2.2, show_default=True, type=click.FloatRange(min=0.01),
+              help="The exponent, with --encoding gamma.")
+@click.option("--out", "out", type=click.Path(path_type=Path),
+              help="A folder for the maps: diff, ΔE, SSIM and FLIP as PNG and NPY.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
+def compare_command(first: Path, second: Path, encoding: str, gamma: float, out: Path | None,
+                    as_json: bool) -> None:
+    """Compare two image files (PNG, EXR, PFM or NPY), the first as the reference.
+
+    Prints every metric — absolute differences (as stored and in linear light), SSIM,
+    CIEDE2000 ΔE (mean, p95, max) and FLIP (mean, p99) — and with --out writes their maps.
+    Perceptual metrics see both images as displayed: decoded, clipped to [0, 1] and
+    encoded as sRGB.
+
+    \b
+    Examples:
+      renderconf compare reference.png mine.png
+      renderconf compare a.exr b.exr --encoding linear --out maps/ --json
+    """
+    from renderconf import compare as judge
+    from renderconf.imageio import read_image
+
+    a, b = read_image(first), read_image(second)
+    try:
+        result = judge.compare_images(a, b, encoding, gamma)
+    except ValueError as exc:
+        raise UsageError(f"{first} vs {second}: {exc}") from None
+    if out is not None:
+        _write_maps(out, result.maps)
+    if as_json:
+        click.echo(json.dumps(result.metrics, indent=2))
+        return
+    flat: dict[str, Any] = {}
+    _flatten("", result.metrics, flat)
+    table = Table(title=f"{first} vs {second} ({a.shape[1]}×{a.shape[0]}, {encoding})",
+                  title_justify="left")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, value in flat.items():
+        shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+        table.add_row(key, shown)
+    Console().print(table)
+    if out is not None:
+        click.echo(f"maps in {out}{os.sep}")
+
+
+def _write_maps(out: Path, maps: dict[str, Any]) -> None:
+    import numpy as np
+
+    from renderconf.reports import images
+
+    out.mkdir(parents=True, exist_ok=True)
+    shown = {
+        "diff": lambda m: images.difference(m).rgb8,
+        "deltae": lambda m: images.ramp(m / 10.0),  # ΔE 0..10
+        "ssim": lambda m: images.ramp(1.0 - m),  # dissimilarity
+        "flip": images.ramp,
+    }
+    for name, array in maps.items():
+        if array is None:
+            continue
+        np.save(out / f"{name}.npy", array)
+        if name in shown:
+            write_image(out / f"{name}.png", shown[name](np.asarray(array)) / 255.0)
+
+
 # --- doctor ------------------------------------------------------------------------------
 
 
