@@ -1,8 +1,8 @@
 # renderconf: set-up, the main job, the tests. Every target is idempotent: run it again and
 # it only does what is missing.
 #
-#   make run    system packages, .venv, the package; then every case rendered with the
-#               reference into out/reference/ (NPY + PNG each) and a summary
+#   make run    system packages, .venv, the package; then every case on every target
+#               available here, compared with the reference: a report in out/report/
 #   make test   the same set-up; then ruff and the test suite
 #   make bench  the reference benchmark (benchmarks/reference.py)
 
@@ -28,7 +28,7 @@ export COLOUR_SCIENCE__FILTER_USAGE_WARNINGS := True
 .PHONY: help setup system run test bench clean
 
 help:
-	@echo "make run    set up and render every case with the reference into $(OUT)/"
+	@echo "make run    set up, run every case on every available target, report in $(OUT)/"
 	@echo "make test   set up and run ruff and the tests"
 	@echo "make bench  run the reference benchmark"
 

@@ -332,7 +332,8 @@ _VERDICT_STYLE = {"pass": "green", "warn": "yellow", "fail": "red", "error": "ma
 @cli.command()
 @click.argument("cases", nargs=-1, metavar="[CASE]...")
 @click.option("--targets", "targets_spec", metavar="A,B",
-              help="Targets to run, comma-separated [default: every target].")
+              help="Targets to run, comma-separated [default: every target available "
+                   "here].")
 @click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
 @click.option("--tag", help="Only cases with this tag.")
 @click.option("-o", "--output", "out", default=Path("out/report"), show_default=True,
@@ -374,7 +375,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                         TextColumn("{task.fields[last]}"), console=err, transient=True,
                         disable=not err.is_terminal)
-    options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s)
+    options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
+                                only_available=targets_spec is None)
     interrupted = False
     with progress:
         task = progress.add_task("running", total=len(entries) * len(targets), last="")
@@ -389,7 +391,10 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
             interrupted = True
             the_run = runner.Run.load(out / "results.json")
     _write_reports(out)
-    _run_summary(the_run, targets, out)
+    for name, why in the_run.meta.get("unavailable_targets", {}).items():
+        click.echo(f"skipped target {name}: not available here ({why})", err=True)
+    _run_summary(the_run, [t for t in targets if t not in
+                           the_run.meta.get("unavailable_targets", {})], out)
     if interrupted:
         click.echo("interrupted: the report holds the cases that finished", err=True)
         click.get_current_context().exit(130)

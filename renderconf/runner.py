@@ -27,7 +27,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -377,6 +377,8 @@ class RunOptions:
     argv: list[str] = field(default_factory=lambda: list(sys.argv))
     #: per target, keyword arguments for its adapter's factory (e.g. ``shaders``)
     target_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: leave out targets that say they are unavailable here, instead of recording errors
+    only_available: bool = False
 
 
 def run(cases: Iterable[Case], options: RunOptions,
@@ -395,7 +397,15 @@ def run(cases: Iterable[Case], options: RunOptions,
              for _ in range(jobs)]
     for proc in pools[0].values():
         proc.ensure()
+    skipped = {}
+    if options.only_available:
+        skipped = {t: p.why for t, p in pools[0].items() if not p.available}
+        options = replace(options, targets=[t for t in options.targets if t not in skipped])
+        for pool in pools:
+            for t in skipped:
+                pool.pop(t).close()
     the_run = Run(run_metadata(pools[0], options.argv))
+    the_run.meta["unavailable_targets"] = skipped
     references = ReferenceCache()
     lock = threading.Lock()
     results_path = out / "results.json"
