@@ -1,0 +1,203 @@
+"""Suite sensitivity: the reference passes every case, and every known-bad renderer
+(:mod:`mutants`) fails at least one case of its stage.
+
+A mutant counts as *caught* by a case when its verdict there is ``fail`` and at least one
+of the failing checks is one the reference itself passes on that case — so a case the
+judge gets wrong for everyone never counts as evidence. Every judgement is made once per
+(mutant, case) and shared by the tests of this module, with one :class:`ReferenceCache`.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+from mutants import MUTANTS, Mutant, TruncatingUnorm8
+
+from renderconf.adapters import Adapter
+from renderconf.adapters.reference import ReferenceAdapter
+from renderconf.case import STAGES, Case
+from renderconf.frame import Frame
+from renderconf.library import load_library
+from renderconf.reference_impl import clip, color, shade, transform
+from renderconf.runner import ReferenceCache, judge_frame
+
+CASES: list[Case] = load_library()
+BY_ID: dict[str, Case] = {c.id: c for c in CASES}
+
+#: Mutants the suite cannot catch today, and why (each one flips to XPASS — a failure —
+#: the day the gap is closed, so that its entry here is then removed).
+KNOWN_GAPS: dict[str, str] = {
+    TruncatingUnorm8.name: (
+        "too-loose policy: the precision model widens every unorm8 interval by one 8-bit "
+        "code (reference_impl/precision.py, color_interval), and truncation is never more "
+        "than one code off, so no case can catch it (color.unorm8.quantisation: 127, 25, "
+        "254, 0 instead of 128, 26, 255, 1, each 1/255 = 0.0039 off, inside ±(1/255 + "
+        "2^-12·(1 + |v|)))"),
+}
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One target's result on one case."""
+
+    verdict: str
+    reason: str
+    failing: frozenset[tuple[str, str]]  # (check, policy) of the checks that failed
+    changed: bool = True  # whether the image differs from the reference target's
+    own: frozenset[tuple[str, str]] = field(default=frozenset())  # failing, unlike the ref
+
+    @property
+    def caught(self) -> bool:
+        return self.verdict == "fail" and bool(self.own)
+
+    def line(self, case_id: str) -> str:
+        what = "caught" if self.caught else "image unchanged" if not self.changed else \
+            "missed"
+        text = f"  {case_id}: {self.verdict} ({what})"
+        return text + (f" — {self.reason[:160]}" if self.reason else "")
+
+
+def _same(a: Frame, b: Frame) -> bool:
+    def eq(x: np.ndarray | None, y: np.ndarray | None) -> bool:
+        if x is None or y is None:
+            return x is None and y is None
+        return x.shape == y.shape and bool(np.array_equal(x, y, equal_nan=True))
+
+    return (a.encoding == b.encoding and eq(a.color, b.color) and eq(a.depth, b.depth)
+            and eq(a.stencil, b.stencil))
+
+
+class Bench:
+    """Renders and judgements, each made once: the reference target and every mutant."""
+
+    def __init__(self) -> None:
+        self.cache = ReferenceCache()
+        self.adapter = ReferenceAdapter()
+        self._frames: dict[str, Frame] = {}
+        self._reference: dict[str, Outcome] = {}
+        self._mutants: dict[tuple[str, str], Outcome] = {}
+
+    def _judge(self, case: Case, frame: Frame) -> tuple[str, str, frozenset[tuple[str, str]]]:
+        verdict, reason, checks, *_ = judge_frame(case, frame, ReferenceAdapter.capabilities,
+                                                  self.cache)
+        return verdict, reason, frozenset((c.name, c.policy) for c in checks if not c.passed)
+
+    def frame(self, case: Case) -> Frame:
+        if case.id not in self._frames:
+            self._frames[case.id] = self.adapter.render(case)
+        return self._frames[case.id]
+
+    def reference(self, case: Case) -> Outcome:
+        if case.id not in self._reference:
+            self._reference[case.id] = Outcome(*self._judge(case, self.frame(case)),
+                                               changed=False)
+        return self._reference[case.id]
+
+    def mutant(self, mutant: Mutant, case: Case) -> Outcome:
+        key = (mutant.name, case.id)
+        if key not in self._mutants:
+            frame = mutant.render(case)
+            ref = self.reference(case)
+            if _same(frame, self.frame(case)):
+                outcome = Outcome(ref.verdict, ref.reason, ref.failing, changed=False)
+            else:
+                verdict, reason, failing = self._judge(case, frame)
+                outcome = Outcome(verdict, reason, failing, own=failing - ref.failing)
+            self._mutants[key] = outcome
+        return self._mutants[key]
+
+
+@pytest.fixture(scope="module")
+def bench() -> Bench:
+    return Bench()
+
+
+def _mutant_params() -> list[Any]:
+    return [pytest.param(m, id=m.name, marks=[pytest.mark.xfail(
+                reason=KNOWN_GAPS[m.name], strict=True)] if m.name in KNOWN_GAPS else [])
+            for m in MUTANTS]
+
+
+# --------------------------------------------------------------------------------------
+# The mutants themselves
+# --------------------------------------------------------------------------------------
+
+def test_mutants_are_adapters_with_a_stage() -> None:
+    names = [m.name for m in MUTANTS]
+    assert len(set(names)) == len(names), Counter(names).most_common(3)
+    for cls in MUTANTS:
+        m = cls()
+        assert isinstance(m, Adapter), cls
+        assert m.stage in STAGES, (m.name, m.stage)
+        assert m.description and "\n" not in m.description, m.name
+        assert m.capabilities == ReferenceAdapter.capabilities, m.name
+        assert m.available()[0]
+        assert m.info()["mistake"] == m.description
+    stages = {m.stage for m in MUTANTS}
+    assert stages == set(STAGES), f"stages without a mutant: {set(STAGES) - stages}"
+
+
+def _patchable() -> list[object]:
+    return [clip.PLANES, color.quantize_unorm8, shade.specular_gl, transform.normal_matrix,
+            transform.model_view_projection]
+
+
+def test_patched_reference_functions_are_restored() -> None:
+    saved = _patchable()
+    case = BY_ID["clip.near.clip_space_crossing"]
+    for cls in MUTANTS:
+        cls().render(case)
+    assert all(a is b for a, b in zip(_patchable(), saved, strict=True))
+
+    class Broken(TruncatingUnorm8):
+        def transform_case(self, case: Case) -> Case:
+            raise RuntimeError("mid-render")
+
+    with pytest.raises(RuntimeError):
+        Broken().render(case)
+    assert all(a is b for a, b in zip(_patchable(), saved, strict=True))
+
+
+# --------------------------------------------------------------------------------------
+# Sensitivity
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case_id", [c.id for c in CASES])
+def test_reference_passes(bench: Bench, case_id: str) -> None:
+    out = bench.reference(BY_ID[case_id])
+    assert out.verdict == "pass", f"{case_id}: the reference gets {out.verdict}: {out.reason}"
+
+
+@pytest.mark.parametrize("mutant_cls", _mutant_params())
+def test_mutant_fails_a_case_of_its_stage(bench: Bench, mutant_cls: type[Mutant]) -> None:
+    m = mutant_cls()
+    cases = [c for c in CASES if c.stage == m.stage]
+    outcomes = {c.id: bench.mutant(m, c) for c in cases}
+    caught = [cid for cid, o in outcomes.items() if o.caught]
+    table = "\n".join(o.line(cid) for cid, o in outcomes.items())
+    print(f"{m.name} [{m.stage}] caught by {caught or 'nothing'}")
+    assert caught, (f"mutant {m.name} ({m.description}) passes every {m.stage} case:\n"
+                    f"{table}")
+
+
+def test_mutants_across_the_library(bench: Bench) -> None:
+    """Every mutant changes at least one image of the library; how many cases each fails
+    (printed, ``pytest -s`` shows the table)."""
+    rows, identities = [], []
+    for cls in MUTANTS:
+        m = cls()
+        outcomes = {c.id: bench.mutant(m, c) for c in CASES}
+        changed = sum(o.changed for o in outcomes.values())
+        caught = sorted(cid for cid, o in outcomes.items() if o.caught)
+        in_stage = [cid for cid in caught if BY_ID[cid].stage == m.stage]
+        rows.append(f"{m.name:34s} {m.stage:13s} changed {changed:3d}  fails {len(caught):3d}"
+                    f"/{len(CASES)}  in stage: {', '.join(in_stage) or '-'}")
+        if not changed:
+            identities.append(m.name)
+    print("\nmutant                             stage         images  cases failed")
+    print("\n".join(rows))
+    assert not identities, f"mutants that change no image of the library: {identities}"
