@@ -231,7 +231,8 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
 
 
 def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
-                 offsets: Array, hdr_max: float) -> tuple[Array, Array]:
+                 samples: Array, model: precision.PrecisionModel, hdr_max: float
+                 ) -> tuple[Array, Array]:
     """Stage 4 for a chunk, at every sample offset: V×F×4 colours and V×F depths.
 
     Depth is affine in window space (interpolated with the screen-space weights) and
@@ -244,12 +245,14 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     flat_color = prims.flat[prim][:, COLOR]
     fz = prims.win[prim, :, 2]
     lo, hi = sorted(draw.state.depth_range)
-    rgba = np.empty((len(offsets), len(prim), 4))
-    z = np.empty((len(offsets), len(prim)))
-    for i, (ox, oy) in enumerate(offsets):
+    rgba = np.empty((len(samples), len(prim), 4))
+    z = np.empty((len(samples), len(prim)))
+    for i, (ox, oy, bias) in enumerate(samples):
         w = chunk.weights + chunk.dw_dx * ox + chunk.dw_dy * oy
         varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
         rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max)
+        if bias:
+            rgba[i] += bias * precision.arithmetic_error(rgba[i], model)
         z[i] = np.clip(raster.weighted_sum(w, fz[..., None])[:, 0], lo, hi)
     return rgba, z
 
@@ -269,10 +272,11 @@ def render(case: Case, settings: Settings | None = None, target: Precision | Non
     t0 = time.perf_counter()
     scene = resolve(case)
     model = precision.precision_model(case.tolerance)
-    offsets = precision.sample_offsets(model.position_px) if tolerances else np.zeros((1, 2))
+    samples = (precision.samples(model, case.output.format == "unorm8") if tolerances
+               else np.zeros((1, 3)))
     out = case.output
     W, H = out.width, out.height
-    fb = Framebuffer.cleared(out, len(offsets))
+    fb = Framebuffer.cleared(out, len(samples))
     written = np.zeros(W * H, dtype=bool)
     unsure = np.zeros(W * H, dtype=bool)
     hdr_max = _hdr_max(scene)
@@ -281,7 +285,7 @@ def render(case: Case, settings: Settings | None = None, target: Precision | Non
         ds = DrawState(draw.state.depth, draw.state.stencil, draw.state.blend,
                        draw.state.color_mask)
         for chunk in prims.chunks:
-            rgba, z = _shade_chunk(scene, draw, prims, chunk, offsets, hdr_max)
+            rgba, z = _shade_chunk(scene, draw, prims, chunk, samples, model, hdr_max)
             pixel = chunk.y * W + chunk.x
             passed = write_fragments(fb, pixel, rgba, z, ds)
             if any(draw.state.color_mask):

@@ -9,8 +9,10 @@ A pixel's tolerance interval ``[lo, hi]`` (per channel) is built in two steps:
    interpolation positions, a spotlight's cut-off or a depth test's outcome right at the
    centre, steep highlights.
 2. **Arithmetic.** The range is widened by ``color_abs + color_rel·|v|`` for float32 output
-   (float32 shading against the reference's float64), and additionally by one 8-bit code
-   (1/255) for ``unorm8`` output, since rounding at a half may go either way.
+   (float32 shading against the reference's float64). For ``unorm8`` output the fragment
+   colour is also evaluated moved by that much either way and stored like any fragment, so
+   the 8-bit rounding itself decides: a value near a rounding midpoint may get either code,
+   one far from it only its own.
 
 Depth gets the same position step and ``±depth_abs``.
 
@@ -59,20 +61,33 @@ def precision_model(tolerance: Tolerance) -> PrecisionModel:
     )
 
 
-def sample_offsets(position_px: float) -> Array:
-    """The five sample positions relative to the pixel centre: the centre itself first."""
-    d = position_px
-    return np.array([[0.0, 0.0], [d, 0.0], [-d, 0.0], [0.0, d], [0.0, -d]])
+def samples(model: PrecisionModel, unorm8: bool) -> Array:
+    """The variants the fragment stage is evaluated at, one row ``(dx, dy, bias)`` each:
+    the pixel centre first, then the centre moved by ``±position_px`` along x and y; for
+    ``unorm8`` output two more at the centre with the fragment colour moved by
+    ``∓(color_abs + color_rel·|c|)`` (``bias`` −1 and +1), so that the 8-bit buffer itself
+    shows which codes arithmetic error can reach."""
+    d = model.position_px
+    rows = [[0.0, 0.0, 0.0], [d, 0.0, 0.0], [-d, 0.0, 0.0], [0.0, d, 0.0], [0.0, -d, 0.0]]
+    if unorm8:
+        rows += [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]
+    return np.array(rows)
+
+
+def arithmetic_error(rgba: Array, model: PrecisionModel) -> Array:
+    """``color_abs + color_rel·|c|``: how far float32 arithmetic may move a colour."""
+    return model.color_abs + model.color_rel * np.abs(rgba)
 
 
 def color_interval(variants: Array, model: PrecisionModel, unorm8: bool) -> tuple[Array, Array]:
-    """``[lo, hi]`` from the V×…×4 stored values of all sample positions."""
+    """``[lo, hi]`` from the V×…×4 stored values of all variants. For float32 output the
+    range is widened by the arithmetic error; for ``unorm8`` the arithmetic variants already
+    went through the 8-bit buffer, so a value far from a rounding midpoint keeps its one
+    code and one near a midpoint gets both."""
     lo, hi = variants.min(axis=0), variants.max(axis=0)
-    lo = lo - (model.color_abs + model.color_rel * np.abs(lo))
-    hi = hi + (model.color_abs + model.color_rel * np.abs(hi))
     if unorm8:
-        lo, hi = lo - 1.0 / 255.0, hi + 1.0 / 255.0
-    return lo, hi
+        return lo, hi
+    return lo - arithmetic_error(lo, model), hi + arithmetic_error(hi, model)
 
 
 def depth_interval(variants: Array, model: PrecisionModel) -> tuple[Array, Array]:

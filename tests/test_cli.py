@@ -190,7 +190,8 @@ def test_show_wants_exactly_one_case() -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["render", LIBRARY_CASE, "--target", "mitsuba", "-o", "x.npy"], "known targets: reference"),
+    (["render", LIBRARY_CASE, "--target", "no-such-renderer", "-o", "x.npy"],
+     "known targets: reference"),
     (["render", "-o", "x.npy"], "at least one CASE"),
     (["render", LIBRARY_CASE, "--all", "-o", "out"], "not both"),
     (["render", LIBRARY_CASE, "-o", "x.tiff"], "unknown image format"),

@@ -133,9 +133,9 @@ def test_intervals_contain_the_image_and_widen_at_the_spot_cutoff() -> None:
     assert np.median(gw[near_cut]) < 0.05 < np.median(width[near_cut])
 
 
-def _flat(tolerance: dict[str, Any] | None = None, **output: Any) -> Any:
+def _flat(tolerance: dict[str, Any] | None = None, value: float = 0.5, **output: Any) -> Any:
     c = make_case(mesh([[-1, -1, 0, 1], [1, -1, 0, 1], [1, 1, 0, 1], [-1, 1, 0, 1]],
-                       color=(0.5, 0.5, 0.5, 1.0), indices=[[0, 1, 2], [0, 2, 3]],
+                       color=(value, value, value, 1.0), indices=[[0, 1, 2], [0, 2, 3]],
                        depth={"test": True, "func": "always"}),
                   width=4, height=4, tolerance=tolerance, output=output or None)
     return render(c)
@@ -150,12 +150,14 @@ def test_intervals_strict_profile_closed_form() -> None:
     np.testing.assert_allclose(f.hi[..., 0], 0.5 + d, rtol=1e-6)
     # depth 0.5 ± 2^-16
     np.testing.assert_allclose(f.depth_hi - f.depth_lo, 2 * 2.0**-16, rtol=1e-4)
-    # unorm8 adds one code each way: 128/255 ± (d' + 1/255), d' for the stored value
+    # unorm8: 255·0.5 = 127.5 is a rounding midpoint, so arithmetic error reaches both
+    # codes 127 and 128; 255·0.4 = 102.0 is far from one, so only code 102 is allowed
     g = _flat(format="unorm8")
-    v = 128 / 255
-    d8 = 2.0**-12 * (1 + v) + 1 / 255
-    np.testing.assert_allclose(g.lo[..., 0], v - d8, rtol=1e-6)
-    np.testing.assert_allclose(g.hi[..., 0], v + d8, rtol=1e-6)
+    np.testing.assert_allclose(g.lo[..., 0], 127 / 255, rtol=1e-6)
+    np.testing.assert_allclose(g.hi[..., 0], 128 / 255, rtol=1e-6)
+    h = _flat(format="unorm8", value=0.4)
+    np.testing.assert_allclose(h.lo[..., 0], 102 / 255, rtol=1e-6)
+    np.testing.assert_allclose(h.hi[..., 0], 102 / 255, rtol=1e-6)
 
 
 def test_intervals_respect_tolerance_overrides() -> None:
