@@ -342,8 +342,12 @@ _VERDICT_STYLE = {"pass": "green", "warn": "yellow", "fail": "red", "error": "ma
               help="Cases rendered at once (each job has its own target processes).")
 @click.option("--timeout", "timeout_s", default=120.0, show_default=True,
               type=click.FloatRange(min=0.1), help="Seconds a target may take for one case.")
+@click.option("--shaders", nargs=2, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              metavar="VERT FRAG", default=None,
+              help="Grade your own GLSL vertex and fragment shaders on the moderngl target "
+                   "(interface: docs/shaders.md).")
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
-        out: Path, jobs: int, timeout_s: float) -> None:
+        out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
     Every selected case (all of them when none is named) runs on every target; each frame
@@ -360,13 +364,22 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
       renderconf run
       renderconf run 'raster.*' --targets reference -o out/raster
       renderconf run --stage shading --jobs 2
+      renderconf run 'shade.*' --shaders my.vert my.frag
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from renderconf import runner
     from renderconf.results import Result
 
+    if shaders and targets_spec is None:
+        targets_spec = "moderngl"
     targets = _target_list(targets_spec)
+    target_options: dict[str, dict[str, Any]] = {}
+    if shaders:
+        if "moderngl" not in targets:
+            raise UsageError("--shaders grades shaders on the moderngl target; add it to "
+                             "--targets")
+        target_options["moderngl"] = {"shaders": [str(p.resolve()) for p in shaders]}
     entries = find_entries(cases, stage=stage, tag=tag) if (cases or stage or tag) \
         else find_entries(["*"])
     if not entries:
@@ -376,7 +389,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
                         TextColumn("{task.fields[last]}"), console=err, transient=True,
                         disable=not err.is_terminal)
     options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
-                                only_available=targets_spec is None)
+                                only_available=targets_spec is None,
+                                target_options=target_options)
     interrupted = False
     with progress:
         task = progress.add_task("running", total=len(entries) * len(targets), last="")

@@ -38,6 +38,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                          "[default: the whole library].")
     group.addoption("--renderconf-report", metavar="DIR", default=".renderconf-report",
                     help="Where the report folder goes [default: .renderconf-report].")
+    group.addoption("--renderconf-shaders", metavar="PATH", nargs=2, default=None,
+                    help="A vertex and a fragment shader to grade on the moderngl target "
+                         "(docs/shaders.md).")
     group.addoption("--renderconf-timeout", metavar="SECONDS", type=float, default=120.0,
                     help="Seconds the target may take for one case [default: 120].")
 
@@ -71,9 +74,12 @@ class CaseItem(pytest.Item):
         config = self.config
         target = config.stash.get(_KEY_TARGET, None)
         if target is None:
-            target = runner.TargetProcess(config.getoption("--renderconf-target"),
-                                          config.getoption("--renderconf-timeout"),
-                                          _report_dir(config) / "logs")
+            name = config.getoption("--renderconf-target")
+            shaders = config.getoption("--renderconf-shaders")
+            options = ({"shaders": [str(Path(p).resolve()) for p in shaders]}
+                       if shaders and name == "moderngl" else None)
+            target = runner.TargetProcess(name, config.getoption("--renderconf-timeout"),
+                                          _report_dir(config) / "logs", options)
             config.stash[_KEY_TARGET] = target
             config.stash[_KEY_RUN] = (runner.Run(runner.run_metadata({target.target: target},
                                                                     [])),

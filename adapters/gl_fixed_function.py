@@ -1,0 +1,518 @@
+"""The ``gl-fixed-function`` target: the course's old-style OpenGL, no shaders at all.
+
+A compatibility-profile context — EGL with ``EGL_OPENGL_API`` (Mesa or NVIDIA), or OSMesa when
+``PYOPENGL_PLATFORM=osmesa`` is set — kept for the whole run. Each case is drawn with client
+vertex arrays and the calls the course shows: ``glLightfv`` (position, ambient, diffuse,
+specular, spot direction, cutoff, exponent, attenuation), ``glMaterialfv``/``glMaterialf``,
+``glColorMaterial``, ``glShadeModel``, ``glLightModelfv(GL_LIGHT_MODEL_AMBIENT)``,
+``glLightModeli(GL_LIGHT_MODEL_LOCAL_VIEWER)``, ``glFrontFace``/``glCullFace``,
+``glDepthFunc``, ``glBlendFunc``, ``glStencilFunc``/``glStencilOp``, ``glViewport``,
+``glDepthRange`` — into a framebuffer object (RGBA32F for float output, RGBA8 or
+SRGB8_ALPHA8 for 8-bit) read back with ``glReadPixels(GL_FLOAT)``.
+
+Light positions and spot directions are given in world space with the *view* matrix on the
+modelview stack (GL transforms them by the modelview at the time of the call, §2.14.1), and
+the vertices are drawn with ``V·M`` on it; ``GL_NORMALIZE`` renormalises the eye-space
+normals. Lighting then happens in eye space, which equals the reference's world space when
+the view is rigid (a non-rigid view of a lit case is not supported).
+
+What fixed-function GL cannot express is not supported, with the reason: the course's Phong,
+Blinn-Phong and Lambert models, per-fragment lighting (old-style GL lights only the
+vertices), screen-linear interpolation, Mitsuba spotlights, shininess or spot exponents
+above 128 (GL 2.1 §2.14.2 rejects them), float output in an encoding other than linear and
+blending in encoded space (no shader to encode), and max-normalize of unlit colours.
+HDR: ``clamp`` is GL's colour clamp (``GL_CLAMP_VERTEX_COLOR`` for lit colours, at the
+vertices as the reference does it; ``GL_CLAMP_FRAGMENT_COLOR`` for unlit ones, after
+interpolation); ``none`` turns both off; ``max-normalize`` of lit colours divides every
+light's colours, the scene ambient and the emission by the scene's maximum (the lighting
+equation is linear in them: the "aperture").
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from renderconf.adapters.moderngl_target import (
+    BLEND_EQUATIONS,
+    BLEND_FACTORS,
+    COMPARE,
+    CULL,
+    STENCIL_OPS,
+    hdr_divisor,
+)
+from renderconf.capabilities import FEATURES, Capabilities
+from renderconf.case import Case
+from renderconf.frame import Frame
+from renderconf.scene import Draw, Scene, resolve
+
+Array = np.ndarray
+
+UNSUPPORTED: dict[str, str] = {
+    "phong": "fixed-function GL has only its own lighting equation (GL 2.1 §2.14.1)",
+    "blinn-phong": "fixed-function GL has only its own lighting equation (GL 2.1 §2.14.1)",
+    "lambert": "fixed-function GL has only its own lighting equation (GL 2.1 §2.14.1)",
+    "per-fragment-lighting": "old-style GL lights the vertices only (Gouraud)",
+    "noperspective-interpolation": "glShadeModel offers only smooth (perspective-correct) "
+                                   "and flat",
+    "spot-light-mitsuba": "GL spotlights have a cutoff and an exponent, no beam width",
+    "wide-lines": "lines wider than 1 pixel are not checked against the reference's "
+                  "wide-line model",
+    "gamma-encoding": "no shader to apply a power-law gamma, and GL has no gamma framebuffer",
+}
+
+COLOR_MATERIAL = {"ambient": "GL_AMBIENT", "diffuse": "GL_DIFFUSE",
+                  "specular": "GL_SPECULAR", "emission": "GL_EMISSION",
+                  "ambient_and_diffuse": "GL_AMBIENT_AND_DIFFUSE"}
+
+
+class _EGLContext:
+    """A compatibility-profile OpenGL context on an EGL device display, no surface."""
+
+    def __init__(self) -> None:
+        from OpenGL import EGL
+        from OpenGL.EGL.EXT.device_enumeration import eglQueryDevicesEXT
+        from OpenGL.EGL.EXT.platform_base import eglGetPlatformDisplayEXT
+        from OpenGL.EGL.EXT.platform_device import EGL_PLATFORM_DEVICE_EXT
+
+        count = EGL.EGLint()
+        devices = (EGL.EGLDeviceEXT * 16)()
+        if not eglQueryDevicesEXT(16, devices, ctypes.pointer(count)) or count.value == 0:
+            raise RuntimeError("EGL: no devices (eglQueryDevicesEXT)")
+        self.EGL = EGL
+        errors = []
+        for i in range(count.value):
+            dpy = eglGetPlatformDisplayEXT(EGL_PLATFORM_DEVICE_EXT, devices[i], None)
+            major, minor = EGL.EGLint(), EGL.EGLint()
+            if not dpy or not EGL.eglInitialize(dpy, ctypes.pointer(major),
+                                                ctypes.pointer(minor)):
+                errors.append(f"device {i}: eglInitialize failed")
+                continue
+            attribs = [EGL.EGL_SURFACE_TYPE, EGL.EGL_PBUFFER_BIT, EGL.EGL_RENDERABLE_TYPE,
+                       EGL.EGL_OPENGL_BIT, EGL.EGL_NONE]
+            config, n = EGL.EGLConfig(), EGL.EGLint()
+            EGL.eglChooseConfig(dpy, (EGL.EGLint * len(attribs))(*attribs),
+                                ctypes.pointer(config), 1, ctypes.pointer(n))
+            if n.value == 0:
+                errors.append(f"device {i}: no OpenGL config")
+                continue
+            EGL.eglBindAPI(EGL.EGL_OPENGL_API)
+            # no profile bit and version 2.1: a compatibility context
+            ctx_attribs = [EGL.EGL_CONTEXT_MAJOR_VERSION, 2, EGL.EGL_CONTEXT_MINOR_VERSION, 1,
+                           EGL.EGL_NONE]
+            ctx = EGL.eglCreateContext(dpy, config, EGL.EGL_NO_CONTEXT,
+                                       (EGL.EGLint * len(ctx_attribs))(*ctx_attribs))
+            if not ctx or not EGL.eglMakeCurrent(dpy, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE,
+                                                 ctx):
+                errors.append(f"device {i}: no compatibility context")
+                continue
+            self.display, self.context = dpy, ctx
+            return
+        raise RuntimeError("EGL: " + "; ".join(errors))
+
+    def release(self) -> None:
+        EGL = self.EGL
+        EGL.eglMakeCurrent(self.display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE,
+                           EGL.EGL_NO_CONTEXT)
+        EGL.eglDestroyContext(self.display, self.context)
+        EGL.eglTerminate(self.display)
+
+
+class _OSMesaContext:
+    """An OSMesa compatibility context, current on a 1×1 buffer (drawing goes to FBOs)."""
+
+    def __init__(self) -> None:
+        from OpenGL import GL, arrays, osmesa
+
+        attribs = arrays.GLintArray.asArray([osmesa.OSMESA_FORMAT, osmesa.OSMESA_RGBA,
+                                             osmesa.OSMESA_DEPTH_BITS, 24,
+                                             osmesa.OSMESA_STENCIL_BITS, 8,
+                                             osmesa.OSMESA_PROFILE,
+                                             osmesa.OSMESA_COMPAT_PROFILE, 0])
+        self.context = osmesa.OSMesaCreateContextAttribs(attribs, None)
+        if not self.context:
+            raise RuntimeError("OSMesaCreateContextAttribs failed")
+        self._buffer = arrays.GLubyteArray.zeros((1, 1, 4))
+        if not osmesa.OSMesaMakeCurrent(self.context, self._buffer, GL.GL_UNSIGNED_BYTE, 1, 1):
+            raise RuntimeError("OSMesaMakeCurrent failed")
+        self.osmesa = osmesa
+
+    def release(self) -> None:
+        self.osmesa.OSMesaDestroyContext(self.context)
+
+
+class FixedFunctionAdapter:
+    """Old-style OpenGL on a compatibility context (see the module docstring)."""
+
+    name = "gl-fixed-function"
+
+    def __init__(self) -> None:
+        self.platform = os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+        self._context: Any = None
+        self._gl: Any = None
+        self._error: str | None = None
+        self._targets: dict[tuple[int, int, str], tuple[int, int, int]] = {}
+        self._subpixel_bits = 8
+        self._float_fbo = False
+        self._light_scale = 1.0
+
+    def _ensure(self) -> Any:
+        if self._gl is not None:
+            return self._gl
+        if self._error is not None:
+            raise RuntimeError(self._error)
+        try:
+            self._context = _OSMesaContext() if self.platform == "osmesa" else _EGLContext()
+            import OpenGL
+
+            OpenGL.ERROR_CHECKING = False  # render() checks glGetError once per case
+            from OpenGL import GL
+
+            self._gl = GL
+            self._subpixel_bits = int(GL.glGetIntegerv(GL.GL_SUBPIXEL_BITS))
+            exts = self._extensions()
+            self._float_fbo = "GL_ARB_framebuffer_object" in exts and (
+                "GL_ARB_color_buffer_float" in exts or "GL_ARB_texture_float" in exts)
+        except Exception as exc:
+            self._gl = None
+            self._error = (f"no compatibility-profile context ({self.platform}): "
+                           f"{type(exc).__name__}: {exc}")
+            raise RuntimeError(self._error) from None
+        return self._gl
+
+    def _extensions(self) -> set[str]:
+        gl = self._gl
+        n = int(gl.glGetIntegerv(gl.GL_NUM_EXTENSIONS))
+        return {gl.glGetStringi(gl.GL_EXTENSIONS, i).decode() for i in range(n)}
+
+    def available(self) -> tuple[bool, str]:
+        try:
+            gl = self._ensure()
+        except (RuntimeError, ImportError) as exc:
+            return False, str(exc)
+        return True, (f"{gl.glGetString(gl.GL_VERSION).decode()} on "
+                      f"{gl.glGetString(gl.GL_RENDERER).decode()} ({self.platform})")
+
+    def info(self) -> dict[str, str]:
+        import OpenGL
+
+        gl = self._ensure()
+        return {
+            "GL_VENDOR": gl.glGetString(gl.GL_VENDOR).decode(),
+            "GL_RENDERER": gl.glGetString(gl.GL_RENDERER).decode(),
+            "GL_VERSION": gl.glGetString(gl.GL_VERSION).decode(),
+            "GL_SUBPIXEL_BITS": str(self._subpixel_bits),
+            "GL_MAX_LIGHTS": str(int(gl.glGetIntegerv(gl.GL_MAX_LIGHTS))),
+            "platform": self.platform,
+            "PyOpenGL": str(OpenGL.__version__),
+            "readback": "float (RGBA32F FBO)" if self._float_fbo else "8-bit",
+        }
+
+    @property
+    def capabilities(self) -> Capabilities:
+        reasons = dict(UNSUPPORTED)
+        missing = set(UNSUPPORTED)
+        if self._gl is not None and not self._float_fbo:
+            missing.add("float-output")
+            reasons["float-output"] = "no RGBA32F framebuffer objects on this context"
+        return Capabilities(features=frozenset(set(FEATURES) - missing),
+                            subpixel_bits=self._subpixel_bits, tie_rule="left-bottom",
+                            output="float32" if self._float_fbo else "unorm8",
+                            reasons=reasons)
+
+    def close(self) -> None:
+        if self._gl is not None:
+            gl = self._gl
+            for fbo, tex, rb in self._targets.values():
+                gl.glDeleteFramebuffers(1, [fbo])
+                gl.glDeleteTextures(1, [tex])
+                gl.glDeleteRenderbuffers(1, [rb])
+            self._targets.clear()
+            self._context.release()
+            self._gl = None
+
+    # --- per case -----------------------------------------------------------------------
+
+    def _check(self, case: Case, scene: Scene) -> None:
+        """NotSupported for what the case's content needs beyond fixed-function GL."""
+        from renderconf.adapters import NotSupported
+
+        out, sh = case.output, scene.shading
+        if out.format == "float32" and out.encoding != "linear":
+            raise NotSupported(f"{out.encoding} encoding of float output: no float sRGB "
+                               "framebuffer, and no shader to encode")
+        if any(d.state.blend.enabled and d.state.blend.space == "encoded"
+               and out.encoding != "linear" for d in scene.draws):
+            raise NotSupported("blending in encoded space: without a shader nothing encodes "
+                               "the source colour")
+        lit = sh.model != "unlit"
+        if not lit and sh.hdr == "max-normalize":
+            raise NotSupported("max-normalize of unlit colours: GL has no colour scale")
+        if not lit:
+            return
+        max_lights = int(self._gl.glGetIntegerv(self._gl.GL_MAX_LIGHTS))
+        if len(scene.lights) > max_lights:
+            raise NotSupported(f"{len(scene.lights)} lights; GL_MAX_LIGHTS is {max_lights}")
+        for d in scene.draws:
+            if d.material.shininess > 128:
+                raise NotSupported(f"shininess {d.material.shininess:g} > 128: GL_SHININESS "
+                                   "must lie in [0, 128] (GL 2.1 §2.14.2)")
+            if d.primitive == "lines":
+                raise NotSupported("lit lines: the reference lights lines per fragment, GL's "
+                                   "fixed function lights their vertices")
+        for li in scene.lights:
+            if li.type == "spot" and li.spot_exponent > 128:
+                raise NotSupported(f"spot exponent {li.spot_exponent:g} > 128: "
+                                   "GL_SPOT_EXPONENT must lie in [0, 128] (GL 2.1 §2.14.2)")
+        rot = scene.view[:3, :3]
+        if not np.allclose(rot @ rot.T, np.identity(3), atol=1e-9):
+            raise NotSupported("a non-rigid view matrix: GL lights in eye space, the reference "
+                               "in world space, and they differ then")
+
+    def _target(self, width: int, height: int, storage: str) -> tuple[int, int, int]:
+        key = (width, height, storage)
+        if key in self._targets:
+            return self._targets[key]
+        gl = self._gl
+        internal, kind = {"float": (gl.GL_RGBA32F, gl.GL_FLOAT),
+                          "unorm8": (gl.GL_RGBA8, gl.GL_UNSIGNED_BYTE),
+                          "srgb8": (gl.GL_SRGB8_ALPHA8, gl.GL_UNSIGNED_BYTE)}[storage]
+        tex = int(gl.glGenTextures(1))
+        gl.glBindTexture(gl.GL_TEXTURE_2D, tex)
+        gl.glTexImage2D(gl.GL_TEXTURE_2D, 0, internal, width, height, 0, gl.GL_RGBA, kind, None)
+        gl.glTexParameteri(gl.GL_TEXTURE_2D, gl.GL_TEXTURE_MIN_FILTER, gl.GL_NEAREST)
+        gl.glBindTexture(gl.GL_TEXTURE_2D, 0)
+        rb = int(gl.glGenRenderbuffers(1))
+        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
+        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_DEPTH32F_STENCIL8, width, height)
+        fbo = int(gl.glGenFramebuffers(1))
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
+        gl.glFramebufferTexture2D(gl.GL_FRAMEBUFFER, gl.GL_COLOR_ATTACHMENT0, gl.GL_TEXTURE_2D,
+                                  tex, 0)
+        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, gl.GL_DEPTH_STENCIL_ATTACHMENT,
+                                     gl.GL_RENDERBUFFER, rb)
+        status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
+        if status != gl.GL_FRAMEBUFFER_COMPLETE:
+            raise RuntimeError(f"framebuffer incomplete ({storage}, status {status:#x})")
+        self._targets[key] = (fbo, tex, rb)
+        return fbo, tex, rb
+
+    def render(self, case: Case) -> Frame:
+        t0 = time.perf_counter()
+        gl = self._ensure()
+        scene = resolve(case)
+        self._check(case, scene)
+        out, sh = case.output, scene.shading
+        W, H = out.width, out.height
+        storage = ("float" if out.format == "float32"
+                   else "srgb8" if out.encoding == "srgb" else "unorm8")
+        fbo, _, _ = self._target(W, H, storage)
+        gl.glGetError()
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
+        for cap in (gl.GL_DEPTH_TEST, gl.GL_STENCIL_TEST, gl.GL_BLEND, gl.GL_CULL_FACE,
+                    gl.GL_SCISSOR_TEST, gl.GL_LIGHTING, gl.GL_COLOR_MATERIAL,
+                    gl.GL_DITHER, gl.GL_MULTISAMPLE, gl.GL_TEXTURE_2D):
+            gl.glDisable(cap)
+        if storage == "srgb8":
+            gl.glEnable(gl.GL_FRAMEBUFFER_SRGB)
+        else:
+            gl.glDisable(gl.GL_FRAMEBUFFER_SRGB)
+        gl.glColorMask(True, True, True, True)
+        gl.glDepthMask(True)
+        gl.glStencilMask(0xFF)
+        gl.glViewport(0, 0, W, H)
+        gl.glClearColor(*out.clear_color)
+        gl.glClearDepth(out.clear_depth)
+        gl.glClearStencil(out.clear_stencil)
+        gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT | gl.GL_STENCIL_BUFFER_BIT)
+        lit = sh.model != "unlit"
+        clamp = sh.hdr != "none"
+        # lit colours are clamped at the vertices, unlit ones after interpolation
+        gl.glClampColor(gl.GL_CLAMP_VERTEX_COLOR, gl.GL_TRUE if lit and clamp else gl.GL_FALSE)
+        gl.glClampColor(gl.GL_CLAMP_FRAGMENT_COLOR, gl.GL_TRUE if clamp else gl.GL_FALSE)
+        gl.glClampColor(gl.GL_CLAMP_READ_COLOR, gl.GL_FALSE)
+        gl.glShadeModel(gl.GL_FLAT if sh.interpolation == "flat" else gl.GL_SMOOTH)
+        gl.glProvokingVertex(gl.GL_LAST_VERTEX_CONVENTION)
+        gl.glMatrixMode(gl.GL_PROJECTION)
+        gl.glLoadMatrixd(np.ascontiguousarray(scene.projection.T))
+        gl.glMatrixMode(gl.GL_MODELVIEW)
+        gl.glLoadMatrixd(np.ascontiguousarray(scene.view.T))
+        if lit:
+            self._lights(scene)
+        for draw in scene.draws:
+            self._draw(scene, draw, lit)
+        gl.glFinish()
+        color, depth, stencil = self._read(W, H, storage)
+        err = gl.glGetError()
+        if err != gl.GL_NO_ERROR:
+            raise RuntimeError(f"OpenGL error {err:#x} while drawing {case.id}")
+        return Frame(color=color, encoding=out.encoding, depth=depth, stencil=stencil,
+                     meta={"renderer": gl.glGetString(gl.GL_RENDERER).decode(),
+                           "storage": storage, "seconds": time.perf_counter() - t0})
+
+    def _lights(self, scene: Scene) -> None:
+        """GL_LIGHTi from the case's lights, with the view matrix on the modelview stack
+        (positions and spot directions are transformed by it when given)."""
+        gl = self._gl
+        sh = scene.shading
+        scale = 1.0
+        if sh.hdr == "max-normalize":
+            top = hdr_divisor(scene)
+            scale = 1.0 / top if top > 0 else 1.0
+        gl.glEnable(gl.GL_LIGHTING)
+        gl.glEnable(gl.GL_NORMALIZE)
+        ambient = [c * scale for c in sh.scene_ambient[:3]] + [1.0]
+        gl.glLightModelfv(gl.GL_LIGHT_MODEL_AMBIENT, ambient)
+        gl.glLightModeli(gl.GL_LIGHT_MODEL_LOCAL_VIEWER,
+                         gl.GL_TRUE if sh.viewer == "local" else gl.GL_FALSE)
+        gl.glLightModeli(gl.GL_LIGHT_MODEL_TWO_SIDE, gl.GL_FALSE)
+        gl.glLightModeli(gl.GL_LIGHT_MODEL_COLOR_CONTROL, gl.GL_SINGLE_COLOR)
+        max_lights = int(gl.glGetIntegerv(gl.GL_MAX_LIGHTS))
+        for i in range(max_lights):
+            gl.glDisable(gl.GL_LIGHT0 + i)
+        for i, li in enumerate(scene.lights):
+            L = gl.GL_LIGHT0 + i
+            gl.glEnable(L)
+            if li.type == "directional":
+                assert li.direction is not None
+                d = -np.asarray(li.direction, dtype=np.float64)
+                gl.glLightfv(L, gl.GL_POSITION, [*(d / np.linalg.norm(d)), 0.0])
+            else:
+                assert li.position is not None
+                gl.glLightfv(L, gl.GL_POSITION, [*li.position, 1.0])
+            for pname, rgb in ((gl.GL_AMBIENT, li.ambient), (gl.GL_DIFFUSE, li.diffuse),
+                               (gl.GL_SPECULAR, li.specular)):
+                gl.glLightfv(L, pname, [c * scale for c in rgb] + [1.0])
+            kc, kl, kq = li.attenuation
+            gl.glLightf(L, gl.GL_CONSTANT_ATTENUATION, kc)
+            gl.glLightf(L, gl.GL_LINEAR_ATTENUATION, kl)
+            gl.glLightf(L, gl.GL_QUADRATIC_ATTENUATION, kq)
+            if li.type == "spot":
+                assert li.direction is not None
+                gl.glLightfv(L, gl.GL_SPOT_DIRECTION, list(li.direction))
+                gl.glLightf(L, gl.GL_SPOT_CUTOFF, li.spot_cutoff_deg)
+                gl.glLightf(L, gl.GL_SPOT_EXPONENT, li.spot_exponent)
+            else:
+                gl.glLightfv(L, gl.GL_SPOT_DIRECTION, [0.0, 0.0, -1.0])
+                gl.glLightf(L, gl.GL_SPOT_CUTOFF, 180.0)
+                gl.glLightf(L, gl.GL_SPOT_EXPONENT, 0.0)
+        self._light_scale = scale
+
+    def _material(self, scene: Scene, draw: Draw) -> None:
+        gl = self._gl
+        m = draw.material
+        sh = scene.shading
+        face = gl.GL_FRONT_AND_BACK
+        gl.glDisable(gl.GL_COLOR_MATERIAL)
+        emission = [c * self._light_scale for c in m.emission[:3]] + [m.emission[3]]
+        for pname, rgba in ((gl.GL_AMBIENT, m.ambient), (gl.GL_DIFFUSE, m.diffuse),
+                            (gl.GL_SPECULAR, m.specular), (gl.GL_EMISSION, emission)):
+            gl.glMaterialfv(face, pname, list(rgba))
+        gl.glMaterialf(face, gl.GL_SHININESS, m.shininess)
+        if sh.color_material != "none":
+            if sh.color_material == "emission" and self._light_scale != 1.0:
+                from renderconf.adapters import NotSupported
+
+                raise NotSupported("max-normalize with the emission tracking the vertex "
+                                   "colour: GL cannot scale the tracked emission")
+            gl.glColorMaterial(face, getattr(gl, COLOR_MATERIAL[sh.color_material]))
+            gl.glEnable(gl.GL_COLOR_MATERIAL)
+
+    def _draw(self, scene: Scene, draw: Draw, lit: bool) -> None:
+        gl = self._gl
+        if len(draw.indices) == 0:
+            return
+        gl.glMatrixMode(gl.GL_MODELVIEW)
+        gl.glLoadMatrixd(np.ascontiguousarray((scene.view @ draw.model).T))
+        if lit:
+            self._material(scene, draw)
+        self._state(scene, draw)
+        positions = np.ascontiguousarray(draw.positions, dtype=np.float32)
+        colors = np.ascontiguousarray(draw.colors, dtype=np.float32)
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
+        gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, 0)
+        gl.glEnableClientState(gl.GL_VERTEX_ARRAY)
+        gl.glVertexPointer(4, gl.GL_FLOAT, 0, positions)
+        gl.glEnableClientState(gl.GL_COLOR_ARRAY)
+        gl.glColorPointer(4, gl.GL_FLOAT, 0, colors)
+        normals = None
+        if draw.normals is not None:
+            normals = np.ascontiguousarray(draw.normals, dtype=np.float32)
+            gl.glEnableClientState(gl.GL_NORMAL_ARRAY)
+            gl.glNormalPointer(gl.GL_FLOAT, 0, normals)
+        else:
+            gl.glDisableClientState(gl.GL_NORMAL_ARRAY)
+            gl.glNormal3f(0.0, 0.0, 0.0)
+        mode = {"triangles": gl.GL_TRIANGLES, "lines": gl.GL_LINES,
+                "points": gl.GL_POINTS}[draw.primitive]
+        indices = np.ascontiguousarray(draw.indices, dtype=np.uint32).ravel()
+        gl.glDrawElements(mode, len(indices), gl.GL_UNSIGNED_INT, indices)
+        gl.glDisableClientState(gl.GL_VERTEX_ARRAY)
+        gl.glDisableClientState(gl.GL_COLOR_ARRAY)
+        gl.glDisableClientState(gl.GL_NORMAL_ARRAY)
+        del positions, colors, normals
+
+    def _state(self, scene: Scene, draw: Draw) -> None:
+        gl = self._gl
+        st = draw.state
+        E = lambda name: getattr(gl, name)  # noqa: E731 - GL enum by name
+        gl.glViewport(*(st.viewport or (0, 0, scene.width, scene.height)))
+        gl.glDepthRange(*st.depth_range)
+        if st.cull != "none":
+            gl.glEnable(gl.GL_CULL_FACE)
+            gl.glCullFace(E(CULL[st.cull]))
+        else:
+            gl.glDisable(gl.GL_CULL_FACE)
+        gl.glFrontFace(gl.GL_CW if st.front_face == "cw" else gl.GL_CCW)
+        if st.depth.test:
+            gl.glEnable(gl.GL_DEPTH_TEST)
+            gl.glDepthFunc(E(COMPARE[st.depth.func]))
+            gl.glDepthMask(bool(st.depth.write))
+        else:
+            gl.glDisable(gl.GL_DEPTH_TEST)
+        s = st.stencil
+        if s.test:
+            gl.glEnable(gl.GL_STENCIL_TEST)
+            gl.glStencilFunc(E(COMPARE[s.func]), s.ref, s.read_mask)
+            gl.glStencilOp(E(STENCIL_OPS[s.fail]), E(STENCIL_OPS[s.depth_fail]),
+                           E(STENCIL_OPS[s.pass_]))
+            gl.glStencilMask(s.write_mask)
+        else:
+            gl.glDisable(gl.GL_STENCIL_TEST)
+        b = st.blend
+        if b.enabled:
+            gl.glEnable(gl.GL_BLEND)
+            gl.glBlendEquationSeparate(E(BLEND_EQUATIONS[b.equation]),
+                                       E(BLEND_EQUATIONS[b.equation_alpha or b.equation]))
+            gl.glBlendFuncSeparate(E(BLEND_FACTORS[b.src]), E(BLEND_FACTORS[b.dst]),
+                                   E(BLEND_FACTORS[b.src_alpha or b.src]),
+                                   E(BLEND_FACTORS[b.dst_alpha or b.dst]))
+            gl.glBlendColor(*b.constant)
+        else:
+            gl.glDisable(gl.GL_BLEND)
+        gl.glColorMask(*(bool(c) for c in st.color_mask))
+        gl.glLineWidth(float(st.line_width))
+        gl.glPointSize(float(st.point_size))
+        gl.glDisable(gl.GL_POINT_SMOOTH)
+        gl.glDisable(gl.GL_LINE_SMOOTH)
+
+    def _read(self, W: int, H: int, storage: str) -> tuple[Array, Array, Array]:
+        gl = self._gl
+        gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+        if storage == "float":
+            color = np.empty((H, W, 4), dtype=np.float32)
+            gl.glReadPixels(0, 0, W, H, gl.GL_RGBA, gl.GL_FLOAT, color)
+        else:
+            raw = np.empty((H, W, 4), dtype=np.uint8)
+            gl.glReadPixels(0, 0, W, H, gl.GL_RGBA, gl.GL_UNSIGNED_BYTE, raw)
+            color = raw.astype(np.float32) / np.float32(255.0)
+        depth = np.empty((H, W), dtype=np.float32)
+        gl.glReadPixels(0, 0, W, H, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, depth)
+        stencil = np.empty((H, W), dtype=np.uint8)
+        gl.glReadPixels(0, 0, W, H, gl.GL_STENCIL_INDEX, gl.GL_UNSIGNED_BYTE, stencil)
+        return color[::-1].copy(), depth[::-1].copy(), stencil[::-1].copy()

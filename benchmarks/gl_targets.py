@@ -1,0 +1,64 @@
+"""Per-case render times of the two direct OpenGL targets over the case library.
+
+Each target renders in its own worker process (as in a run); every case is rendered once
+to warm the caches (context, compiled programs, framebuffers), then ``--repeat`` more times;
+the median of those is reported, beside the case's size and whether it is under the 10 ms
+budget at 128×128 (cases are scaled to it with ``--size``). The verdicts are informational.
+
+    python benchmarks/gl_targets.py [--targets moderngl,gl-fixed-function] [--size 128]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+
+from renderconf import runner
+from renderconf.case import Case
+from renderconf.library import find_entries
+
+
+def scaled(case: Case, size: int | None) -> Case:
+    if size is None:
+        return case
+    out = case.output.model_copy(update={"width": size, "height": size})
+    meshes = [m.model_copy(update={"state": m.state.model_copy(update={"viewport": None})})
+              for m in case.mesh]
+    return case.model_copy(update={"output": out, "mesh": meshes})
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--targets", default="moderngl,gl-fixed-function")
+    ap.add_argument("--size", type=int, default=128, help="render every case at N×N (0: as is)")
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    cases = [scaled(e.case, args.size or None) for e in find_entries(["*"])]
+    for name in args.targets.split(","):
+        proc = runner.TargetProcess(name)
+        if not proc.ensure():
+            print(f"{name}: not available ({proc.why})")
+            continue
+        refs = runner.ReferenceCache()
+        print(f"\n{name}: {proc.info.get('GL_RENDERER', '')} — {proc.info.get('GL_VERSION', '')}")
+        times: list[float] = []
+        for case in cases:
+            verdict = runner.evaluate(case, proc, refs).verdict if args.size == 0 else "-"
+            first = proc.render(case)
+            if first.status != "ok":
+                print(f"  {case.id:48} {first.status}")
+                continue
+            runs = [proc.render(case).seconds for _ in range(args.repeat)]
+            t = statistics.median(runs) * 1000
+            times.append(t)
+            w, h = case.output.width, case.output.height
+            flag = "ok " if t < 10 else "SLOW"
+            print(f"  {case.id:48} {w:4}×{h:<4} {t:7.2f} ms {flag} {verdict}")
+        if times:
+            print(f"  {len(times)} cases: median {statistics.median(times):.2f} ms, "
+                  f"max {max(times):.2f} ms, {sum(t >= 10 for t in times)} over 10 ms")
+        proc.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""The gl-fixed-function target (old-style OpenGL on a compatibility context) against the
+reference: every library case it can express passes with the strict policy, the rest are
+not-supported with reasons; extra scenes cover the fixed-function lighting the library's
+cases leave out (spotlights, attenuation, local viewer, colour material, HDR)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+
+import pytest
+from gl_variants import variants
+from gltargets import check_pass, library, start
+
+from renderconf import runner
+
+pytestmark = pytest.mark.gl
+
+CASES = library()
+IDS = [c.id for c in CASES]
+
+
+@pytest.fixture(scope="module")
+def target() -> Iterator[runner.TargetProcess]:
+    yield from start("gl-fixed-function")
+
+
+@pytest.fixture(scope="module")
+def references() -> runner.ReferenceCache:
+    return runner.ReferenceCache()
+
+
+@pytest.fixture(scope="module")
+def results(target: runner.TargetProcess, references: runner.ReferenceCache
+            ) -> dict[str, runner.Result]:
+    return {c.id: runner.evaluate(c, target, references) for c in CASES}
+
+
+@pytest.mark.parametrize("case_id", IDS)
+def test_library_case(results: dict[str, runner.Result], case_id: str) -> None:
+    result = results[case_id]
+    if result.verdict == "not-supported":
+        pytest.skip(result.reason)
+    check_pass(result)
+
+
+def test_not_supported_have_reasons(results: dict[str, runner.Result]) -> None:
+    unsupported = {k: r.reason for k, r in results.items() if r.verdict == "not-supported"}
+    assert unsupported, "fixed-function GL cannot express every case"
+    assert all(reason.strip() for reason in unsupported.values()), unsupported
+    # the fixed-function lighting cases are all supported
+    for case in CASES:
+        if case.shading.model == "gl-fixed-function":
+            assert case.id not in unsupported, unsupported[case.id]
+    # and what needs shaders is not
+    for case in CASES:
+        if case.shading.model in ("phong", "blinn-phong", "lambert"):
+            assert case.id in unsupported
+
+
+@pytest.mark.parametrize("case", variants(), ids=lambda c: c.id)
+def test_fixed_function_lighting_variants(target: runner.TargetProcess,
+                                          references: runner.ReferenceCache, case) -> None:
+    check_pass(runner.evaluate(case, target, references))
+
+
+def test_info_and_doctor(target: runner.TargetProcess) -> None:
+    assert "Compatibility" in target.info["GL_VERSION"] or target.info["platform"] == "osmesa"
+    assert target.capabilities is not None
+    assert target.capabilities.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
+    out = subprocess.run([sys.executable, "-m", "renderconf", "doctor", "--json"],
+                         capture_output=True, text=True, timeout=300, check=True).stdout
+    row = {r["target"]: r for r in json.loads(out)}["gl-fixed-function"]
+    assert row["available"], row["why"]
+    assert row["info"]["GL_RENDERER"] == target.info["GL_RENDERER"]

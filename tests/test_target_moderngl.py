@@ -1,0 +1,116 @@
+"""The moderngl target (GLSL 330 on EGL) against the reference: every library case it
+supports passes with the strict policy; student shaders are graded; broken ones are errors
+with the driver's log."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from gl_variants import variants
+from gltargets import check_pass, library, start
+
+from renderconf import runner
+
+pytestmark = pytest.mark.gl
+
+ROOT = Path(__file__).resolve().parents[1]
+SHADERS = ROOT / "examples" / "shaders"
+CASES = library()
+IDS = [c.id for c in CASES]
+
+
+@pytest.fixture(scope="module")
+def target() -> Iterator[runner.TargetProcess]:
+    yield from start("moderngl")
+
+
+@pytest.fixture(scope="module")
+def references() -> runner.ReferenceCache:
+    return runner.ReferenceCache()
+
+
+@pytest.fixture(scope="module")
+def results(target: runner.TargetProcess, references: runner.ReferenceCache
+            ) -> dict[str, runner.Result]:
+    return {c.id: runner.evaluate(c, target, references) for c in CASES}
+
+
+@pytest.mark.parametrize("case_id", IDS)
+def test_library_case(results: dict[str, runner.Result], case_id: str) -> None:
+    result = results[case_id]
+    if result.verdict == "not-supported":
+        pytest.skip(result.reason)
+    check_pass(result)
+
+
+def test_not_supported_have_reasons(results: dict[str, runner.Result]) -> None:
+    unsupported = {k: r.reason for k, r in results.items() if r.verdict == "not-supported"}
+    assert all(reason.strip() for reason in unsupported.values()), unsupported
+    # everything in the library is expressible in GLSL with exact GL state
+    assert unsupported == {}
+
+
+@pytest.mark.parametrize("case", variants(), ids=lambda c: c.id)
+def test_fixed_function_model_variants(target: runner.TargetProcess,
+                                       references: runner.ReferenceCache, case) -> None:
+    check_pass(runner.evaluate(case, target, references))
+
+
+def test_capabilities_report_driver(target: runner.TargetProcess) -> None:
+    caps = target.capabilities
+    assert caps is not None
+    assert caps.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
+    assert caps.tie_rule == "left-bottom" and caps.output == "float32"
+    for key in ("GL_VENDOR", "GL_RENDERER", "GL_VERSION", "GL_SHADING_LANGUAGE_VERSION",
+                "moderngl"):
+        assert target.info[key]
+
+
+def _student(vert: str, frag: str) -> Iterator[runner.TargetProcess]:
+    yield from start("moderngl", {"shaders": [str(SHADERS / vert), str(SHADERS / frag)]})
+
+
+@pytest.mark.parametrize("pair,frequency", [
+    (("phong_per_fragment.vert", "phong_per_fragment.frag"), "per-fragment"),
+    (("phong_per_vertex.vert", "phong_per_vertex.frag"), "per-vertex"),
+])
+def test_student_shaders_pass_the_phong_cases(pair: tuple[str, str], frequency: str,
+                                              references: runner.ReferenceCache) -> None:
+    phong = [c for c in CASES if c.shading.model == "phong"
+             and c.shading.frequency == frequency]
+    assert phong
+    for proc in _student(*pair):
+        for case in phong:
+            check_pass(runner.evaluate(case, proc, references))
+        unlit = next(c for c in CASES if c.shading.model == "unlit")
+        result = runner.evaluate(unlit, proc, references)
+        assert result.verdict == "not-supported" and result.reason
+
+
+def test_broken_shader_is_an_error_with_the_log(tmp_path: Path,
+                                                references: runner.ReferenceCache) -> None:
+    frag = tmp_path / "broken.frag"
+    frag.write_text("#version 330 core\nout vec4 frag_color;\n"
+                    "void main() { frag_color = vec4(1.0) }\n")  # missing semicolon
+    vert = SHADERS / "phong_per_fragment.vert"
+    case = next(c for c in CASES if c.id == "shade.phong.highlight_sphere")
+    for proc in start("moderngl", {"shaders": [str(vert), str(frag)]}):
+        result = runner.evaluate(case, proc, references)
+        assert result.verdict == "error"
+        assert "do not compile or link" in result.reason
+        assert "error" in result.reason.lower() and "0:" in result.reason  # the driver's log
+
+
+def test_doctor_shows_gl_strings(target: runner.TargetProcess) -> None:
+    out = subprocess.run([sys.executable, "-m", "renderconf", "doctor", "--json"],
+                         capture_output=True, text=True, timeout=300, check=True).stdout
+    rows = {r["target"]: r for r in json.loads(out)}
+    row = rows["moderngl"]
+    assert row["available"], row["why"]
+    assert row["info"]["GL_RENDERER"] == target.info["GL_RENDERER"]
+    assert row["info"]["GL_VERSION"]
