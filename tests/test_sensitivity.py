@@ -30,14 +30,11 @@ BY_ID: dict[str, Case] = {c.id: c for c in CASES}
 
 #: Mutants the suite cannot catch today, and why (each one flips to XPASS — a failure —
 #: the day the gap is closed, so that its entry here is then removed).
-KNOWN_GAPS: dict[str, str] = {
-    TruncatingUnorm8.name: (
-        "too-loose policy: the precision model widens every unorm8 interval by one 8-bit "
-        "code (reference_impl/precision.py, color_interval), and truncation is never more "
-        "than one code off, so no case can catch it (color.unorm8.quantisation: 127, 25, "
-        "254, 0 instead of 128, 26, 255, 1, each 1/255 = 0.0039 off, inside ±(1/255 + "
-        "2^-12·(1 + |v|)))"),
-}
+#: Mutants whose mistake is, by design, within the weak policy: they must miss the strict
+#: policy (verdict ``warn``), since the weak one allows them. Truncating instead of rounding
+#: to 8 bits is at most one code off, and the weak profile's arithmetic error
+#: (2^-8·(1 + |v|)) spans more than one code, so truncation is reported but not failed.
+WEAK_BY_DESIGN: set[str] = {TruncatingUnorm8.name}
 
 
 @dataclass(frozen=True)
@@ -53,6 +50,10 @@ class Outcome:
     @property
     def caught(self) -> bool:
         return self.verdict == "fail" and bool(self.own)
+
+    @property
+    def warned(self) -> bool:
+        return self.verdict == "warn" and bool(self.own)
 
     def line(self, case_id: str) -> str:
         what = "caught" if self.caught else "image unchanged" if not self.changed else \
@@ -117,9 +118,7 @@ def bench() -> Bench:
 
 
 def _mutant_params() -> list[Any]:
-    return [pytest.param(m, id=m.name, marks=[pytest.mark.xfail(
-                reason=KNOWN_GAPS[m.name], strict=True)] if m.name in KNOWN_GAPS else [])
-            for m in MUTANTS]
+    return [pytest.param(m, id=m.name) for m in MUTANTS]
 
 
 # --------------------------------------------------------------------------------------
@@ -177,10 +176,12 @@ def test_mutant_fails_a_case_of_its_stage(bench: Bench, mutant_cls: type[Mutant]
     m = mutant_cls()
     cases = [c for c in CASES if c.stage == m.stage]
     outcomes = {c.id: bench.mutant(m, c) for c in cases}
-    caught = [cid for cid, o in outcomes.items() if o.caught]
+    weak = m.name in WEAK_BY_DESIGN
+    caught = [cid for cid, o in outcomes.items() if (o.warned if weak else o.caught)]
     table = "\n".join(o.line(cid) for cid, o in outcomes.items())
     print(f"{m.name} [{m.stage}] caught by {caught or 'nothing'}")
-    assert caught, (f"mutant {m.name} ({m.description}) passes every {m.stage} case:\n"
+    assert caught, (f"mutant {m.name} ({m.description}) "
+                    f"{'is not warned on' if weak else 'passes'} every {m.stage} case:\n"
                     f"{table}")
 
 
