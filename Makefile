@@ -17,7 +17,7 @@ OUT := out/report
 
 # EGL/Mesa (llvmpipe) for the OpenGL cross-checks; python3-venv so that `python3 -m venv`
 # works on a fresh Debian 12; chromium for the report's browser tests (Playwright drives it).
-APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 libosmesa6 python3-venv chromium
+APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 libosmesa6 python3-venv chromium libllvm19
 
 # Private caches: Mesa, Chromium and Blender write there, never to $HOME.
 CACHE := $(CURDIR)/.cache

@@ -1,0 +1,160 @@
+"""The Mitsuba 3 target: every case it supports passes in exact mode, the rest say why.
+
+Skipped where mitsuba cannot be imported, except under CI (env ``CI`` set), where a missing
+Mitsuba is a failure: ``make test`` installs it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+from renderconf.case import parse_case
+from renderconf.library import load_library
+from renderconf.runner import ReferenceCache, TargetProcess, evaluate
+
+HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
+if not HAVE_MITSUBA:
+    if os.environ.get("CI"):
+        raise ImportError("mitsuba is not installed, and CI must run these tests "
+                          "(pip install -e '.[dev]')")
+    pytest.skip("mitsuba is not installed", allow_module_level=True)
+
+from renderconf.adapters import mitsuba_target as mt  # noqa: E402
+from renderconf.adapters.mitsuba_target import MitsubaExact  # noqa: E402
+
+CASES = load_library()
+SUPPORTED = [c for c in CASES if MitsubaExact.capabilities.why_not(c) is None]
+NOT_SUPPORTED = [c for c in CASES if MitsubaExact.capabilities.why_not(c) is not None]
+
+#: Supported cases whose verdict is not a pass for a reason outside this target (see
+#: docs/targets/mitsuba.md): the perceptual metrics count the 'may' pixels that the coverage
+#: and colour checks leave out.
+KNOWN_WARN = {"interp.smooth.tilted_gradient"}
+
+
+#: Cases whose features Mitsuba has but whose content it cannot express, refused when
+#: rendered (the course's constant ambient term; a GL off-centre frustum…).
+REFUSED = {"shade.ambient.clamped_diffuse", "shade.phong.multiple_lights",
+           "shade.phong.red_plastic_sphere"}
+
+
+@pytest.fixture(scope="module")
+def target() -> TargetProcess:
+    proc = TargetProcess("mitsuba")
+    assert proc.ensure(), proc.why
+    yield proc
+    proc.close()
+
+
+@pytest.fixture(scope="module")
+def references() -> ReferenceCache:
+    return ReferenceCache()
+
+
+@pytest.fixture(scope="module")
+def adapter() -> MitsubaExact:
+    a = MitsubaExact()
+    ok, why = a.available()
+    assert ok, why
+    return a
+
+
+@pytest.mark.parametrize("case", SUPPORTED, ids=[c.id for c in SUPPORTED])
+def test_supported_case_passes(case, target, references) -> None:
+    result = evaluate(case, target, references)
+    if case.id in REFUSED:
+        assert result.verdict == "not-supported" and result.reason, result.reason
+        return
+    allowed = {"pass", "warn"} if case.id in KNOWN_WARN else {"pass"}
+    assert result.verdict in allowed, f"{result.verdict}: {result.reason}"
+
+
+def test_library_has_physically_expressible_cases() -> None:
+    ids = {c.id for c in SUPPORTED}
+    for wanted in ("shade.lambert.directional_physical",
+                   "shade.lambert.point_inverse_square_physical",
+                   "shade.spot.mitsuba_beam_width",
+                   "shade.phong.highlight_perspective_local",
+                   "shade.lambert.ambient_environment"):
+        assert wanted in ids
+
+
+def test_not_supported_cases_say_why(adapter) -> None:
+    assert NOT_SUPPORTED
+    for case in NOT_SUPPORTED:
+        why = MitsubaExact.capabilities.why_not(case)
+        assert why and "(" in why, case.id  # every missing feature comes with its reason
+    assert all(mt.UNSUPPORTED[f] for f in mt.UNSUPPORTED)
+
+
+def test_case_level_refusals_have_reasons(adapter) -> None:
+    from renderconf.adapters import NotSupported
+
+    case = next(c for c in CASES if c.id == "shade.phong.red_plastic_sphere")
+    with pytest.raises(NotSupported, match="ambient"):
+        adapter.render(case)
+
+
+def test_variant_probe() -> None:
+    variant, llvm, why = mt.choose_variant()
+    assert variant in ("llvm_ad_rgb", "scalar_rgb") and why
+    if llvm is not None:
+        ok, msg = mt.probe_llvm(llvm)
+        assert ok, msg
+    ok, msg = mt.probe_llvm("/nonexistent/libLLVM-99.so")
+    assert not ok and "failed" in msg
+    assert mt._llvm_version("/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1") == (19, 1)
+    assert mt._llvm_version("/usr/lib/x86_64-linux-gnu/libLLVM-15.so") >= (15,)
+
+
+LAMBERT_PLANE = {
+    "case": {"id": "test.mitsuba.lambert_plane", "title": "t", "stage": "shading",
+             "why": "closed form", "checks": ["color"]},
+    "output": {"width": 8, "height": 8},
+    "camera": {"type": "orthographic", "left": -1, "right": 1, "bottom": -1, "top": 1,
+               "near": 1, "far": 10, "eye": [0, 0, 5], "target": [0, 0, 0], "up": [0, 1, 0]},
+    "shading": {"model": "lambert", "scene_ambient": [0, 0, 0], "hdr": "none"},
+    "materials": {"m": {"diffuse": [0.5, 0.25, 1.0]}},
+    "light": [{"type": "directional", "direction": [0.0, -0.6, -0.8],
+               "diffuse": [2.0, 2.0, 2.0]}],
+    "mesh": [{"material": "m", "generator": {"type": "grid", "size": [4, 4]}}],
+}
+
+
+def test_lambert_plane_closed_form(adapter) -> None:
+    """ρ·E·cosθ/π at a pixel: the plane's normal is +z, the light arrives with cos θ = 0.8."""
+    frame = adapter.render(parse_case(LAMBERT_PLANE))
+    expected = np.array([0.5, 0.25, 1.0]) * 2.0 * 0.8 / np.pi
+    np.testing.assert_allclose(frame.color[3, 5, :3], expected, rtol=1e-5)
+    assert frame.color[3, 5, 3] == 1.0
+
+
+def test_image_orientation_matches_gl(adapter) -> None:
+    """A small quad at the upper right in GL lands at the upper right of the frame (row 0
+    at the top): the film's y points down and its x is not mirrored."""
+    data = {
+        "case": {"id": "test.mitsuba.orientation", "title": "t", "stage": "transform",
+                 "why": "asymmetric", "checks": ["coverage"]},
+        "output": {"width": 16, "height": 8},
+        "camera": {"type": "perspective", "fovy_deg": 60, "near": 0.5, "far": 10,
+                   "eye": [0, 0, 3], "target": [0, 0, 0], "up": [0, 1, 0]},
+        "mesh": [{"positions": [[1, 0.5, 0], [2, 0.5, 0], [2, 1, 0], [1, 1, 0]],
+                  "indices": [[0, 1, 2], [0, 2, 3]]}],
+    }
+    frame = adapter.render(parse_case(data))
+    ys, xs = np.nonzero(frame.color[..., 0] > 0)
+    assert len(xs) and xs.min() >= 8 and ys.max() < 4
+
+
+def test_path_target_renders(adapter) -> None:
+    path = mt.MitsubaPath(spp=16)
+    assert path.capabilities.stochastic
+    ok, why = path.available()
+    assert ok, why
+    frame = path.render(parse_case(LAMBERT_PLANE))
+    expected = np.array([0.5, 0.25, 1.0]) * 2.0 * 0.8 / np.pi
+    np.testing.assert_allclose(frame.color[3, 5, :3], expected, rtol=1e-3)
