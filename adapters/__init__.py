@@ -49,6 +49,8 @@ class Adapter(Protocol):
 #: so that a missing optional dependency of one target never breaks another).
 TARGETS: dict[str, str] = {
     "reference": "renderconf.adapters.reference:ReferenceAdapter",
+    "pyrender": "renderconf.adapters.pyrender_target:PyrenderAdapter",
+    "pyrender-pbr": "renderconf.adapters.pyrender_target:PyrenderPBRAdapter",
     "mitsuba": "renderconf.adapters.mitsuba_target:MitsubaExact",
     "mitsuba-path": "renderconf.adapters.mitsuba_target:MitsubaPath",
     "moderngl": "renderconf.adapters.moderngl_target:ModernGLAdapter",
