@@ -14,15 +14,6 @@ from renderconf.case import Case
 from renderconf.library import find_entries
 from renderconf.results import Result
 
-#: Cases where Mesa differs from the specification that the reference models: a ``warn``
-#: (within the weak policy) is expected there, with this reason.
-KNOWN_MESA_DIFFERENCES = {
-    "clip.line.clipped_endpoints": (
-        "llvmpipe interpolates line attributes with the major-axis parameter "
-        "t = (y - y_a)/(y_b - y_a) instead of the projection onto the segment of "
-        "OpenGL 4.6 eq. 14.4; up to 0.004 apart on line 2"),
-}
-
 
 def library() -> list[Case]:
     return [e.case for e in find_entries(["*"])]
@@ -42,8 +33,7 @@ def start(target: str, options: dict[str, Any] | None = None) -> Iterator[runner
 
 
 def check_pass(result: Result) -> None:
-    """Assert a strict pass (or the expected warn of a known Mesa difference)."""
-    if result.case_id in KNOWN_MESA_DIFFERENCES and result.verdict == "warn":
-        pytest.xfail(KNOWN_MESA_DIFFERENCES[result.case_id])
+    """Assert a strict pass. (Where Mesa differs from the specification the reference
+    models, the case's tolerance says so, with the reason: clip.line.clipped_endpoints.)"""
     assert result.verdict == "pass", (f"{result.case_id}: {result.verdict}: {result.reason}\n"
                                       + "\n".join(result.failures) + "\n" + result.log[-3000:])
