@@ -86,8 +86,14 @@ def color_interval(variants: Array, model: PrecisionModel, unorm8: bool) -> tupl
     code and one near a midpoint gets both."""
     lo, hi = variants.min(axis=0), variants.max(axis=0)
     if unorm8:
-        return lo, hi
+        # k/255 read back as float32 may come out one float32 step either way
+        return lo - UNORM8_READBACK_SLACK, hi + UNORM8_READBACK_SLACK
     return lo - arithmetic_error(lo, model), hi + arithmetic_error(hi, model)
+
+
+#: How far a float32 readback of an 8-bit value k may lie from k/255 (a few float32 ulps at
+#: 1.0; far below half a code).
+UNORM8_READBACK_SLACK = 2.0**-20
 
 
 def depth_interval(variants: Array, model: PrecisionModel) -> tuple[Array, Array]:

@@ -152,12 +152,14 @@ def test_intervals_strict_profile_closed_form() -> None:
     np.testing.assert_allclose(f.depth_hi - f.depth_lo, 2 * 2.0**-16, rtol=1e-4)
     # unorm8: 255·0.5 = 127.5 is a rounding midpoint, so arithmetic error reaches both
     # codes 127 and 128; 255·0.4 = 102.0 is far from one, so only code 102 is allowed
+    # (each widened by 2^-20: k/255 read back as float32 may be a float32 step off)
     g = _flat(format="unorm8")
-    np.testing.assert_allclose(g.lo[..., 0], 127 / 255, rtol=1e-6)
-    np.testing.assert_allclose(g.hi[..., 0], 128 / 255, rtol=1e-6)
+    slack = 2.0**-20
+    np.testing.assert_allclose(g.lo[..., 0], 127 / 255 - slack, rtol=1e-7)
+    np.testing.assert_allclose(g.hi[..., 0], 128 / 255 + slack, rtol=1e-7)
     h = _flat(format="unorm8", value=0.4)
-    np.testing.assert_allclose(h.lo[..., 0], 102 / 255, rtol=1e-6)
-    np.testing.assert_allclose(h.hi[..., 0], 102 / 255, rtol=1e-6)
+    np.testing.assert_allclose(h.lo[..., 0], 102 / 255 - slack, rtol=1e-7)
+    np.testing.assert_allclose(h.hi[..., 0], 102 / 255 + slack, rtol=1e-7)
 
 
 def test_intervals_respect_tolerance_overrides() -> None:
