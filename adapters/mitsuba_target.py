@@ -967,6 +967,7 @@ class MitsubaPath(MitsubaExact):
     name = "mitsuba-path"
     capabilities = Capabilities(features=SUPPORTED - {"depth-readback"}, subpixel_bits=None,
                                 tie_rule=None, output="float32", stochastic=True,
+                                judged_as="perceptual", informative=True,
                                 reasons={**UNSUPPORTED, "depth-readback":
                                          "the path integrator gives no depth buffer"})
 

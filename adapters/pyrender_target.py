@@ -754,7 +754,9 @@ class PyrenderAdapter:
             self._caps = Capabilities(features=frozenset(features), subpixel_bits=8,
                                       tie_rule="left-bottom",
                                       output="float32" if float_ok else "unorm8",
-                                      reasons=reasons)
+                                      reasons=reasons,
+                                      judged_as="perceptual" if self.pbr else None,
+                                      informative=self.pbr)
         return self._caps
 
     def available(self) -> tuple[bool, str]:

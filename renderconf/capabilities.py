@@ -105,7 +105,7 @@ class Capabilities:
     why (shown in ``not-supported`` verdicts); ``subpixel_bits`` (None: unsnapped floating
     point) and ``tie_rule`` (None: unknown) decide the reference's coverage classes;
     ``output`` is the precision of its colour readback; ``stochastic`` targets are judged
-    statistically.
+    statistically; ``judged_as`` overrides every case's tolerance profile.
     """
 
     features: frozenset[str]
@@ -114,6 +114,12 @@ class Capabilities:
     output: str = "float32"
     stochastic: bool = False
     reasons: dict[str, str] = field(default_factory=dict)
+    #: a tolerance profile every case is judged with on this target, whatever the case
+    #: says (``perceptual`` for a renderer whose model differs from the reference's on
+    #: purpose, such as pyrender's own PBR shading); None: the case's own profile
+    judged_as: str | None = None
+    #: its verdicts inform but do not gate a run (exit status, pytest outcome)
+    informative: bool = False
 
     def missing(self, case: Case) -> list[str]:
         """The case's requirements this target lacks, sorted."""

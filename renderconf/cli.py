@@ -412,7 +412,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     if interrupted:
         click.echo("interrupted: the report holds the cases that finished", err=True)
         click.get_current_context().exit(130)
-    bad = [r for r in the_run.results if r.verdict in ("fail", "error")]
+    bad = [r for r in the_run.results if r.verdict in ("fail", "error") and not r.informative]
     click.get_current_context().exit(EXIT_RENDER_FAILED if bad else 0)
 
 
@@ -440,7 +440,8 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
     Console().print(table)
     bad = [r for r in the_run.results if r.verdict in ("fail", "error")]
     for r in bad[:20]:
-        click.echo(f"{r.verdict.upper():5} {r.case_id} @ {r.target}: {r.reason}")
+        note = " (informative)" if r.informative else ""
+        click.echo(f"{r.verdict.upper():5} {r.case_id} @ {r.target}{note}: {r.reason}")
     if len(bad) > 20:
         click.echo(f"... and {len(bad) - 20} more (see the report)")
     index = out / "index.html"

@@ -502,7 +502,14 @@ def compare(ref: ReferenceFrame, test: Frame, case: Case) -> Comparison:
     metrics["depth"], depth_map = depth_metrics(ref, test)
     if depth_map is not None:
         maps["depth_errors"] = depth_map
-    pm, pmaps = perceptual(ref.color, test.color, out.encoding, out.gamma)
+    # Where coverage is "may" either answer is right and the coverage check judges it;
+    # the perceptual metrics see the reference's value there, so they measure the rest.
+    shown = test.color
+    if ref.coverage is not None:
+        may = np.asarray(ref.coverage) == MAY
+        if may.any():
+            shown = np.where(may[..., None], ref.color, test.color).astype(np.float32)
+    pm, pmaps = perceptual(ref.color, shown, out.encoding, out.gamma)
     metrics.update(pm)
     maps.update(pmaps)
     return Comparison(metrics, maps)

@@ -3,8 +3,9 @@
 ``pytest --renderconf-target T [--renderconf-cases PATTERN]`` collects one test per case,
 its id the case id (``renderconf::raster.fill_rule.shared_diagonal``), marked with its
 stage (``-m rasterization``). A ``not-supported`` case is skipped with its reason; a ``fail``
-or ``error`` fails with the numbers and the path of the case's report page; a ``warn``
-passes with a warning. It works with ``-k``, ``-x``, ``--junitxml`` and pytest-xdist (each
+or ``error`` fails with the numbers and the path of the case's report page (on an
+*informative* target, such as pyrender's own PBR shading, it is an xfail instead); a
+``warn`` passes with a warning. It works with ``-k``, ``-x``, ``--junitxml`` and pytest-xdist (each
 worker keeps its own target process and writes its own report folder).
 
 The plugin is inert unless ``--renderconf-target`` is given.
@@ -92,6 +93,9 @@ class CaseItem(pytest.Item):
         page = out / "cases" / f"{runner.safe_name(self.case.id)}.html"
         if result.verdict == "not-supported":
             pytest.skip(f"not supported by {target.target}: {result.reason}")
+        if result.verdict in ("fail", "error") and result.informative:
+            pytest.xfail(f"informative target {target.target}: {result.verdict}: "
+                         f"{result.reason}")
         if result.verdict in ("fail", "error"):
             lines = [f"{result.verdict}: {self.case.id} on {target.target}: {result.reason}"]
             lines += [f"  {f}" for f in result.failures if f not in result.reason]

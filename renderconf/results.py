@@ -52,6 +52,7 @@ class Result:
     target_info: dict[str, str] = field(default_factory=dict)
     arrays: dict[str, str] = field(default_factory=dict)  # role → path relative to the run
     log: str = ""  # stderr tail of a crashed or timed-out target
+    informative: bool = False  # the target's verdicts inform but do not gate a run
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)

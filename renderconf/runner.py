@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import hashlib
 import multiprocessing as mp
 import os
 import platform
@@ -226,7 +227,8 @@ class ReferenceCache:
         from renderconf.reference_impl.pipeline import render
         from renderconf.reference_impl.raster import Precision
 
-        key = (case.id + "\0" + str(id(case)), caps.subpixel_bits, caps.tie_rule, profile)
+        content = hashlib.sha256(case.model_dump_json().encode()).hexdigest()
+        key = (case.id + "\0" + content, caps.subpixel_bits, caps.tie_rule, profile)
         with self._lock:
             hit = self._frames.get(key)
         if hit is not None:
@@ -246,6 +248,9 @@ def judge_frame(case: Case, frame: Frame, caps: Capabilities, references: Refere
     policy: (verdict, reason, checks, failures, metrics, maps, strict reference)."""
     from renderconf import compare, policy
 
+    if caps.judged_as is not None and caps.judged_as != case.tolerance.profile:
+        case = case.model_copy(update={"tolerance": case.tolerance.model_copy(
+            update={"profile": caps.judged_as})})
     strict = references.get(case, caps, "strict")
     problem = compare.validate_frame(frame, case)
     if problem is not None:
@@ -328,6 +333,7 @@ def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
             "reference_depth": ref.depth if test.depth is not None else None,
             "target_depth": test.depth, **maps})
     return Result(**base, verdict=verdict, reason=reason, failures=failures, checks=checks,
+                  informative=caps.informative,
                   metrics={**summary, **metrics}, seconds=seconds,
                   target_info={**target.info, **{k: str(v) for k, v in
                                                  outcome.frame.meta.items()}},
