@@ -1,0 +1,168 @@
+"""Real adapters that misbehave, for the runner, CLI and pytest-plugin tests.
+
+Each is a target named ``badtargets:Name`` (the tests put this folder on ``sys.path``, and
+the runner's spawned worker inherits it). Most of them render correctly, through the
+reference, except for one case, :data:`VICTIM`, where they do their particular wrong
+thing — so a test can check that the cases before and after it still get results, on a
+fresh worker where the bad one took its process down.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from renderconf.adapters import NotSupported
+from renderconf.adapters.reference import ReferenceAdapter
+from renderconf.capabilities import FEATURES, Capabilities
+from renderconf.case import Case
+from renderconf.frame import Frame
+
+#: The case the selective adapters misbehave on.
+VICTIM = "raster.fill_rule.fan"
+#: Written to stderr just before a crash; the runner must show it in the result's log.
+CRASH_MARK = "badtargets: about to crash, the driver's last words"
+RAISE_MESSAGE = "badtargets: the shader would not compile"
+NOT_SUPPORTED_REASON = "badtargets: this renderer has no fill rule today"
+UNAVAILABLE_REASON = "badtargets: no such GPU on this machine"
+
+
+class _Base(ReferenceAdapter):
+    """The reference, renamed; subclasses override :meth:`misbehave`."""
+
+    name = "badtargets"
+
+    def render(self, case: Case) -> Frame:
+        if case.id == VICTIM:
+            return self.misbehave(case)
+        return super().render(case)
+
+    def misbehave(self, case: Case) -> Frame:
+        return super().render(case)
+
+
+class Crash(_Base):
+    """The process dies (as a segfaulting driver would) on the victim case."""
+
+    def misbehave(self, case: Case) -> Frame:
+        print(CRASH_MARK, file=sys.stderr, flush=True)
+        os._exit(3)
+
+
+class Abort(_Base):
+    """``abort()`` on the victim case: killed by SIGABRT, not a clean exit."""
+
+    def misbehave(self, case: Case) -> Frame:
+        print(CRASH_MARK, file=sys.stderr, flush=True)
+        os.abort()
+
+
+class Hang(_Base):
+    """Never returns on the victim case."""
+
+    def misbehave(self, case: Case) -> Frame:
+        time.sleep(10**6)
+        raise AssertionError("unreachable")
+
+
+class Raise(_Base):
+    """A Python exception on the victim case."""
+
+    def misbehave(self, case: Case) -> Frame:
+        raise ValueError(RAISE_MESSAGE)
+
+
+class WrongSize(_Base):
+    """Half the case's height on the victim case."""
+
+    def misbehave(self, case: Case) -> Frame:
+        frame = super().misbehave(case)
+        frame.color = np.ascontiguousarray(frame.color[: frame.height // 2])
+        frame.depth = None
+        return frame
+
+
+class NaN(_Base):
+    """One NaN pixel on the victim case."""
+
+    def misbehave(self, case: Case) -> Frame:
+        frame = super().misbehave(case)
+        frame.color = frame.color.copy()
+        frame.color[1, 2, 0] = np.nan
+        return frame
+
+
+class Refuse(_Base):
+    """Raises :class:`NotSupported` on the victim case."""
+
+    def misbehave(self, case: Case) -> Frame:
+        raise NotSupported(NOT_SUPPORTED_REASON)
+
+
+class Shift(_Base):
+    """Every image moved one pixel to the right: a half-pixel-offset kind of bug. Wrong on
+    every case that draws something."""
+
+    def render(self, case: Case) -> Frame:
+        frame = ReferenceAdapter.render(self, case)
+        frame.color = np.roll(frame.color, 1, axis=1)
+        if frame.depth is not None:
+            frame.depth = np.roll(frame.depth, 1, axis=1)
+        return frame
+
+
+class Unavailable(_Base):
+    """Says it does not work here."""
+
+    def available(self) -> tuple[bool, str]:
+        return False, UNAVAILABLE_REASON
+
+
+class BrokenInit:
+    """The factory itself raises (a missing library, say)."""
+
+    def __init__(self) -> None:
+        raise ImportError("badtargets: libGL.so.1 not found")
+
+
+class ExitAtStart:
+    """The process dies while the adapter is being made (a driver that aborts on load)."""
+
+    def __init__(self) -> None:
+        print(CRASH_MARK, file=sys.stderr, flush=True)
+        os._exit(4)
+
+
+class Slow(_Base):
+    """Correct, but takes 0.3 s a case (for interrupting a run)."""
+
+    def render(self, case: Case) -> Frame:
+        time.sleep(0.3)
+        return ReferenceAdapter.render(self, case)
+
+
+class NoLines(_Base):
+    """Declares it cannot draw lines: cases with lines are not supported, with the
+    capability named, before anything is rendered."""
+
+    capabilities = Capabilities(features=frozenset(FEATURES) - {"lines"},
+                                reasons={"lines": "badtargets draws no lines"})
+
+    def render(self, case: Case) -> Frame:
+        if any(m.primitive == "lines" for m in case.mesh):
+            raise AssertionError("the runner asked for a case the target cannot express")
+        return super().render(case)
+
+
+class Brighter(_Base):
+    """Every colour channel 0.3 % too bright: outside the strict tolerance, inside the weak
+    one (a renderer with coarser arithmetic) — a ``warn``."""
+
+    def render(self, case: Case) -> Frame:
+        frame = ReferenceAdapter.render(self, case)
+        frame.color = frame.color.copy()
+        frame.color[..., :3] *= 1.003
+        return frame

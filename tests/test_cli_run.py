@@ -1,0 +1,173 @@
+"""``renderconf run`` and ``renderconf doctor`` as a user runs them: a real process, its exit
+status (0 all supported cases pass, 1 something fails or errors, 2 bad usage), the report
+folder it writes and the summary it prints. Misbehaving targets are in badtargets.py."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import badtargets
+import pytest
+from click.testing import CliRunner
+
+from renderconf.cli import cli
+from renderconf.library import find_entries
+from renderconf.results import Run
+
+TESTS = Path(__file__).resolve().parent
+RASTER = [e.id for e in find_entries(["raster.*"])]
+TWO = ["raster.fill_rule.shared_diagonal", badtargets.VICTIM]
+
+
+def reports_ready() -> bool:
+    """Whether the report writers (index.html, junit.xml) are part of the package yet."""
+    try:
+        from renderconf import reports
+    except ImportError:
+        return False
+    return hasattr(reports, "write_all")
+
+
+def renderconf(*args: str, cwd: Path, timeout: float = 120
+               ) -> subprocess.CompletedProcess[str]:
+    """``renderconf ARGS`` in a process of its own, with badtargets importable."""
+    path = [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path), "COLUMNS": "200"}
+    env.pop("RENDERCONF_DEBUG", None)
+    return subprocess.run([sys.executable, "-m", "renderconf", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def table_row(stdout: str, target: str) -> list[str]:
+    """The counts of ``target``'s row of the summary table (pass, warn, fail,
+    not-supported, error)."""
+    for line in stdout.splitlines():
+        cells = [c.strip() for c in line.strip("│┃ ").split("│")]
+        if cells and cells[0] == target:
+            return cells[1:]
+    raise AssertionError(f"no summary row for {target}:\n{stdout}")
+
+
+# --- run ---------------------------------------------------------------------------------
+
+
+def test_the_reference_passes_the_raster_cases(tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    p = renderconf("run", "raster.*", "--targets", "reference", "-o", str(out), cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr
+    the_run = Run.load(out / "results.json")
+    assert [r.case_id for r in the_run.results] == RASTER
+    assert {r.verdict for r in the_run.results} == {"pass"}
+    # the summary table: one row per target, a column per verdict
+    assert f"{len(RASTER)} cases × 1 target" in p.stdout
+    header = next(line for line in p.stdout.splitlines() if "not-supported" in line)
+    assert [c.strip() for c in header.strip("┃ ").split("┃")] == \
+        ["target", "pass", "warn", "fail", "not-supported", "error"]
+    assert table_row(p.stdout, "reference") == [str(len(RASTER)), "0", "0", "0", "0"]
+    if not reports_ready():
+        assert f"report: {out / 'results.json'}" in p.stdout
+        pytest.skip("the report writers (renderconf.reports.write_all) are not there yet")
+    assert f"report: {out / 'index.html'}" in p.stdout
+    assert (out / "index.html").is_file()
+    cases = ET.parse(out / "junit.xml").getroot().iter("testcase")
+    assert len(list(cases)) == len(RASTER)
+
+
+def test_a_failing_target_exits_1_and_says_what_failed(tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    p = renderconf("run", *TWO, "--targets", "reference,badtargets:Shift", "-o", str(out),
+                   cwd=tmp_path)
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr
+    assert table_row(p.stdout, "reference") == ["2", "0", "0", "0", "0"]
+    assert table_row(p.stdout, "badtargets:Shift") == ["0", "0", "2", "0", "0"]
+    for case_id in TWO:
+        line = next(ln for ln in p.stdout.splitlines()
+                    if ln.startswith(f"FAIL  {case_id} @ badtargets:Shift: "))
+        assert "pixels" in line and "first at (" in line  # pixels and numbers
+    the_run = Run.load(out / "results.json")
+    assert [(r.case_id, r.target, r.verdict) for r in the_run.results] == [
+        (TWO[0], "reference", "pass"), (TWO[0], "badtargets:Shift", "fail"),
+        (TWO[1], "reference", "pass"), (TWO[1], "badtargets:Shift", "fail")]
+
+
+def test_errors_exit_1(tmp_path: Path) -> None:
+    """An exception in the target, and a target that cannot even be imported."""
+    out = tmp_path / "r"
+    p = renderconf("run", *TWO, "--targets", "badtargets:Raise,no_such_module:Adapter", "-o",
+                   str(out), cwd=tmp_path)
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr
+    assert table_row(p.stdout, "badtargets:Raise") == ["1", "0", "0", "0", "1"]
+    assert table_row(p.stdout, "no_such_module:Adapter") == ["0", "0", "0", "0", "2"]
+    assert f"ERROR {badtargets.VICTIM} @ badtargets:Raise: ValueError: " \
+           f"{badtargets.RAISE_MESSAGE}" in p.stdout
+    unloadable = [r for r in Run.load(out / "results.json").results
+                  if r.target == "no_such_module:Adapter"]
+    assert all("unavailable" in r.reason and "no_such_module" in r.reason for r in unloadable)
+
+
+def test_warnings_and_not_supported_do_not_fail_the_run(tmp_path: Path) -> None:
+    p = renderconf("run", *TWO, "--targets", "badtargets:Refuse,badtargets:Brighter", "-o",
+                   str(tmp_path / "r"), cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert table_row(p.stdout, "badtargets:Refuse") == ["1", "0", "0", "1", "0"]
+    assert table_row(p.stdout, "badtargets:Brighter") == ["0", "2", "0", "0", "0"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["raster.fill_rule.fan", "--targets", "nosuch"], "unknown target"),
+    (["raster.fill_rule.fan", "--targets", "reference,nosuch"], "nosuch"),
+    (["raster.fill_rule.fan", "--targets", ","], "--targets"),
+    (["no.such.case"], "no.such.case"),
+    (["raster.fill_rule.fan", "--jobs", "0"], "--jobs"),
+    (["raster.fill_rule.fan", "--stage", "nosuch"], "--stage"),
+])
+def test_bad_usage_exits_2(tmp_path: Path, args: list[str], message: str) -> None:
+    out = tmp_path / "r"
+    result = CliRunner().invoke(cli, ["run", *args, "-o", str(out)])
+    assert result.exit_code == 2, result.output
+    assert isinstance(result.exception, SystemExit)  # not an uncaught exception
+    assert message in result.stderr
+    assert not (out / "results.json").exists()  # nothing ran
+
+
+def test_bad_usage_in_a_real_process_has_no_traceback(tmp_path: Path) -> None:
+    for args in (["no.such.case"], ["raster.fill_rule.fan", "--targets", "nosuch"]):
+        p = renderconf("run", *args, "-o", str(tmp_path / "r"), cwd=tmp_path)
+        assert p.returncode == 2, p.stdout + p.stderr
+        assert "Traceback" not in p.stderr + p.stdout
+        assert p.stderr.strip()
+
+
+# --- doctor ------------------------------------------------------------------------------
+
+
+def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
+    """The table and --json (both at once: doctor starts every target)."""
+    with ThreadPoolExecutor(2) as pool:
+        table, as_json = pool.map(lambda args: renderconf(*args, cwd=tmp_path),
+                                  [("doctor",), ("doctor", "--json")])
+    assert table.returncode == 0, table.stdout + table.stderr
+    row = next(line for line in table.stdout.splitlines()
+               if line.strip("│ ").startswith("reference"))
+    assert "yes" in row
+    assert "renderconf reference pipeline" in table.stdout
+
+    assert as_json.returncode == 0, as_json.stdout + as_json.stderr
+    rows = {r["target"]: r for r in json.loads(as_json.stdout)}
+    ref = rows["reference"]
+    assert ref["available"] is True
+    assert ref["why"]
+    assert ref["info"]["renderer"] == "renderconf reference pipeline"
+    assert ref["subpixel_bits"] == 8 and ref["tie_rule"] == "left-bottom"
+    assert ref["output"] == "float32" and ref["features"] > 10
+    for r in rows.values():  # every other target says whether it works here, and why
+        assert isinstance(r["available"], bool) and r["why"], r

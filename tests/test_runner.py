@@ -1,0 +1,353 @@
+"""The runner with real misbehaving targets (tests/badtargets.py): a crash, a hang, an
+exception, a wrong size, NaN, not-supported, unavailable — each becomes that case's result
+while the other cases and targets go on; results.json is valid and complete, in case order;
+an interrupted run keeps what it did; ``--jobs 2`` judges like ``--jobs 1``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import badtargets
+import pytest
+
+from renderconf import runner
+from renderconf.case import Case
+from renderconf.library import find_entries
+from renderconf.results import VERDICTS, Result, Run
+
+TESTS = Path(__file__).resolve().parent
+REPO = TESTS.parent
+#: Before, at and after the victim case, and a case with lines (for NoLines).
+CASE_IDS = ["raster.fill_rule.shared_diagonal", badtargets.VICTIM,
+            "raster.fill_rule.other_diagonal", "raster.line.axis_aligned"]
+BAD = ["Crash", "Abort", "Hang", "Raise", "WrongSize", "NaN", "Refuse", "Shift", "Brighter",
+       "Unavailable", "BrokenInit", "ExitAtStart", "NoLines"]
+TARGETS = ["reference", *[f"badtargets:{n}" for n in BAD]]
+#: Short, so the hang costs little; long enough for a worker to start on a busy machine.
+TIMEOUT_S = 4.0
+
+
+def load_cases(ids: list[str]) -> list[Case]:
+    by_id = {e.id: e.case for e in find_entries(ids)}
+    assert sorted(by_id) == sorted(ids)
+    return [by_id[i] for i in ids]
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _badtargets_importable() -> Iterator[None]:
+    """The spawned workers inherit sys.path: make sure it holds this folder."""
+    added = str(TESTS) not in sys.path
+    if added:
+        sys.path.insert(0, str(TESTS))
+    yield
+    if added:
+        sys.path.remove(str(TESTS))
+
+
+@pytest.fixture(scope="module")
+def bad_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Path, list[Result], float]:
+    """One run of every bad target (and the reference) on the four cases."""
+    out = tmp_path_factory.mktemp("bad-run")
+    seen: list[Result] = []
+    t0 = time.perf_counter()
+    the_run = runner.run(load_cases(CASE_IDS),
+                         runner.RunOptions(targets=TARGETS, out=out, timeout_s=TIMEOUT_S,
+                                           argv=["test"]),
+                         progress=seen.append)
+    return the_run, out, seen, time.perf_counter() - t0
+
+
+def results_of(bad_run: tuple[Run, Path, list[Result], float], target: str
+               ) -> dict[str, Result]:
+    mine = {r.case_id: r for r in bad_run[0].results if r.target == target}
+    assert list(mine) == CASE_IDS
+    return mine
+
+
+def others_pass(results: dict[str, Result], except_: tuple[str, ...] = (badtargets.VICTIM,)
+                ) -> None:
+    for case_id, r in results.items():
+        if case_id not in except_:
+            assert r.verdict == "pass", (case_id, r.verdict, r.reason)
+
+
+# --- the whole run -----------------------------------------------------------------------
+
+
+def test_results_json_has_one_result_per_case_and_target_in_case_order(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    the_run, out, seen, _ = bad_run
+    saved = Run.load(out / "results.json")
+    expected = [(c, t) for c in CASE_IDS for t in TARGETS]
+    assert [(r.case_id, r.target) for r in saved.results] == expected
+    assert [(r.case_id, r.target) for r in the_run.results] == expected
+    assert sorted((r.case_id, r.target) for r in seen) == sorted(expected)  # progress: each once
+    assert all(r.verdict in VERDICTS for r in saved.results)
+    assert "finished" in saved.meta and not saved.meta.get("interrupted")
+    assert saved.meta["command"] == "test"
+    # what was saved is what the run returned
+    assert [r.to_json() for r in saved.results] == [r.to_json() for r in the_run.results]
+
+
+def test_results_json_follows_its_schema(bad_run: tuple[Run, Path, list[Result], float]
+                                         ) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    schema_file = resources.files("renderconf").joinpath("schema", "results-1.json")
+    if not schema_file.is_file():
+        pytest.skip("renderconf/schema/results-1.json is not written yet")
+    schema = json.loads(schema_file.read_text(encoding="utf-8"))
+    document = json.loads((bad_run[1] / "results.json").read_text(encoding="utf-8"))
+    jsonschema.Draft202012Validator(schema).validate(document)
+
+
+def test_the_reference_passes_every_case_and_its_arrays_are_saved(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    out = bad_run[1]
+    for r in results_of(bad_run, "reference").values():
+        assert r.verdict == "pass", (r.case_id, r.reason)
+        assert r.checks and all(c.passed for c in r.checks if c.policy == "strict")
+        assert {"reference", "target"} <= set(r.arrays)
+        for rel in r.arrays.values():
+            assert (out / rel).is_file()
+        assert r.target_info.get("renderer", "").startswith("renderconf reference")
+
+
+def test_run_metadata_names_every_target_and_whether_it_is_available(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    meta = bad_run[0].meta["targets"]
+    assert set(meta) == set(TARGETS)
+    assert meta["reference"]["available"] is True
+    assert meta["badtargets:Unavailable"]["available"] is False
+    assert meta["badtargets:Unavailable"]["why"] == badtargets.UNAVAILABLE_REASON
+
+
+# --- each misbehaviour -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name, code", [("Crash", "3"), ("Abort", str(-signal.SIGABRT))])
+def test_a_crash_is_that_cases_error_with_the_stderr_tail(
+        bad_run: tuple[Run, Path, list[Result], float], name: str, code: str) -> None:
+    results = results_of(bad_run, f"badtargets:{name}")
+    r = results[badtargets.VICTIM]
+    assert r.verdict == "error"
+    assert "crash" in r.reason and f"exit code {code}" in r.reason
+    assert badtargets.CRASH_MARK in r.log
+    others_pass(results)  # the case after it ran on a fresh worker
+    assert not results["raster.fill_rule.shared_diagonal"].log  # logs are per case
+
+
+def test_a_hang_times_out_and_the_next_case_runs_on_a_fresh_worker(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    results = results_of(bad_run, "badtargets:Hang")
+    r = results[badtargets.VICTIM]
+    assert r.verdict == "error"
+    assert r.reason.startswith("timeout")
+    assert TIMEOUT_S <= r.seconds["target"] < TIMEOUT_S + 5
+    others_pass(results)
+    # one worker, killed, and a second one for the remaining cases
+    logs = sorted((bad_run[1] / "logs").glob("badtargets_Hang-*.log"))
+    assert len(logs) == 2, logs
+
+
+def test_an_exception_is_an_error_with_its_message_and_traceback(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    results = results_of(bad_run, "badtargets:Raise")
+    r = results[badtargets.VICTIM]
+    assert r.verdict == "error"
+    assert r.reason == f"ValueError: {badtargets.RAISE_MESSAGE}"
+    assert "Traceback" in r.log and "misbehave" in r.log
+    others_pass(results)
+    # an exception does not cost the worker: no restart
+    assert len(list((bad_run[1] / "logs").glob("badtargets_Raise-*.log"))) == 1
+
+
+def test_the_wrong_size_is_an_error_naming_both_sizes(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    results = results_of(bad_run, "badtargets:WrongSize")
+    r = results[badtargets.VICTIM]
+    assert r.verdict == "error"
+    assert "wrong size" in r.reason and "16×16" in r.reason and "16×8" in r.reason
+    others_pass(results)
+
+
+def test_nan_is_an_error_naming_nan_and_where(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    results = results_of(bad_run, "badtargets:NaN")
+    r = results[badtargets.VICTIM]
+    assert r.verdict == "error"
+    assert "NaN" in r.reason and "(2, 1)" in r.reason
+    others_pass(results)
+
+
+def test_not_supported_carries_the_targets_reason(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    results = results_of(bad_run, "badtargets:Refuse")
+    r = results[badtargets.VICTIM]
+    assert r.verdict == "not-supported"
+    assert r.reason == badtargets.NOT_SUPPORTED_REASON
+    others_pass(results)
+
+
+def test_a_missing_capability_is_not_supported_before_rendering(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    results = results_of(bad_run, "badtargets:NoLines")
+    r = results["raster.line.axis_aligned"]
+    assert r.verdict == "not-supported"  # NoLines raises AssertionError if asked to render it
+    assert "lines" in r.reason and "badtargets draws no lines" in r.reason
+    others_pass(results, except_=("raster.line.axis_aligned",))
+
+
+@pytest.mark.parametrize("name, why", [
+    ("Unavailable", badtargets.UNAVAILABLE_REASON),
+    ("BrokenInit", "ImportError: badtargets: libGL.so.1 not found"),
+    ("ExitAtStart", f"the worker died while starting: {badtargets.CRASH_MARK}"),
+])
+def test_an_unavailable_target_errors_every_case_and_the_run_goes_on(
+        bad_run: tuple[Run, Path, list[Result], float], name: str, why: str) -> None:
+    target = f"badtargets:{name}"
+    for r in results_of(bad_run, target).values():
+        assert r.verdict == "error"
+        assert "unavailable" in r.reason and why in r.reason
+    # asked once, not once per case
+    assert len(list((bad_run[1] / "logs").glob(f"badtargets_{name}-*.log"))) == 1
+    others_pass(results_of(bad_run, "reference"), except_=())
+
+
+def test_a_wrong_image_fails_with_pixels_and_numbers(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    for r in results_of(bad_run, "badtargets:Shift").values():
+        assert r.verdict == "fail", (r.case_id, r.verdict, r.reason)
+        assert r.failures and r.reason
+        assert any("first at (" in f or "worst at (" in f for f in r.failures)
+        failed = [c for c in r.checks if not c.passed]
+        assert failed and all(c.value > c.limit for c in failed)
+        assert "target" in r.arrays  # the wrong image is kept for the report
+
+
+def test_slightly_off_values_warn_naming_the_strict_check(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    for r in results_of(bad_run, "badtargets:Brighter").values():
+        if r.case_id == "raster.line.axis_aligned":  # checks coverage only
+            assert r.verdict == "pass", r.reason
+            continue
+        assert r.verdict == "warn", (r.case_id, r.verdict, r.reason)
+        assert "outside the strict tolerance" in r.reason
+        strict = [c for c in r.checks if c.policy == "strict" and not c.passed]
+        assert [c.name for c in strict] == ["value.outside"]
+        assert all(c.passed for c in r.checks if c.policy == "weak")
+
+
+def test_the_bad_targets_did_not_slow_the_run_beyond_the_hang(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    assert bad_run[3] < TIMEOUT_S + 60
+
+
+# --- the worker process, directly --------------------------------------------------------
+
+
+def test_target_process_restarts_after_a_crash(tmp_path: Path) -> None:
+    before, victim = load_cases(CASE_IDS[:2])
+    proc = runner.TargetProcess("badtargets:Crash", TIMEOUT_S, tmp_path)
+    try:
+        assert proc.render(before).status == "ok"
+        crashed = proc.render(victim)
+        assert crashed.status == "error" and "crash" in crashed.message
+        assert badtargets.CRASH_MARK in crashed.log
+        again = proc.render(before)
+        assert again.status == "ok" and again.frame is not None
+        assert again.frame.color.shape == (16, 16, 4)
+        assert proc._starts == 2
+    finally:
+        proc.close()
+    assert proc._proc is None
+
+
+def test_evaluate_without_a_run_folder_saves_nothing(tmp_path: Path) -> None:
+    case = load_cases(CASE_IDS[:1])[0]
+    proc = runner.TargetProcess("reference", TIMEOUT_S, tmp_path / "logs")
+    try:
+        r = runner.evaluate(case, proc, runner.ReferenceCache())
+    finally:
+        proc.close()
+    assert r.verdict == "pass" and r.arrays == {}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]
+
+
+# --- --jobs ------------------------------------------------------------------------------
+
+
+def test_two_jobs_judge_like_one(tmp_path: Path) -> None:
+    ids = [*CASE_IDS[:3], "raster.degenerate.zero_area"]
+    targets = ["badtargets:Shift", "badtargets:Refuse"]
+
+    def verdicts(jobs: int) -> list[tuple[str, str, str, str]]:
+        out = tmp_path / f"jobs{jobs}"
+        runner.run(load_cases(ids), runner.RunOptions(targets=targets, out=out, jobs=jobs,
+                                                      timeout_s=TIMEOUT_S))
+        saved = Run.load(out / "results.json")
+        return [(r.case_id, r.target, r.verdict, r.reason) for r in saved.results]
+
+    one, two = verdicts(1), verdicts(2)
+    assert [v[:2] for v in one] == [(c, t) for c in ids for t in targets]
+    assert two == one
+    assert {v[2] for v in one} == {"pass", "fail", "not-supported"}
+    # two jobs: two worker processes per target
+    assert len(list((tmp_path / "jobs2" / "logs").glob("badtargets_Shift-*.log"))) == 2
+
+
+# --- an interrupted run ------------------------------------------------------------------
+
+
+def _results(path: Path) -> list[dict[str, Any]]:
+    try:
+        return list(json.loads(path.read_text(encoding="utf-8"))["results"])
+    except (OSError, ValueError, KeyError):
+        return []
+
+
+def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT to the whole process group, workers included) in the middle of a run
+    of a slow target: exit status 130, results.json holds the finished cases — every one of
+    them a real result, none made up by the interruption."""
+    ids = [e.id for e in find_entries(["raster.*", "interp.*"])]
+    assert len(ids) >= 15  # 0.3 s a case: far longer than the test waits
+    out = tmp_path / "report"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "renderconf", "run", *ids, "--targets", "badtargets:Slow",
+         "-o", str(out)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(_results(out / "results.json")) < 2:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no result within 60 s"
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, (stdout, stderr)
+    assert "Traceback" not in stderr, stderr
+    assert "interrupted" in stderr
+    saved = Run.load(out / "results.json")
+    assert saved.meta.get("interrupted") is True
+    done = [r.case_id for r in saved.results]
+    assert 2 <= len(done) < len(ids)
+    assert done == ids[:len(done)]  # the finished cases, in case order
+    assert all(r.verdict == "pass" for r in saved.results), \
+        [(r.case_id, r.verdict, r.reason) for r in saved.results]
+    assert "cases × 1 target" in stdout  # the summary of what was done is still printed
