@@ -401,8 +401,16 @@ def run(cases: Iterable[Case], options: RunOptions,
     pools = [{t: TargetProcess(t, options.timeout_s, out / "logs",
                                options.target_options.get(t)) for t in options.targets}
              for _ in range(jobs)]
-    for proc in pools[0].values():
-        proc.ensure()
+    try:
+        for proc in pools[0].values():
+            proc.ensure()
+    except KeyboardInterrupt:  # before any case: an empty run, not an earlier run's file
+        for pool in pools:
+            for proc in pool.values():
+                proc.close()
+        Run({**run_metadata(pools[0], options.argv), "interrupted": True}).save(
+            out / "results.json")
+        raise
     skipped = {}
     if options.only_available:
         skipped = {t: p.why for t, p in pools[0].items() if not p.available}
