@@ -136,6 +136,13 @@ class ExitAtStart:
         os._exit(4)
 
 
+class SlowStart(_Base):
+    """Takes 3 s to start (a GL context, a browser), then renders correctly."""
+
+    def __init__(self) -> None:
+        time.sleep(3)
+
+
 class Slow(_Base):
     """Correct, but takes 0.3 s a case (for interrupting a run)."""
 

@@ -6,6 +6,7 @@ an interrupted run keeps what it did; ``--jobs 2`` judges like ``--jobs 1``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -308,6 +309,27 @@ def test_two_jobs_judge_like_one(tmp_path: Path) -> None:
 # --- an interrupted run ------------------------------------------------------------------
 
 
+def _renderconf_run(args: list[str], cwd: Path) -> subprocess.Popen[str]:
+    """``renderconf run ARGS`` in a session of its own (so a SIGINT to its process group is
+    a Ctrl-C), with badtargets importable."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    return subprocess.Popen([sys.executable, "-m", "renderconf", "run", *args], cwd=cwd,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+def _interrupt(proc: subprocess.Popen[str]) -> tuple[str, str]:
+    try:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)
+        return proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
 def _results(path: Path) -> list[dict[str, Any]]:
     try:
         return list(json.loads(path.read_text(encoding="utf-8"))["results"])
@@ -322,24 +344,14 @@ def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
     ids = [e.id for e in find_entries(["raster.*", "interp.*"])]
     assert len(ids) >= 15  # 0.3 s a case: far longer than the test waits
     out = tmp_path / "report"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])])}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "renderconf", "run", *ids, "--targets", "badtargets:Slow",
-         "-o", str(out)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 60
-        while len(_results(out / "results.json")) < 2:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no result within 60 s"
-            time.sleep(0.05)
-        os.killpg(proc.pid, signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    proc = _renderconf_run([*ids, "--targets", "badtargets:Slow", "-o", str(out)], tmp_path)
+    deadline = time.monotonic() + 60
+    while len(_results(out / "results.json")) < 2:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            _interrupt(proc)
+            raise AssertionError(f"no two results within 60 s: {proc.communicate()}")
+        time.sleep(0.05)
+    stdout, stderr = _interrupt(proc)
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr
     assert "interrupted" in stderr
@@ -351,3 +363,27 @@ def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
     assert all(r.verdict == "pass" for r in saved.results), \
         [(r.case_id, r.verdict, r.reason) for r in saved.results]
     assert "cases × 1 target" in stdout  # the summary of what was done is still printed
+
+
+def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path) -> None:
+    """Ctrl-C before any case ran: exit status 130 and an empty, interrupted results.json —
+    not a traceback, and not the results of an earlier run in the same folder."""
+    out = tmp_path / "report"
+    stale = runner.Run({"stale": True}, [Result(case_id="old.case", target="reference",
+                                                stage="rasterization", title="old",
+                                                verdict="pass")])
+    stale.save(out / "results.json")
+    proc = _renderconf_run([CASE_IDS[0], "--targets", "badtargets:SlowStart", "-o", str(out)],
+                           tmp_path)
+    logs = out / "logs"
+    deadline = time.monotonic() + 30
+    while not (logs.is_dir() and any(logs.iterdir())):  # the worker is starting
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(0.5)
+    stdout, stderr = _interrupt(proc)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert "Traceback" not in stderr, stderr
+    saved = Run.load(out / "results.json")
+    assert saved.results == [] and not saved.meta.get("stale")
+    assert saved.meta.get("interrupted") is True
