@@ -120,6 +120,14 @@ def test_warn_passes_with_a_warning(pytester: pytest.Pytester) -> None:
                                  "tolerance*"])
 
 
+def test_a_hang_times_out_after_renderconf_timeout(pytester: pytest.Pytester) -> None:
+    result = run(pytester, "badtargets:Hang", "raster.fill_rule.*", "--renderconf-timeout",
+                 "3", "-v")
+    result.assert_outcomes(passed=len(FILL) - 1, failed=1)  # the others on a fresh worker
+    result.stdout.fnmatch_lines([
+        f"error: {badtargets.VICTIM} on badtargets:Hang: timeout: no frame after 3 s*"])
+
+
 def test_xdist_runs_the_same_tests(pytester: pytest.Pytester) -> None:
     pytest.importorskip("xdist")
     result = run(pytester, "reference", "raster.fill_rule.*", "-n", "2", "-v")

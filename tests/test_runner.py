@@ -330,6 +330,16 @@ def _interrupt(proc: subprocess.Popen[str]) -> tuple[str, str]:
             proc.wait()
 
 
+def _valid(path: Path) -> Run:
+    """results.json, checked against its schema where jsonschema is installed."""
+    try:
+        from renderconf.reports import validate_results
+        validate_results(json.loads(path.read_text(encoding="utf-8")))
+    except ImportError:
+        pass
+    return Run.load(path)
+
+
 def _results(path: Path) -> list[dict[str, Any]]:
     try:
         return list(json.loads(path.read_text(encoding="utf-8"))["results"])
@@ -355,7 +365,7 @@ def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr
     assert "interrupted" in stderr
-    saved = Run.load(out / "results.json")
+    saved = _valid(out / "results.json")
     assert saved.meta.get("interrupted") is True
     done = [r.case_id for r in saved.results]
     assert 2 <= len(done) < len(ids)
@@ -384,6 +394,6 @@ def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path
     stdout, stderr = _interrupt(proc)
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr
-    saved = Run.load(out / "results.json")
+    saved = _valid(out / "results.json")
     assert saved.results == [] and not saved.meta.get("stale")
     assert saved.meta.get("interrupted") is True
