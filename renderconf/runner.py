@@ -20,6 +20,7 @@ import multiprocessing as mp
 import os
 import platform
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,6 +45,12 @@ from renderconf.results import Check, Result, Run
 #: Profiles the reference is rendered with for judging (the policy reads them all).
 PROFILES = ("strict", "weak")
 DEFAULT_TIMEOUT_S = 120.0
+#: How long a target may take to start (a GL context, LLVM, a browser), whatever the
+#: per-case limit is.
+STARTUP_TIMEOUT_S = 300.0
+#: What a run writes into its folder; a new run removes these first, so a reused folder
+#: never mixes two runs' pages and arrays.
+RUN_OUTPUTS = ("results.json", "junit.xml", "index.html", "arrays", "cases", "logs")
 
 
 # --------------------------------------------------------------------------------------
@@ -138,9 +145,10 @@ class TargetProcess:
         self._proc.start()
         child.close()
         self._conn = parent
-        if not parent.poll(self.timeout_s):
+        startup = max(self.timeout_s, STARTUP_TIMEOUT_S)
+        if not parent.poll(startup):
             self._kill()
-            self.available, self.why = False, f"did not start within {self.timeout_s:g} s"
+            self.available, self.why = False, f"did not start within {startup:g} s"
             return
         try:
             _, ok, why, caps, info = parent.recv()
@@ -397,6 +405,12 @@ def run(cases: Iterable[Case], options: RunOptions,
     cases = list(cases)
     out = options.out
     out.mkdir(parents=True, exist_ok=True)
+    for name in RUN_OUTPUTS:
+        old = out / name
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        elif old.exists() or old.is_symlink():
+            old.unlink()
     jobs = max(1, options.jobs)
     pools = [{t: TargetProcess(t, options.timeout_s, out / "logs",
                                options.target_options.get(t)) for t in options.targets}
