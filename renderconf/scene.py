@@ -196,14 +196,30 @@ def _listify(value: Any) -> Any:
     return value
 
 
-def scene_to_job(scene: Scene) -> dict[str, Any]:
+#: The version of the job format (docs/external.md; schema renderconf/schema/job-1.json).
+JOB_VERSION = 1
+
+#: The image file a program writes, by output format: float32 → PFM, unorm8 → PNG.
+JOB_FILE_FORMATS = {"float32": "pfm", "unorm8": "png"}
+
+
+def scene_to_job(scene: Scene, output_path: str | None = None,
+                 file_format: str | None = None) -> dict[str, Any]:
     """The fully resolved scene as plain JSON data (the job of DESIGN §6): explicit
     matrices M, V, P (row-major) beside the camera parameters, every vertex attribute,
-    materials, lights, state, and the output."""
+    materials, lights, state, and the output.
+
+    ``version`` is :data:`JOB_VERSION`; ``output.path`` and ``output.file_format`` say which
+    file the program must write (by default ``output.pfm`` for float32, ``output.png`` for
+    unorm8, relative to the program's working directory)."""
     case = scene.case
+    file_format = file_format or JOB_FILE_FORMATS[case.output.format]
     return {
+        "version": JOB_VERSION,
         "case": case.case.model_dump(mode="json"),
-        "output": case.output.model_dump(mode="json"),
+        "output": {**case.output.model_dump(mode="json"),
+                   "path": output_path or f"output.{file_format}",
+                   "file_format": file_format},
         "camera": {
             "parameters": case.camera.model_dump(mode="json"),
             "projection": _listify(scene.projection),
