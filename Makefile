@@ -1,7 +1,7 @@
 # renderconf: set-up, the main job, the tests. Every target is idempotent: run it again and
 # it only does what is missing.
 #
-#   make run    system packages, .venv, the package; then every case on every target
+#   make run    system packages, .venv, the package, the example renderer; then every case on every target
 #               available here, compared with the reference: a report in out/report/
 #   make test   the same set-up; then ruff and the test suite
 #   make bench  the reference benchmark (benchmarks/reference.py)
@@ -16,8 +16,10 @@ STAMP := $(VENV)/.installed
 OUT := out/report
 
 # EGL/Mesa (llvmpipe) for the OpenGL cross-checks; python3-venv so that `python3 -m venv`
-# works on a fresh Debian 12; chromium for the report's browser tests (Playwright drives it).
-APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 libosmesa6 python3-venv chromium libllvm19
+# works on a fresh Debian 12; chromium for the report's browser tests (Playwright drives it);
+# a C compiler, cJSON and libpng for the example renderer in examples/renderers/.
+APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 libosmesa6 python3-venv chromium libllvm19 \
+	gcc libc6-dev make libcjson-dev libpng-dev pkg-config
 
 # Private caches: Mesa, Chromium and Blender write there, never to $HOME.
 CACHE := $(CURDIR)/.cache
@@ -25,14 +27,14 @@ export XDG_CACHE_HOME := $(CACHE)/xdg
 export XDG_RUNTIME_DIR := $(CACHE)/runtime
 export COLOUR_SCIENCE__FILTER_USAGE_WARNINGS := True
 
-.PHONY: help setup system run test bench clean
+.PHONY: help setup system examples run test bench clean
 
 help:
 	@echo "make run    set up, run every case on every available target, report in $(OUT)/"
 	@echo "make test   set up and run ruff and the tests"
 	@echo "make bench  run the reference benchmark"
 
-setup: system $(STAMP) | dirs
+setup: system $(STAMP) examples | dirs
 
 # (a) system packages: checked with dpkg every time (fast); apt-get only when one is missing.
 system:
@@ -65,6 +67,11 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
 	$(VENV)/bin/python -m pip install --quiet 'pyrender==0.1.45' && $(VENV)/bin/python -m pip install --quiet 'PyOpenGL==3.1.10'  # pyrender pins PyOpenGL 3.1.0 (no OSMesa): 3.1.10 over it; pip warns, harmlessly
 	touch $@
+
+# (d) the example renderer and its wrong variants (examples/renderers/build/), only what
+# is out of date.
+examples: | system
+	@$(MAKE) --no-print-directory -C examples/renderers
 
 .PHONY: dirs
 dirs:
