@@ -1,8 +1,9 @@
 # renderconf: set-up, the main job, the tests. Every target is idempotent: run it again and
 # it only does what is missing.
 #
-#   make run    system packages, .venv, the package, the example renderer; then every case on every target
-#               available here, compared with the reference: a report in out/report/
+#   make run    system packages, .venv, the package, the example renderer; then every case
+#               on every target available here, compared with the reference: a report in
+#               out/report/
 #   make test   the same set-up; then ruff and the test suite
 #   make bench  the reference benchmark (benchmarks/reference.py)
 
