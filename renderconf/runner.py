@@ -90,6 +90,8 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
             conn.send(("ok", frame, time.perf_counter() - t0))
         except adapters.NotSupported as exc:
             conn.send(("not-supported", str(exc), time.perf_counter() - t0))
+        except adapters.RenderError as exc:  # the renderer's failure, with its own log
+            conn.send(("error", str(exc), exc.log))
         except Exception as exc:  # one case's failure is that case's error
             conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
     adapter.close()
@@ -225,11 +227,16 @@ class TargetProcess:
 # --------------------------------------------------------------------------------------
 
 class ReferenceCache:
-    """Reference frames per (case, precision, profile), rendered on first use."""
+    """Reference frames per (case, precision, profile), rendered on first use.
+
+    Thread-safe, and shareable between runs (grading many submissions renders each
+    reference once): a frame that one thread is rendering is waited for by the others
+    asking for it, not rendered twice."""
 
     def __init__(self) -> None:
         self._frames: dict[tuple[str, int | None, str | None, str], ReferenceFrame] = {}
         self._lock = threading.Lock()
+        self._pending: dict[tuple[str, int | None, str | None, str], threading.Lock] = {}
 
     def get(self, case: Case, caps: Capabilities, profile: str) -> ReferenceFrame:
         from renderconf.reference_impl.pipeline import render
@@ -239,14 +246,25 @@ class ReferenceCache:
         key = (case.id + "\0" + content, caps.subpixel_bits, caps.tie_rule, profile)
         with self._lock:
             hit = self._frames.get(key)
-        if hit is not None:
-            return hit
-        variant = case.model_copy(update={"tolerance": case.tolerance.model_copy(
-            update={"profile": profile})})
-        frame = render(variant, target=Precision(caps.subpixel_bits, caps.tie_rule))
-        with self._lock:
-            self._frames[key] = frame
+            if hit is not None:
+                return hit
+            pending = self._pending.setdefault(key, threading.Lock())
+        with pending:  # one thread renders; the others wait here for its frame
+            with self._lock:
+                hit = self._frames.get(key)
+            if hit is not None:
+                return hit
+            variant = case.model_copy(update={"tolerance": case.tolerance.model_copy(
+                update={"profile": profile})})
+            frame = render(variant, target=Precision(caps.subpixel_bits, caps.tie_rule))
+            with self._lock:
+                self._frames[key] = frame
+                self._pending.pop(key, None)
         return frame
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._frames)
 
 
 def judge_frame(case: Case, frame: Frame, caps: Capabilities, references: ReferenceCache,
@@ -393,6 +411,9 @@ class RunOptions:
     target_options: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: leave out targets that say they are unavailable here, instead of recording errors
     only_available: bool = False
+    #: reference frames to judge against, shared with other runs (e.g. grading many
+    #: submissions on the same cases); a new cache for this run when None
+    references: ReferenceCache | None = None
 
 
 def run(cases: Iterable[Case], options: RunOptions,
@@ -434,7 +455,8 @@ def run(cases: Iterable[Case], options: RunOptions,
                 pool.pop(t).close()
     the_run = Run(run_metadata(pools[0], options.argv))
     the_run.meta["unavailable_targets"] = skipped
-    references = ReferenceCache()
+    references = options.references if options.references is not None \
+        else ReferenceCache()
     lock = threading.Lock()
     results_path = out / "results.json"
     the_run.save(results_path)
