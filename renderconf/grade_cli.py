@@ -1,0 +1,176 @@
+"""``renderconf grade``: a folder of submissions through the suite, scored by a rubric.
+
+:data:`grade_command` is a click command; the ``renderconf`` group registers it as
+``grade``. It handles the errors a user can fix itself (a malformed rubric or case file:
+``file: key: expected``; a usage mistake: ``Error: …``; status 2, no traceback), as the
+group does, so that it behaves the same on its own.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from renderconf.case import CaseError
+from renderconf.errors import UsageError
+
+EXIT_USAGE = 2
+#: the grader itself failed on some submission (a bug, not a student's doing)
+EXIT_GRADER_FAILED = 1
+
+
+def _patterns(values: tuple[str, ...]) -> list[str]:
+    return [p.strip() for v in values for p in v.split(",") if p.strip()]
+
+
+@click.command("grade", context_settings={"help_option_names": ["-h", "--help"]})
+@click.argument("submissions_dir", type=click.Path(path_type=Path), metavar="SUBMISSIONS_DIR")
+@click.option("--rubric", "rubric_path", required=True, metavar="FILE",
+              type=click.Path(path_type=Path), help="The rubric (TOML; docs/grading.md).")
+@click.option("--hidden-cases", "hidden_dir", type=click.Path(path_type=Path), metavar="DIR",
+              help="Extra case files graded but never shown to students beyond id, title "
+                   "and verdict.")
+@click.option("--cases", "case_patterns", multiple=True, metavar="PATTERNS",
+              help="Grade only these case ids or globs (comma-separated or repeated) "
+                   "[default: the rubric's cases, else every case].")
+@click.option("-o", "--out", default=Path("out/grades"), show_default=True,
+              type=click.Path(path_type=Path), help="The output folder.")
+@click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(1, 64),
+              help="Submissions graded at once.")
+@click.option("--timeout", "timeout_s", default=120.0, show_default=True,
+              type=click.FloatRange(min=0.1), help="Seconds a submission may take for one "
+                                                    "case.")
+@click.option("--build-timeout", "build_timeout_s", default=300.0, show_default=True,
+              type=click.FloatRange(min=1), help="Seconds a submission's build may take.")
+def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
+                  case_patterns: tuple[str, ...], out: Path, jobs: int, timeout_s: float,
+                  build_timeout_s: float) -> None:
+    """Grade every submission in SUBMISSIONS_DIR with the rubric.
+
+    Each submission is a folder with a submission.toml: a command (and an optional build)
+    or a vertex and fragment shader (docs/grading.md). Every graded case runs on it and is
+    judged against the reference; the rubric turns the verdicts into points.
+
+    \b
+    Writes, in the output folder:
+      SUBMISSION/score.html    the score sheet (per stage and case, with links to report/)
+      SUBMISSION/score.json    the same for machines
+      SUBMISSION/results.json  Gradescope's autograder format
+      SUBMISSION/report/       the run's report (index.html, a page per case, images)
+      gradebook.csv            one row per submission
+      _hidden/SUBMISSION/      the hidden cases' full report (never give it to students)
+
+    Exit status: 0 when every submission was graded (whatever its score), 1 when the
+    grader itself failed on one (the others are graded), 2 for bad input.
+
+    \b
+    Examples:
+      renderconf grade submissions/ --rubric examples/grading/rubric.toml --jobs 2
+      renderconf grade submissions/ --rubric rubric.toml --hidden-cases hidden/ -o grades
+    """
+    from renderconf.library import LibraryError
+
+    ctx = click.get_current_context()
+    try:
+        code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
+                      jobs, timeout_s, build_timeout_s)
+    except (CaseError, LibraryError) as exc:
+        click.echo(str(exc), err=True)
+        ctx.exit(EXIT_USAGE)
+    except UsageError as exc:
+        click.echo(f"Error: {exc}", err=True)
+        ctx.exit(EXIT_USAGE)
+    ctx.exit(code)
+
+
+def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
+           patterns: list[str], out: Path, jobs: int, timeout_s: float,
+           build_timeout_s: float) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from renderconf import grading
+    from renderconf.library import load_library
+    from renderconf.results import Result
+
+    if not rubric_path.is_file():
+        raise UsageError(f"--rubric {rubric_path}: no such file")
+    rubric = grading.load_rubric(rubric_path)
+    folders = grading.find_submissions(submissions_dir)
+    hidden = grading.load_hidden_cases(hidden_dir) if hidden_dir is not None else []
+    cases, hidden = grading.select_cases(rubric, load_library(), hidden, patterns)
+    if not cases and not hidden:
+        raise UsageError("no case to grade: the selection is empty")
+    resolved_out = out.resolve()
+    if resolved_out == submissions_dir.resolve() or \
+            submissions_dir.resolve() in resolved_out.parents:
+        raise UsageError(f"-o {out}: the output folder may not be inside the submissions "
+                         "folder (students' folders would be graded as submissions)")
+    if hidden_dir is not None and hidden_dir.resolve() in (resolved_out,
+                                                             *resolved_out.parents):
+        raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
+    options = grading.GradeOptions(out=out, timeout_s=timeout_s,
+                                   build_timeout_s=build_timeout_s, jobs=jobs)
+    err = Console(stderr=True)
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("{task.fields[last]}"), console=err, transient=True,
+                        disable=not err.is_terminal)
+    per = len(cases) + len(hidden)
+    t0 = time.perf_counter()
+    with progress:
+        task = progress.add_task("grading", total=len(folders) * per, last="")
+
+        seen: dict[str, int] = {}
+        lock = threading.Lock()
+
+        def step(name: str, result: Result) -> None:
+            with lock:
+                seen[name] = seen.get(name, 0) + 1
+            progress.update(task, advance=1, last=f"{name}: {result.case_id}: "
+                                                  f"{result.verdict}")
+
+        def done(score: Any) -> None:
+            # a grader failure ends a submission early: the bar still counts all its cases
+            with lock:
+                rest = per - seen.get(score.name, 0)
+                seen[score.name] = per
+            progress.update(task, advance=max(0, rest))
+            progress.console.print(f"{escape(score.name)}: {score.score:.4g} / "
+                                   f"{score.max_score:.4g}", highlight=False)
+
+        scores = grading.grade_all(folders, cases, hidden, rubric, options, progress=step,
+                                   done=done)
+    _summary(scores, out, time.perf_counter() - t0)
+    return EXIT_GRADER_FAILED if any(s.grader_error for s in scores) else 0
+
+
+def _summary(scores: list[Any], out: Path, seconds: float) -> None:
+    from renderconf import grading
+    from renderconf.results import VERDICTS
+
+    table = Table(title=f"{len(scores)} submission{'s' if len(scores) != 1 else ''} graded "
+                        f"in {seconds:.1f} s", title_justify="left")
+    table.add_column("submission", style="bold")
+    table.add_column("score", justify="right")
+    table.add_column("%", justify="right")
+    styles = {"pass": "green", "warn": "yellow", "fail": "red", "error": "magenta",
+              "not-supported": "dim"}
+    for v in VERDICTS:
+        table.add_column(v, justify="right", style=styles[v])
+    table.add_column("problem")
+    for s in scores:
+        pct = 100.0 * s.score / s.max_score if s.max_score else 0.0
+        counts = s.counts()
+        problem = s.error or ("grader error (see " f"{grading.HIDDEN_FOLDER}/{s.name}/"
+                              "grader-error.txt)" if s.grader_error else "")
+        table.add_row(escape(s.name), f"{s.score:.4g} / {s.max_score:.4g}", f"{pct:.1f}",
+                      *[str(counts[v]) for v in VERDICTS], escape(problem[:120]))
+    Console().print(table)
+    click.echo(f"gradebook: {out / grading.GRADEBOOK}")
+    click.echo(f"score sheets: {out}/<submission>/score.html")

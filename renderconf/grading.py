@@ -1,0 +1,939 @@
+"""Grading: a class's submissions through the suite, scored by a rubric (docs/grading.md).
+
+- :class:`Rubric` — points per stage and per case (id or glob; later entries override),
+  partial credit as a function of the verdict and the metrics (:meth:`Rubric.credit`),
+  read from TOML by :func:`load_rubric` with ``file: key: expected`` errors
+  (:class:`RubricError`).
+- :func:`load_submission` — one submission folder (``submission.toml``: a command, or a
+  vertex and fragment shader) as the target it is run as; a missing or malformed file is
+  an error of that submission, never an exception.
+- :func:`grade_submission` — one submission: its optional build, one run of the visible
+  cases and one of the hidden cases (both with the shared :class:`ReferenceCache`), and
+  its outputs: ``report/`` (the run's HTML report), ``score.json``, ``score.html`` and a
+  Gradescope ``results.json``.
+- :func:`grade_all` — every submission of a folder, ``jobs`` at a time (threads; each
+  submission is its own :func:`renderconf.runner.run`), and ``gradebook.csv``. A broken
+  submission, or a crash while grading one, never stops the others.
+
+Hidden cases run into ``OUT/_hidden/SUBMISSION/`` (the instructor's full report). The
+student's folder ``OUT/SUBMISSION/`` names them only by id, title, stage, verdict and
+points: no reason, failures, logs or images, since a reason or a log can carry what the
+student's program printed, and the program is given the whole case.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import datetime as _dt
+import fnmatch
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import threading
+import time
+import tomllib
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from renderconf.case import STAGES, Case, CaseError, load_case
+from renderconf.errors import UsageError
+from renderconf.results import VERDICTS, Result, Run
+
+SUBMISSION_FILE = "submission.toml"
+SCORE_SCHEMA = "renderconf.score/1"
+#: Names in the output folder that are not submissions' folders.
+HIDDEN_FOLDER = "_hidden"
+GRADEBOOK = "gradebook.csv"
+#: What grading writes into a submission's output folder (removed first when regraded).
+SUBMISSION_OUTPUTS = ("score.json", "score.html", "results.json", "report", "build.log")
+DEFAULT_BUILD_TIMEOUT_S = 300.0
+GRADESCOPE_VISIBILITY = ("visible", "hidden", "after_due_date", "after_published")
+#: first tier → second tier of a profile that can warn (renderconf.policy.PROFILE_TIERS)
+WARN_TIERS = (("strict", "weak"), ("perceptual", "perceptual-warn"))
+RUBRIC_DOC = "the rubric format; see docs/grading.md"
+SUBMISSION_DOC = "the submission format; see docs/grading.md"
+
+
+class RubricError(CaseError):
+    """A rubric that cannot be used: ``file: key: what was expected`` per problem."""
+
+
+def _read_toml(path: Path, error: type[CaseError] = CaseError) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(path, [("", f"cannot read the file ({exc.strerror})")]) from None
+    except UnicodeDecodeError:
+        raise error(path, [("", "expected a UTF-8 text file")]) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(path, [("", f"not valid TOML: {exc}")]) from None
+
+
+# --------------------------------------------------------------------------------------
+# The rubric
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StageRule:
+    """``points``: each case of the stage is worth this many; ``total``: the stage's cases
+    share this many, in proportion to their points (then weights)."""
+
+    points: float | None = None
+    total: float | None = None
+
+
+@dataclass(frozen=True)
+class CaseRule:
+    match: str  # a case id or an fnmatch glob on ids
+    points: float
+    key: str  # where it is in the rubric file, for messages
+
+
+@dataclass(frozen=True)
+class Rubric:
+    file: str = "<rubric>"
+    title: str = "renderconf grading"
+    #: the library cases graded (ids or globs); None: the whole library (hidden cases
+    #: are always graded)
+    cases: tuple[str, ...] | None = None
+    stages: Mapping[str, StageRule] = field(default_factory=dict)
+    rules: tuple[CaseRule, ...] = ()
+    #: "zero": a not-supported case earns 0 of its points; "exclude": it is left out of
+    #: the total (its points count neither for nor against)
+    not_supported: str = "zero"
+    #: "ramp" (see :meth:`credit`), "full", or a fixed fraction of the points
+    warn: str | float = "ramp"
+    #: the ramp's credit at the end of the warn band
+    warn_floor: float = 0.5
+    #: Gradescope visibility of the hidden cases' tests
+    hidden_visibility: str = "after_published"
+
+    # --- points ---------------------------------------------------------------------
+
+    def points(self, cases: Sequence[Case], excluded: Iterable[str] = ()
+               ) -> dict[str, float]:
+        """The points each case is worth: its case file's ``[grading] points`` (1 unless
+        set), replaced by its stage's ``points``, then by every ``[[cases]]`` entry that
+        matches it, in order (the last wins); a stage with a ``total`` then shares that
+        total among its cases in proportion to those points. ``excluded`` cases (not
+        supported, under ``not_supported = "exclude"``) are worth 0 and take no share."""
+        excluded = set(excluded)
+        out: dict[str, float] = {}
+        for case in cases:
+            p = float(case.grading.points)
+            rule = self.stages.get(case.stage)
+            if rule is not None and rule.points is not None:
+                p = rule.points
+            for r in self.rules:
+                if matches(r.match, case.id):
+                    p = r.points
+            out[case.id] = 0.0 if case.id in excluded else p
+        for stage, rule in self.stages.items():
+            if rule.total is None:
+                continue
+            ids = [c.id for c in cases if c.stage == stage]
+            weight = sum(out[i] for i in ids)
+            for i in ids:
+                out[i] = rule.total * out[i] / weight if weight > 0 else 0.0
+        return out
+
+    def check_patterns(self, ids: Iterable[str], library_ids: Iterable[str] = ()) -> None:
+        """Every pattern of the rubric names at least one of ``ids`` (a typo in a glob
+        would silently grade nothing); its ``cases`` selection, one of ``library_ids``
+        when given (it selects library cases only)."""
+        ids = list(ids)
+        library_ids = list(library_ids)
+        problems = []
+        for i, pattern in enumerate(self.cases or ()):
+            if not any(matches(pattern, x) for x in library_ids or ids):
+                problems.append((f"rubric.cases[{i}]", f"expected a case id or glob that "
+                                 f"names a case of the library; {pattern!r} names none"))
+        for r in self.rules:
+            if not any(matches(r.match, x) for x in ids):
+                problems.append((r.key, f"expected a case id or glob that names a case; "
+                                 f"{r.match!r} names none"))
+        if problems:
+            raise RubricError(self.file, problems)
+
+    # --- partial credit ---------------------------------------------------------------
+
+    def credit(self, result: Result) -> tuple[float, str]:
+        """The fraction of a case's points a result earns, and how it was computed.
+
+        ``pass`` 1; ``fail``, ``error`` and ``not-supported`` 0 (an excluded
+        not-supported case has no points at all: see :meth:`score_case`); ``warn``
+        follows :attr:`warn`. The ramp: for each check that fails the first tier of the
+        case's policy (``strict``, or ``perceptual``) with value ``v`` over limit ``a``,
+        the same check of the second tier (``weak``, ``perceptual-warn``) has limit
+        ``b``; its position in the warn band is ``t = clamp((v − a)/(b − a), 0, 1)``, or
+        1 where ``b ≤ a`` (a band of no width on that scale: the tiers differ in their
+        tolerance intervals, not in the count they allow). The credit is
+        ``1 − (1 − warn_floor) · max t``: full points just past the strict limit, down
+        to ``warn_floor`` at the weak limit.
+        """
+        v = result.verdict
+        if v == "pass":
+            return 1.0, "pass: full points"
+        if v != "warn":
+            return 0.0, f"{v}: no points"
+        if self.warn == "full":
+            return 1.0, "warn: full points (rubric warn = \"full\")"
+        if not isinstance(self.warn, str):
+            return float(self.warn), f"warn: {float(self.warn):g} of the points " \
+                                     f"(rubric warn = {float(self.warn):g})"
+        t, notes = warn_position(result)
+        c = 1.0 - (1.0 - self.warn_floor) * t
+        return c, (f"warn: {c:.3g} of the points = 1 − (1 − {self.warn_floor:g}) × "
+                   f"{t:.3g} into the warn band ({'; '.join(notes)})")
+
+
+def warn_position(result: Result) -> tuple[float, list[str]]:
+    """How far into the warn band a ``warn`` result is: ``max t`` over the checks failing
+    the first tier (see :meth:`Rubric.credit`), with a note per check."""
+    tiers = [(second, failing) for first, second in WARN_TIERS
+             if (failing := [c for c in result.checks if c.policy == first and not c.passed])]
+    if not tiers:
+        return 1.0, ["no failing first-tier check recorded: taken as the end of the band"]
+    second, failing = tiers[0]
+    t_max = 0.0
+    notes = []
+    for c in failing:
+        partner = next((d for d in result.checks if d.policy == second and d.name == c.name),
+                       None)
+        if partner is None or partner.limit <= c.limit:
+            t = 1.0
+            notes.append(f"{c.name} = {c.value:g} over {c.limit:g}, a band of no width: t = 1")
+        else:
+            t = min(1.0, max(0.0, (c.value - c.limit) / (partner.limit - c.limit)))
+            notes.append(f"{c.name} = {c.value:g} in [{c.limit:g}, {partner.limit:g}]: "
+                         f"t = {t:.3g}")
+        t_max = max(t_max, t)
+    return t_max, notes
+
+
+def matches(pattern: str, case_id: str) -> bool:
+    return pattern == case_id or fnmatch.fnmatchcase(case_id, pattern)
+
+
+_RUBRIC_KEYS = {"rubric", "stages", "cases", "gradescope"}
+_RUBRIC_TABLE_KEYS = {"title", "cases", "not_supported", "warn", "warn_floor"}
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def parse_rubric(data: Mapping[str, Any], file: str | Path = "<rubric>") -> Rubric:
+    """Validate a rubric given as a mapping (the parsed TOML); raises :class:`RubricError`
+    naming every problem."""
+    file = str(file)
+    problems: list[tuple[str, str]] = []
+
+    def bad(key: str, what: str) -> None:
+        problems.append((key, what))
+
+    for k in data:
+        if k not in _RUBRIC_KEYS:
+            bad(k, f"unknown key (not part of {RUBRIC_DOC})")
+    head = data.get("rubric", {})
+    if not isinstance(head, Mapping):
+        bad("rubric", "expected a table")
+        head = {}
+    for k in head:
+        if k not in _RUBRIC_TABLE_KEYS:
+            bad(f"rubric.{k}", f"unknown key (not part of {RUBRIC_DOC})")
+    title = head.get("title", Rubric.title)
+    if not isinstance(title, str) or not title.strip():
+        bad("rubric.title", "expected a non-empty string")
+    selection = head.get("cases")
+    if selection is not None and (not isinstance(selection, list) or not selection or
+                                  not all(isinstance(s, str) and s for s in selection)):
+        bad("rubric.cases", "expected a non-empty list of case ids or globs")
+        selection = None
+    not_supported = head.get("not_supported", "zero")
+    if not_supported not in ("zero", "exclude"):
+        bad("rubric.not_supported", f"expected \"zero\" or \"exclude\", got {not_supported!r}")
+    warn = head.get("warn", "ramp")
+    if not (warn in ("ramp", "full") or (_number(warn) and 0 <= warn <= 1)):
+        bad("rubric.warn", f"expected \"ramp\", \"full\" or a fraction in [0, 1], "
+                           f"got {warn!r}")
+    floor = head.get("warn_floor", 0.5)
+    if not (_number(floor) and 0 <= floor <= 1):
+        bad("rubric.warn_floor", f"expected a fraction in [0, 1], got {floor!r}")
+
+    stages: dict[str, StageRule] = {}
+    table = data.get("stages", {})
+    if not isinstance(table, Mapping):
+        bad("stages", "expected a table: stage = points, or stage = {points = …, total = …}")
+        table = {}
+    for stage, spec in table.items():
+        key = f"stages.{stage}"
+        if stage not in STAGES:
+            bad(key, f"expected a stage: one of {', '.join(STAGES)}")
+            continue
+        if _number(spec):
+            spec = {"points": spec}
+        if not isinstance(spec, Mapping) or not spec:
+            bad(key, "expected points per case, or a table with points and/or total")
+            continue
+        values: dict[str, float] = {}
+        for k, v in spec.items():
+            if k not in ("points", "total"):
+                bad(f"{key}.{k}", f"unknown key (expected points or total; {RUBRIC_DOC})")
+            elif not (_number(v) and v >= 0):
+                bad(f"{key}.{k}", f"expected a number ≥ 0, got {v!r}")
+            else:
+                values[k] = float(v)
+        stages[stage] = StageRule(values.get("points"), values.get("total"))
+
+    rules: list[CaseRule] = []
+    entries = data.get("cases", [])
+    if not isinstance(entries, list):
+        bad("cases", "expected [[cases]] entries, each with match and points")
+        entries = []
+    for i, entry in enumerate(entries):
+        key = f"cases[{i}]"
+        if not isinstance(entry, Mapping):
+            bad(key, "expected a table with match and points")
+            continue
+        for k in entry:
+            if k not in ("match", "points"):
+                bad(f"{key}.{k}", f"unknown key (expected match and points; {RUBRIC_DOC})")
+        match = entry.get("match")
+        points = entry.get("points")
+        if not isinstance(match, str) or not match:
+            bad(f"{key}.match", "expected a case id or a glob on ids (required)")
+        if not (_number(points) and points >= 0):
+            bad(f"{key}.points", f"expected a number ≥ 0 (required), got {points!r}")
+        if isinstance(match, str) and match and _number(points) and points >= 0:
+            rules.append(CaseRule(match, float(points), f"{key}.match"))
+
+    gs = data.get("gradescope", {})
+    if not isinstance(gs, Mapping):
+        bad("gradescope", "expected a table")
+        gs = {}
+    for k in gs:
+        if k != "hidden_visibility":
+            bad(f"gradescope.{k}", f"unknown key (expected hidden_visibility; {RUBRIC_DOC})")
+    visibility = gs.get("hidden_visibility", "after_published")
+    if visibility not in GRADESCOPE_VISIBILITY:
+        bad("gradescope.hidden_visibility",
+            f"expected one of {', '.join(GRADESCOPE_VISIBILITY)}, got {visibility!r}")
+    if problems:
+        raise RubricError(file, problems)
+    return Rubric(file=file, title=str(title).strip(),
+                  cases=tuple(selection) if selection else None, stages=stages,
+                  rules=tuple(rules), not_supported=str(not_supported),
+                  warn=warn if isinstance(warn, str) else float(warn),
+                  warn_floor=float(floor), hidden_visibility=str(visibility))
+
+
+def load_rubric(path: str | Path) -> Rubric:
+    path = Path(path)
+    return parse_rubric(_read_toml(path, RubricError), path)
+
+
+# --------------------------------------------------------------------------------------
+# Submissions
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class Submission:
+    """One submission folder, as the target its cases run on."""
+
+    name: str
+    folder: Path
+    kind: str = ""  # "command" | "shaders"; "" when the folder cannot be graded
+    target: str = ""
+    options: dict[str, Any] = field(default_factory=dict)
+    build: str | None = None
+    error: str = ""  # why it cannot be graded (every case is then an error)
+
+
+_SUBMISSION_KEYS = {"command", "build", "capabilities", "limits", "env", "shaders"}
+
+
+def load_submission(folder: Path) -> Submission:
+    """Read ``folder/submission.toml``; never raises (a problem is the submission's
+    ``error``)."""
+    folder = Path(folder)
+    sub = Submission(folder.name, folder)
+    path = folder / SUBMISSION_FILE
+    if not path.is_file():
+        sub.error = f"no {SUBMISSION_FILE} in the submission folder ({SUBMISSION_DOC})"
+        return sub
+    try:  # messages name the file as the student knows it, not where the grader keeps it
+        sub = _parse_submission(sub, _read_toml(path), Path(SUBMISSION_FILE))
+    except CaseError as exc:
+        sub.error = f"malformed {SUBMISSION_FILE}: {exc}"
+    return sub
+
+
+def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Submission:
+    """``path``: the file's name in messages."""
+    problems = [(k, f"unknown key (not part of {SUBMISSION_DOC})")
+                for k in data if k not in _SUBMISSION_KEYS]
+    if ("command" in data) == ("shaders" in data):
+        problems.append(("", "expected either command = \"…\" or shaders = [VERT, FRAG]"))
+    if problems:
+        raise CaseError(path, problems)
+    if "shaders" in data:
+        shaders = data["shaders"]
+        extra = sorted(k for k in data if k != "shaders")
+        if extra:
+            raise CaseError(path, [(k, "not used with shaders (a shader submission is "
+                                       "graded on the moderngl target)") for k in extra])
+        if not (isinstance(shaders, list) and len(shaders) == 2
+                and all(isinstance(s, str) and s for s in shaders)):
+            raise CaseError(path, [("shaders", "expected [\"VERTEX.vert\", "
+                                               "\"FRAGMENT.frag\"], two file names")])
+        files = []
+        root = sub.folder.resolve()
+        for i, s in enumerate(shaders):
+            f = (sub.folder / s).resolve()
+            if not f.is_relative_to(root):
+                raise CaseError(path, [(f"shaders[{i}]", "expected a file inside the "
+                                        f"submission folder, got {s!r}")])
+            if not f.is_file():
+                raise CaseError(path, [(f"shaders[{i}]", f"expected a file; {s!r} does "
+                                        "not exist")])
+            files.append(str(f))
+        sub.kind, sub.target, sub.options = "shaders", "moderngl", {"shaders": files}
+        return sub
+    build = data.get("build")
+    if build is not None and (not isinstance(build, str) or not build.strip()):
+        raise CaseError(path, [("build", "expected a command line, e.g. \"make\"")])
+    try:
+        from renderconf import adapters
+        from renderconf.renderers import parse_renderer
+    except ImportError as exc:  # an installation without external renderers
+        raise CaseError(path, [("command", f"command submissions need the external target, "
+                                           f"which cannot be loaded here ({exc})")]) from None
+    if "external" not in adapters.TARGETS:
+        raise CaseError(path, [("command", "command submissions need the external target, "
+                                           "which this installation lacks")])
+    table = {k: v for k, v in data.items() if k != "build"}
+    sub.options = parse_renderer(table, file=path, key="", base_dir=sub.folder)
+    sub.kind, sub.target, sub.build = "command", "external", build
+    return sub
+
+
+def find_submissions(folder: Path) -> list[Path]:
+    """The submission folders: every sub-folder whose name does not start with ``.`` or
+    ``_``, sorted by name."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UsageError(f"{folder}: not a folder of submissions")
+    subs = sorted((p for p in folder.iterdir()
+                   if p.is_dir() and not p.name.startswith((".", "_"))),
+                  key=lambda p: p.name)
+    if not subs:
+        raise UsageError(f"{folder}: no submission folders in it (each submission is a "
+                         f"folder with a {SUBMISSION_FILE})")
+    clash = [p.name for p in subs if p.name == GRADEBOOK]
+    if clash:
+        raise UsageError(f"{folder}: a submission may not be named {GRADEBOOK}")
+    return subs
+
+
+# --------------------------------------------------------------------------------------
+# Scores
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class CaseScore:
+    case_id: str
+    title: str
+    stage: str
+    verdict: str
+    points: float  # earned
+    max_points: float  # 0 for an excluded case
+    hidden: bool = False
+    excluded: bool = False
+    credit: str = ""  # how the points were computed
+    reason: str = ""
+    failures: list[str] = field(default_factory=list)
+    page: str | None = None  # the case's page in report/, relative to the score sheet
+
+    def public(self) -> dict[str, Any]:
+        """What the student's files may say: everything for a visible case; id, title,
+        stage, verdict and points for a hidden one."""
+        d = asdict(self)
+        if self.hidden:
+            for k in ("credit", "reason", "failures", "page"):
+                d.pop(k)
+        return d
+
+
+@dataclass
+class SubmissionScore:
+    name: str
+    kind: str
+    score: float
+    max_score: float
+    cases: list[CaseScore]
+    error: str = ""  # the submission's own problem (malformed, build failed)
+    grader_error: str = ""  # a crash of the grading itself (not the student's doing)
+    seconds: float = 0.0
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(VERDICTS, 0)
+        for c in self.cases:
+            out[c.verdict] += 1
+        return out
+
+    def stages(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for s in STAGES:
+            mine = [c for c in self.cases if c.stage == s]
+            if not mine:
+                continue
+            out[s] = {"score": _round(sum(c.points for c in mine)),
+                      "max_score": _round(sum(c.max_points for c in mine)),
+                      "counts": {v: sum(c.verdict == v for c in mine) for v in VERDICTS}}
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {"schema": SCORE_SCHEMA, "submission": self.name, "kind": self.kind,
+                "score": _round(self.score), "max_score": _round(self.max_score),
+                "error": self.error, "grader_error": self.grader_error,
+                "seconds": round(self.seconds, 3), "counts": self.counts(),
+                "stages": self.stages(), "cases": [c.public() for c in self.cases]}
+
+
+def _round(x: float) -> float:
+    return round(float(x), 4)
+
+
+def score_results(rubric: Rubric, cases: Sequence[Case], results: Mapping[str, Result],
+                  hidden: Iterable[str] = ()) -> list[CaseScore]:
+    """Each case's points from its result (a case without one is an error): the credit
+    of :meth:`Rubric.credit` times the points of :meth:`Rubric.points`, with the
+    not-supported cases excluded first when the rubric says so."""
+    hidden = set(hidden)
+    results = dict(results)
+    for c in cases:
+        if c.id not in results:
+            results[c.id] = Result(c.id, "", c.stage, c.case.title, "error",
+                                   reason="no result: the run ended before this case")
+    excluded = {c.id for c in cases if results[c.id].verdict == "not-supported"} \
+        if rubric.not_supported == "exclude" else set()
+    points = rubric.points(cases, excluded)
+    out = []
+    for c in cases:
+        r = results[c.id]
+        if c.id in excluded:
+            credit, note = 0.0, ("not-supported: excluded from the total (rubric "
+                                 "not_supported = \"exclude\")")
+        else:
+            credit, note = rubric.credit(r)
+        out.append(CaseScore(c.id, c.case.title, c.stage, r.verdict, credit * points[c.id],
+                             points[c.id], hidden=c.id in hidden, excluded=c.id in excluded,
+                             credit=note, reason=r.reason, failures=list(r.failures)))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Grading one submission
+# --------------------------------------------------------------------------------------
+
+#: progress(submission name, the result of one case)
+Progress = Callable[[str, Result], None]
+
+
+@dataclass
+class GradeOptions:
+    out: Path
+    timeout_s: float = 120.0
+    build_timeout_s: float = DEFAULT_BUILD_TIMEOUT_S
+    jobs: int = 1
+
+
+def _clear(folder: Path, names: Iterable[str]) -> None:
+    for name in names:
+        p = folder / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+
+
+def _error_run(cases: Sequence[Case], target: str, reason: str, log: str = "") -> Run:
+    meta = {"started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "command": "renderconf grade", "targets": {target: {"available": False,
+                                                                 "why": reason}}}
+    return Run(meta, [Result(c.id, target, c.stage, c.case.title, "error", reason=reason,
+                             log=log) for c in cases])
+
+
+def run_build(sub: Submission, log_path: Path, timeout_s: float) -> str:
+    """Run the submission's ``build`` in its folder; "" when it worked, else why not. Its
+    output goes to ``log_path``."""
+    assert sub.build is not None
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "wb") as log:
+        log.write(f"$ {sub.build}\n".encode())
+        log.flush()
+        try:
+            proc = subprocess.Popen(sub.build, shell=True, cwd=sub.folder, stdout=log,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True)
+        except OSError as exc:
+            return f"build failed to start: {exc}"
+        try:
+            code = proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            return f"build timed out after {timeout_s:g} s (see build.log)"
+    if code != 0:
+        tail = log_path.read_text(errors="replace").strip().splitlines()[-1:]
+        return f"build failed: {sub.build!r} exited with status {code}" + \
+            (f" ({tail[0][:200]})" if tail else "") + " (see build.log)"
+    return ""
+
+
+def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: GradeOptions,
+               references: Any, progress: Progress | None, failure: str, log: str
+               ) -> dict[str, Result]:
+    """One run of ``cases`` into ``folder`` (its report written); results by case id."""
+    from renderconf import reports, runner
+
+    if not cases:
+        return {}
+    target = sub.target or "submission"
+    if failure:
+        the_run = _error_run(cases, target, failure, log)
+        folder.mkdir(parents=True, exist_ok=True)
+        _clear(folder, runner.RUN_OUTPUTS)
+        the_run.save(folder / "results.json")
+        if progress is not None:
+            for r in the_run.results:
+                progress(sub.name, r)
+    else:
+        run_options = runner.RunOptions(
+            targets=[sub.target], out=folder, timeout_s=options.timeout_s,
+            argv=["renderconf", "grade", sub.name],
+            target_options={sub.target: dict(sub.options)}, references=references)
+        the_run = runner.run(cases, run_options,
+                             progress=(lambda r: progress(sub.name, r)) if progress else None)
+    reports.write_all(folder)
+    return {r.case_id: r for r in the_run.results}
+
+
+def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case],
+                     rubric: Rubric, options: GradeOptions,
+                     references: Any = None, progress: Progress | None = None
+                     ) -> SubmissionScore:
+    """Grade one submission on ``cases`` (visible) and ``hidden``; write its outputs to
+    ``options.out/NAME/`` (and the hidden cases' report to ``options.out/_hidden/NAME/``)."""
+    from renderconf import runner
+
+    t0 = time.perf_counter()
+    if references is None:
+        references = runner.ReferenceCache()
+    student = options.out / sub.name
+    secret = options.out / HIDDEN_FOLDER / sub.name
+    student.mkdir(parents=True, exist_ok=True)
+    _clear(student, SUBMISSION_OUTPUTS)
+    if secret.exists():
+        shutil.rmtree(secret)
+    failure, log = sub.error, ""
+    if not failure and sub.build:
+        failure = run_build(sub, student / "build.log", options.build_timeout_s)
+        if failure:
+            log = (student / "build.log").read_text(errors="replace")[-4000:]
+    visible = _run_cases(sub, cases, student / "report", options, references, progress,
+                         failure, log)
+    secret_results = _run_cases(sub, hidden, secret / "report", options, references,
+                                progress, failure, log)
+    scores = score_results(rubric, [*cases, *hidden], {**visible, **secret_results},
+                           hidden=[c.id for c in hidden])
+    for s in scores:
+        page = Path("report") / "cases" / _case_page(s.case_id)
+        if not s.hidden and (student / page).is_file():
+            s.page = page.as_posix()
+    result = SubmissionScore(sub.name, sub.kind, sum(s.points for s in scores),
+                             sum(s.max_points for s in scores), scores, error=failure,
+                             seconds=time.perf_counter() - t0)
+    write_submission_outputs(result, student, rubric)
+    return result
+
+
+def _case_page(case_id: str) -> str:
+    from renderconf.reports import case_filename
+
+    return case_filename(case_id)
+
+
+def write_submission_outputs(score: SubmissionScore, folder: Path, rubric: Rubric) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_json(folder / "score.json", score.to_json())
+    _write_json(folder / "results.json", gradescope(score, rubric))
+    (folder / "score.html").write_text(score_sheet(score, rubric), encoding="utf-8")
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False),
+                   encoding="utf-8")
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------------------
+# Gradescope
+# --------------------------------------------------------------------------------------
+
+def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
+    """Gradescope's autograder ``results.json``: one test per case (name, score, max_score,
+    status, output, visibility, tags); hidden cases say only their verdict and have the
+    rubric's ``hidden_visibility``."""
+    tests = []
+    for c in score.cases:
+        test: dict[str, Any] = {
+            "name": (f"[hidden] {c.case_id}: {c.title}" if c.hidden
+                     else f"{c.case_id}: {c.title}"),
+            "score": _round(c.points), "max_score": _round(c.max_points),
+            "visibility": rubric.hidden_visibility if c.hidden else "visible",
+            "tags": [c.stage] + (["hidden"] if c.hidden else []),
+        }
+        if not c.excluded:
+            test["status"] = "passed" if c.points >= c.max_points else "failed"
+        if c.hidden:
+            test["output"] = f"verdict: {c.verdict} (a hidden case: no details)"
+        else:
+            lines = [f"verdict: {c.verdict}", c.credit]
+            if c.reason and not c.failures:  # else the reason is the first failures
+                lines.append(f"reason: {c.reason}")
+            lines += [f"- {f}" for f in c.failures]
+            if c.page:
+                lines.append(f"details and images: {c.page}")
+            test["output"] = "\n".join(lines)
+        tests.append(test)
+    counts = score.counts()
+    summary = [f"{rubric.title}: {_round(score.score):g} / {_round(score.max_score):g}",
+               ", ".join(f"{n} {v}" for v, n in counts.items() if n)]
+    if score.error:
+        summary.append(f"Your submission could not be graded: {score.error}")
+    if score.grader_error:
+        summary.append("The grader failed on this submission; your instructor has been "
+                       "told (score 0 until it is regraded).")
+    return {"score": _round(score.score), "max_score": _round(score.max_score),
+            "output": "\n".join(summary), "visibility": "visible",
+            "stdout_visibility": "hidden", "execution_time": round(score.seconds, 1),
+            "tests": tests}
+
+
+# --------------------------------------------------------------------------------------
+# The score sheet
+# --------------------------------------------------------------------------------------
+
+_SHEET = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<title>{{ name }}: {{ score }} / {{ max_score }} — {{ title }}</title>
+<style>
+body { font: 14px/1.4 system-ui, sans-serif; margin: 1.5em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
+th, td { border: 1px solid #ccc; padding: 3px 8px; text-align: left; vertical-align: top; }
+td.n { text-align: right; font-variant-numeric: tabular-nums; }
+.pass { background: #d9f2d9; } .warn { background: #fff2c2; } .fail { background: #f8d0d0; }
+.error { background: #ecd3f2; } .not-supported { background: #eee; color: #666; }
+.err { border: 2px solid #b00; padding: 0.5em 1em; background: #fee; }
+ul { margin: 0; padding-left: 1.2em; } .small { color: #666; font-size: 90%; }
+</style></head><body>
+<h1>{{ title }}</h1>
+<p><b>{{ name }}</b> ({{ kind or "ungraded" }}): <b>{{ score }} / {{ max_score }}</b>
+points. {{ counts }}</p>
+{% if error %}<p class="err">This submission could not be graded: {{ error }}</p>{% endif %}
+{% if grader_error %}<p class="err">The grader failed on this submission (not your doing);
+the score is 0 until it is regraded.</p>{% endif %}
+{% if report %}<p><a href="report/index.html">The full report</a>: every case with the
+reference, your image and the difference.</p>{% endif %}
+<h2>Stages</h2>
+<table><tr><th>stage</th><th>points</th><th>of</th>
+{% for v in verdicts %}<th>{{ v }}</th>{% endfor %}</tr>
+{% for s, st in stages.items() %}<tr><td>{{ s }}</td><td class="n">{{ st.score }}</td>
+<td class="n">{{ st.max_score }}</td>
+{% for v in verdicts %}<td class="n">{{ st.counts[v] }}</td>{% endfor %}</tr>{% endfor %}
+</table>
+{% for s, rows in by_stage %}
+<h2 id="stage-{{ s }}">{{ s }}</h2>
+<table><tr><th>case</th><th>verdict</th><th>points</th><th>why</th></tr>
+{% for c in rows %}<tr class="{{ c.verdict }}">
+<td>{% if c.page %}<a href="{{ c.page }}">{{ c.case_id }}</a>{% else %}{{ c.case_id }}{% endif %}
+<div class="small">{{ c.title }}</div></td>
+<td>{{ c.verdict }}</td>
+<td class="n">{{ "%g"|format(c.points|round(3)) }} / {{ "%g"|format(c.max_points|round(3)) }}</td>
+<td>{% if c.hidden %}<span class="small">a hidden case: no details</span>{% else %}
+<div class="small">{{ c.credit }}</div>
+{% if c.reason and not c.failures %}<div>{{ c.reason }}</div>{% endif %}
+{% if c.failures %}<ul>{% for f in c.failures %}<li>{{ f }}</li>{% endfor %}</ul>{% endif %}
+{% endif %}</td></tr>{% endfor %}
+</table>{% endfor %}
+<p class="small">Graded by renderconf; rubric {{ rubric_name }}. Partial credit: see
+docs/grading.md.</p>
+</body></html>
+"""
+
+
+def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
+    """``score.html``: self-contained (no scripts, no external files), every text
+    escaped."""
+    import jinja2
+
+    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
+    counts = score.counts()
+    by_stage = [(s, [c for c in score.cases if c.stage == s]) for s in STAGES
+                if any(c.stage == s for c in score.cases)]
+    return env.from_string(_SHEET).render(
+        name=score.name, kind=score.kind, title=rubric.title,
+        score=f"{_round(score.score):g}", max_score=f"{_round(score.max_score):g}",
+        counts=", ".join(f"{n} {v}" for v, n in counts.items() if n),
+        error=score.error, grader_error=bool(score.grader_error),
+        report=any(not c.hidden for c in score.cases), verdicts=VERDICTS,
+        stages=score.stages(), by_stage=by_stage, rubric_name=Path(rubric.file).name)
+
+
+# --------------------------------------------------------------------------------------
+# A whole class
+# --------------------------------------------------------------------------------------
+
+def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[list[Any]]]:
+    stages = [s for s in STAGES if any(c.stage == s for sc in scores for c in sc.cases)]
+    header = ["submission", "kind", "score", "max_score", "percent"]
+    for s in stages:
+        header += [s, f"{s} max"]
+    header += [*VERDICTS, "problem", "seconds"]
+    rows = []
+    for sc in scores:
+        st = sc.stages()
+        pct = 100.0 * sc.score / sc.max_score if sc.max_score > 0 else 0.0
+        row: list[Any] = [sc.name, sc.kind, f"{_round(sc.score):g}",
+                          f"{_round(sc.max_score):g}", f"{pct:.1f}"]
+        for s in stages:
+            row += [f"{st[s]['score']:g}", f"{st[s]['max_score']:g}"] if s in st else ["", ""]
+        counts = sc.counts()
+        error = sc.error or (f"grader error: {sc.grader_error.splitlines()[-1]}"
+                             if sc.grader_error else "")
+        row += [counts[v] for v in VERDICTS] + [error, f"{sc.seconds:.1f}"]
+        rows.append(row)
+    return header, rows
+
+
+def write_gradebook(scores: Sequence[SubmissionScore], path: Path) -> None:
+    header, rows = gradebook_rows(scores)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def load_hidden_cases(folder: Path) -> list[Case]:
+    """Every ``*.toml`` under ``folder`` (any depth), as cases; all problems at once."""
+    from renderconf.library import LibraryError
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UsageError(f"--hidden-cases {folder}: not a folder")
+    errors: list[CaseError] = []
+    cases: dict[str, tuple[Case, Path]] = {}
+    for f in sorted(folder.rglob("*.toml")):
+        try:
+            case = load_case(f)
+        except CaseError as exc:
+            errors.append(exc)
+            continue
+        if case.id in cases:
+            errors.append(CaseError(f, [("case.id", f"expected a unique id; {case.id!r} is "
+                                         f"also the id of {cases[case.id][1]}")]))
+            continue
+        cases[case.id] = (case, f)
+    if errors:
+        raise LibraryError(errors)
+    if not cases:
+        raise UsageError(f"--hidden-cases {folder}: no case files (*.toml) in it")
+    return [cases[k][0] for k in sorted(cases)]
+
+
+def select_cases(rubric: Rubric, library: Sequence[Case], hidden: Sequence[Case],
+                 patterns: Sequence[str] = ()) -> tuple[list[Case], list[Case]]:
+    """The visible and hidden cases graded: the library cases that ``patterns`` (else the
+    rubric's ``cases``, else all) name, and every hidden case. Checks the rubric's
+    patterns against every case there is."""
+    clash = sorted({c.id for c in library} & {c.id for c in hidden})
+    if clash:
+        raise UsageError(f"hidden case ids also in the library: {', '.join(clash)}")
+    rubric.check_patterns([c.id for c in (*library, *hidden)], [c.id for c in library])
+    for p in patterns:
+        if not any(matches(p, c.id) for c in library):
+            raise UsageError(f"--cases: no case id of the library matches {p!r}")
+    chosen = list(patterns) or list(rubric.cases or ())
+    if not chosen:
+        return list(library), list(hidden)
+    return [c for c in library if any(matches(p, c.id) for p in chosen)], list(hidden)
+
+
+def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequence[Case],
+              rubric: Rubric, options: GradeOptions, progress: Progress | None = None,
+              done: Callable[[SubmissionScore], None] | None = None,
+              references: Any = None) -> list[SubmissionScore]:
+    """Grade every submission folder, ``options.jobs`` at a time, sharing the reference
+    frames; write ``gradebook.csv``. Scores in the order of ``submissions``."""
+    from renderconf import runner
+
+    if not cases and not hidden:
+        raise UsageError("no case to grade")
+    references = references if references is not None else runner.ReferenceCache()
+    options.out.mkdir(parents=True, exist_ok=True)
+    lock = threading.Lock()
+    hidden_ids = {c.id for c in hidden}
+
+    def one(folder: Path) -> SubmissionScore:
+        t0 = time.perf_counter()
+        sub = load_submission(folder)
+        try:
+            score = grade_submission(sub, cases, hidden, rubric, options, references,
+                                     progress)
+        except Exception:  # the grader's failure on one submission; the others go on
+            trace = traceback.format_exc()
+            zero = score_results(rubric, [*cases, *hidden], {
+                c.id: Result(c.id, sub.target, c.stage, c.case.title, "error",
+                             reason="the grader failed") for c in (*cases, *hidden)},
+                hidden=hidden_ids)
+            score = SubmissionScore(sub.name, sub.kind, 0.0, sum(z.max_points for z in zero),
+                                    zero, error=sub.error, grader_error=trace,
+                                    seconds=time.perf_counter() - t0)
+            with contextlib.suppress(Exception):
+                write_submission_outputs(score, options.out / sub.name, rubric)
+            secret = options.out / HIDDEN_FOLDER / sub.name
+            with contextlib.suppress(Exception):
+                secret.mkdir(parents=True, exist_ok=True)
+                (secret / "grader-error.txt").write_text(trace, encoding="utf-8")
+        if done is not None:
+            with lock:
+                done(score)
+        return score
+
+    with ThreadPoolExecutor(max_workers=max(1, options.jobs)) as pool:
+        futures = [pool.submit(one, Path(f)) for f in submissions]
+        try:
+            scores = [f.result() for f in futures]
+        except KeyboardInterrupt:
+            for f in futures:
+                f.cancel()
+            raise
+    write_gradebook(scores, options.out / GRADEBOOK)
+    return scores
