@@ -541,11 +541,12 @@ def _key(loc: tuple[int | str, ...]) -> str:
     return "".join(parts)
 
 
-def _expected(error: Mapping[str, Any]) -> str:
+def _expected(error: Mapping[str, Any], doc: str = "the case format; see docs/cases.md"
+              ) -> str:
     msg = str(error["msg"])
     msg = msg.removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
-        return "unknown key (not part of the case format; see docs/cases.md)"
+        return f"unknown key (not part of {doc})"
     if error["type"] == "missing":
         return "required key is missing"
     got = error.get("input")
@@ -573,23 +574,36 @@ def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
     try:
         return Case.model_validate(data)
     except ValidationError as exc:
-        problems = []
-        seen = set()
-        for err in exc.errors():
-            key, what = _key(err["loc"]), _expected(err)
-            sub = _KEY_PREFIX.match(what)
-            if sub and err["type"] in ("value_error", "assertion_error"):
-                key = ".".join(k for k in (key, sub["key"]) if k)
-                what = sub["rest"]
-            entry = (key, what)
-            if entry not in seen:
-                seen.add(entry)
-                problems.append(entry)
-        raise CaseError(file, problems) from None
+        raise CaseError(file, validation_problems(exc)) from None
+
+
+def validation_problems(exc: ValidationError, prefix: str = "",
+                        doc: str = "the case format; see docs/cases.md"
+                        ) -> list[tuple[str, str]]:
+    """A pydantic error as (key path, what was expected) pairs, each once; ``prefix`` is
+    put before every key (e.g. ``renderers.NAME``) and ``doc`` names the format an unknown
+    key is not part of."""
+    problems: list[tuple[str, str]] = []
+    for err in exc.errors():
+        key, what = _key(err["loc"]), _expected(err, doc)
+        sub = _KEY_PREFIX.match(what)
+        if sub and err["type"] in ("value_error", "assertion_error"):
+            key = ".".join(k for k in (key, sub["key"]) if k)
+            what = sub["rest"]
+        key = ".".join(k for k in (prefix, key) if k)
+        if (key, what) not in problems:
+            problems.append((key, what))
+    return problems
 
 
 def load_case(path: str | Path) -> Case:
     """Read and validate one case file; raises :class:`CaseError`."""
+    return parse_case(read_toml(path), path)
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file (a case, a renderer description, a rubric); a file that cannot be
+    read or parsed raises :class:`CaseError` naming it."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -598,7 +612,6 @@ def load_case(path: str | Path) -> Case:
     except UnicodeDecodeError:
         raise CaseError(path, [("", "expected a UTF-8 text file")]) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(path, [("", f"not valid TOML: {exc}")]) from None
-    return parse_case(data, path)
