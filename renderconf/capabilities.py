@@ -94,7 +94,28 @@ def requirements(case: Case) -> set[str]:
                 need.add("blend-encoded-space")
     if "depth" in case.case.checks:
         need.add("depth-readback")
+    if _alpha_matters(case):
+        need.add("alpha-output")
     return need
+
+
+def _alpha_matters(case: Case) -> bool:
+    """Whether the output's alpha can differ from 1: blending, a clear alpha other than 1,
+    a vertex colour or (lit) a material colour with alpha other than 1."""
+    if case.output.clear_color[3] != 1.0:
+        return True
+    lit = case.shading.model != "unlit"
+    for mesh in case.mesh:
+        if mesh.state.blend.enabled:
+            return True
+        if any(len(c) == 4 and c[3] != 1.0 for c in mesh.colors or ()):
+            return True
+    if lit:
+        for material in case.materials.values():
+            if any(c[3] != 1.0 for c in (material.ambient, material.diffuse,
+                                          material.specular, material.emission)):
+                return True
+    return False
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,8 @@
 FEATURES: dict[str, str] = {
     "float-output": "read back float32 colour, unclamped",
     "unorm8-output": "an 8-bit-per-channel colour buffer",
+    "alpha-output": "an alpha channel in the output (blending, translucent colours, the clear "
+                    "alpha)",
     "srgb-encoding": "exact sRGB output encoding (an sRGB framebuffer or equivalent)",
     "gamma-encoding": "output encoded with a power-law gamma",
     "additive-blend": "blending with factors one, one",
