@@ -242,5 +242,4 @@ def scene_to_job(scene: Scene, output_path: str | None = None,
             }
             for d in scene.draws
         ],
-        "tolerance": case.tolerance.model_dump(mode="json"),
     }
