@@ -23,6 +23,16 @@ class NotSupported(Exception):  # a verdict, not an error
     reason; the runner records it as ``not-supported``."""
 
 
+class RenderError(Exception):
+    """Raised by :meth:`Adapter.render` when the renderer failed on this case, with a
+    one-line message (``timeout: ...``, ``crash: ...``) and the renderer's own log (a
+    program's stderr), which the runner records instead of a Python traceback."""
+
+    def __init__(self, message: str, log: str = "") -> None:
+        super().__init__(message)
+        self.log = log
+
+
 @runtime_checkable
 class Adapter(Protocol):
     name: str
@@ -62,19 +72,36 @@ def target_names() -> list[str]:
     return list(TARGETS)
 
 
+#: ``external:COMMAND`` — any program, run through the job protocol (docs/external.md).
+EXTERNAL_PREFIX = "external:"
+EXTERNAL = "renderconf.adapters.external:ExternalAdapter"
+
+
 def is_target(name: str) -> bool:
-    """A built-in target name, or ``package.module:Factory`` — any importable adapter."""
+    """A built-in target name, ``external:COMMAND``, or ``package.module:Factory`` — any
+    importable adapter."""
     return name in TARGETS or (":" in name and all(name.split(":", 1)))
 
 
 def create(name: str, options: Mapping[str, Any] | None = None) -> Adapter:
     """A new adapter for the named target: a built-in name, or ``module:Factory`` naming a
     callable that returns an adapter (your own renderer, in Python). ``options`` are passed
-    to the factory as keyword arguments (e.g. a student's shaders). KeyError names the known
-    targets."""
+    to the factory as keyword arguments (e.g. a student's shaders). ``external:COMMAND``,
+    or any name whose options hold a ``command`` (a renderer described in a file), is an
+    external program. KeyError names the known targets."""
+    options = dict(options or {})
+    if name not in TARGETS and (name.startswith(EXTERNAL_PREFIX) or "command" in options):
+        if name.startswith(EXTERNAL_PREFIX):
+            options.setdefault("command", name[len(EXTERNAL_PREFIX):])
+        options.setdefault("name", name)
+        return _factory(EXTERNAL)(**options)
     spec = TARGETS.get(name, name)
     if ":" not in spec:
         raise KeyError(f"unknown target {name!r}; known targets: {', '.join(TARGETS)}, "
                        "or module:Factory")
+    return _factory(spec)(**options)
+
+
+def _factory(spec: str) -> Any:
     module, attr = spec.split(":", 1)
-    return getattr(importlib.import_module(module), attr)(**dict(options or {}))
+    return getattr(importlib.import_module(module), attr)

@@ -1,0 +1,235 @@
+"""Any program, in any language, as a target: the job protocol of docs/external.md.
+
+For each case the adapter writes the fully resolved scene as ``job.json`` (schema
+``renderconf/schema/job-1.json``) into a fresh directory, runs the program there under
+:mod:`renderconf.sandbox` (limits, a scrubbed environment, no network, the run's outputs
+and hidden cases out of sight), and reads back the image it wrote:
+
+* exit status 0 and ``output.path`` written — the frame (PFM or EXR for float cases, PNG
+  for 8-bit ones), checked for size, channels and range before the judge sees it;
+* exit status 77 — ``not-supported``, with the reason the program printed
+  (``not-supported: REASON`` on stderr);
+* anything else — an ``error``: ``timeout``, ``crash`` (with the stderr tail), ``no
+  output``, ``bad output``.
+
+The program is never trusted: the adapter only reads the one file it asked for.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from renderconf.adapters import NotSupported, RenderError
+from renderconf.capabilities import FEATURES, Capabilities
+from renderconf.case import Case
+from renderconf.errors import ImageError
+from renderconf.frame import Frame
+from renderconf.imageio import read_image
+from renderconf.renderers import parse_renderer
+from renderconf.sandbox import Completed, Limits, isolation
+from renderconf.sandbox import run as run_sandboxed
+from renderconf.scene import JOB_FILE_FORMATS, resolve, scene_to_job
+
+#: The exit status that says "this job needs something I cannot do".
+NOT_SUPPORTED_STATUS = 77
+#: Features a program cannot deliver through protocol version 1 (it returns colour only).
+NOT_IN_PROTOCOL = {"depth-readback": "the job protocol returns colour only, no depth"}
+#: How far below 0 a colour value may be (float rounding in a subtraction) before the
+#: output counts as out of range.
+RANGE_SLACK = 2.0**-20
+_MEMORY_WORDS = re.compile(r"MemoryError|out of memory|cannot allocate|bad_alloc|"
+                           r"memory allocation", re.IGNORECASE)
+_SIGNAL_HINTS = {"SIGXCPU": "its CPU-time limit", "SIGXFSZ": "its output-size limit",
+                 "SIGKILL": "a kill (out of memory, or a limit)"}
+
+
+class ExternalAdapter:
+    """A program that reads a job file and writes an image."""
+
+    def __init__(self, command: str, name: str = "external",
+                 base_dir: str | Path | None = None,
+                 capabilities: Mapping[str, Any] | None = None,
+                 limits: Mapping[str, Any] | None = None,
+                 env: Mapping[str, str] | None = None,
+                 float_format: str = "pfm",
+                 hide: Sequence[str | Path] = ()) -> None:
+        spec = parse_renderer({"command": command,
+                               "capabilities": dict(capabilities or {}),
+                               "limits": dict(limits or {}), "env": dict(env or {}),
+                               "float_format": float_format},
+                              key=name, base_dir=base_dir)
+        self.name = name
+        self.command = command
+        self.base_dir = Path(spec["base_dir"] or Path.cwd())
+        self.limits = Limits(**spec["limits"])
+        self.env = spec["env"]
+        self.formats = {**JOB_FILE_FORMATS, "float32": spec["float_format"]}
+        self.hide = [Path(p).resolve() for p in hide]
+        claims = spec["capabilities"]
+        features = set(claims["features"] if claims["features"] is not None else FEATURES)
+        bits = claims["subpixel_bits"]
+        self.capabilities = Capabilities(
+            features=frozenset(features - set(NOT_IN_PROTOCOL)),
+            subpixel_bits=None if bits == "float" else int(bits),
+            tie_rule=claims["tie_rule"], output="float32",
+            judged_as=claims["judged_as"], informative=claims["informative"],
+            reasons={**NOT_IN_PROTOCOL,
+                     **{f: "the renderer does not claim it" for f in FEATURES
+                        if f not in features and f not in NOT_IN_PROTOCOL}})
+        self._argv = self._resolve(shlex.split(command))
+
+    # -- the command ---------------------------------------------------------------------
+
+    def _resolve(self, argv: list[str]) -> list[str]:
+        """The program found on the caller's PATH or against ``base_dir``; relative
+        arguments naming files in ``base_dir`` made absolute (the program runs elsewhere)."""
+        if not argv:
+            return argv
+        out = []
+        for i, arg in enumerate(argv):
+            if "{" in arg or arg.startswith("-"):
+                out.append(arg)
+                continue
+            local = self.base_dir / arg
+            if i == 0 and "/" not in arg:
+                found = shutil.which(arg) or (str(local) if local.is_file() else None)
+                out.append(found or arg)
+            elif not Path(arg).is_absolute() and local.exists():
+                out.append(str(local.resolve()))
+            else:
+                out.append(arg)
+        return out
+
+    def _argv_for(self, job: Path, output: Path) -> list[str]:
+        argv = [a.replace("{job}", str(job)).replace("{output}", str(output))
+                for a in self._argv]
+        if not any("{job}" in a for a in self._argv):
+            argv.append(str(job))
+        return argv
+
+    # -- the adapter protocol ------------------------------------------------------------
+
+    def available(self) -> tuple[bool, str]:
+        if not self._argv:
+            return False, "empty command"
+        program = Path(self._argv[0])
+        if not program.is_absolute():
+            return False, f"program {self._argv[0]!r} not found (on PATH or in {self.base_dir})"
+        if not program.is_file():
+            return False, f"program {program} does not exist (build it first?)"
+        if not program.stat().st_mode & 0o111:
+            return False, f"program {program} is not executable"
+        return True, f"runs {shlex.join(self._argv)}; isolation: {isolation().kind}"
+
+    def info(self) -> dict[str, str]:
+        iso = isolation()
+        lim = self.limits
+        return {"renderer": f"external: {self.command}", "program": self._argv[0],
+                "isolation": f"{iso.kind} ({iso.description})",
+                "limits": f"wall {lim.wall_s:g} s, CPU {lim.cpu_s or lim.wall_s:g} s, "
+                          f"memory {lim.memory_mb} MiB, output {lim.output_mb} MiB"}
+
+    def render(self, case: Case) -> Frame:
+        file_format = self.formats[case.output.format]
+        workdir = Path(tempfile.mkdtemp(prefix="renderconf-job-"))
+        try:
+            output = workdir / f"output.{file_format}"
+            job = workdir / "job.json"
+            job.write_text(json.dumps(scene_to_job(resolve(case), output.name, file_format)),
+                           encoding="utf-8")
+            done = run_sandboxed(self._argv_for(job, output), workdir, self.limits,
+                                 hide=self.hide, env=self.env,
+                                 readable=[self.base_dir, Path(self._argv[0])])
+            self._check_exit(done)
+            color = self._read(output, file_format)
+        finally:
+            shutil.rmtree(workdir, ignore_errors=True)
+        return Frame(color=color, encoding=case.output.encoding,
+                     meta={"program_seconds": f"{done.seconds:.3f}"})
+
+    def close(self) -> None:
+        pass
+
+    # -- reading what it did -------------------------------------------------------------
+
+    def _check_exit(self, done: Completed) -> None:
+        log = _log(done)
+        if done.timed_out:
+            raise RenderError(f"timeout: the program ran past its wall-time limit of "
+                              f"{self.limits.wall_s:g} s", log)
+        if done.returncode == NOT_SUPPORTED_STATUS:
+            lines = [ln.strip() for ln in done.stderr.splitlines() if ln.strip()]
+            said = next((ln.split(":", 1)[1].strip() for ln in lines
+                         if ln.lower().startswith("not-supported:")), None)
+            raise NotSupported(said or "the program said not-supported (exit status 77)")
+        if done.returncode != 0:
+            sig = done.signal
+            if sig is not None:
+                hint = _SIGNAL_HINTS.get(sig)
+                what = f"was killed by {sig}" + (f" ({hint})" if hint else "")
+            else:
+                what = f"exited with status {done.returncode}"
+            if _MEMORY_WORDS.search(done.stderr):
+                what += f" (out of memory: its limit is {self.limits.memory_mb} MiB)"
+            raise RenderError(f"crash: the program {what}", log)
+
+    def _read(self, output: Path, file_format: str) -> np.ndarray:
+        if not output.is_file():
+            raise RenderError(f"no output: the program exited 0 without writing "
+                              f"{output.name} ({file_format.upper()})")
+        size = output.stat().st_size
+        if size > self.limits.output_mb * 1024 * 1024:
+            raise RenderError(f"bad output: {output.name} is {size} bytes, over the "
+                              f"{self.limits.output_mb} MiB limit")
+        channels = _channels(output, file_format)
+        if channels not in (3, 4):
+            raise RenderError(f"bad output: {output.name} has {channels} channel(s); "
+                              "expected RGB or RGBA")
+        try:
+            color = read_image(output)
+        except ImageError as exc:
+            raise RenderError(f"bad output: {exc.what}") from None
+        finite = np.isfinite(color)
+        low = finite & (color < -RANGE_SLACK)
+        if low.any():
+            y, x, c = (int(v) for v in np.argwhere(low)[0])
+            raise RenderError(f"bad output: negative colour values ({int(low.sum())} "
+                              f"values; first {float(color[y, x, c]):.6g} at pixel "
+                              f"(x={x}, y={y}), channel {'RGBA'[c]})")
+        return color
+
+
+def _log(done: Completed) -> str:
+    parts = []
+    if done.stderr.strip():
+        parts.append("stderr (tail):\n" + done.stderr)
+    if done.stdout.strip():
+        parts.append("stdout (tail):\n" + done.stdout)
+    return "\n".join(parts)
+
+
+def _channels(path: Path, file_format: str) -> int:
+    """The number of colour channels the file holds, from its header."""
+    if file_format == "pfm":
+        with path.open("rb") as fh:
+            head = fh.read(2)
+        return 1 if head == b"Pf" else 3  # a file that is not PFM is refused by the reader
+    if file_format == "png":
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            with Image.open(path) as im:
+                return {"L": 1, "LA": 2, "I;16": 1, "P": 3, "RGB": 3, "RGBA": 4}.get(im.mode,
+                                                                                     0)
+        except (UnidentifiedImageError, OSError):
+            return 3  # the reader says what is wrong with it
+    return 4 if file_format == "exr" else 3

@@ -1,0 +1,142 @@
+"""External renderers described in a file: ``[renderers.NAME]`` tables (docs/external.md).
+
+A renderer table says how to run the program and what it claims::
+
+    [renderers.minirast]
+    command = "build/minirast {job}"     # relative paths: against this file's folder
+    [renderers.minirast.capabilities]
+    features = ["unorm8-output", "perspective-camera", "phong", "per-fragment-lighting"]
+    subpixel_bits = 8                    # or "float" for an unsnapped renderer
+    tie_rule = "left-bottom"
+    [renderers.minirast.limits]
+    wall_s = 10                          # seconds of wall time per case
+    memory_mb = 1024                     # address space
+    cpu_s = 10                           # CPU seconds
+    output_mb = 64                       # the largest file it may write
+
+The same table, without the ``renderers.NAME`` prefix, describes one program given as
+``--target external:COMMAND`` (all defaults) or a student's submission. What a renderer
+claims decides which cases it is given (the others are ``not-supported``) and the reference
+it is judged against.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from renderconf.case import CaseError, read_toml, validation_problems
+from renderconf.features import FEATURES
+from renderconf.reference_impl.raster import TIE_RULES
+
+FORMAT_DOC = "the renderer format; see docs/external.md"
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Claims(_Strict):
+    """What a renderer says it can express and how it rasterizes."""
+
+    #: the capability names it implements (renderconf/features.py); None: all of them
+    features: list[str] | None = None
+    #: its fixed-point subpixel precision, or "float" (no snapping: a ray tracer)
+    subpixel_bits: Annotated[int, Field(ge=0, le=16)] | Literal["float"] = 8
+    tie_rule: str = "left-bottom"
+    #: a tolerance profile every case is judged with (e.g. "perceptual")
+    judged_as: Literal["strict", "weak", "perceptual"] | None = None
+    informative: bool = False
+
+    @field_validator("features")
+    @classmethod
+    def _known(cls, v: list[str] | None) -> list[str] | None:
+        unknown = [f for f in v or () if f not in FEATURES]
+        if unknown:
+            raise ValueError(f"unknown feature(s) {', '.join(map(repr, unknown))}; expected "
+                             f"names from: {', '.join(FEATURES)}")
+        return v
+
+    @field_validator("tie_rule")
+    @classmethod
+    def _tie(cls, v: str) -> str:
+        if v not in TIE_RULES:
+            raise ValueError(f"expected one of {', '.join(TIE_RULES)}, got {v!r}")
+        return v
+
+
+class Limits(_Strict):
+    """What one run of the program may use."""
+
+    wall_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
+    cpu_s: Annotated[float, Field(gt=0, le=3600)] | None = None  # default: wall_s
+    memory_mb: Annotated[int, Field(ge=16, le=1 << 20)] = 1024
+    output_mb: Annotated[int, Field(ge=1, le=1 << 14)] = 64
+
+
+class RendererSpec(_Strict):
+    """One external renderer: its command, what it claims, its limits."""
+
+    command: Annotated[str, Field(min_length=1)]
+    capabilities: Claims = Claims()
+    limits: Limits = Limits()
+    #: environment variables passed to the program (the rest of the environment is not)
+    env: dict[str, str] = {}
+    #: the file format of float cases: PFM (RGB) or OpenEXR (RGB or RGBA)
+    float_format: Literal["pfm", "exr"] = "pfm"
+
+    @field_validator("command")
+    @classmethod
+    def _command(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("expected a command line")
+        return v
+
+
+def parse_renderer(table: Mapping[str, Any], *, file: str | Path | None = None,
+                   key: str = "", base_dir: str | Path | None = None) -> dict[str, Any]:
+    """Validate one renderer table; return the options for
+    ``adapters.create(NAME, options)``. Errors name ``file`` and the key under ``key``."""
+    try:
+        spec = RendererSpec.model_validate(dict(table))
+    except ValidationError as exc:
+        raise CaseError(file, validation_problems(exc, key, FORMAT_DOC)) from None
+    options = spec.model_dump()
+    options["base_dir"] = str(Path(base_dir).resolve()) if base_dir is not None else None
+    return options
+
+
+def load_config(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The renderers of a file's ``[renderers.NAME]`` tables: name → adapter options.
+    Relative commands are resolved against the file's folder."""
+    path = Path(path)
+    data = read_toml(path)
+    unknown = [k for k in data if k != "renderers"]
+    if unknown:
+        raise CaseError(path, [(k, f"unknown key (not part of {FORMAT_DOC})")
+                               for k in unknown])
+    tables = data.get("renderers")
+    if not isinstance(tables, Mapping) or not tables:
+        raise CaseError(path, [("renderers", "expected one or more [renderers.NAME] tables")])
+    out: dict[str, dict[str, Any]] = {}
+    problems: list[tuple[str, str]] = []
+    for name, table in tables.items():
+        key = f"renderers.{name}"
+        if not NAME_PATTERN.match(name) or ":" in name:
+            problems.append((key, "expected a name of letters, digits, '_', '.', '-'"))
+            continue
+        if not isinstance(table, Mapping):
+            problems.append((key, "expected a table"))
+            continue
+        try:
+            out[name] = parse_renderer(table, file=path, key=key, base_dir=path.parent)
+        except CaseError as exc:
+            problems.extend(exc.problems)
+    if problems:
+        raise CaseError(path, problems)
+    return out
