@@ -137,17 +137,63 @@ class _Rendered:
     files: list[Path]
 
 
-def _check_target(target: str) -> None:
-    _target_list(target, option="--target")
+#: The renderer file read when --config is not given and it exists.
+DEFAULT_CONFIG = Path("renderconf.toml")
+
+CONFIG_OPTION = click.option(
+    "-c", "--config", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help=f"A file of [renderers.NAME] tables: external programs by name (docs/external.md) "
+         f"[default: ./{DEFAULT_CONFIG} if it exists].")
 
 
-def _renderer(target: str) -> Callable[[Case], Any]:
+def _renderers(config: Path | None) -> dict[str, dict[str, Any]]:
+    """The named external renderers of the config file (none without one)."""
+    from renderconf import adapters
+    from renderconf.renderers import load_config
+
+    if config is None:
+        if not DEFAULT_CONFIG.is_file():
+            return {}
+        config = DEFAULT_CONFIG
+    renderers = load_config(config)
+    clash = [n for n in renderers if n in adapters.TARGETS]
+    if clash:
+        raise UsageError(f"{config}: renderers.{clash[0]}: the name of a built-in target; "
+                         "expected another name")
+    return renderers
+
+
+def _targets(spec: str | None, config: Path | None, option: str = "--targets",
+             hide: tuple[Path, ...] = ()) -> tuple[list[str], dict[str, dict[str, Any]]]:
+    """The targets named by ``spec`` (all built-in ones and the config's renderers when it
+    is empty), and the adapter options of the external ones (which never see ``hide``)."""
+    from renderconf import adapters
+
+    renderers = _renderers(config)
+    if not spec:
+        names = adapters.target_names() + list(renderers)
+    else:
+        names = list(dict.fromkeys(t.strip() for t in spec.split(",") if t.strip()))
+    unknown = [t for t in names if not (adapters.is_target(t) or t in renderers)]
+    if unknown or not names:
+        raise UsageError(f"{option}: unknown target(s) {', '.join(unknown) or '(none)'}; "
+                         f"known targets: {', '.join([*adapters.TARGETS, *renderers])}, "
+                         "external:COMMAND for any program, or module:Factory for an "
+                         "adapter of your own")
+    options: dict[str, dict[str, Any]] = {}
+    for name in names:
+        if name in renderers or name.startswith(adapters.EXTERNAL_PREFIX):
+            options[name] = {**renderers.get(name, {}),
+                             "hide": [str(p.resolve()) for p in hide]}
+    return names, options
+
+
+def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:
     """The ``render(case) -> Frame`` function of ``target``, in this process."""
     from renderconf import adapters
 
-    _check_target(target)
     try:
-        adapter = adapters.create(target)
+        adapter = adapters.create(target, options)
     except (ImportError, AttributeError) as exc:
         raise UsageError(f"target {target!r} cannot be loaded ({exc})") from None
     ok, why = adapter.available()
@@ -235,14 +281,16 @@ def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str
 @click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
 @click.option("--tag", help="Only cases with this tag.")
 @click.option("-t", "--target", default="reference", show_default=True,
-              help="The renderer: a target name (see `renderconf doctor`) or module:Factory.")
+              help="The renderer: a target name (see `renderconf doctor`), a renderer of "
+                   "the --config file, external:COMMAND, or module:Factory.")
 @click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path),
               help="An image file (.npy, .pfm, .exr, .png) for one case, else a folder.")
 @click.option("-f", "--format", "format_spec", metavar="FORMATS",
               help="With a folder as -o: npy, pfm, exr, png, comma-separated for several "
                    "[default: npy].")
+@CONFIG_OPTION
 def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str | None,
-           target: str, out: Path, format_spec: str | None) -> None:
+           target: str, out: Path, format_spec: str | None, config: Path | None) -> None:
     """Render cases with a target into image files.
 
     With one case and -o ending in .npy, .pfm, .exr or .png, that one file is written; else
@@ -263,12 +311,12 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
     if not (cases or all_cases or stage or tag):
         raise UsageError("name at least one CASE (an id, a glob on ids or a .toml file), "
                          "or use --all, --stage or --tag")
-    _check_target(target)
+    _, target_options = _targets(target, config, option="--target")
     entries = find_entries(cases, stage=stage, tag=tag)
     if not entries:
         raise UsageError("no case matches the selection")
     plan = _plan(entries, out, format_spec)
-    renderer = _renderer(target)
+    renderer = _renderer(target, target_options.get(target, {}))
     directory = not (len(plan) == 1 and plan[0][1] == [out])
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -311,18 +359,6 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
 # --- run ---------------------------------------------------------------------------------
 
 
-def _target_list(spec: str | None, option: str = "--targets") -> list[str]:
-    from renderconf import adapters
-
-    if not spec:
-        return adapters.target_names()
-    names = [t.strip() for t in spec.split(",") if t.strip()]
-    unknown = [t for t in names if not adapters.is_target(t)]
-    if unknown or not names:
-        raise UsageError(f"{option}: unknown target(s) {', '.join(unknown) or '(none)'}; "
-                         f"known targets: {', '.join(adapters.TARGETS)}, or module:Factory "
-                         "for an adapter of your own")
-    return list(dict.fromkeys(names))
 
 
 _VERDICT_STYLE = {"pass": "green", "warn": "yellow", "fail": "red", "error": "magenta",
@@ -346,8 +382,10 @@ _VERDICT_STYLE = {"pass": "green", "warn": "yellow", "fail": "red", "error": "ma
               metavar="VERT FRAG", default=None,
               help="Grade your own GLSL vertex and fragment shaders on the moderngl target "
                    "(interface: docs/shaders.md).")
+@CONFIG_OPTION
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
-        out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None) -> None:
+        out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None,
+        config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
     Every selected case (all of them when none is named) runs on every target; each frame
@@ -365,6 +403,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
       renderconf run 'raster.*' --targets reference -o out/raster
       renderconf run --stage shading --jobs 2
       renderconf run 'shade.*' --shaders my.vert my.frag
+      renderconf run --targets 'external:./myrenderer {job}'
+      renderconf run --config renderers.toml --targets minirast
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
@@ -373,8 +413,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
 
     if shaders and targets_spec is None:
         targets_spec = "moderngl"
-    targets = _target_list(targets_spec)
-    target_options: dict[str, dict[str, Any]] = {}
+    targets, target_options = _targets(targets_spec, config, hide=(out,))
     if shaders:
         if "moderngl" not in targets:
             raise UsageError("--shaders grades shaders on the moderngl target; add it to "
@@ -535,18 +574,19 @@ def _write_maps(out: Path, maps: dict[str, Any]) -> None:
 
 @cli.command()
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
-def doctor(as_json: bool) -> None:
+@CONFIG_OPTION
+def doctor(as_json: bool, config: Path | None) -> None:
     """Say which targets work on this machine, and why not where they do not.
 
     Each target is started in a process of its own, as a run would start it, and asked
     whether it is available; its versions and renderer strings are listed.
     """
-    from renderconf import adapters
     from renderconf.runner import TargetProcess
 
     rows = []
-    for name in adapters.target_names():
-        proc = TargetProcess(name, timeout_s=120)
+    names, options = _targets(None, config)
+    for name in names:
+        proc = TargetProcess(name, timeout_s=120, options=options.get(name))
         proc.ensure()
         caps = proc.capabilities
         rows.append({
