@@ -1,0 +1,331 @@
+"""The external target with real programs (tests/external_programs/behave.py): one that
+follows the protocol, and one per way of misbehaving — hang, crash, segfault, wrong size,
+garbage, nothing, NaN, negative values, unbounded allocation, the network, writing outside
+its directory, reading a hidden file, leftover children. Each gets its verdict in one run,
+and the run goes on.
+
+Every case here draws only outside the view volume, so the right image is the clear colour:
+``behave.py clear`` is correct by construction (it writes the job's clear colour, encoded as
+the job says), independently of the reference that judges it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import socket
+import sys
+import tempfile
+import threading
+from collections.abc import Iterator
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import numpy as np
+import pytest
+from casebuild import make_case
+
+from renderconf import adapters, runner
+from renderconf.case import Case, CaseError
+from renderconf.library import load_library
+from renderconf.renderers import load_config, parse_renderer
+from renderconf.results import Run
+from renderconf.sandbox import isolation
+from renderconf.scene import resolve, scene_to_job
+
+PROGRAM = Path(__file__).resolve().parent / "external_programs" / "behave.py"
+SCHEMA = resources.files("renderconf") / "schema" / "job-1.json"
+CLEAR = (0.25, 0.5, 0.75, 1.0)
+
+
+def command(mode: str, *args: str) -> str:
+    return shlex.join([sys.executable, str(PROGRAM), mode, "{job}", *args])
+
+
+def outside_case(fmt: str = "float32", encoding: str = "linear", case_id: str = "x") -> Case:
+    """A triangle wholly right of the view volume (x > w): only the clear colour shows."""
+    case = make_case({"positions": [[2.0, -0.5, 0, 1], [3.0, -0.5, 0, 1], [2.5, 0.5, 0, 1]],
+                      "colors": [[1, 0, 0]] * 3}, width=12, height=8,
+                     output={"format": fmt, "encoding": encoding, "clear_color": list(CLEAR)},
+                     checks=("coverage", "color"))
+    return case.model_copy(update={"case": case.case.model_copy(
+        update={"id": f"test.external.{case_id}"})})
+
+
+@pytest.fixture(scope="module")
+def listener() -> Iterator[tuple[str, list[bool]]]:
+    """A TCP server on this machine's loopback; records whether anyone connected."""
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.2)
+    hits: list[bool] = []
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                continue
+            hits.append(True)
+            conn.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield f"127.0.0.1:{server.getsockname()[1]}", hits
+    stop.set()
+    thread.join(2)
+    server.close()
+
+
+@pytest.fixture(scope="module")
+def outside_dir() -> Iterator[Path]:
+    """A folder outside /tmp (the sandbox's /tmp is private), holding a 'hidden' file."""
+    with tempfile.TemporaryDirectory(dir="/var/tmp", prefix="renderconf-test-") as d:
+        hidden = Path(d) / "hidden"
+        hidden.mkdir()
+        (hidden / "secret_case.toml").write_text("id = 'secret'\n")
+        yield Path(d)
+
+
+MODES = ["clear", "hang", "crash", "segfault", "wrong-size", "garbage", "nothing", "nan",
+         "negative", "hog", "not-supported", "network", "escape", "peek", "env", "straggler"]
+
+
+@pytest.fixture(scope="module")
+def misbehaving_run(tmp_path_factory: pytest.TempPathFactory,
+                    listener: tuple[str, list[bool]], outside_dir: Path,
+                    ) -> tuple[Run, dict[str, dict[str, Any]]]:
+    """One run: every mode as a target of its own on a float and an 8-bit case."""
+    out = tmp_path_factory.mktemp("external-run")
+    extra = {"network": [listener[0]], "escape": [str(outside_dir / "escaped.txt")],
+             "peek": [str(outside_dir / "hidden" / "secret_case.toml")]}
+    limits = {"wall_s": 2.0, "memory_mb": 512}
+    options = {f"ext-{m}": {"command": command(m, *extra.get(m, [])), "limits": limits,
+                            "hide": [str(outside_dir / "hidden"), str(out)]}
+               for m in MODES}
+    os.environ["RENDERCONF_SECRET_TOKEN"] = "do-not-leak"
+    try:
+        cases = [outside_case("float32", "linear", "float"),
+                 outside_case("unorm8", "srgb", "unorm8")]
+        the_run = runner.run(cases, runner.RunOptions(
+            targets=list(options), out=out, target_options=options, timeout_s=60))
+    finally:
+        del os.environ["RENDERCONF_SECRET_TOKEN"]
+    results: dict[str, dict[str, Any]] = {}
+    for r in the_run.results:
+        results.setdefault(r.target.removeprefix("ext-"), {})[r.case_id.rsplit(".", 1)[1]] = r
+    return the_run, results
+
+
+def test_every_target_has_a_result_for_every_case(misbehaving_run: tuple) -> None:
+    the_run, results = misbehaving_run
+    assert sorted(results) == sorted(MODES)
+    assert all(sorted(v) == ["float", "unorm8"] for v in results.values())
+    assert len(the_run.results) == 2 * len(MODES)
+
+
+def test_a_correct_program_passes_float_pfm_and_8bit_png(misbehaving_run: tuple) -> None:
+    for kind, r in misbehaving_run[1]["clear"].items():
+        assert r.verdict == "pass", (kind, r.reason, r.log)
+
+
+@pytest.mark.parametrize(("mode", "starts"), [
+    ("hang", "timeout: the program ran past its wall-time limit of 2 s"),
+    ("crash", "crash: the program exited with status 3"),
+    ("segfault", "crash: the program was killed by SIGSEGV"),
+    ("wrong-size", "wrong size: expected 12×8 (width×height), got 13×8"),
+    ("garbage", "bad output: "),
+    ("nothing", "no output: the program exited 0 without writing output."),
+    ("straggler", "no output: "),
+    ("nan", "colour has 288 NaN values"),
+    ("negative", "bad output: negative colour values"),
+])
+def test_each_misbehaviour_is_an_error_naming_it(misbehaving_run: tuple, mode: str,
+                                                 starts: str) -> None:
+    # NaN and negative values exist in float output only (PNG holds 0..255)
+    kinds = ["float"] if mode in ("nan", "negative") else ["float", "unorm8"]
+    for kind in kinds:
+        r = misbehaving_run[1][mode][kind]
+        assert r.verdict == "error", (mode, kind, r.verdict, r.reason)
+        assert r.reason.startswith(starts), (mode, kind, r.reason)
+
+
+def test_nan_is_named_as_nan(misbehaving_run: tuple) -> None:
+    r = misbehaving_run[1]["nan"]["float"]
+    assert "NaN" in r.reason
+
+
+def test_a_crash_keeps_the_stderr_tail(misbehaving_run: tuple) -> None:
+    for r in misbehaving_run[1]["crash"].values():
+        assert "edge function overflow" in r.log
+    assert "dereference NULL" in misbehaving_run[1]["segfault"]["float"].log
+
+
+def test_unbounded_allocation_is_stopped_by_the_memory_limit(misbehaving_run: tuple) -> None:
+    for r in misbehaving_run[1]["hog"].values():
+        assert r.verdict == "error"
+        assert r.reason.startswith("crash: "), r.reason
+        assert "out of memory: its limit is 512 MiB" in r.reason, r.reason
+        assert "MemoryError" in r.log
+
+
+def test_exit_77_is_not_supported_with_the_programs_reason(misbehaving_run: tuple) -> None:
+    for r in misbehaving_run[1]["not-supported"].values():
+        assert r.verdict == "not-supported"
+        assert r.reason == "this renderer has no spotlights"
+
+
+def test_the_environment_is_scrubbed(misbehaving_run: tuple) -> None:
+    for r in misbehaving_run[1]["env"].values():
+        assert r.verdict == "pass", (r.reason, r.log)
+
+
+needs_netns = pytest.mark.skipif(isolation().kind == "none",
+                                 reason="no network namespace here: " + isolation().description)
+needs_bwrap = pytest.mark.skipif(isolation().kind != "bwrap",
+                                 reason="file-system isolation needs bubblewrap: "
+                                        + isolation().description)
+
+
+@needs_netns
+def test_the_network_cannot_be_reached(misbehaving_run: tuple,
+                                       listener: tuple[str, list[bool]]) -> None:
+    for r in misbehaving_run[1]["network"].values():
+        assert r.verdict == "pass", (r.reason, r.log)
+    assert listener[1] == [], "a sandboxed program connected to this machine's loopback"
+
+
+@needs_bwrap
+def test_writing_outside_its_directory_fails(misbehaving_run: tuple, outside_dir: Path
+                                             ) -> None:
+    for r in misbehaving_run[1]["escape"].values():
+        assert r.verdict == "pass", (r.reason, r.log)
+    assert not (outside_dir / "escaped.txt").exists()
+
+
+@needs_bwrap
+def test_hidden_paths_cannot_be_read(misbehaving_run: tuple) -> None:
+    for r in misbehaving_run[1]["peek"].values():
+        assert r.verdict == "pass", (r.reason, r.log)
+
+
+def test_the_peek_program_does_see_the_file_without_the_hide_list(
+        tmp_path: Path, outside_dir: Path) -> None:
+    """The peek test above is not vacuous: unhidden, the same program finds the file."""
+    secret = outside_dir / "hidden" / "secret_case.toml"
+    adapter = adapters.create("peek", {"command": command("peek", str(secret))})
+    with pytest.raises(adapters.RenderError, match="crash: the program exited with status 6"):
+        adapter.render(outside_case())
+
+
+def test_the_isolation_in_use_is_reported(misbehaving_run: tuple) -> None:
+    info = misbehaving_run[1]["clear"]["float"].target_info
+    assert info["isolation"].startswith(isolation().kind)
+    assert "wall 2 s" in info["limits"] and "memory 512 MiB" in info["limits"]
+
+
+# --- the job and its schema ------------------------------------------------------------
+
+
+def test_every_library_case_gives_a_job_valid_against_the_shipped_schema() -> None:
+    schema = json.loads(SCHEMA.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+    for case in load_library():
+        job = json.loads(json.dumps(scene_to_job(resolve(case))))
+        errors = [f"{e.json_path}: {e.message}" for e in validator.iter_errors(job)]
+        assert not errors, (case.id, errors[:3])
+
+
+@pytest.mark.parametrize("damage", [
+    lambda j: j.pop("draws"),
+    lambda j: j["output"].update(file_format="bmp"),
+    lambda j: j["draws"][0]["positions"][0].pop(),
+    lambda j: j["camera"].update(projection=[[1, 0, 0, 0]] * 3),
+    lambda j: j.update(version=2),
+    lambda j: j["lights"].append({"type": "area"}),
+])
+def test_the_schema_refuses_damaged_jobs(damage: Any) -> None:
+    case = next(c for c in load_library() if c.light)
+    job = json.loads(json.dumps(scene_to_job(resolve(case))))
+    damage(job)
+    validator = jsonschema.Draft202012Validator(json.loads(SCHEMA.read_text()))
+    assert list(validator.iter_errors(job))
+
+
+def test_the_job_holds_the_matrices_that_map_vertices_to_the_window() -> None:
+    """clip = P·V·M·x from the job alone lands where the case's camera says: the eye's
+    target point projects to the centre of the view volume."""
+    case = next(c for c in load_library() if c.camera.type == "perspective")
+    job = scene_to_job(resolve(case))
+    p, v = np.array(job["camera"]["projection"]), np.array(job["camera"]["view"])
+    target = np.array([*job["camera"]["parameters"]["target"], 1.0])
+    clip = p @ v @ target
+    assert abs(clip[0] / clip[3]) < 1e-12 and abs(clip[1] / clip[3]) < 1e-12
+    assert job["output"]["path"] == "output.pfm" and job["version"] == 1
+
+
+# --- renderer descriptions -------------------------------------------------------------
+
+
+def test_a_config_file_names_renderers_with_claims_and_limits(tmp_path: Path) -> None:
+    (tmp_path / "r.toml").write_text(f"""
+[renderers.mine]
+command = {json.dumps(command("clear"))}
+[renderers.mine.capabilities]
+features = ["float-output", "clip-space-input"]
+subpixel_bits = 4
+[renderers.mine.limits]
+wall_s = 3
+""")
+    options = load_config(tmp_path / "r.toml")["mine"]
+    adapter = adapters.create("mine", options)
+    caps = adapter.capabilities
+    assert caps.features == {"float-output", "clip-space-input"}
+    assert caps.subpixel_bits == 4 and adapter.limits.wall_s == 3
+    assert caps.why_not(outside_case("unorm8", "srgb")) == (
+        "needs srgb-encoding (the renderer does not claim it), unorm8-output (the renderer "
+        "does not claim it)")
+    assert adapter.render(outside_case()).color.shape == (8, 12, 4)
+
+
+@pytest.mark.parametrize(("text", "key", "expected"), [
+    ("[renderers.a]\ncomand = 'x'\n", "renderers.a.comand", "unknown key"),
+    ("[renderers.a]\n", "renderers.a.command", "required key is missing"),
+    ("[renderers.a]\ncommand = 'x'\n[renderers.a.capabilities]\nfeatures = ['warp-drive']\n",
+     "renderers.a.capabilities.features", "unknown feature(s) 'warp-drive'"),
+    ("[renderers.a]\ncommand = 'x'\n[renderers.a.capabilities]\ntie_rule = 'up'\n",
+     "renderers.a.capabilities.tie_rule", "expected one of left-bottom"),
+    ("[renderers.a]\ncommand = 'x'\n[renderers.a.limits]\nwall_s = -1\n",
+     "renderers.a.limits.wall_s", "greater than 0"),
+    ("[renderers.'a b']\ncommand = 'x'\n", "renderers.a b", "expected a name"),
+    ("[renderer.a]\ncommand = 'x'\n", "renderer", "unknown key"),
+])
+def test_a_bad_config_names_file_key_and_what_was_expected(tmp_path: Path, text: str,
+                                                            key: str, expected: str) -> None:
+    (tmp_path / "r.toml").write_text(text)
+    with pytest.raises(CaseError) as err:
+        load_config(tmp_path / "r.toml")
+    problems = dict(err.value.problems)
+    assert key in problems, problems
+    assert expected in problems[key]
+    assert err.value.file == str(tmp_path / "r.toml")
+
+
+def test_relative_commands_resolve_against_the_base_dir(tmp_path: Path) -> None:
+    (tmp_path / "prog.py").write_text(PROGRAM.read_text())
+    options = parse_renderer({"command": f"{sys.executable} prog.py clear {{job}}"},
+                             base_dir=tmp_path)
+    adapter = adapters.create("rel", options)
+    assert adapter.available()[0]
+    frame = adapter.render(outside_case())
+    assert np.allclose(frame.color[0, 0], CLEAR)
+
+
+def test_a_missing_program_is_unavailable_with_the_reason(tmp_path: Path) -> None:
+    adapter = adapters.create("external:./no-such-renderer {job}", {"base_dir": tmp_path})
+    ok, why = adapter.available()
+    assert not ok and "no-such-renderer" in why
