@@ -18,9 +18,10 @@ OUT := out/report
 
 # EGL/Mesa (llvmpipe) for the OpenGL cross-checks; python3-venv so that `python3 -m venv`
 # works on a fresh Debian 12; chromium for the report's browser tests (Playwright drives it);
-# a C compiler, cJSON and libpng for the example renderer in examples/renderers/.
+# a C compiler, cJSON and libpng for the example renderer in examples/renderers/; bubblewrap
+# to sandbox external renderers (without it they run with weaker, reported isolation).
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 libosmesa6 python3-venv chromium libllvm19 \
-	gcc libc6-dev make libcjson-dev libpng-dev pkg-config
+	gcc libc6-dev make libcjson-dev libpng-dev pkg-config bubblewrap
 
 # Private caches: Mesa, Chromium and Blender write there, never to $HOME.
 CACHE := $(CURDIR)/.cache
