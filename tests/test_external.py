@@ -329,3 +329,66 @@ def test_a_missing_program_is_unavailable_with_the_reason(tmp_path: Path) -> Non
     adapter = adapters.create("external:./no-such-renderer {job}", {"base_dir": tmp_path})
     ok, why = adapter.available()
     assert not ok and "no-such-renderer" in why
+
+
+# --- the command line ------------------------------------------------------------------
+
+OUTSIDE_TOML = """
+[case]
+id = "test.external.cli"
+title = "A triangle wholly outside the view volume"
+stage = "culling"
+why = "Only the clear colour shows."
+checks = ["coverage", "color"]
+
+[output]
+width = 12
+height = 8
+clear_color = [0.25, 0.5, 0.75, 1.0]
+
+[camera]
+type = "clip"
+
+[[mesh]]
+positions = [[2.0, -0.5, 0, 1], [3.0, -0.5, 0, 1], [2.5, 0.5, 0, 1]]
+colors = [[1, 0, 0], [1, 0, 0], [1, 0, 0]]
+"""
+
+
+def cli(*args: str, cwd: Path) -> Any:
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "renderconf", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300, check=False)
+
+
+def test_run_with_an_external_command_and_a_named_renderer(tmp_path: Path) -> None:
+    (tmp_path / "case.toml").write_text(OUTSIDE_TOML)
+    (tmp_path / "renderconf.toml").write_text(
+        f"[renderers.crashy]\ncommand = {json.dumps(command('crash'))}\n")
+    done = cli("run", "case.toml", "--targets", f"external:{command('clear')},crashy",
+               "-o", "out", cwd=tmp_path)
+    assert done.returncode == 1, done.stderr  # crashy errors
+    assert "Traceback" not in done.stderr
+    results = {r["target"]: r for r in json.loads(
+        (tmp_path / "out" / "results.json").read_text())["results"]}
+    assert results[f"external:{command('clear')}"]["verdict"] == "pass"
+    assert results["crashy"]["verdict"] == "error"
+    assert results["crashy"]["reason"] == "crash: the program exited with status 3"
+
+
+def test_a_bad_renderer_file_exits_2_naming_file_and_key(tmp_path: Path) -> None:
+    (tmp_path / "case.toml").write_text(OUTSIDE_TOML)
+    (tmp_path / "r.toml").write_text("[renderers.x]\ncommand = 'a'\nlimit = {}\n")
+    done = cli("run", "case.toml", "--config", "r.toml", "-o", "out", cwd=tmp_path)
+    assert done.returncode == 2
+    assert "r.toml: renderers.x.limit: unknown key" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_a_renderer_may_not_take_a_built_in_name(tmp_path: Path) -> None:
+    (tmp_path / "case.toml").write_text(OUTSIDE_TOML)
+    (tmp_path / "r.toml").write_text("[renderers.moderngl]\ncommand = 'a'\n")
+    done = cli("render", "case.toml", "--config", "r.toml", "-o", "x.npy", cwd=tmp_path)
+    assert done.returncode == 2
+    assert "renderers.moderngl: the name of a built-in target" in done.stderr
