@@ -137,7 +137,10 @@ static void normal_matrix(const double m[16], double n[9]) {
 
 /* ---------- 4. shading ------------------------------------------------------------------ */
 
-static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static double dot3(const double *a, const double *b) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+static double clamp01(double v) { return fmin(fmax(v, 0.0), 1.0); }
 static void normalize3(double *v) { /* a zero vector stays zero */
     double l = sqrt(dot3(v, v));
     if (l > 0) for (int i = 0; i < 3; i++) v[i] /= l;
@@ -184,7 +187,7 @@ static void phong(const Ctx *cx, const Material *m, const double *p, const doubl
 static void apply_hdr(const Ctx *cx, double c[4]) {
     if (cx->hdr == 2) return;
     if (cx->hdr == 1 && cx->hdr_max > 0) for (int i = 0; i < 3; i++) c[i] /= cx->hdr_max;
-    for (int i = 0; i < 4; i++) c[i] = fmin(fmax(c[i], 0.0), 1.0);
+    for (int i = 0; i < 4; i++) c[i] = clamp01(c[i]);
 }
 
 /* The fragment colour (linear RGBA) from the interpolated vertex values. Per-vertex (Gouraud)
@@ -206,7 +209,8 @@ static double encode1(const Ctx *cx, double v) {
     return v;
 #else
     double a = fabs(v), s = v < 0 ? -1.0 : 1.0;
-    if (cx->encoding == 1) return s * (a <= 0.0031308 ? 12.92 * a : 1.055 * pow(a, 1 / 2.4) - 0.055);
+    if (cx->encoding == 1)
+        return s * (a <= 0.0031308 ? 12.92 * a : 1.055 * pow(a, 1 / 2.4) - 0.055);
     if (cx->encoding == 2) return s * pow(a, 1.0 / cx->gamma);
     return v;
 #endif
@@ -229,7 +233,7 @@ static double decode1(const Ctx *cx, double v) {
  * code floor(255·clamp(v, 0, 1) + ½), as k/255. */
 static double store1(const Ctx *cx, double v) {
     if (!cx->unorm8) return v;
-    return floor(255.0 * fmin(fmax(v, 0.0), 1.0) + 0.5) / 255.0;
+    return floor(255.0 * clamp01(v) + 0.5) / 255.0;
 }
 
 /* ---------- 5. visibility ----------------------------------------------------------------- */
@@ -264,9 +268,9 @@ static void write_fragment(Ctx *cx, const DrawState *ds, int x, int y, double z,
         if (ds->blend) {
             int a = i == 3;
             double dst = a ? cx->color[4 * p + i] : decode1(cx, cx->color[4 * p + i]);
-            if (cx->unorm8) c[i] = fmin(fmax(c[i], 0.0), 1.0);
+            if (cx->unorm8) c[i] = clamp01(c[i]);
             c[i] = c[i] * ds->blend_src[a] + dst * ds->blend_dst[a];
-            if (cx->unorm8) c[i] = fmin(fmax(c[i], 0.0), 1.0);
+            if (cx->unorm8) c[i] = clamp01(c[i]);
         }
         cx->color[4 * p + i] = store1(cx, i == 3 ? c[i] : encode1(cx, c[i]));
     }
@@ -402,20 +406,22 @@ static void line(Ctx *cx, const DrawState *ds, const Vert v[2], const Vert *prov
     double s = (xmajor ? dx : dy) < 0 ? -1.0 : 1.0, big = s * 0x1p-20, small = s * 0x1p-40;
     a[0] += xmajor ? big : small, a[1] += xmajor ? small : big;
     b[0] += xmajor ? big : small, b[1] += xmajor ? small : big;
-    int i0 = (int)fmax(floor(fmin(a[0], b[0]) - 2), 0), i1 = (int)fmin(ceil(fmax(a[0], b[0]) + 2), cx->W - 1);
-    int j0 = (int)fmax(floor(fmin(a[1], b[1]) - 2), 0), j1 = (int)fmin(ceil(fmax(a[1], b[1]) + 2), cx->H - 1);
+    int i0 = (int)fmax(floor(fmin(a[0], b[0]) - 2), 0);
+    int i1 = (int)fmin(ceil(fmax(a[0], b[0]) + 2), cx->W - 1);
+    int j0 = (int)fmax(floor(fmin(a[1], b[1]) - 2), 0);
+    int j1 = (int)fmin(ceil(fmax(a[1], b[1]) + 2), cx->H - 1);
     for (int j = j0; j <= j1; j++)
         for (int i = i0; i <= i1; i++) {
-            double qx = i + 0.5, cy = j + 0.5, dist = INFINITY;
+            double px = i + 0.5, py = j + 0.5, dist = INFINITY;
             /* the L1 distance to the segment is convex and piecewise linear in t: its
              * minimum is at t = 0, t = 1, or where one of its two terms vanishes */
-            double ts[4] = {0, 1, dx != 0 ? (qx - a[0]) / dx : 0, dy != 0 ? (cy - a[1]) / dy : 0};
+            double ts[4] = {0, 1, dx != 0 ? (px - a[0]) / dx : 0, dy != 0 ? (py - a[1]) / dy : 0};
             for (int k = 0; k < 4; k++) {
                 double t = fmin(fmax(ts[k], 0), 1);
-                dist = fmin(dist, fabs(a[0] + t * dx - qx) + fabs(a[1] + t * dy - cy));
+                dist = fmin(dist, fabs(a[0] + t * dx - px) + fabs(a[1] + t * dy - py));
             }
-            if (!(dist < 0.5) || fabs(b[0] - qx) + fabs(b[1] - cy) < 0.5) continue;
-            double t = fmin(fmax(((qx - a[0]) * dx + (cy - a[1]) * dy) / (dx * dx + dy * dy), 0), 1);
+            if (!(dist < 0.5) || fabs(b[0] - px) + fabs(b[1] - py) < 0.5) continue;
+            double t = clamp01(((px - a[0]) * dx + (py - a[1]) * dy) / (dx * dx + dy * dy));
             double lambda[2] = {1 - t, t}, attrs[NV], rgba[4];
             interpolate(cx, v, 2, lambda, provoking, attrs);
             shade_fragment(cx, ds, attrs, rgba);
@@ -556,7 +562,8 @@ static void read_state(const Ctx *cx, const cJSON *d, DrawState *ds) {
     ds->ccw = is(st, "front_face", "ccw");
     ds->depth_test = cJSON_IsTrue(get(dep, "test"));
     ds->depth_write = cJSON_IsTrue(get(dep, "write"));
-    static const char *funcs[] = {"never", "less", "equal", "lequal", "greater", "notequal", "gequal", "always"};
+    static const char *funcs[] = {"never", "less", "equal", "lequal",
+                                  "greater", "notequal", "gequal", "always"};
     for (int i = 0; i < 8; i++) if (is(dep, "func", funcs[i])) ds->depth_func = i;
     if (cJSON_IsTrue(get(get(st, "stencil"), "test"))) not_supported("the stencil test");
     ds->blend = cJSON_IsTrue(get(bl, "enabled"));
@@ -577,7 +584,8 @@ static void read_state(const Ctx *cx, const cJSON *d, DrawState *ds) {
             not_supported("blending of encoded values");
     }
     const cJSON *mask;
-    cJSON_ArrayForEach(mask, get(st, "color_mask")) if (!cJSON_IsTrue(mask)) not_supported("colour masks");
+    cJSON_ArrayForEach(mask, get(st, "color_mask"))
+        if (!cJSON_IsTrue(mask)) not_supported("colour masks");
     if (ds->primitive == 2 && lround(num(st, "line_width")) > 1) not_supported("wide lines");
     ds->point_size = num(st, "point_size");
     const cJSON *vp = get(st, "viewport");
@@ -624,7 +632,8 @@ static void read_shading(Ctx *cx, const cJSON *job) {
         not_supported("only the unlit and phong shading models");
     if (cx->phong && !is(sh, "color_material", "none")) not_supported("glColorMaterial");
     cx->per_vertex = is(sh, "frequency", "per-vertex");
-    cx->interp = is(sh, "interpolation", "noperspective") ? 1 : is(sh, "interpolation", "flat") ? 2 : 0;
+    cx->interp = is(sh, "interpolation", "noperspective") ? 1
+               : is(sh, "interpolation", "flat")          ? 2 : 0;
     cx->hdr = is(sh, "hdr", "max-normalize") ? 1 : is(sh, "hdr", "none") ? 2 : 0;
     cx->local_viewer = is(sh, "viewer", "local");
     nums(get(sh, "scene_ambient"), cx->scene_ambient, 3);
@@ -671,7 +680,10 @@ static void draw(Ctx *cx, const cJSON *d, const double P[16], const double V[16]
         if (ne) nums(ne, nrm, 3), ne = ne->next;
         for (int r = 0; r < 4; r++) {
             v[CLIP + r] = world[r] = 0;
-            for (int c = 0; c < 4; c++) v[CLIP + r] += MVP[4 * r + c] * x[c], world[r] += M[4 * r + c] * x[c];
+            for (int c = 0; c < 4; c++) {
+                v[CLIP + r] += MVP[4 * r + c] * x[c];
+                world[r] += M[4 * r + c] * x[c];
+            }
         }
         for (int r = 0; r < 3; r++) {
             v[WORLD + r] = world[r] / (world[3] != 0 ? world[3] : 1.0);
@@ -792,8 +804,8 @@ static void write_png(const Ctx *cx, const char *path) {
     png_write_info(png, info);
     unsigned char *row = malloc((size_t)cx->W * 4);
     for (int y = cx->H - 1; y >= 0; y--) {
-        for (int x = 0; x < cx->W * 4; x++)
-            row[x] = (unsigned char)floor(255.0 * fmin(fmax(cx->color[(size_t)y * cx->W * 4 + x], 0.0), 1.0) + 0.5);
+        const double *src = cx->color + (size_t)y * cx->W * 4;
+        for (int x = 0; x < cx->W * 4; x++) row[x] = (unsigned char)floor(255.0 * clamp01(src[x]) + 0.5);
         png_write_row(png, row);
     }
     png_write_end(png, NULL);
@@ -837,7 +849,8 @@ int main(int argc, char **argv) {
     double clear[4], P[16], V[16];
     nums(get(out, "clear_color"), clear, 4);
     for (size_t p = 0; p < n; p++) {
-        for (int c = 0; c < 4; c++) cx.color[4 * p + c] = store1(&cx, c == 3 ? clear[c] : encode1(&cx, clear[c]));
+        for (int c = 0; c < 4; c++)
+            cx.color[4 * p + c] = store1(&cx, c == 3 ? clear[c] : encode1(&cx, clear[c]));
         cx.depth[p] = num(out, "clear_depth");
     }
     const cJSON *cam = get(job, "camera"), *d;
