@@ -66,17 +66,20 @@ class RubricError(CaseError):
     """A rubric that cannot be used: ``file: key: what was expected`` per problem."""
 
 
-def _read_toml(path: Path, error: type[CaseError] = CaseError) -> dict[str, Any]:
+def _read_toml(path: Path, error: type[CaseError] = CaseError, shown: str | Path | None = None
+               ) -> dict[str, Any]:
+    """The parsed file; problems name it as ``shown`` (default: its path)."""
+    shown = path if shown is None else shown
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise error(path, [("", f"cannot read the file ({exc.strerror})")]) from None
+        raise error(shown, [("", f"cannot read the file ({exc.strerror})")]) from None
     except UnicodeDecodeError:
-        raise error(path, [("", "expected a UTF-8 text file")]) from None
+        raise error(shown, [("", "expected a UTF-8 text file")]) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(path, [("", f"not valid TOML: {exc}")]) from None
+        raise error(shown, [("", f"not valid TOML: {exc}")]) from None
 
 
 # --------------------------------------------------------------------------------------
@@ -374,7 +377,8 @@ def load_submission(folder: Path) -> Submission:
         sub.error = f"no {SUBMISSION_FILE} in the submission folder ({SUBMISSION_DOC})"
         return sub
     try:  # messages name the file as the student knows it, not where the grader keeps it
-        sub = _parse_submission(sub, _read_toml(path), Path(SUBMISSION_FILE))
+        sub = _parse_submission(sub, _read_toml(path, shown=SUBMISSION_FILE),
+                                Path(SUBMISSION_FILE))
     except CaseError as exc:
         sub.error = f"malformed {SUBMISSION_FILE}: {exc}"
     return sub
@@ -507,7 +511,8 @@ class SubmissionScore:
     def to_json(self) -> dict[str, Any]:
         return {"schema": SCORE_SCHEMA, "submission": self.name, "kind": self.kind,
                 "score": _round(self.score), "max_score": _round(self.max_score),
-                "error": self.error, "grader_error": self.grader_error,
+                # the trace stays with the instructor (_hidden/NAME/grader-error.txt)
+                "error": self.error, "grader_error": bool(self.grader_error),
                 "seconds": round(self.seconds, 3), "counts": self.counts(),
                 "stages": self.stages(), "cases": [c.public() for c in self.cases]}
 
@@ -825,8 +830,10 @@ def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[l
         for s in stages:
             row += [f"{st[s]['score']:g}", f"{st[s]['max_score']:g}"] if s in st else ["", ""]
         counts = sc.counts()
-        error = sc.error or (f"grader error: {sc.grader_error.splitlines()[-1]}"
-                             if sc.grader_error else "")
+        error = "; ".join(filter(None, [
+            f"grader error: {sc.grader_error.strip().splitlines()[-1]} (see "
+            f"{HIDDEN_FOLDER}/{sc.name}/grader-error.txt)" if sc.grader_error else "",
+            sc.error]))
         row += [counts[v] for v in VERDICTS] + [error, f"{sc.seconds:.1f}"]
         rows.append(row)
     return header, rows

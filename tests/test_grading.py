@@ -1,0 +1,540 @@
+"""``renderconf grade``: rubrics, partial credit, and a class of real shader submissions on
+the moderngl target (a correct pair, one that does not compile, one without the specular
+term, a folder without submission.toml, a malformed one) with a hidden case."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import gltargets
+import pytest
+from click.testing import CliRunner
+
+from renderconf import grading, policy, runner
+from renderconf.case import CaseError, load_case
+from renderconf.cli import _Group
+from renderconf.grade_cli import grade_command
+from renderconf.library import find_entries
+from renderconf.results import Check, Result
+
+ROOT = Path(__file__).resolve().parents[1]
+SHADERS = ROOT / "examples" / "shaders"
+PHONG = [e.id for e in find_entries(["shade.phong.*"])]
+#: a lit case that a specular-less Phong still passes (no specular in the material)
+LAMBERT = "shade.lambert.cosine_law"
+#: an unlit case: not supported by a shader submission (graded on lighting)
+UNLIT = "raster.fill_rule.shared_diagonal"
+SELECTION = [*PHONG, LAMBERT, UNLIT]
+SECRET = "SECRET-7f3a-hidden-why"
+HIDDEN_ID = "hidden.phong.secret_sphere"
+
+RUBRIC = """
+[rubric]
+title = "Test class"
+not_supported = "exclude"
+[stages]
+shading = 2
+[[cases]]
+match = "shade.phong.multiple_lights"
+points = 5
+"""
+
+
+def _cases(ids: list[str]) -> list[Any]:
+    return [e.case for e in find_entries(ids)]
+
+
+# --------------------------------------------------------------------------------------
+# Rubric parsing
+# --------------------------------------------------------------------------------------
+
+def _problems(text: str) -> list[tuple[str, str]]:
+    with pytest.raises(grading.RubricError) as info:
+        grading.parse_rubric(__import__("tomllib").loads(text), "r.toml")
+    return info.value.problems
+
+
+@pytest.mark.parametrize(("text", "key"), [
+    ("colour = 1", "colour"),
+    ("[rubric]\nnot_supported = 'skip'", "rubric.not_supported"),
+    ("[rubric]\nwarn = 'half'", "rubric.warn"),
+    ("[rubric]\nwarn = 1.5", "rubric.warn"),
+    ("[rubric]\nwarn_floor = -0.1", "rubric.warn_floor"),
+    ("[rubric]\ncases = []", "rubric.cases"),
+    ("[rubric]\ntitel = 'x'", "rubric.titel"),
+    ("[stages]\nshadin = 2", "stages.shadin"),
+    ("[stages]\nshading = -2", "stages.shading.points"),
+    ("[stages]\nshading = {total = 'ten'}", "stages.shading.total"),
+    ("[stages]\nshading = {each = 1}", "stages.shading.each"),
+    ("[[cases]]\npoints = 2", "cases[0].match"),
+    ("[[cases]]\nmatch = 'shade.*'", "cases[0].points"),
+    ("[[cases]]\nmatch = 'shade.*'\npoints = 1\nweight = 2", "cases[0].weight"),
+    ("[gradescope]\nhidden_visibility = 'never'", "gradescope.hidden_visibility"),
+])
+def test_bad_rubrics_name_the_key(text: str, key: str) -> None:
+    assert key in [k for k, _ in _problems(text)]
+
+
+def test_rubric_errors_are_case_errors_with_file_key_expected(tmp_path: Path) -> None:
+    bad = tmp_path / "rubric.toml"
+    bad.write_text("[stages]\nshadin = 2\n[rubric]\nwarn = 'half'\n")
+    with pytest.raises(CaseError) as info:
+        grading.load_rubric(bad)
+    text = str(info.value)
+    assert f"{bad}: stages.shadin: expected a stage" in text
+    assert f"{bad}: rubric.warn: expected" in text
+    bad.write_text("[rubric\n")
+    with pytest.raises(grading.RubricError, match="not valid TOML"):
+        grading.load_rubric(bad)
+
+
+def test_rubric_patterns_that_name_no_case_are_refused() -> None:
+    rubric = grading.parse_rubric({"cases": [{"match": "shade.phong.*", "points": 1},
+                                             {"match": "shade.phnog.*", "points": 1}]}, "r")
+    with pytest.raises(grading.RubricError) as info:
+        rubric.check_patterns(PHONG)
+    assert [k for k, _ in info.value.problems] == ["cases[1].match"]
+
+
+def test_points_stage_then_cases_in_order_then_total() -> None:
+    cases = _cases([*PHONG, LAMBERT])
+    assert len(PHONG) == 4
+    # every shading case 2; the phong ones 3; multiple_lights 6 (the later entry wins)
+    rubric = grading.parse_rubric({
+        "stages": {"shading": 2},
+        "cases": [{"match": "shade.phong.*", "points": 3},
+                  {"match": "shade.phong.multiple_lights", "points": 6}]}, "r")
+    pts = rubric.points(cases)
+    assert pts[LAMBERT] == 2
+    assert pts["shade.phong.multiple_lights"] == 6
+    assert pts["shade.phong.highlight_sphere"] == 3
+    # a total of 30 shared in proportion; no stage points now, so the Lambert case keeps
+    # its case file's 1: weights 3+3+6+3+1 = 16
+    rubric = grading.parse_rubric({
+        "stages": {"shading": {"total": 30}},
+        "cases": [{"match": "shade.phong.*", "points": 3},
+                  {"match": "shade.phong.multiple_lights", "points": 6}]}, "r")
+    pts = rubric.points(cases)
+    assert math.isclose(pts["shade.phong.multiple_lights"], 30 * 6 / 16)
+    assert math.isclose(pts[LAMBERT], 30 * 1 / 16)
+    assert math.isclose(sum(pts.values()), 30)
+    # excluded cases take no share: 30 over 3+3+6+3 = 15
+    pts = rubric.points(cases, excluded=[LAMBERT])
+    assert pts[LAMBERT] == 0 and math.isclose(pts["shade.phong.multiple_lights"], 12)
+    # no rubric entry: the case file's [grading] points (1 by default)
+    assert grading.Rubric().points(cases) == dict.fromkeys([*PHONG, LAMBERT], 1.0)
+
+
+# --------------------------------------------------------------------------------------
+# Partial credit
+# --------------------------------------------------------------------------------------
+
+def _weak_limit(name: str, pixels: int) -> float:
+    t = next(t for t in policy.THRESHOLDS["weak"] if t.name == name)
+    return float(t.effective_limit(pixels))
+
+
+def _strict_limit(name: str) -> float:
+    return float(next(t for t in policy.THRESHOLDS["strict"] if t.name == name).limit)
+
+
+def _warn(*checks: Check) -> Result:
+    return Result("x.y", "t", "shading", "x", "warn", checks=list(checks))
+
+
+def test_warn_ramp_against_hand_derived_numbers() -> None:
+    # 64×64 image: the weak coverage limit is max(1, floor(0.001 × 4096)) = 4, strict 0
+    assert _weak_limit("coverage.missed_must", 64 * 64) == 4
+    assert _strict_limit("coverage.missed_must") == 0
+    one_missed = [Check("coverage.missed_must", 1, 0, False, "strict", ""),
+                  Check("coverage.missed_must", 1, 4, True, "weak", "")]
+    rubric = grading.Rubric(warn_floor=0.5)
+    # t = (1 − 0)/(4 − 0) = 0.25 → credit = 1 − 0.5 × 0.25 = 0.875
+    credit, note = rubric.credit(_warn(*one_missed))
+    assert credit == pytest.approx(0.875)
+    assert "t = 0.25" in note
+    # ΔE p95 3.0 between the strict 2.0 and the weak 2 × 2.0 = 4.0: t = 0.5, the larger
+    assert _strict_limit("deltae.p95") == 2.0 and _weak_limit("deltae.p95", 1) == 4.0
+    de = [Check("deltae.p95", 3.0, 2.0, False, "strict", ""),
+          Check("deltae.p95", 3.0, 4.0, True, "weak", "")]
+    assert rubric.credit(_warn(*one_missed, *de))[0] == pytest.approx(0.75)
+    # a band of no width (value.outside: 0 allowed by both tiers): t = 1, the floor
+    flat = [Check("value.outside", 12, 0, False, "strict", ""),
+            Check("value.outside", 0, 0, True, "weak", "")]
+    assert rubric.credit(_warn(*flat))[0] == pytest.approx(0.5)
+    assert grading.Rubric(warn_floor=0.2).credit(_warn(*flat))[0] == pytest.approx(0.2)
+    # beyond the weak limit on the strict comparison's scale: clamped at t = 1
+    far = [Check("coverage.missed_must", 9, 0, False, "strict", ""),
+           Check("coverage.missed_must", 3, 4, True, "weak", "")]
+    assert rubric.credit(_warn(*far))[0] == pytest.approx(0.5)
+    # perceptual profile: perceptual → perceptual-warn, FLIP 0.06 in [0.05, 0.10]: t = 0.2
+    flip = [Check("flip.mean", 0.06, 0.05, False, "perceptual", ""),
+            Check("flip.mean", 0.06, 0.10, True, "perceptual-warn", "")]
+    assert rubric.credit(_warn(*flip))[0] == pytest.approx(1 - 0.5 * 0.2)
+
+
+def test_credit_per_verdict_and_warn_modes() -> None:
+    warn = _warn(Check("value.outside", 3, 0, False, "strict", ""),
+                 Check("value.outside", 0, 0, True, "weak", ""))
+    assert grading.Rubric(warn="full").credit(warn)[0] == 1.0
+    assert grading.Rubric(warn=0.3).credit(warn)[0] == 0.3
+    for verdict, credit in (("pass", 1.0), ("fail", 0.0), ("error", 0.0),
+                            ("not-supported", 0.0)):
+        r = Result("x.y", "t", "shading", "x", verdict)
+        assert grading.Rubric().credit(r)[0] == credit
+
+
+def test_score_results_not_supported_zero_or_excluded() -> None:
+    cases = _cases([LAMBERT, "shade.phong.highlight_sphere"])
+    results = {LAMBERT: Result(LAMBERT, "t", "shading", "x", "not-supported"),
+               "shade.phong.highlight_sphere": Result("shade.phong.highlight_sphere", "t",
+                                                      "shading", "x", "pass")}
+    zero = grading.score_results(grading.Rubric(), cases, results)
+    assert [(s.points, s.max_points, s.excluded) for s in zero] == [(0, 1, False),
+                                                                    (1, 1, False)]
+    out = grading.score_results(grading.Rubric(not_supported="exclude"), cases, results)
+    assert [(s.points, s.max_points, s.excluded) for s in out] == [(0, 0, True),
+                                                                   (1, 1, False)]
+    # a case without a result is an error worth 0
+    missing = grading.score_results(grading.Rubric(), cases, {})
+    assert [s.verdict for s in missing] == ["error", "error"]
+
+
+# --------------------------------------------------------------------------------------
+# Submission folders
+# --------------------------------------------------------------------------------------
+
+def _shader_submission(folder: Path, edit: tuple[str, str] | None = None) -> Path:
+    folder.mkdir(parents=True)
+    for ext in ("vert", "frag"):
+        shutil.copy(SHADERS / f"phong_per_fragment.{ext}", folder / f"phong.{ext}")
+    if edit is not None:
+        frag = folder / "phong.frag"
+        text = frag.read_text()
+        assert edit[0] in text
+        frag.write_text(text.replace(edit[0], edit[1]))
+    (folder / "submission.toml").write_text('shaders = ["phong.vert", "phong.frag"]\n')
+    return folder
+
+
+def test_submission_files_are_checked_never_raised(tmp_path: Path) -> None:
+    none = tmp_path / "none"
+    none.mkdir()
+    assert "no submission.toml" in grading.load_submission(none).error
+    for text, expected in [
+        ("shaders = 'x'", "shaders: expected"),
+        ("shaders = ['a.vert', 'a.frag']", "shaders[0]: expected a file"),
+        ("shaders = ['../x.vert', 'a.frag']", "inside the submission folder"),
+        ("command = 'x'\nshaders = ['a.vert', 'a.frag']", "expected either command"),
+        ("nonsense = 1", "nonsense: unknown key"),
+        ("command = [", "not valid TOML"),
+    ]:
+        folder = tmp_path / f"s{abs(hash(text))}"
+        folder.mkdir()
+        (folder / "submission.toml").write_text(text)
+        sub = grading.load_submission(folder)
+        assert expected in sub.error, (text, sub.error)
+        assert sub.kind == ""
+        assert str(tmp_path) not in sub.error  # named as the student knows it
+    good = grading.load_submission(_shader_submission(tmp_path / "good"))
+    assert (good.kind, good.target, good.error) == ("shaders", "moderngl", "")
+    assert good.options["shaders"] == [str((tmp_path / "good" / f"phong.{e}").resolve())
+                                       for e in ("vert", "frag")]
+
+
+def test_find_submissions_skips_files_and_underscore_folders(tmp_path: Path) -> None:
+    for name in ("b", "a", "_notes", ".git"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "README").write_text("x")
+    assert [p.name for p in grading.find_submissions(tmp_path)] == ["a", "b"]
+    with pytest.raises(grading.UsageError):
+        grading.find_submissions(tmp_path / "a")
+
+
+# --------------------------------------------------------------------------------------
+# A class of real shader submissions
+# --------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def moderngl_here() -> None:
+    for _ in gltargets.start("moderngl"):
+        pass
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory: pytest.TempPathFactory, moderngl_here: None
+           ) -> dict[str, Any]:
+    base = tmp_path_factory.mktemp("class")
+    subs = base / "submissions"
+    _shader_submission(subs / "good")
+    # GLSL that does not compile: a missing semicolon
+    _shader_submission(subs / "broken", ("vec3 n = normalize(normal);",
+                                         "vec3 n = normalize(normal)"))
+    # Phong without its specular term: loses the Phong cases, keeps the Lambert one
+    _shader_submission(subs / "nospec", (" + u_specular_l[i] * S.rgb * phong", ""))
+    (subs / "empty").mkdir()
+    (subs / "malformed").mkdir()
+    (subs / "malformed" / "submission.toml").write_text("shaders = 3\n")
+    hidden = base / "hidden"
+    hidden.mkdir()
+    text = (ROOT / "cases/shading/phong_highlight_sphere.toml").read_text()
+    text = text.replace('id = "shade.phong.highlight_sphere"', f'id = "{HIDDEN_ID}"', 1)
+    text = text.replace('why = """', f'why = """{SECRET} ', 1)
+    (hidden / "secret.toml").write_text(text)
+    assert load_case(hidden / "secret.toml").id == HIDDEN_ID
+    rubric = base / "rubric.toml"
+    rubric.write_text(RUBRIC)
+    out = base / "grades"
+    t0 = time.perf_counter()
+    res = CliRunner().invoke(grade_command, [
+        str(subs), "--rubric", str(rubric), "--hidden-cases", str(hidden),
+        "--cases", ",".join(SELECTION), "-o", str(out), "--jobs", "2"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    scores = {p.name: json.loads((p / "score.json").read_text())
+              for p in out.iterdir() if (p / "score.json").is_file()}
+    return {"out": out, "output": res.output, "scores": scores, "hidden": hidden,
+            "seconds": time.perf_counter() - t0}
+
+
+def _case(score: dict[str, Any], case_id: str) -> dict[str, Any]:
+    return next(c for c in score["cases"] if c["case_id"] == case_id)
+
+
+@pytest.mark.gl
+def test_correct_submission_earns_every_point(graded: dict[str, Any]) -> None:
+    good = graded["scores"]["good"]
+    # shading cases 2 points each, multiple_lights 5; the unlit case is excluded:
+    # 3 × 2 + 5 (phong) + 2 (lambert) + 2 (the hidden one, a shading case) = 15
+    assert good["max_score"] == 15
+    assert good["score"] == 15
+    assert _case(good, UNLIT)["verdict"] == "not-supported"
+    assert _case(good, UNLIT)["excluded"] is True
+    assert good["stages"]["shading"]["score"] == 15
+    assert good["stages"]["rasterization"]["max_score"] == 0
+
+
+@pytest.mark.gl
+def test_wrong_submission_loses_the_phong_points(graded: dict[str, Any]) -> None:
+    nospec = graded["scores"]["nospec"]
+    for case_id in PHONG:
+        c = _case(nospec, case_id)
+        assert c["verdict"] == "fail" and c["points"] == 0, c
+        assert c["failures"]
+    assert _case(nospec, LAMBERT)["verdict"] == "pass"
+    assert _case(nospec, LAMBERT)["points"] == 2
+    hidden = _case(nospec, HIDDEN_ID)
+    assert hidden["verdict"] == "fail" and hidden["points"] == 0
+    assert nospec["score"] == 2 and nospec["max_score"] == 15
+
+
+@pytest.mark.gl
+def test_broken_submission_is_errors_and_the_others_are_graded(graded: dict[str, Any]
+                                                               ) -> None:
+    broken = graded["scores"]["broken"]
+    for case_id in [*PHONG, LAMBERT]:
+        c = _case(broken, case_id)
+        assert c["verdict"] == "error" and c["points"] == 0
+        assert "compile" in c["reason"]
+    assert broken["score"] == 0 and broken["max_score"] == 15
+    assert graded["scores"]["good"]["score"] == 15
+    for name, why in (("empty", "no submission.toml"), ("malformed", "shaders: expected")):
+        s = graded["scores"][name]
+        assert why in s["error"]
+        assert s["score"] == 0
+        assert {c["verdict"] for c in s["cases"]} == {"error"}
+        assert (graded["out"] / name / "score.html").is_file()
+
+
+@pytest.mark.gl
+def test_gradebook_has_one_row_per_submission(graded: dict[str, Any]) -> None:
+    with open(graded["out"] / "gradebook.csv", newline="") as f:
+        rows = {r["submission"]: r for r in csv.DictReader(f)}
+    assert sorted(rows) == ["broken", "empty", "good", "malformed", "nospec"]
+    good = rows["good"]
+    assert (good["score"], good["max_score"], good["percent"]) == ("15", "15", "100.0")
+    assert (good["shading"], good["shading max"]) == ("15", "15")
+    assert (good["rasterization"], good["rasterization max"]) == ("0", "0")
+    # 4 phong + lambert + the hidden case pass; the unlit case is not supported
+    assert (good["pass"], good["not-supported"], good["fail"], good["error"]) == \
+        ("6", "1", "0", "0")
+    assert good["problem"] == ""
+    assert rows["nospec"]["fail"] == "5" and rows["nospec"]["score"] == "2"
+    assert "no submission.toml" in rows["empty"]["problem"]
+    assert rows["empty"]["error"] == str(len(SELECTION) + 1)
+
+
+@pytest.mark.gl
+def test_gradescope_results_shape(graded: dict[str, Any]) -> None:
+    gs = json.loads((graded["out"] / "nospec" / "results.json").read_text())
+    assert set(gs) >= {"score", "max_score", "tests", "output", "visibility"}
+    assert gs["score"] == 2 and gs["max_score"] == 15
+    assert len(gs["tests"]) == len(SELECTION) + 1
+    for t in gs["tests"]:
+        assert set(t) >= {"name", "score", "max_score", "output", "visibility"}
+        assert isinstance(t["score"], float) and isinstance(t["max_score"], float)
+    assert sum(t["score"] for t in gs["tests"]) == pytest.approx(gs["score"])
+    assert sum(t["max_score"] for t in gs["tests"]) == pytest.approx(gs["max_score"])
+    hidden = next(t for t in gs["tests"] if HIDDEN_ID in t["name"])
+    assert hidden["visibility"] == "after_published"
+    assert hidden["output"] == "verdict: fail (a hidden case: no details)"
+    phong = next(t for t in gs["tests"] if t["name"].startswith(PHONG[0]))
+    assert phong["status"] == "failed" and "verdict: fail" in phong["output"]
+    assert "report/cases/" in phong["output"]
+    # the run's own results.json is in report/, under its own name
+    assert json.loads((graded["out"] / "nospec" / "report" / "results.json").read_text()
+                      )["schema"] == "renderconf.results/1"
+
+
+@pytest.mark.gl
+def test_score_sheet_links_case_pages_and_escapes(graded: dict[str, Any]) -> None:
+    folder = graded["out"] / "nospec"
+    html = (folder / "score.html").read_text()
+    for case_id in PHONG:
+        page = f"report/cases/{case_id}.html"
+        assert f'href="{page}"' in html
+        assert (folder / page).is_file()
+    assert "<script" not in html
+    assert "the student&#39;s shaders" in html or "the student's" not in html
+    assert (folder / "report" / "index.html").is_file()
+
+
+@pytest.mark.gl
+def test_hidden_cases_never_reach_the_students_folders(graded: dict[str, Any]) -> None:
+    out = graded["out"]
+    for name in graded["scores"]:
+        folder = out / name
+        for f in folder.rglob("*"):
+            assert f.suffix != ".toml", f
+            if f.is_file():
+                data = f.read_bytes()
+                assert SECRET.encode() not in data, f
+                # the hidden case's id appears only in the score files, never in the report
+                if HIDDEN_ID.encode() in data:
+                    assert f.name in ("score.json", "score.html", "results.json") and \
+                        f.parent == folder, f
+        hidden = _case(graded["scores"][name], HIDDEN_ID)
+        assert set(hidden) == {"case_id", "title", "stage", "verdict", "points",
+                               "max_points", "hidden", "excluded"}
+    # the instructor's copy has the whole report of the hidden case
+    secret = out / grading.HIDDEN_FOLDER / "good" / "report"
+    assert SECRET in (secret / "results.json").read_text()
+
+
+# --------------------------------------------------------------------------------------
+# The command line
+# --------------------------------------------------------------------------------------
+
+def test_bad_rubric_exits_2_with_file_and_key(tmp_path: Path) -> None:
+    (tmp_path / "subs" / "a").mkdir(parents=True)
+    rubric = tmp_path / "rubric.toml"
+    rubric.write_text("[stages]\nshadin = 2\n")
+    group = _Group()  # the class of the renderconf group, which registers grade
+    group.add_command(grade_command, "grade")
+    for invoke in (lambda a: CliRunner().invoke(grade_command, a),
+                   lambda a: CliRunner().invoke(group, ["grade", *a])):
+        res = invoke([str(tmp_path / "subs"), "--rubric", str(rubric),
+                      "-o", str(tmp_path / "out")])
+        assert res.exit_code == 2, res.output
+        assert f"{rubric}: stages.shadin: expected a stage" in res.output
+        assert "Traceback" not in res.output
+    res = CliRunner().invoke(grade_command, [str(tmp_path / "subs"), "--rubric",
+                                             str(tmp_path / "nope.toml")])
+    assert res.exit_code == 2 and "Error: --rubric" in res.output
+    rubric.write_text("[[cases]]\nmatch = 'shade.phnog.*'\npoints = 1\n")
+    res = CliRunner().invoke(grade_command, [str(tmp_path / "subs"), "--rubric",
+                                             str(rubric)])
+    assert res.exit_code == 2 and "cases[0].match" in res.output
+    rubric.write_text("")
+    res = CliRunner().invoke(grade_command, [str(tmp_path / "subs"), "--rubric",
+                                             str(rubric), "--cases", "nothing.*"])
+    assert res.exit_code == 2 and "nothing.*" in res.output
+
+
+def test_a_grader_crash_on_one_submission_does_not_stop_the_others(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in ("a", "b", "c"):
+        (tmp_path / "subs" / name).mkdir(parents=True)  # no submission.toml: all errors
+    real = grading.grade_submission
+
+    def flaky(sub: grading.Submission, *args: Any, **kwargs: Any) -> grading.SubmissionScore:
+        if sub.name == "b":
+            raise RuntimeError("the grader broke")
+        return real(sub, *args, **kwargs)
+
+    monkeypatch.setattr(grading, "grade_submission", flaky)
+    rubric = grading.Rubric()
+    cases = _cases([UNLIT])
+    scores = grading.grade_all(grading.find_submissions(tmp_path / "subs"), cases, [],
+                               rubric, grading.GradeOptions(out=tmp_path / "out", jobs=2))
+    assert [s.name for s in scores] == ["a", "b", "c"]
+    assert "the grader broke" in scores[1].grader_error and not scores[0].grader_error
+    assert "no submission.toml" in scores[2].error
+    assert (tmp_path / "out" / "b" / "score.json").is_file()
+    assert "the grader broke" not in (tmp_path / "out" / "b" / "score.json").read_text()
+    assert "the grader broke" in (tmp_path / "out" / grading.HIDDEN_FOLDER / "b" /
+                                  "grader-error.txt").read_text()
+    with open(tmp_path / "out" / "gradebook.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["submission"] for r in rows] == ["a", "b", "c"]
+    assert "grader error" in rows[1]["problem"]
+
+
+# --------------------------------------------------------------------------------------
+# The shared reference cache (runner.RunOptions.references)
+# --------------------------------------------------------------------------------------
+
+def test_runs_share_one_reference_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                        ) -> None:
+    from renderconf.reference_impl import pipeline
+
+    calls: list[str] = []
+    real = pipeline.render
+
+    def counting(case: Any, **kw: Any) -> Any:
+        calls.append(case.id)
+        return real(case, **kw)
+
+    monkeypatch.setattr(pipeline, "render", counting)
+    cache = runner.ReferenceCache()
+    cases = _cases([UNLIT])
+    for i in range(2):
+        run = runner.run(cases, runner.RunOptions(
+            targets=["reference"], out=tmp_path / f"r{i}", argv=["t"], references=cache))
+        assert [r.verdict for r in run.results] == ["pass"]
+    # one frame per profile the policy reads, rendered by the first run only
+    assert calls == [UNLIT] * len(runner.PROFILES)
+    assert len(cache) == len(runner.PROFILES)
+
+
+def test_reference_cache_renders_a_frame_once_for_concurrent_callers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from renderconf.capabilities import Capabilities
+    from renderconf.reference_impl import pipeline
+
+    calls: list[str] = []
+    real = pipeline.render
+
+    def slow(case: Any, **kw: Any) -> Any:
+        calls.append(case.id)
+        time.sleep(0.2)
+        return real(case, **kw)
+
+    monkeypatch.setattr(pipeline, "render", slow)
+    cache = runner.ReferenceCache()
+    case = _cases([UNLIT])[0]
+    frames: list[Any] = []
+    threads = [threading.Thread(target=lambda: frames.append(
+        cache.get(case, Capabilities(frozenset()), "strict"))) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert calls == [UNLIT]
+    assert len(frames) == 4 and all(f is frames[0] for f in frames)
