@@ -69,6 +69,8 @@ def cli() -> None:
 
 
 def _entry_json(entry: Entry) -> dict[str, Any]:
+    from renderconf.capabilities import requirements
+
     info = entry.case.case
     return {
         "id": info.id,
@@ -76,6 +78,7 @@ def _entry_json(entry: Entry) -> dict[str, Any]:
         "title": info.title,
         "checks": list(info.checks),
         "requires": list(info.requires),
+        "needs": sorted(requirements(entry.case)),
         "tags": list(info.tags),
         "file": entry.source,
     }
