@@ -4,10 +4,10 @@
  *     minirast job.json
  *
  * reads a job (renderconf/scene.py: scene_to_job), draws it as the reference pipeline
- * does (docs/reference.md) and writes job.output.path: a PFM ("PF", RGB float32,
- * little-endian, rows bottom-up) for float32 cases, an 8-bit RGBA PNG (rows top-down) for
- * unorm8 cases. A job it cannot draw gets one line "not-supported: REASON" on stderr and
- * exit status 77.
+ * does (docs/reference.md) and writes job.output.path in job.output.file_format: "pfm"
+ * ("PF", RGB float32, little-endian, rows bottom-up) or "exr" (OpenEXR, RGBA float32) for
+ * float32 cases, "png" (8-bit RGBA, rows top-down) for unorm8 cases. A job it cannot draw
+ * gets one line "not-supported: REASON" on stderr and exit status 77.
  *
  * The pipeline, in the course's order:
  *   1. vertex transform   clip = P·V·M·x; world = M·x; normal = (M⁻¹)ᵀ·n
@@ -552,6 +552,9 @@ static void clip_line(Ctx *cx, const DrawState *ds, const Vert seg[2], const Ver
 
 /* ---------- the job ------------------------------------------------------------------------ */
 
+/* A draw's state and material (GL's defaults are already filled in by the job). What
+ * minirast cannot do — the stencil test, blend factors other than one and zero, blend
+ * equations other than add, colour masks, wide lines — is not-supported. */
 static void read_state(const Ctx *cx, const cJSON *d, DrawState *ds) {
     const cJSON *st = get(d, "state"), *dep = get(st, "depth"), *bl = get(st, "blend");
     const cJSON *m = get(d, "material");
