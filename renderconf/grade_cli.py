@@ -116,7 +116,8 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
                                                              *resolved_out.parents):
         raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
     options = grading.GradeOptions(out=out, timeout_s=timeout_s,
-                                   build_timeout_s=build_timeout_s, jobs=jobs)
+                                   build_timeout_s=build_timeout_s, jobs=jobs,
+                                   hide=[hidden_dir] if hidden_dir is not None else [])
     err = Console(stderr=True)
     progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                         TextColumn("{task.fields[last]}"), console=err, transient=True,

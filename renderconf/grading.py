@@ -31,15 +31,13 @@ import json
 import math
 import os
 import shutil
-import signal
-import subprocess
 import threading
 import time
 import tomllib
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +46,8 @@ from renderconf.errors import UsageError
 from renderconf.results import VERDICTS, Result, Run
 
 SUBMISSION_FILE = "submission.toml"
+#: the target name of a command submission in its report
+COMMAND_TARGET = "submission"
 SCORE_SCHEMA = "renderconf.score/1"
 #: Names in the output folder that are not submissions' folders.
 HIDDEN_FOLDER = "_hidden"
@@ -364,7 +364,8 @@ class Submission:
     error: str = ""  # why it cannot be graded (every case is then an error)
 
 
-_SUBMISSION_KEYS = {"command", "build", "capabilities", "limits", "env", "shaders"}
+_SUBMISSION_KEYS = {"command", "build", "capabilities", "limits", "env", "float_format",
+                    "shaders"}
 
 
 def load_submission(folder: Path) -> Submission:
@@ -419,17 +420,15 @@ def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Subm
     if build is not None and (not isinstance(build, str) or not build.strip()):
         raise CaseError(path, [("build", "expected a command line, e.g. \"make\"")])
     try:
-        from renderconf import adapters
+        from renderconf.adapters import external  # noqa: F401  (the target must load)
         from renderconf.renderers import parse_renderer
     except ImportError as exc:  # an installation without external renderers
         raise CaseError(path, [("command", f"command submissions need the external target, "
                                            f"which cannot be loaded here ({exc})")]) from None
-    if "external" not in adapters.TARGETS:
-        raise CaseError(path, [("command", "command submissions need the external target, "
-                                           "which this installation lacks")])
     table = {k: v for k, v in data.items() if k != "build"}
     sub.options = parse_renderer(table, file=path, key="", base_dir=sub.folder)
-    sub.kind, sub.target, sub.build = "command", "external", build
+    # any target name that is not built in, with a command among its options, is external
+    sub.kind, sub.target, sub.build = "command", COMMAND_TARGET, build
     return sub
 
 
@@ -563,6 +562,9 @@ class GradeOptions:
     timeout_s: float = 120.0
     build_timeout_s: float = DEFAULT_BUILD_TIMEOUT_S
     jobs: int = 1
+    #: folders a command submission's program must not see (the output folder, the
+    #: hidden cases, the other submissions); the output folder is always among them
+    hide: list[Path] = field(default_factory=list)
 
 
 def _clear(folder: Path, names: Iterable[str]) -> None:
@@ -582,31 +584,32 @@ def _error_run(cases: Sequence[Case], target: str, reason: str, log: str = "") -
                              log=log) for c in cases])
 
 
-def run_build(sub: Submission, log_path: Path, timeout_s: float) -> str:
-    """Run the submission's ``build`` in its folder; "" when it worked, else why not. Its
-    output goes to ``log_path``."""
+#: what a build may use besides its time (a compiler needs more than a render)
+BUILD_MEMORY_MB = 4096
+BUILD_OUTPUT_MB = 1024
+
+
+def run_build(sub: Submission, log_path: Path, timeout_s: float,
+              hide: Sequence[Path] = ()) -> str:
+    """Run the submission's ``build`` (``/bin/sh -c BUILD``) in its folder, in the same
+    sandbox as its renders (renderconf.sandbox: no network, ``hide`` out of sight, a
+    scrubbed environment) with ``timeout_s`` of wall and CPU time; "" when it worked, else
+    why not. What it printed (the tails of stdout and stderr) goes to ``log_path``."""
+    from renderconf import sandbox
+
     assert sub.build is not None
+    limits = sandbox.Limits(wall_s=timeout_s, cpu_s=timeout_s, memory_mb=BUILD_MEMORY_MB,
+                            output_mb=BUILD_OUTPUT_MB)
+    done = sandbox.run(["/bin/sh", "-c", sub.build], sub.folder.resolve(), limits,
+                       hide=[Path(h) for h in hide])
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(log_path, "wb") as log:
-        log.write(f"$ {sub.build}\n".encode())
-        log.flush()
-        try:
-            proc = subprocess.Popen(sub.build, shell=True, cwd=sub.folder, stdout=log,
-                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                    start_new_session=True)
-        except OSError as exc:
-            return f"build failed to start: {exc}"
-        try:
-            code = proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-            return f"build timed out after {timeout_s:g} s (see build.log)"
-    if code != 0:
-        tail = log_path.read_text(errors="replace").strip().splitlines()[-1:]
-        return f"build failed: {sub.build!r} exited with status {code}" + \
-            (f" ({tail[0][:200]})" if tail else "") + " (see build.log)"
+    log_path.write_text(f"$ {sub.build}\n{done.stdout}{done.stderr}", encoding="utf-8")
+    if done.timed_out:
+        return f"build timed out after {timeout_s:g} s (see build.log)"
+    if done.returncode != 0:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-1:]
+        return (f"build failed: {sub.build!r} exited with status {done.returncode}"
+                + (f" ({tail[0][:200]})" if tail else "") + " (see build.log)")
     return ""
 
 
@@ -631,11 +634,21 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
         run_options = runner.RunOptions(
             targets=[sub.target], out=folder, timeout_s=options.timeout_s,
             argv=["renderconf", "grade", sub.name],
-            target_options={sub.target: dict(sub.options)}, references=references)
+            target_options={sub.target: _target_options(sub, options)},
+            references=references)
         the_run = runner.run(cases, run_options,
                              progress=(lambda r: progress(sub.name, r)) if progress else None)
     reports.write_all(folder)
     return {r.case_id: r for r in the_run.results}
+
+
+def _target_options(sub: Submission, options: GradeOptions) -> dict[str, Any]:
+    out = dict(sub.options)
+    if sub.kind == "command":
+        own = sub.folder.resolve()
+        out["hide"] = [str(p) for p in dict.fromkeys(
+            Path(h).resolve() for h in [options.out, *options.hide]) if p != own]
+    return out
 
 
 def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case],
@@ -657,7 +670,8 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
         shutil.rmtree(secret)
     failure, log = sub.error, ""
     if not failure and sub.build:
-        failure = run_build(sub, student / "build.log", options.build_timeout_s)
+        failure = run_build(sub, student / "build.log", options.build_timeout_s,
+                            _target_options(sub, options).get("hide", []))
         if failure:
             log = (student / "build.log").read_text(errors="replace")[-4000:]
     visible = _run_cases(sub, cases, student / "report", options, references, progress,
@@ -908,12 +922,14 @@ def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequen
     lock = threading.Lock()
     hidden_ids = {c.id for c in hidden}
 
+    folders = [Path(f) for f in submissions]
+
     def one(folder: Path) -> SubmissionScore:
         t0 = time.perf_counter()
         sub = load_submission(folder)
+        mine = replace(options, hide=[*options.hide, *(f for f in folders if f != folder)])
         try:
-            score = grade_submission(sub, cases, hidden, rubric, options, references,
-                                     progress)
+            score = grade_submission(sub, cases, hidden, rubric, mine, references, progress)
         except Exception:  # the grader's failure on one submission; the others go on
             trace = traceback.format_exc()
             zero = score_results(rubric, [*cases, *hidden], {
@@ -935,7 +951,7 @@ def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequen
         return score
 
     with ThreadPoolExecutor(max_workers=max(1, options.jobs)) as pool:
-        futures = [pool.submit(one, Path(f)) for f in submissions]
+        futures = [pool.submit(one, f) for f in folders]
         try:
             scores = [f.result() for f in futures]
         except KeyboardInterrupt:

@@ -538,3 +538,74 @@ def test_reference_cache_renders_a_frame_once_for_concurrent_callers(
         t.join()
     assert calls == [UNLIT]
     assert len(frames) == 4 and all(f is frames[0] for f in frames)
+
+
+# --------------------------------------------------------------------------------------
+# Command submissions (the external target)
+# --------------------------------------------------------------------------------------
+
+def _command_submission(folder: Path, toml: str, files: dict[str, str] | None = None
+                        ) -> Path:
+    folder.mkdir(parents=True)
+    (folder / "submission.toml").write_text(toml)
+    for name, text in (files or {}).items():
+        (folder / name).write_text(text)
+    return folder
+
+
+def test_command_submissions_exit_1_and_failed_build_are_errors(tmp_path: Path) -> None:
+    subs = tmp_path / "subs"
+    _command_submission(subs / "exits", 'command = "python3 render.py {job}"\n',
+                        {"render.py": "import sys\nprint('no idea', file=sys.stderr)\n"
+                                      "sys.exit(1)\n"})
+    _command_submission(subs / "nobuild", 'build = "echo compiling; exit 3"\n'
+                                          'command = "./renderer {job}"\n')
+    _command_submission(subs / "badcaps", 'command = "x"\n[capabilities]\n'
+                                          'features = ["teleport"]\n')
+    cases = _cases([UNLIT, "raster.fill_rule.fan"])
+    scores = grading.grade_all(grading.find_submissions(subs), cases, [], grading.Rubric(),
+                               grading.GradeOptions(out=tmp_path / "out", jobs=2,
+                                                    timeout_s=30))
+    badcaps, exits, nobuild = scores  # sorted by name
+    assert exits.kind == "command" and exits.error == ""
+    assert [c.verdict for c in exits.cases] == ["error", "error"]
+    assert all("status 1" in c.reason for c in exits.cases)
+    assert (exits.score, exits.max_score) == (0, 2)
+    assert "submission.toml: capabilities.features" in badcaps.error
+    assert "teleport" in badcaps.error
+    assert "build failed" in nobuild.error and "status 3" in nobuild.error
+    assert [c.verdict for c in nobuild.cases] == ["error", "error"]
+    assert all(c.reason == nobuild.error for c in nobuild.cases)
+    assert "compiling" in (tmp_path / "out" / "nobuild" / "build.log").read_text()
+    page = json.loads((tmp_path / "out" / "nobuild" / "report" / "results.json").read_text())
+    assert {r["verdict"] for r in page["results"]} == {"error"}
+
+
+def _can_build_minirast() -> bool:
+    return shutil.which("cc") is not None and all(
+        Path(p).exists() for p in ("/usr/include/cjson/cJSON.h", "/usr/include/png.h"))
+
+
+@pytest.mark.skipif(not _can_build_minirast(), reason="needs cc, libcjson-dev, libpng-dev")
+def test_a_built_command_submission_is_graded(tmp_path: Path) -> None:
+    import tomllib
+
+    example = ROOT / "examples" / "renderers"
+    claims = tomllib.loads((example / "renderer.toml").read_text()
+                           )["renderers"]["minirast"]["capabilities"]
+    folder = tmp_path / "subs" / "mini"
+    folder.mkdir(parents=True)
+    for name in ("minirast.c", "Makefile"):
+        shutil.copy(example / name, folder / name)
+    features = ", ".join(json.dumps(f) for f in claims["features"])
+    (folder / "submission.toml").write_text(
+        'build = "make build/minirast"\ncommand = "build/minirast {job}"\n'
+        f'float_format = "exr"\n[capabilities]\nfeatures = [{features}]\n')
+    cases = _cases([UNLIT, "shade.phong.highlight_sphere"])
+    [score] = grading.grade_all([folder], cases, [], grading.Rubric(),
+                                grading.GradeOptions(out=tmp_path / "out", timeout_s=60))
+    assert score.error == "", score.error
+    assert [c.verdict for c in score.cases] == ["pass", "pass"], \
+        [c.reason for c in score.cases]
+    assert (score.score, score.max_score) == (2, 2)
+    assert (folder / "build" / "minirast").is_file()
