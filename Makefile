@@ -32,6 +32,7 @@ export COLOUR_SCIENCE__FILTER_USAGE_WARNINGS := True
 .PHONY: help setup system examples run test bench clean
 
 help:
+	@echo "make setup  system packages, .venv, the package and the example renderer only"
 	@echo "make run    set up, run every case on every available target, report in $(OUT)/"
 	@echo "make test   set up and run ruff and the tests"
 	@echo "make bench  run the reference benchmark"

@@ -75,7 +75,7 @@ class ExternalAdapter:
         self.formats = {**JOB_FILE_FORMATS, "float32": spec["float_format"]}
         self.hide = [Path(p).resolve() for p in hide]
         claims = spec["capabilities"]
-        features = set(claims["features"] if claims["features"] is not None else FEATURES)
+        features = set(claims["features"])
         bits = claims["subpixel_bits"]
         self.capabilities = Capabilities(
             features=frozenset(features - set(NOT_IN_PROTOCOL)),

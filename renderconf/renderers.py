@@ -27,7 +27,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from renderconf.case import CaseError, read_toml, validation_problems
 from renderconf.features import FEATURES
@@ -45,6 +52,7 @@ class Claims(_Strict):
     """What a renderer says it can express and how it rasterizes."""
 
     #: the capability names it implements (renderconf/features.py); None: all of them
+    #: (but alpha-output when float cases are written as PFM)
     features: list[str] | None = None
     #: its fixed-point subpixel precision, or "float" (no snapping: a ray tracer)
     subpixel_bits: Annotated[int, Field(ge=0, le=16)] | Literal["float"] = 8
@@ -97,6 +105,20 @@ class RendererSpec(_Strict):
             raise ValueError("expected a command line")
         return v
 
+    @model_validator(mode="after")
+    def _alpha(self) -> RendererSpec:
+        if self.float_format == "pfm" and "alpha-output" in (self.capabilities.features or ()):
+            raise ValueError("capabilities.features: alpha-output needs float_format = 'exr' "
+                             "(PFM has no alpha channel)")
+        return self
+
+    def claimed(self) -> set[str]:
+        """The features it claims; by default all but those its float format cannot
+        carry (alpha, in PFM)."""
+        if self.capabilities.features is not None:
+            return set(self.capabilities.features)
+        return set(FEATURES) - ({"alpha-output"} if self.float_format == "pfm" else set())
+
 
 def parse_renderer(table: Mapping[str, Any], *, file: str | Path | None = None,
                    key: str = "", base_dir: str | Path | None = None) -> dict[str, Any]:
@@ -107,6 +129,7 @@ def parse_renderer(table: Mapping[str, Any], *, file: str | Path | None = None,
     except ValidationError as exc:
         raise CaseError(file, validation_problems(exc, key, FORMAT_DOC)) from None
     options = spec.model_dump()
+    options["capabilities"]["features"] = sorted(spec.claimed())
     options["base_dir"] = str(Path(base_dir).resolve()) if base_dir is not None else None
     return options
 

@@ -392,3 +392,13 @@ def test_a_renderer_may_not_take_a_built_in_name(tmp_path: Path) -> None:
     done = cli("render", "case.toml", "--config", "r.toml", "-o", "x.npy", cwd=tmp_path)
     assert done.returncode == 2
     assert "renderers.moderngl: the name of a built-in target" in done.stderr
+
+
+def test_a_pfm_renderer_does_not_claim_alpha_by_default_and_may_not_claim_it() -> None:
+    bare = adapters.create(f"external:{command('clear')}")
+    assert "alpha-output" not in bare.capabilities.features
+    assert "stencil" in bare.capabilities.features  # everything else is claimed
+    exr = adapters.create("e", {"command": command("clear"), "float_format": "exr"})
+    assert "alpha-output" in exr.capabilities.features
+    with pytest.raises(CaseError, match="alpha-output needs float_format = 'exr'"):
+        parse_renderer({"command": "x", "capabilities": {"features": ["alpha-output"]}})
