@@ -615,6 +615,13 @@ def doctor(as_json: bool, config: Path | None) -> None:
     Console().print(table)
 
 
+# --- grade -------------------------------------------------------------------------------
+
+from renderconf.grade_cli import grade_command  # noqa: E402  (the command lives with grading)
+
+cli.add_command(grade_command, "grade")
+
+
 def main() -> None:
     """The ``renderconf`` console script."""
     cli(prog_name="renderconf")
