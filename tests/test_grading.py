@@ -555,7 +555,8 @@ def _command_submission(folder: Path, toml: str, files: dict[str, str] | None = 
 
 def test_command_submissions_exit_1_and_failed_build_are_errors(tmp_path: Path) -> None:
     subs = tmp_path / "subs"
-    _command_submission(subs / "exits", 'command = "python3 render.py {job}"\n',
+    _command_submission(subs / "exits", 'command = "python3 render.py {job}"\n'
+                                        'float_format = "exr"\n',  # EXR: the cases needing alpha
                         {"render.py": "import sys\nprint('no idea', file=sys.stderr)\n"
                                       "sys.exit(1)\n"})
     _command_submission(subs / "nobuild", 'build = "echo compiling; exit 3"\n'
