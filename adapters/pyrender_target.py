@@ -67,7 +67,8 @@ PYRENDER_BLEND = ("src_alpha", "one_minus_src_alpha")
 # --------------------------------------------------------------------------------------
 
 _COMMON = frozenset({
-    "unorm8-output", "srgb-encoding", "gamma-encoding", "depth-test", "depth-readback",
+    "unorm8-output", "alpha-output", "srgb-encoding", "gamma-encoding", "depth-test",
+    "depth-readback",
     "cull-face", "lines", "points", "explicit-matrices", "perspective-camera",
     "orthographic-camera", "directional-light", "point-light", "spot-light-gl",
     "spot-light-mitsuba", "attenuation-klq", "multiple-lights", "per-fragment-lighting",

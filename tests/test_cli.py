@@ -242,8 +242,7 @@ def stub(monkeypatch: pytest.MonkeyPatch) -> list[str]:
             return Frame(color=np.zeros((2, 2, 4), dtype=np.float32))
         return Frame(color=_stub_color(case))
 
-    def renderer(target: str) -> Any:
-        cli_module._check_target(target)
+    def renderer(target: str, options: dict[str, Any]) -> Any:
         return render
 
     monkeypatch.setattr(cli_module, "_renderer", renderer)

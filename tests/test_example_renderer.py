@@ -185,7 +185,10 @@ def test_pfm_output_is_judged_the_same(programs: Path, config: dict[str, dict[st
                                        tmp_path: Path) -> None:
     """With the protocol's default float format (PFM, no alpha) the same program passes
     the float cases whose alpha is 1 everywhere."""
-    options = {**config["minirast"], "float_format": "pfm"}
+    minirast = config["minirast"]
+    claims = {**minirast["capabilities"], "features": [
+        f for f in minirast["capabilities"]["features"] if f != "alpha-output"]}
+    options = {**minirast, "float_format": "pfm", "capabilities": claims}
     ids = ["interp.smooth.tilted_gradient", "shade.phong.highlight_sphere",
            "color.srgb.linear_ramp", "clip.near.floor_behind_camera"]
     results = _run(find_cases(ids), "minirast", options, tmp_path)
