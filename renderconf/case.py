@@ -601,17 +601,20 @@ def load_case(path: str | Path) -> Case:
     return parse_case(read_toml(path), path)
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
+def read_toml(path: str | Path, error: type[CaseError] = CaseError,
+              shown: str | Path | None = None) -> dict[str, Any]:
     """Read a TOML file (a case, a renderer description, a rubric); a file that cannot be
-    read or parsed raises :class:`CaseError` naming it."""
+    read or parsed raises ``error`` (a :class:`CaseError`) naming it as ``shown`` (default:
+    its path)."""
     path = Path(path)
+    shown = path if shown is None else shown
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise CaseError(path, [("", f"cannot read the file ({exc.strerror})")]) from None
+        raise error(shown, [("", f"cannot read the file ({exc.strerror})")]) from None
     except UnicodeDecodeError:
-        raise CaseError(path, [("", "expected a UTF-8 text file")]) from None
+        raise error(shown, [("", "expected a UTF-8 text file")]) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise CaseError(path, [("", f"not valid TOML: {exc}")]) from None
+        raise error(shown, [("", f"not valid TOML: {exc}")]) from None

@@ -33,7 +33,6 @@ import os
 import shutil
 import threading
 import time
-import tomllib
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -41,7 +40,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from renderconf.case import STAGES, Case, CaseError, load_case
+from renderconf.case import STAGES, Case, CaseError, load_case, read_toml
 from renderconf.errors import UsageError
 from renderconf.results import VERDICTS, Result, Run
 
@@ -64,22 +63,6 @@ SUBMISSION_DOC = "the submission format; see docs/grading.md"
 
 class RubricError(CaseError):
     """A rubric that cannot be used: ``file: key: what was expected`` per problem."""
-
-
-def _read_toml(path: Path, error: type[CaseError] = CaseError, shown: str | Path | None = None
-               ) -> dict[str, Any]:
-    """The parsed file; problems name it as ``shown`` (default: its path)."""
-    shown = path if shown is None else shown
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise error(shown, [("", f"cannot read the file ({exc.strerror})")]) from None
-    except UnicodeDecodeError:
-        raise error(shown, [("", "expected a UTF-8 text file")]) from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(shown, [("", f"not valid TOML: {exc}")]) from None
 
 
 # --------------------------------------------------------------------------------------
@@ -344,7 +327,7 @@ def parse_rubric(data: Mapping[str, Any], file: str | Path = "<rubric>") -> Rubr
 
 def load_rubric(path: str | Path) -> Rubric:
     path = Path(path)
-    return parse_rubric(_read_toml(path, RubricError), path)
+    return parse_rubric(read_toml(path, RubricError), path)
 
 
 # --------------------------------------------------------------------------------------
@@ -378,7 +361,7 @@ def load_submission(folder: Path) -> Submission:
         sub.error = f"no {SUBMISSION_FILE} in the submission folder ({SUBMISSION_DOC})"
         return sub
     try:  # messages name the file as the student knows it, not where the grader keeps it
-        sub = _parse_submission(sub, _read_toml(path, shown=SUBMISSION_FILE),
+        sub = _parse_submission(sub, read_toml(path, shown=SUBMISSION_FILE),
                                 Path(SUBMISSION_FILE))
     except CaseError as exc:
         sub.error = f"malformed {SUBMISSION_FILE}: {exc}"
@@ -567,15 +550,6 @@ class GradeOptions:
     hide: list[Path] = field(default_factory=list)
 
 
-def _clear(folder: Path, names: Iterable[str]) -> None:
-    for name in names:
-        p = folder / name
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p)
-        elif p.exists() or p.is_symlink():
-            p.unlink()
-
-
 def _error_run(cases: Sequence[Case], target: str, reason: str, log: str = "") -> Run:
     meta = {"started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "command": "renderconf grade", "targets": {target: {"available": False,
@@ -625,7 +599,7 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
     if failure:
         the_run = _error_run(cases, target, failure, log)
         folder.mkdir(parents=True, exist_ok=True)
-        _clear(folder, runner.RUN_OUTPUTS)
+        runner.clear_outputs(folder, runner.RUN_OUTPUTS)
         the_run.save(folder / "results.json")
         if progress is not None:
             for r in the_run.results:
@@ -665,7 +639,7 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
     student = options.out / sub.name
     secret = options.out / HIDDEN_FOLDER / sub.name
     student.mkdir(parents=True, exist_ok=True)
-    _clear(student, SUBMISSION_OUTPUTS)
+    runner.clear_outputs(student, SUBMISSION_OUTPUTS)
     if secret.exists():
         shutil.rmtree(secret)
     failure, log = sub.error, ""

@@ -416,6 +416,16 @@ class RunOptions:
     references: ReferenceCache | None = None
 
 
+def clear_outputs(folder: Path, names: Iterable[str]) -> None:
+    """Remove what an earlier run wrote into ``folder`` (files or folders by name)."""
+    for name in names:
+        old = folder / name
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        elif old.exists() or old.is_symlink():
+            old.unlink()
+
+
 def run(cases: Iterable[Case], options: RunOptions,
         progress: Callable[[Result], None] | None = None) -> Run:
     """Every case on every target, ``options.jobs`` at a time; results saved as they come.
@@ -426,12 +436,7 @@ def run(cases: Iterable[Case], options: RunOptions,
     cases = list(cases)
     out = options.out
     out.mkdir(parents=True, exist_ok=True)
-    for name in RUN_OUTPUTS:
-        old = out / name
-        if old.is_dir() and not old.is_symlink():
-            shutil.rmtree(old)
-        elif old.exists() or old.is_symlink():
-            old.unlink()
+    clear_outputs(out, RUN_OUTPUTS)
     jobs = max(1, options.jobs)
     pools = [{t: TargetProcess(t, options.timeout_s, out / "logs",
                                options.target_options.get(t)) for t in options.targets}
