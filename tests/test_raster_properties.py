@@ -56,14 +56,15 @@ def check_each_pixel_once(tris: list[Tri]) -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(cx=st.floats(5, 11), cy=st.floats(5, 11),
-       cuts=st.lists(st.floats(0, 1), min_size=3, max_size=9, unique=True),
+@given(cx=st.floats(5, 11), cy=st.floats(5, 11), start=st.floats(0, 2 * math.pi),
+       weights=st.lists(st.floats(1.0, 1.8), min_size=3, max_size=9),
        radii=st.lists(st.floats(2.0, 4.9), min_size=9, max_size=9), grid=grids)
-def test_fan_covers_each_pixel_once(cx: float, cy: float, cuts: list[float],
+def test_fan_covers_each_pixel_once(cx: float, cy: float, start: float, weights: list[float],
                                     radii: list[float], grid: int) -> None:
-    angles = sorted(2 * math.pi * c for c in cuts)
-    gaps = np.diff([*angles, angles[0] + 2 * math.pi])
-    assume(gaps.max() < math.pi * 0.95)  # a proper fan: every triangle CCW
+    # a proper fan: the angular gaps are 2π·w_k/Σw, each below π (with n ≥ 3 and w in
+    # [1, 1.8] the largest is at most 2π·1.8/3.8 ≈ 0.95π), so every triangle is CCW
+    gaps = 2 * math.pi * np.asarray(weights) / sum(weights)
+    angles = (start + np.concatenate([[0.0], np.cumsum(gaps[:-1])])).tolist()
     centre = (q(cx, grid), q(cy, grid))
     rim = [(q(cx + r * math.cos(a), grid), q(cy + r * math.sin(a), grid))
            for a, r in zip(angles, radii, strict=False)]
