@@ -149,46 +149,15 @@ CONFIG_OPTION = click.option(
          f"[default: ./{DEFAULT_CONFIG} if it exists].")
 
 
-def _renderers(config: Path | None) -> dict[str, dict[str, Any]]:
-    """The named external renderers of the config file (none without one)."""
-    from renderconf import adapters
-    from renderconf.renderers import load_config
-
-    if config is None:
-        if not DEFAULT_CONFIG.is_file():
-            return {}
-        config = DEFAULT_CONFIG
-    renderers = load_config(config)
-    clash = [n for n in renderers if n in adapters.TARGETS]
-    if clash:
-        raise UsageError(f"{config}: renderers.{clash[0]}: the name of a built-in target; "
-                         "expected another name")
-    return renderers
-
-
 def _targets(spec: str | None, config: Path | None, option: str = "--targets",
              hide: tuple[Path, ...] = ()) -> tuple[list[str], dict[str, dict[str, Any]]]:
-    """The targets named by ``spec`` (all built-in ones and the config's renderers when it
-    is empty), and the adapter options of the external ones (which never see ``hide``)."""
-    from renderconf import adapters
+    """The targets named by the comma-separated ``spec`` and their adapter options
+    (:func:`renderconf.renderers.resolve_targets`)."""
+    from renderconf.renderers import resolve_targets
 
-    renderers = _renderers(config)
-    if not spec:
-        names = adapters.target_names() + list(renderers)
-    else:
-        names = list(dict.fromkeys(t.strip() for t in spec.split(",") if t.strip()))
-    unknown = [t for t in names if not (adapters.is_target(t) or t in renderers)]
-    if unknown or not names:
-        raise UsageError(f"{option}: unknown target(s) {', '.join(unknown) or '(none)'}; "
-                         f"known targets: {', '.join([*adapters.TARGETS, *renderers])}, "
-                         "external:COMMAND for any program, or module:Factory for an "
-                         "adapter of your own")
-    options: dict[str, dict[str, Any]] = {}
-    for name in names:
-        if name in renderers or name.startswith(adapters.EXTERNAL_PREFIX):
-            options[name] = {**renderers.get(name, {}),
-                             "hide": [str(p.resolve()) for p in hide]}
-    return names, options
+    names = [t.strip() for t in spec.split(",") if t.strip()] if spec else None
+    return resolve_targets(names, config if config is not None else DEFAULT_CONFIG,
+                           hide=hide, option=option, required=config is not None)
 
 
 def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:

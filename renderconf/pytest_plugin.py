@@ -1,6 +1,8 @@
 """The pytest plugin: every case of the library as a test of a target.
 
-``pytest --renderconf-target T [--renderconf-cases PATTERN]`` collects one test per case,
+``pytest --renderconf-target T [--renderconf-cases PATTERN]`` collects one test per case
+(T a built-in target, ``external:COMMAND``, a renderer of ``--renderconf-config FILE`` or
+``module:Factory``),
 its id the case id (``renderconf::raster.fill_rule.shared_diagonal``), marked with its
 stage (``-m rasterization``). A ``not-supported`` case is skipped with its reason; a ``fail``
 or ``error`` fails with the numbers and the path of the case's report page (on an
@@ -24,6 +26,7 @@ from renderconf.case import STAGES, Case
 
 _KEY_TARGET = pytest.StashKey[Any]()
 _KEY_RUN = pytest.StashKey[Any]()
+_KEY_OPTIONS = pytest.StashKey[dict[str, Any]]()
 
 
 class RenderconfWarning(UserWarning):
@@ -44,6 +47,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                          "(docs/shaders.md).")
     group.addoption("--renderconf-timeout", metavar="SECONDS", type=float, default=120.0,
                     help="Seconds the target may take for one case [default: 120].")
+    group.addoption("--renderconf-config", metavar="FILE", default=None,
+                    help="A file of [renderers.NAME] tables naming external renderers "
+                         "(docs/external.md) [default: ./renderconf.toml if it exists].")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -78,7 +84,7 @@ class CaseItem(pytest.Item):
             name = config.getoption("--renderconf-target")
             shaders = config.getoption("--renderconf-shaders")
             options = ({"shaders": [str(Path(p).resolve()) for p in shaders]}
-                       if shaders and name == "moderngl" else None)
+                       if shaders and name == "moderngl" else config.stash[_KEY_OPTIONS])
             target = runner.TargetProcess(name, config.getoption("--renderconf-timeout"),
                                           _report_dir(config) / "logs", options)
             config.stash[_KEY_TARGET] = target
@@ -134,14 +140,20 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     """Add the case items before -k / -m select among them."""
     if not config.getoption("--renderconf-target"):
         return
-    from renderconf import adapters
     from renderconf.case import CaseError
+    from renderconf.errors import UsageError
     from renderconf.library import LibraryError, find_entries
+    from renderconf.renderers import resolve_targets
 
     target = config.getoption("--renderconf-target")
-    if not adapters.is_target(target):
-        raise pytest.UsageError(f"--renderconf-target: unknown target {target!r}; known "
-                                f"targets: {', '.join(adapters.TARGETS)}")
+    given = config.getoption("--renderconf-config")
+    try:
+        _, options = resolve_targets([target], Path(given or "renderconf.toml"),
+                                     hide=[_report_dir(config)],
+                                     option="--renderconf-target", required=given is not None)
+    except (UsageError, CaseError) as exc:
+        raise pytest.UsageError(str(exc)) from None
+    config.stash[_KEY_OPTIONS] = options.get(target, {})
     patterns = [p for spec in config.getoption("--renderconf-cases") for p in spec.split(",")
                 if p.strip()]
     try:

@@ -37,6 +37,7 @@ from pydantic import (
 )
 
 from renderconf.case import CaseError, read_toml, validation_problems
+from renderconf.errors import UsageError
 from renderconf.features import FEATURES
 from renderconf.reference_impl.raster import TIE_RULES
 
@@ -163,3 +164,37 @@ def load_config(path: str | Path) -> dict[str, dict[str, Any]]:
     if problems:
         raise CaseError(path, problems)
     return out
+
+
+def resolve_targets(names: list[str] | None, config: Path | None = None, *,
+                    hide: tuple[Path, ...] | list[Path] = (), option: str = "--targets",
+                    required: bool = True) -> tuple[list[str], dict[str, dict[str, Any]]]:
+    """The targets ``names`` asks for (every built-in one and every renderer of ``config``
+    when None), and the adapter options of the external ones: their renderer table, and
+    ``hide`` — folders they must never see (the report being written, hidden cases).
+    A ``config`` that does not exist is an error when ``required``, else it is ignored.
+    Unknown names and renderers named like built-in targets raise :class:`UsageError`."""
+    from renderconf import adapters
+
+    renderers: dict[str, dict[str, Any]] = {}
+    if config is not None and (required or Path(config).is_file()):
+        renderers = load_config(config)
+        clash = [n for n in renderers if n in adapters.TARGETS]
+        if clash:
+            raise UsageError(f"{config}: renderers.{clash[0]}: the name of a built-in "
+                             "target; expected another name")
+    if names is None:
+        names = adapters.target_names() + list(renderers)
+    names = list(dict.fromkeys(names))
+    unknown = [t for t in names if not (adapters.is_target(t) or t in renderers)]
+    if unknown or not names:
+        raise UsageError(f"{option}: unknown target(s) {', '.join(unknown) or '(none)'}; "
+                         f"known targets: {', '.join([*adapters.TARGETS, *renderers])}, "
+                         "external:COMMAND for any program, or module:Factory for an "
+                         "adapter of your own")
+    options: dict[str, dict[str, Any]] = {}
+    for name in names:
+        if name in renderers or name.startswith(adapters.EXTERNAL_PREFIX):
+            options[name] = {**renderers.get(name, {}),
+                             "hide": [str(Path(p).resolve()) for p in hide]}
+    return names, options

@@ -159,7 +159,32 @@ def test_a_crash_under_xdist_fails_with_the_targets_last_words(pytester: pytest.
 def test_an_unknown_target_is_a_usage_error(pytester: pytest.Pytester) -> None:
     result = run(pytester, "nosuch", "raster.fill_rule.fan")
     assert result.ret == pytest.ExitCode.USAGE_ERROR
-    result.stderr.fnmatch_lines(["*--renderconf-target: unknown target 'nosuch'*"])
+    result.stderr.fnmatch_lines(["*--renderconf-target: unknown target(s) nosuch;*"])
+
+
+def test_a_named_external_renderer_runs_from_a_config_file(pytester: pytest.Pytester
+                                                           ) -> None:
+    """A renderer of --renderconf-config (or ./renderconf.toml) is a target: here a program
+    that writes only the clear colour, right for a case whose triangle is outside the view
+    volume and wrong for one that draws."""
+    import json
+    import shlex
+    import sys
+
+    from test_external import OUTSIDE_TOML
+
+    program = TESTS / "external_programs" / "behave.py"
+    command = shlex.join([sys.executable, str(program), "clear", "{job}"])
+    pytester.path.joinpath("outside.toml").write_text(OUTSIDE_TOML)
+    pytester.path.joinpath("r.toml").write_text(
+        f"[renderers.clearonly]\ncommand = {json.dumps(command)}\n")
+    result = run(pytester, "clearonly", "outside.toml,interp.smooth.tilted_gradient",
+                 "--renderconf-config", "r.toml")
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.fnmatch_lines(["*fail: interp.smooth.tilted_gradient on clearonly*"])
+    # without the file the name means nothing
+    result = run(pytester, "clearonly", "outside.toml")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
 
 
 def test_without_a_target_the_plugin_adds_nothing(pytester: pytest.Pytester) -> None:
