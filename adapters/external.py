@@ -48,8 +48,9 @@ NOT_IN_PROTOCOL = {"depth-readback": "the job protocol returns colour only, no d
 RANGE_SLACK = 2.0**-20
 _MEMORY_WORDS = re.compile(r"MemoryError|out of memory|cannot allocate|bad_alloc|"
                            r"memory allocation", re.IGNORECASE)
+_FILE_SIZE_WORDS = re.compile(r"File too large|EFBIG", re.IGNORECASE)
 _SIGNAL_HINTS = {"SIGXCPU": "its CPU-time limit", "SIGXFSZ": "its output-size limit",
-                 "SIGKILL": "a kill (out of memory, or a limit)"}
+                 "SIGKILL": "out of memory, or past a limit"}
 
 
 class ExternalAdapter:
@@ -175,11 +176,13 @@ class ExternalAdapter:
             sig = done.signal
             if sig is not None:
                 hint = _SIGNAL_HINTS.get(sig)
-                what = f"was killed by {sig}" + (f" ({hint})" if hint else "")
+                what = f"was killed by {sig}" + (f": {hint}" if hint else "")
             else:
                 what = f"exited with status {done.returncode}"
             if _MEMORY_WORDS.search(done.stderr):
                 what += f" (out of memory: its limit is {self.limits.memory_mb} MiB)"
+            elif _FILE_SIZE_WORDS.search(done.stderr):
+                what += f" (a file past its output-size limit of {self.limits.output_mb} MiB)"
             raise RenderError(f"crash: the program {what}", log)
 
     def _read(self, output: Path, file_format: str) -> np.ndarray:

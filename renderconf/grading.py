@@ -40,8 +40,11 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from renderconf.case import STAGES, Case, CaseError, load_case, read_toml
+from pydantic import ValidationError
+
+from renderconf.case import STAGES, Case, CaseError, load_case, read_toml, validation_problems
 from renderconf.errors import UsageError
+from renderconf.renderers import Limits
 from renderconf.results import VERDICTS, Result, Run
 
 SUBMISSION_FILE = "submission.toml"
@@ -103,6 +106,18 @@ class Rubric:
     warn_floor: float = 0.5
     #: Gradescope visibility of the hidden cases' tests
     hidden_visibility: str = "after_published"
+    #: a command submission's limits per case (renderconf.renderers.Limits): what it gets
+    #: where its submission.toml says nothing, and the most it may ask for
+    limits: Mapping[str, Any] = field(default_factory=lambda: Limits().model_dump())
+
+    def limits_for(self, asked: Mapping[str, Any]) -> dict[str, Any]:
+        """The limits a submission that asks for ``asked`` runs with: each the smaller of
+        what it asks and the rubric's (CPU time defaults to the wall time)."""
+        caps = dict(self.limits)
+        if caps.get("cpu_s") is None:
+            caps["cpu_s"] = caps["wall_s"]
+        return {k: min(asked[k], cap) if asked.get(k) is not None else cap
+                for k, cap in caps.items()}
 
     # --- points ---------------------------------------------------------------------
 
@@ -211,7 +226,7 @@ def matches(pattern: str, case_id: str) -> bool:
     return pattern == case_id or fnmatch.fnmatchcase(case_id, pattern)
 
 
-_RUBRIC_KEYS = {"rubric", "stages", "cases", "gradescope"}
+_RUBRIC_KEYS = {"rubric", "stages", "cases", "gradescope", "limits"}
 _RUBRIC_TABLE_KEYS = {"title", "cases", "not_supported", "warn", "warn_floor"}
 
 
@@ -316,9 +331,14 @@ def parse_rubric(data: Mapping[str, Any], file: str | Path = "<rubric>") -> Rubr
     if visibility not in GRADESCOPE_VISIBILITY:
         bad("gradescope.hidden_visibility",
             f"expected one of {', '.join(GRADESCOPE_VISIBILITY)}, got {visibility!r}")
+    limits = Limits().model_dump()
+    try:
+        limits = Limits.model_validate(data.get("limits", {})).model_dump()
+    except ValidationError as exc:
+        problems.extend(validation_problems(exc, "limits", RUBRIC_DOC))
     if problems:
         raise RubricError(file, problems)
-    return Rubric(file=file, title=str(title).strip(),
+    return Rubric(file=file, title=str(title).strip(), limits=limits,
                   cases=tuple(selection) if selection else None, stages=stages,
                   rules=tuple(rules), not_supported=str(not_supported),
                   warn=warn if isinstance(warn, str) else float(warn),
@@ -345,6 +365,8 @@ class Submission:
     options: dict[str, Any] = field(default_factory=dict)
     build: str | None = None
     error: str = ""  # why it cannot be graded (every case is then an error)
+    #: the limits its submission.toml asks for (the rubric caps them)
+    asked_limits: dict[str, Any] = field(default_factory=dict)
 
 
 _SUBMISSION_KEYS = {"command", "build", "capabilities", "limits", "env", "float_format",
@@ -410,6 +432,7 @@ def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Subm
                                            f"which cannot be loaded here ({exc})")]) from None
     table = {k: v for k, v in data.items() if k != "build"}
     sub.options = parse_renderer(table, file=path, key="", base_dir=sub.folder)
+    sub.asked_limits = dict(data.get("limits") or {})
     # any target name that is not built in, with a command among its options, is external
     sub.kind, sub.target, sub.build = "command", COMMAND_TARGET, build
     return sub
@@ -558,6 +581,8 @@ def _error_run(cases: Sequence[Case], target: str, reason: str, log: str = "") -
                              log=log) for c in cases])
 
 
+#: seconds a worker gets beyond its program's wall-time limit (starting, judging)
+WORKER_MARGIN_S = 30.0
 #: what a build may use besides its time (a compiler needs more than a render)
 BUILD_MEMORY_MB = 4096
 BUILD_OUTPUT_MB = 1024
@@ -605,8 +630,13 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
             for r in the_run.results:
                 progress(sub.name, r)
     else:
+        # a command submission's program is stopped at its wall-time limit; the worker
+        # that runs it gets that and some time more
+        wall = sub.options.get("limits", {}).get("wall_s")
+        timeout_s = max(options.timeout_s, wall + WORKER_MARGIN_S) if wall else \
+            options.timeout_s
         run_options = runner.RunOptions(
-            targets=[sub.target], out=folder, timeout_s=options.timeout_s,
+            targets=[sub.target], out=folder, timeout_s=timeout_s,
             argv=["renderconf", "grade", sub.name],
             target_options={sub.target: _target_options(sub, options)},
             references=references)
@@ -643,6 +673,8 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
     if secret.exists():
         shutil.rmtree(secret)
     failure, log = sub.error, ""
+    if sub.kind == "command":
+        sub.options["limits"] = rubric.limits_for(sub.asked_limits)
     if not failure and sub.build:
         failure = run_build(sub, student / "build.log", options.build_timeout_s,
                             _target_options(sub, options).get("hide", []))

@@ -57,11 +57,14 @@ RUN_OUTPUTS = ("results.json", "junit.xml", "index.html", "arrays", "cases", "lo
 # The worker process
 # --------------------------------------------------------------------------------------
 
-def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_path: str
-                 ) -> None:
+def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_path: str,
+                 scratch: str) -> None:
     """Serve render requests for one target until told to stop. Everything the process
-    prints, native libraries included, goes to ``log_path``."""
+    prints, native libraries included, goes to ``log_path``; its temporary files go to
+    ``scratch``, which the parent removes even when it has to kill the worker."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the parent's to handle
+    os.environ["TMPDIR"] = scratch
+    tempfile.tempdir = None
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -123,8 +126,10 @@ class TargetProcess:
         self.target = target
         self.options = dict(options or {})
         self.timeout_s = timeout_s
+        self._own_logs = log_dir is None  # a folder of its own, removed on close
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="renderconf-worker-"))
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._scratch: str | None = None
         self.available = False
         self.why = ""
         self.capabilities: Capabilities | None = None
@@ -141,8 +146,9 @@ class TargetProcess:
         self._log = self.log_dir / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', self.target)}-" \
                                    f"{os.getpid()}-{id(self)}-{self._starts}.log"
         self._log.write_text("")
+        self._scratch = tempfile.mkdtemp(prefix="renderconf-scratch-")
         self._proc = ctx.Process(target=_worker_main, args=(self.target, self.options, child,
-                                                             str(self._log)),
+                                                             str(self._log), self._scratch),
                                  daemon=True)
         self._proc.start()
         child.close()
@@ -186,6 +192,9 @@ class TargetProcess:
         if self._conn is not None:
             self._conn.close()
         self._conn = None
+        if self._scratch is not None:  # what a killed worker could not clean up
+            shutil.rmtree(self._scratch, ignore_errors=True)
+            self._scratch = None
 
     def render(self, case: Case) -> Outcome:
         if not self.ensure():
@@ -220,6 +229,8 @@ class TargetProcess:
                 self._conn.send(("stop",))
             self._proc.join(5)
         self._kill()
+        if self._own_logs:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------

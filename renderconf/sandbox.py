@@ -143,10 +143,11 @@ def _set_limits(limits: Limits) -> None:
     mem = limits.memory_mb * 1024 * 1024
     cpu = max(1, round(limits.cpu_s if limits.cpu_s is not None else limits.wall_s))
     out = limits.output_mb * 1024 * 1024
-    for which, value in ((resource.RLIMIT_AS, mem), (resource.RLIMIT_CPU, cpu),
-                         (resource.RLIMIT_FSIZE, out), (resource.RLIMIT_CORE, 0)):
+    # the soft CPU limit sends SIGXCPU (which says why); the hard one, a second later, KILL
+    for which, soft, hard in ((resource.RLIMIT_AS, mem, mem), (resource.RLIMIT_CPU, cpu, cpu + 1),
+                              (resource.RLIMIT_FSIZE, out, out), (resource.RLIMIT_CORE, 0, 0)):
         with contextlib.suppress(ValueError, OSError):
-            resource.setrlimit(which, (value, value))
+            resource.setrlimit(which, (soft, hard))
 
 
 def _tail(path: Path) -> str:

@@ -91,7 +91,10 @@ def outside_dir() -> Iterator[Path]:
 
 
 MODES = ["clear", "hang", "crash", "segfault", "wrong-size", "garbage", "nothing", "nan",
-         "negative", "hog", "not-supported", "network", "escape", "peek", "env", "straggler"]
+         "negative", "hog", "spin", "bigfile", "not-supported", "network", "escape", "peek",
+         "env", "straggler"]
+#: limits of their own for the modes that test one
+LIMITS = {"spin": {"wall_s": 10.0, "cpu_s": 1.0}, "bigfile": {"output_mb": 1}}
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +106,8 @@ def misbehaving_run(tmp_path_factory: pytest.TempPathFactory,
     extra = {"network": [listener[0]], "escape": [str(outside_dir / "escaped.txt")],
              "peek": [str(outside_dir / "hidden" / "secret_case.toml")]}
     limits = {"wall_s": 2.0, "memory_mb": 512}
-    options = {f"ext-{m}": {"command": command(m, *extra.get(m, [])), "limits": limits,
+    options = {f"ext-{m}": {"command": command(m, *extra.get(m, [])),
+                            "limits": {**limits, **LIMITS.get(m, {})},
                             "hide": [str(outside_dir / "hidden"), str(out)]}
                for m in MODES}
     os.environ["RENDERCONF_SECRET_TOKEN"] = "do-not-leak"
@@ -136,6 +140,9 @@ def test_a_correct_program_passes_float_pfm_and_8bit_png(misbehaving_run: tuple)
     ("hang", "timeout: the program ran past its wall-time limit of 2 s"),
     ("crash", "crash: the program exited with status 3"),
     ("segfault", "crash: the program was killed by SIGSEGV"),
+    ("spin", "crash: the program was killed by SIGXCPU: its CPU-time limit"),
+    ("bigfile", "crash: the program exited with status 1 (a file past its output-size limit "
+                "of 1 MiB)"),
     ("wrong-size", "wrong size: expected 12×8 (width×height), got 13×8"),
     ("garbage", "bad output: "),
     ("nothing", "no output: the program exited 0 without writing output."),
@@ -402,3 +409,19 @@ def test_a_pfm_renderer_does_not_claim_alpha_by_default_and_may_not_claim_it() -
     assert "alpha-output" in exr.capabilities.features
     with pytest.raises(CaseError, match="alpha-output needs float_format = 'exr'"):
         parse_renderer({"command": "x", "capabilities": {"features": ["alpha-output"]}})
+
+
+def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The program may run 60 s, the runner waits 3: it kills the worker, whose job folder
+    (in the worker's scratch folder) goes with it."""
+    scratch_parent = tmp_path / "tmp"
+    scratch_parent.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch_parent))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    options = {"slow": {"command": command("hang"), "limits": {"wall_s": 60}}}
+    the_run = runner.run([outside_case()], runner.RunOptions(
+        targets=["slow"], out=tmp_path / "out", target_options=options, timeout_s=3))
+    (result,) = the_run.results
+    assert result.verdict == "error" and result.reason.startswith("timeout: no frame after 3")
+    assert list(scratch_parent.iterdir()) == []

@@ -610,3 +610,36 @@ def test_a_built_command_submission_is_graded(tmp_path: Path) -> None:
         [c.reason for c in score.cases]
     assert (score.score, score.max_score) == (2, 2)
     assert (folder / "build" / "minirast").is_file()
+
+
+def test_the_rubric_caps_and_defaults_a_submissions_limits() -> None:
+    rubric = grading.parse_rubric({"limits": {"wall_s": 2, "memory_mb": 300}})
+    # what a submission asks is capped; what it does not ask is the rubric's
+    greedy = rubric.limits_for({"wall_s": 3600, "memory_mb": 1_000_000, "output_mb": 16384})
+    assert greedy == {"wall_s": 2, "cpu_s": 2, "memory_mb": 300, "output_mb": 64}
+    modest = rubric.limits_for({"wall_s": 1, "memory_mb": 100})
+    assert modest == {"wall_s": 1, "cpu_s": 2, "memory_mb": 100, "output_mb": 64}
+    with pytest.raises(CaseError) as err:
+        grading.parse_rubric({"limits": {"wall_s": -1, "memry_mb": 5}}, "r.toml")
+    keys = dict(err.value.problems)
+    assert "greater than 0" in keys["limits.wall_s"]
+    assert "unknown key" in keys["limits.memry_mb"]
+
+
+def test_a_greedy_submission_runs_with_the_rubrics_limits(tmp_path: Path) -> None:
+    """The program prints its own address-space limit; the target's info says the rest."""
+    subs = tmp_path / "subs"
+    _command_submission(subs / "greedy", 'command = "python3 render.py {job}"\n'
+                        '[limits]\nwall_s = 3600\nmemory_mb = 1000000\n',
+                        {"render.py": "import resource, sys\n"
+                                      "print(resource.getrlimit(resource.RLIMIT_AS)[0] >> 20,"
+                                      " file=sys.stderr)\nsys.exit(1)\n"})
+    rubric = grading.parse_rubric({"limits": {"wall_s": 5, "memory_mb": 300}})
+    (score,) = grading.grade_all(grading.find_submissions(subs), _cases([LAMBERT]), [],
+                                 rubric, grading.GradeOptions(out=tmp_path / "out"))
+    page = json.loads((tmp_path / "out" / "greedy" / "report" / "results.json").read_text())
+    (result,) = page["results"]
+    assert result["log"].strip().endswith("300"), result["log"]
+    assert "wall 5 s" in result["target_info"]["limits"]
+    assert "memory 300 MiB" in result["target_info"]["limits"]
+    assert score.cases[0].verdict == "error"

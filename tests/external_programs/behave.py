@@ -100,6 +100,13 @@ def main() -> int:
         chunks = []
         while True:  # allocate without bound, touching every page
             chunks.append(bytearray(64 << 20))
+    elif mode == "spin":
+        while True:  # burn CPU time without bound
+            pass
+    elif mode == "bigfile":
+        with Path("big.bin").open("wb") as fh:  # write past the output-size limit
+            for _ in range(1 << 12):
+                fh.write(b"\0" * (1 << 20))
     elif mode == "not-supported":
         print("not-supported: this renderer has no spotlights", file=sys.stderr)
         return 77
