@@ -240,6 +240,11 @@ class ModernGLAdapter:
             ctx = self._context()
         except (RuntimeError, ImportError) as exc:
             return False, str(exc)
+        if self.shaders is not None:  # a student's pair that does not build is said once
+            try:
+                self._student()
+            except (ShaderError, OSError) as exc:
+                return False, str(exc)
         return True, f"moderngl {self._moderngl_version()} on {ctx.info['GL_RENDERER']}"
 
     @staticmethod
@@ -271,10 +276,11 @@ class ModernGLAdapter:
                                  "and not checked against the reference's wide-line model"}
         if self.shaders is not None:
             others = set(MODELS) - set(self.student_models)
-            features -= others
+            features -= others | {"unlit"}
             for m in others:
                 reasons[m] = (f"the student's shaders are graded as "
                               f"{'/'.join(self.student_models)}")
+            reasons["unlit"] = "the student's shaders are graded on lighting"
         return Capabilities(features=frozenset(features), subpixel_bits=self._subpixel_bits,
                             tie_rule="left-bottom", output="float32", reasons=reasons)
 
@@ -409,8 +415,6 @@ class ModernGLAdapter:
         if len(scene.lights) > MAX_LIGHTS:
             raise NotSupported(f"{len(scene.lights)} lights; the shaders have {MAX_LIGHTS}")
         sh = scene.shading
-        if self.shaders is not None and sh.model == "unlit":
-            raise NotSupported("an unlit case: the student's shaders are graded on lighting")
         storage, spaces = self._plan(case, scene)
         W, H = out.width, out.height
         t = self._target(W, H, storage)

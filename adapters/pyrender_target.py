@@ -67,7 +67,7 @@ PYRENDER_BLEND = ("src_alpha", "one_minus_src_alpha")
 # --------------------------------------------------------------------------------------
 
 _COMMON = frozenset({
-    "unorm8-output", "alpha-output", "srgb-encoding", "gamma-encoding", "depth-test",
+    "unlit", "unorm8-output", "alpha-output", "srgb-encoding", "gamma-encoding", "depth-test",
     "depth-readback",
     "cull-face", "lines", "points", "explicit-matrices", "perspective-camera",
     "orthographic-camera", "directional-light", "point-light", "spot-light-gl",
@@ -79,7 +79,7 @@ COURSE_FEATURES = _COMMON | {
     "noperspective-interpolation", "per-vertex-lighting", "hdr-max-normalize",
     "color-material",
 }
-PBR_FEATURES = _COMMON | {"clip-space-input", "alpha-blend"}
+PBR_FEATURES = (_COMMON | {"clip-space-input", "alpha-blend"}) - {"unlit"}
 
 _BLEND_WHY = ("pyrender sets glBlendFunc itself: (ONE, ZERO) for opaque materials, "
               "(SRC_ALPHA, ONE_MINUS_SRC_ALPHA) for colour and alpha with alphaMode BLEND")
@@ -106,6 +106,8 @@ PBR_NOT_SUPPORTED: dict[str, str] = {
     "per-vertex-lighting": "pyrender's own shading is per fragment",
     "hdr-max-normalize": "pyrender's own shader clamps; it has no HDR normalisation",
     "color-material": "pyrender multiplies vertex colours into every term; no glColorMaterial",
+    "unlit": "the pyrender-pbr profile is pyrender's lit shading; unlit cases run on the "
+             "pyrender target",
 }
 
 
@@ -957,9 +959,6 @@ class PyrenderAdapter:
         pyrender = gl.pyrender
         case = scene.case
         sh = scene.shading
-        if sh.model == "unlit":
-            raise NotSupported("the pyrender-pbr profile is pyrender's lit shading; unlit "
-                               "cases run on the pyrender target")
         if any(np.any(d.positions[:, 3] != 1.0) for d in scene.draws):
             raise NotSupported("w ≠ 1: pyrender's own vertex shader has vec3 positions")
         gl.renderer._program_cache = gl.default_cache

@@ -36,8 +36,8 @@ def requirements(case: Case) -> set[str]:
     else:
         need.add("perspective-camera")
     sh = case.shading
+    need.add(sh.model)
     if sh.model != "unlit":
-        need.add(sh.model)
         need.add(f"{sh.frequency}-lighting")
     if sh.interpolation != "smooth":
         need.add(f"{sh.interpolation}-interpolation")

@@ -26,6 +26,7 @@ FEATURES: dict[str, str] = {
     "noperspective-interpolation": "screen-linear interpolation",
     "per-vertex-lighting": "lighting at the vertices, colours interpolated (Gouraud)",
     "per-fragment-lighting": "lighting per fragment",
+    "unlit": "unlit colours: the vertex colours, interpolated, no lighting",
     "phong": "the course's Phong model",
     "blinn-phong": "the Blinn-Phong model",
     "gl-fixed-function": "the OpenGL 2.1 fixed-function lighting equation",

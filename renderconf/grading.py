@@ -682,6 +682,7 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
             log = (student / "build.log").read_text(errors="replace")[-4000:]
     visible = _run_cases(sub, cases, student / "report", options, references, progress,
                          failure, log)
+    failure = failure or _unavailable(sub, visible.values())
     secret_results = _run_cases(sub, hidden, secret / "report", options, references,
                                 progress, failure, log)
     scores = score_results(rubric, [*cases, *hidden], {**visible, **secret_results},
@@ -695,6 +696,18 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
                              seconds=time.perf_counter() - t0)
     write_submission_outputs(result, student, rubric)
     return result
+
+
+def _unavailable(sub: Submission, results: Iterable[Result]) -> str:
+    """Why the submission's target could not run at all (shaders that do not compile, a
+    program that is missing), when that is what every result says; else ""."""
+    prefix = f"target {sub.target} unavailable: "
+    reasons = {r.reason for r in results if r.verdict != "not-supported"}
+    if len(reasons) == 1:
+        (reason,) = reasons
+        if reason.startswith(prefix):
+            return reason.removeprefix(prefix)
+    return ""
 
 
 def _case_page(case_id: str) -> str:

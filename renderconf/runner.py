@@ -335,12 +335,13 @@ def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
     base = dict(case_id=case.id, target=target.target, stage=case.stage,
                 title=case.case.title)
     summary = {"case": _case_summary(case)}
-    if not target.ensure():
+    available = target.ensure()
+    caps = target.capabilities
+    missing = caps.why_not(case) if caps is not None else None
+    if not available and not missing:  # what it could not do anyway stays not-supported
         return Result(**base, verdict="error", metrics=summary,
                       reason=f"target {target.target} unavailable: {target.why}")
-    caps = target.capabilities
     assert caps is not None
-    missing = caps.why_not(case)
     if missing:
         return Result(**base, verdict="not-supported", reason=missing, metrics=summary,
                       target_info=target.info)

@@ -283,7 +283,7 @@ def test_a_config_file_names_renderers_with_claims_and_limits(tmp_path: Path) ->
 [renderers.mine]
 command = {json.dumps(command("clear"))}
 [renderers.mine.capabilities]
-features = ["float-output", "clip-space-input"]
+features = ["float-output", "clip-space-input", "unlit"]
 subpixel_bits = 4
 [renderers.mine.limits]
 wall_s = 3
@@ -291,7 +291,7 @@ wall_s = 3
     options = load_config(tmp_path / "r.toml")["mine"]
     adapter = adapters.create("mine", options)
     caps = adapter.capabilities
-    assert caps.features == {"float-output", "clip-space-input"}
+    assert caps.features == {"float-output", "clip-space-input", "unlit"}
     assert caps.subpixel_bits == 4 and adapter.limits.wall_s == 3
     assert caps.why_not(outside_case("unorm8", "srgb")) == (
         "needs srgb-encoding (the renderer does not claim it), unorm8-output (the renderer "

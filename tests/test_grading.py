@@ -367,6 +367,8 @@ def test_gradebook_has_one_row_per_submission(graded: dict[str, Any]) -> None:
     assert good["problem"] == ""
     assert rows["nospec"]["fail"] == "5" and rows["nospec"]["score"] == "2"
     assert "no submission.toml" in rows["empty"]["problem"]
+    # shaders that do not compile are the submission's problem, said once, with the log
+    assert rows["broken"]["problem"].startswith("the shaders do not compile or link")
     assert rows["empty"]["error"] == str(len(SELECTION) + 1)
 
 
