@@ -526,6 +526,10 @@ def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+_UNION_TAG = re.compile(r"^(constrained-\w+|literal\[.*\]|function-[\w-]+\[.*\]|int|float|str|"
+                        r"bool|none|list\[.*\]|dict\[.*\]|tuple\[.*\])$")
+
+
 def _key(loc: tuple[int | str, ...]) -> str:
     """Render a pydantic location as a TOML-ish key path: ``mesh[0].positions[2]``."""
     parts: list[str] = []
@@ -533,6 +537,8 @@ def _key(loc: tuple[int | str, ...]) -> str:
         if isinstance(item, int):
             parts.append(f"[{item}]")
         else:
+            if _UNION_TAG.match(str(item)):  # which branch of a union pydantic tried
+                continue
             if item in ("ClipCamera", "PerspectiveCamera", "OrthographicCamera",
                         "MatricesCamera", "clip", "perspective", "orthographic", "matrices",
                         "uv_sphere", "grid", "random_triangles"):
@@ -593,7 +599,11 @@ def validation_problems(exc: ValidationError, prefix: str = "",
         key = ".".join(k for k in (prefix, key) if k)
         if (key, what) not in problems:
             problems.append((key, what))
-    return problems
+    # the branches of a union failing at one key are one problem: "A, or B"
+    merged: dict[str, list[str]] = {}
+    for key, what in problems:
+        merged.setdefault(key, []).append(what)
+    return [(key, ", or ".join(whats)) for key, whats in merged.items()]
 
 
 def load_case(path: str | Path) -> Case:

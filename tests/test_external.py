@@ -309,6 +309,9 @@ wall_s = 3
     ("[renderers.a]\ncommand = 'x'\n[renderers.a.limits]\nwall_s = -1\n",
      "renderers.a.limits.wall_s", "greater than 0"),
     ("[renderers.'a b']\ncommand = 'x'\n", "renderers.a b", "expected a name"),
+    # a union's branches are one problem at the key the file has, not pydantic's tags
+    ("[renderers.a]\ncommand = 'x'\n[renderers.a.capabilities]\nsubpixel_bits = 'x'\n",
+     "renderers.a.capabilities.subpixel_bits", "a valid integer"),
     ("[renderer.a]\ncommand = 'x'\n", "renderer", "unknown key"),
 ])
 def test_a_bad_config_names_file_key_and_what_was_expected(tmp_path: Path, text: str,
