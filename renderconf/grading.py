@@ -395,7 +395,9 @@ def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Subm
     problems = [(k, f"unknown key (not part of {SUBMISSION_DOC})")
                 for k in data if k not in _SUBMISSION_KEYS]
     if ("command" in data) == ("shaders" in data):
-        problems.append(("", "expected either command = \"…\" or shaders = [VERT, FRAG]"))
+        given = "both are given" if "command" in data else "neither is given"
+        problems.append(("", "expected either command = \"…\" or shaders = [VERT, FRAG] "
+                             f"({given})"))
     if problems:
         raise CaseError(path, problems)
     if "shaders" in data:
@@ -867,6 +869,7 @@ def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[l
             f"grader error: {sc.grader_error.strip().splitlines()[-1]} (see "
             f"{HIDDEN_FOLDER}/{sc.name}/grader-error.txt)" if sc.grader_error else "",
             sc.error]))
+        error = " | ".join(line.strip() for line in error.splitlines() if line.strip())
         row += [counts[v] for v in VERDICTS] + [error, f"{sc.seconds:.1f}"]
         rows.append(row)
     return header, rows

@@ -232,7 +232,8 @@ def test_submission_files_are_checked_never_raised(tmp_path: Path) -> None:
         ("shaders = 'x'", "shaders: expected"),
         ("shaders = ['a.vert', 'a.frag']", "shaders[0]: expected a file"),
         ("shaders = ['../x.vert', 'a.frag']", "inside the submission folder"),
-        ("command = 'x'\nshaders = ['a.vert', 'a.frag']", "expected either command"),
+        ("command = 'x'\nshaders = ['a.vert', 'a.frag']", "(both are given)"),
+        ("build = 'make'", "(neither is given)"),
         ("nonsense = 1", "nonsense: unknown key"),
         ("command = [", "not valid TOML"),
     ]:
