@@ -929,6 +929,20 @@ def select_cases(rubric: Rubric, library: Sequence[Case], hidden: Sequence[Case]
     return [c for c in library if any(matches(p, c.id) for p in chosen)], list(hidden)
 
 
+def _remove_stale(out: Path, names: set[str]) -> None:
+    """Remove what an earlier grading wrote for submissions no longer graded (their score
+    folders, marked by ``score.json``, and their hidden reports), so that the folder and
+    its gradebook always say the same."""
+    for folder in out.iterdir():
+        if folder.is_dir() and folder.name not in names and (folder / "score.json").is_file():
+            shutil.rmtree(folder)
+    hidden = out / HIDDEN_FOLDER
+    if hidden.is_dir():
+        for folder in hidden.iterdir():
+            if folder.is_dir() and folder.name not in names:
+                shutil.rmtree(folder)
+
+
 def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequence[Case],
               rubric: Rubric, options: GradeOptions, progress: Progress | None = None,
               done: Callable[[SubmissionScore], None] | None = None,
@@ -941,6 +955,7 @@ def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequen
         raise UsageError("no case to grade")
     references = references if references is not None else runner.ReferenceCache()
     options.out.mkdir(parents=True, exist_ok=True)
+    _remove_stale(options.out, {Path(f).name for f in submissions})
     lock = threading.Lock()
     hidden_ids = {c.id for c in hidden}
 

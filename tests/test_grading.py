@@ -646,3 +646,23 @@ def test_a_greedy_submission_runs_with_the_rubrics_limits(tmp_path: Path) -> Non
     assert "wall 5 s" in result["target_info"]["limits"]
     assert "memory 300 MiB" in result["target_info"]["limits"]
     assert score.cases[0].verdict == "error"
+
+
+def test_grading_again_into_the_same_folder_drops_submissions_no_longer_graded(
+        tmp_path: Path) -> None:
+    subs = tmp_path / "subs"
+    for name in ("ann", "bob"):
+        _command_submission(subs / name, 'command = "python3 render.py {job}"\n',
+                            {"render.py": "import sys\nsys.exit(1)\n"})
+    out = tmp_path / "out"
+    (out / "notes").mkdir(parents=True)  # the instructor's own folder: kept
+    options = grading.GradeOptions(out=out)
+    cases = _cases([LAMBERT])
+    grading.grade_all(grading.find_submissions(subs), cases, [], grading.Rubric(), options)
+    assert (out / "bob" / "score.json").is_file()
+    shutil.rmtree(subs / "bob")
+    grading.grade_all(grading.find_submissions(subs), cases, [], grading.Rubric(), options)
+    assert not (out / "bob").exists()
+    assert (out / "ann" / "score.json").is_file() and (out / "notes").is_dir()
+    with open(out / "gradebook.csv", newline="") as f:
+        assert [r["submission"] for r in csv.DictReader(f)] == ["ann"]
