@@ -770,26 +770,27 @@ class _Exact:
         n = len(o)
         best = np.full(n, -1, np.int64)
         bo, bt = o.copy(), t.copy()
-        todo = np.arange(n)
-        co, ct = o.copy(), t.copy()
+        # the rays still travelling: their pixel indices, origins, directions, lengths
+        todo, co, cd, ct = np.arange(n), o, d, t
         for _ in range(MAX_LAYERS):
             if len(todo) == 0:
                 return bo, d, bt, best
-            dist, prim = self._intersect(co[todo], d[todo], ct[todo])
-            ok = self._accepted(prim, d[todo])
+            dist, prim = self._intersect(co, cd, ct)
+            ok = self._accepted(prim, cd)
             take = ok & (prim > best[todo]) if not self.depth_test else ok
             idx = todo[take]
             best[idx] = prim[take]
-            bo[idx], bt[idx] = co[idx], ct[idx]
+            bo[idx], bt[idx] = co[take], ct[take]
             hit = prim >= 0
             if self.depth_test:
                 hit &= ~ok
-            p = co[todo] + d[todo] * np.where(hit, dist, 0.0)[:, None]
+            p = co + cd * np.where(hit, dist, 0.0)[:, None]
             eps = 1e-4 * (1.0 + np.abs(p).max(axis=1))
             adv = np.where(hit, dist + eps, 0.0)
-            co[todo] = co[todo] + d[todo] * adv[:, None]
-            ct[todo] = ct[todo] - adv
-            todo = todo[hit & (ct[todo] > 0)]
+            co = co + cd * adv[:, None]
+            ct = ct - adv
+            going = hit & (ct > 0)
+            todo, co, cd, ct = todo[going], co[going], cd[going], ct[going]
         if len(todo):
             raise NotSupported(f"more than {MAX_LAYERS} surfaces overlap along a ray")
         return bo, d, bt, best
