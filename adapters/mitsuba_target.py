@@ -9,7 +9,7 @@ Two targets share this module:
   case's own (strict) policy.
 - ``mitsuba-path`` — Mitsuba's ``path`` integrator with ``spp`` samples per pixel and a box
   filter: what a Mitsuba user sees (soft, antialiased edges; interreflection). It is
-  stochastic and declared so.
+  stochastic and declared so, and judged with the perceptual profile, informatively.
 
 A case is converted from the resolved :class:`~renderconf.scene.Scene` (world-space meshes
 with normals, the camera from P and V, lights with their units converted exactly). Whatever

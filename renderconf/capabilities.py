@@ -125,8 +125,11 @@ class Capabilities:
     ``features`` — the :data:`FEATURES` it supports; ``reasons`` — for features it lacks,
     why (shown in ``not-supported`` verdicts); ``subpixel_bits`` (None: unsnapped floating
     point) and ``tie_rule`` (None: unknown) decide the reference's coverage classes;
-    ``output`` is the precision of its colour readback; ``stochastic`` targets are judged
-    statistically; ``judged_as`` overrides every case's tolerance profile.
+    ``output`` is the precision of its colour readback; ``stochastic`` says its frames carry
+    Monte-Carlo noise (shown by ``doctor``; such a target is judged with the profile of its
+    ``judged_as``, the perceptual one for ``mitsuba-path``: a per-pixel statistical test,
+    DESIGN §5, is not part of the judge yet); ``judged_as`` overrides every case's tolerance
+    profile.
     """
 
     features: frozenset[str]

@@ -566,6 +566,7 @@ def doctor(as_json: bool, config: Path | None) -> None:
             "subpixel_bits": None if caps is None else caps.subpixel_bits,
             "tie_rule": None if caps is None else caps.tie_rule,
             "output": None if caps is None else caps.output,
+            "stochastic": None if caps is None else caps.stochastic,
             "features": None if caps is None else len(caps.features),
         })
         proc.close()
@@ -578,7 +579,8 @@ def doctor(as_json: bool, config: Path | None) -> None:
     for r in rows:
         info = "\n".join(f"{k}: {v}" for k, v in r["info"].items()) or r["why"]
         prec = (f"{r['subpixel_bits'] if r['subpixel_bits'] is not None else 'float'} "
-                f"subpixel bits, ties {r['tie_rule'] or 'unknown'}, {r['output']} output")
+                f"subpixel bits, ties {r['tie_rule'] or 'unknown'}, {r['output']} output"
+                + (", stochastic" if r["stochastic"] else ""))
         table.add_row(r["target"], "[green]yes[/]" if r["available"] else "[red]no[/]",
                       escape(info if r["available"] else r["why"]), prec)
     Console().print(table)

@@ -169,5 +169,8 @@ def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
     assert ref["info"]["renderer"] == "renderconf reference pipeline"
     assert ref["subpixel_bits"] == 8 and ref["tie_rule"] == "left-bottom"
     assert ref["output"] == "float32" and ref["features"] > 10
+    assert ref["stochastic"] is False
+    if rows["mitsuba-path"]["available"]:  # a path tracer's frames are noisy, and it says so
+        assert rows["mitsuba-path"]["stochastic"] is True
     for r in rows.values():  # every other target says whether it works here, and why
         assert isinstance(r["available"], bool) and r["why"], r
