@@ -438,27 +438,50 @@ def convex(scene: Scene, k: int) -> bool:
     return bool(np.all((side.max(axis=0) <= tol) | (side.min(axis=0) >= -tol)))
 
 
+#: Most faces :func:`planar_without_overlap` compares pairwise.
+MAX_PLANAR_FACES = 256
+
+
 def single_layer(scene: Scene, g: Geometry) -> bool:
-    """Whether no ray can meet two surfaces (so draw order cannot matter): one planar draw
-    that is a grid, one triangle, or two triangles sharing an edge without overlapping."""
+    """Whether no ray can meet two surfaces (so draw order cannot matter): one draw that is
+    a grid, or planar with no two faces overlapping (:func:`planar_without_overlap`)."""
     from renderconf.case import Grid
 
     if len(scene.draws) != 1 or not unoccluded(scene):
         return False
     if isinstance(scene.case.mesh[0].generator, Grid) or len(g.faces) == 1:
         return True
-    if len(g.faces) != 2:
+    return planar_without_overlap(g.positions[g.faces])
+
+
+def planar_without_overlap(tri: Array) -> bool:
+    """Whether triangles (F×3×3) lie in one plane and no two overlap there (they may share
+    edges and vertices): then a ray meets the mesh at most once. Two triangles in a plane
+    are disjoint, apart from their boundaries, exactly when one of their six edge normals
+    is a separating axis (the separating axis theorem)."""
+    if len(tri) > MAX_PLANAR_FACES:
         return False
-    a, b = (set(f.tolist()) for f in g.faces)
-    shared = a & b
-    if len(shared) != 2:
+    scale = 1.0 + np.abs(tri).max()
+    p0 = tri[0, 0]
+    n = np.cross(tri[0, 1] - p0, tri[0, 2] - p0)
+    if np.linalg.norm(n) <= 1e-12 * scale**2:
         return False
-    p, q = (g.positions[i] for i in sorted(shared))
-    (u,), (w,) = a - shared, b - shared
-    n = g.face_normals[0]
-    side_u = np.dot(np.cross(q - p, g.positions[u] - p), n)
-    side_w = np.dot(np.cross(q - p, g.positions[w] - p), n)
-    return bool(side_u * side_w < 0)
+    n = n / np.linalg.norm(n)
+    if np.abs((tri - p0) @ n).max() > 1e-9 * scale:
+        return False  # not planar
+    u = tri[0, 1] - p0
+    u = u / np.linalg.norm(u)
+    v = np.cross(n, u)
+    flat = np.stack([(tri - p0) @ u, (tri - p0) @ v], axis=-1)  # F×3×2
+    edges = np.roll(flat, -1, axis=1) - flat
+    axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)  # F×3×2 edge normals
+    i, j = np.triu_indices(len(tri), k=1)
+    pair_axes = np.concatenate([axes[i], axes[j]], axis=1)  # P×6×2
+    proj_i = np.einsum("pak,pvk->pav", pair_axes, flat[i])  # P×6×3
+    proj_j = np.einsum("pak,pvk->pav", pair_axes, flat[j])
+    tol = 1e-9 * scale * np.linalg.norm(pair_axes, axis=-1)
+    apart = (proj_i.max(-1) <= proj_j.min(-1) + tol) | (proj_j.max(-1) <= proj_i.min(-1) + tol)
+    return bool(apart.any(axis=1).all())
 
 
 # --------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@ output resized; cameras whose aspect follows the output follow it) in this proce
 (Dr.Jit compiles its kernels then) and then ``--repeat`` times warm; the best warm time is
 compared with the budget (50 ms with the LLVM variant) and printed with PASS or MISS.
 
-    .venv/bin/python benchmarks/mitsuba.py [--size 256] [--repeat 3] [--budget-ms 50]
+    .venv/bin/python benchmarks/mitsuba.py [--size 256] [--repeat 5] [--budget-ms 50]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def resized(case: Case, size: int) -> Case:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=256)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--budget-ms", type=float, default=50.0)
     ap.add_argument("--variant", default=None, help="force scalar_rgb or llvm_ad_rgb")
     args = ap.parse_args(argv)

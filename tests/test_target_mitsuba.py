@@ -158,3 +158,31 @@ def test_path_target_renders(adapter) -> None:
     frame = path.render(parse_case(LAMBERT_PLANE))
     expected = np.array([0.5, 0.25, 1.0]) * 2.0 * 0.8 / np.pi
     np.testing.assert_allclose(frame.color[3, 5, :3], expected, rtol=1e-3)
+
+
+def _tris(*triangles: list[list[float]]) -> np.ndarray:
+    return np.array([[[*p, 0.0] if len(p) == 2 else p for p in t] for t in triangles], float)
+
+
+@pytest.mark.parametrize(("triangles", "expected"), [
+    # a quad's two halves share the diagonal: one layer
+    ([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], True),
+    # two quads side by side, sharing an edge, and a triangle touching at a vertex only
+    ([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]], [[1, 0], [2, 0], [2, 1]],
+      [[1, 0], [2, 1], [1, 1]], [[2, 1], [3, 1], [3, 2]]], True),
+    # the same quad drawn twice: every ray meets two faces
+    ([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 0], [1, 1]]], False),
+    # a small triangle inside a big one (no edge crosses)
+    ([[[0, 0], [4, 0], [0, 4]], [[0.5, 0.5], [1, 0.5], [0.5, 1]]], False),
+    # crossing edges: a star of David
+    ([[[0, 0], [2, 0], [1, 2]], [[0, 1.4], [2, 1.4], [1, -0.6]]], False),
+    # folded along the diagonal: not planar
+    ([[[0, 0, 0], [1, 0, 0], [1, 1, 0]], [[0, 0, 0], [1, 1, 0], [0, 1, 1]]], False),
+])
+def test_planar_without_overlap_by_hand(triangles: list, expected: bool) -> None:
+    assert mt.planar_without_overlap(_tris(*triangles)) is expected
+    # the answer does not depend on where the plane is or how it is turned
+    a = np.radians(30)
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    moved = _tris(*triangles) @ rot.T + np.array([3.0, -2.0, 5.0])
+    assert mt.planar_without_overlap(moved) is expected
