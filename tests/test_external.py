@@ -428,3 +428,47 @@ def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
     (result,) = the_run.results
     assert result.verdict == "error" and result.reason.startswith("timeout: no frame after 3")
     assert list(scratch_parent.iterdir()) == []
+
+
+# --- the weaker isolation levels, where bubblewrap (or unshare) cannot run ---------------
+
+@pytest.fixture
+def without(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+    """Pretend some programs are not installed; the isolation is probed afresh."""
+    import shutil
+
+    from renderconf import sandbox
+
+    real = shutil.which
+
+    def hide(*names: str) -> Any:
+        monkeypatch.setattr(sandbox.shutil, "which",
+                            lambda n, *a, **k: None if n in names else real(n, *a, **k))
+        sandbox.isolation.cache_clear()
+        return sandbox.isolation()
+
+    yield hide
+    sandbox.isolation.cache_clear()
+
+
+def test_without_bubblewrap_unshare_still_cuts_the_network(
+        without: Any, listener: tuple[str, list[bool]]) -> None:
+    iso = without("bwrap")
+    if iso.kind != "unshare":
+        pytest.skip(f"unshare --net does not work here: {iso.description}")
+    assert iso.description.startswith("weaker")
+    adapter = adapters.create("n", {"command": command("network", listener[0])})
+    frame = adapter.render(outside_case())  # it writes its image only when it cannot connect
+    assert np.allclose(frame.color[0, 0], CLEAR)
+    assert listener[1] == []
+    assert adapter.info()["isolation"].startswith("unshare (weaker")
+
+
+def test_without_either_the_program_still_runs_with_its_limits(without: Any) -> None:
+    iso = without("bwrap", "unshare")
+    assert iso.kind == "none" and "network is reachable" in iso.description
+    adapter = adapters.create("c", {"command": command("clear")})
+    assert np.allclose(adapter.render(outside_case()).color[0, 0], CLEAR)
+    hog = adapters.create("h", {"command": command("hog"), "limits": {"memory_mb": 256}})
+    with pytest.raises(adapters.RenderError, match="out of memory: its limit is 256 MiB"):
+        hog.render(outside_case())
