@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import socket
 import sys
@@ -472,3 +473,11 @@ def test_without_either_the_program_still_runs_with_its_limits(without: Any) -> 
     hog = adapters.create("h", {"command": command("hog"), "limits": {"memory_mb": 256}})
     with pytest.raises(adapters.RenderError, match="out of memory: its limit is 256 MiB"):
         hog.render(outside_case())
+
+
+def test_docs_list_every_feature_a_renderer_can_claim() -> None:
+    from renderconf.features import FEATURES
+
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "external.md").read_text()
+    listed = set(re.findall(r"^\| `([a-z0-9-]+)` \|", docs, re.MULTILINE))
+    assert listed == set(FEATURES)
