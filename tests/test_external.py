@@ -479,5 +479,6 @@ def test_docs_list_every_feature_a_renderer_can_claim() -> None:
     from renderconf.features import FEATURES
 
     docs = (Path(__file__).resolve().parents[1] / "docs" / "external.md").read_text()
-    listed = set(re.findall(r"^\| `([a-z0-9-]+)` \|", docs, re.MULTILINE))
+    table = docs.split("They are:\n\n", 1)[1].split("\n\n", 1)[0]
+    listed = set(re.findall(r"^\| `([a-z0-9-]+)` \|", table, re.MULTILINE))
     assert listed == set(FEATURES)
