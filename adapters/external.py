@@ -136,7 +136,7 @@ class ExternalAdapter:
         lim = self.limits
         return {"renderer": f"external: {self.command}", "program": self._argv[0],
                 "isolation": f"{iso.kind} ({iso.description})",
-                "limits": f"wall {lim.wall_s:g} s, CPU {lim.cpu_s or lim.wall_s:g} s, "
+                "limits": f"wall {lim.wall_s:g} s, CPU {lim.cpu_seconds:g} s, "
                           f"memory {lim.memory_mb} MiB, output {lim.output_mb} MiB"}
 
     def render(self, case: Case) -> Frame:

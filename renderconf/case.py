@@ -526,6 +526,8 @@ def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: What an unknown key is not part of, in a case file's errors.
+CASE_DOC = "the case format; see docs/cases.md"
 _UNION_TAG = re.compile(r"^(constrained-\w+|literal\[.*\]|function-[\w-]+\[.*\]|int|float|str|"
                         r"bool|none|list\[.*\]|dict\[.*\]|tuple\[.*\])$")
 
@@ -547,8 +549,7 @@ def _key(loc: tuple[int | str, ...]) -> str:
     return "".join(parts)
 
 
-def _expected(error: Mapping[str, Any], doc: str = "the case format; see docs/cases.md"
-              ) -> str:
+def _expected(error: Mapping[str, Any], doc: str = CASE_DOC) -> str:
     msg = str(error["msg"])
     msg = msg.removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
@@ -584,8 +585,7 @@ def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
 
 
 def validation_problems(exc: ValidationError, prefix: str = "",
-                        doc: str = "the case format; see docs/cases.md"
-                        ) -> list[tuple[str, str]]:
+                        doc: str = CASE_DOC) -> list[tuple[str, str]]:
     """A pydantic error as (key path, what was expected) pairs, each once; ``prefix`` is
     put before every key (e.g. ``renderers.NAME``) and ``doc`` names the format an unknown
     key is not part of."""

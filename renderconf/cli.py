@@ -23,6 +23,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from renderconf import renderers
 from renderconf.case import STAGES, Case, CaseError
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_image
@@ -140,24 +141,18 @@ class _Rendered:
     files: list[Path]
 
 
-#: The renderer file read when --config is not given and it exists.
-DEFAULT_CONFIG = Path("renderconf.toml")
-
 CONFIG_OPTION = click.option(
     "-c", "--config", type=click.Path(dir_okay=False, path_type=Path), default=None,
     help=f"A file of [renderers.NAME] tables: external programs by name (docs/external.md) "
-         f"[default: ./{DEFAULT_CONFIG} if it exists].")
+         f"[default: ./{renderers.DEFAULT_CONFIG} if it exists].")
 
 
 def _targets(spec: str | None, config: Path | None, option: str = "--targets",
              hide: tuple[Path, ...] = ()) -> tuple[list[str], dict[str, dict[str, Any]]]:
     """The targets named by the comma-separated ``spec`` and their adapter options
     (:func:`renderconf.renderers.resolve_targets`)."""
-    from renderconf.renderers import resolve_targets
-
     names = [t.strip() for t in spec.split(",") if t.strip()] if spec else None
-    return resolve_targets(names, config if config is not None else DEFAULT_CONFIG,
-                           hide=hide, option=option, required=config is not None)
+    return renderers.resolve_targets(names, config, hide=hide, option=option)
 
 
 def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:

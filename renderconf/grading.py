@@ -27,9 +27,7 @@ import contextlib
 import csv
 import datetime as _dt
 import fnmatch
-import json
 import math
-import os
 import shutil
 import threading
 import time
@@ -45,7 +43,7 @@ from pydantic import ValidationError
 from renderconf.case import STAGES, Case, CaseError, load_case, read_toml, validation_problems
 from renderconf.errors import UsageError
 from renderconf.renderers import Limits
-from renderconf.results import VERDICTS, Result, Run
+from renderconf.results import VERDICTS, Result, Run, write_json
 
 SUBMISSION_FILE = "submission.toml"
 #: the target name of a command submission in its report
@@ -720,16 +718,9 @@ def _case_page(case_id: str) -> str:
 
 def write_submission_outputs(score: SubmissionScore, folder: Path, rubric: Rubric) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    _write_json(folder / "score.json", score.to_json())
-    _write_json(folder / "results.json", gradescope(score, rubric))
+    write_json(folder / "score.json", score.to_json())
+    write_json(folder / "results.json", gradescope(score, rubric))
     (folder / "score.html").write_text(score_sheet(score, rubric), encoding="utf-8")
-
-
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False),
-                   encoding="utf-8")
-    os.replace(tmp, path)
 
 
 # --------------------------------------------------------------------------------------

@@ -148,9 +148,8 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     target = config.getoption("--renderconf-target")
     given = config.getoption("--renderconf-config")
     try:
-        _, options = resolve_targets([target], Path(given or "renderconf.toml"),
-                                     hide=[_report_dir(config)],
-                                     option="--renderconf-target", required=given is not None)
+        _, options = resolve_targets([target], Path(given) if given else None,
+                                     hide=[_report_dir(config)], option="--renderconf-target")
     except (UsageError, CaseError) as exc:
         raise pytest.UsageError(str(exc)) from None
     config.stash[_KEY_OPTIONS] = options.get(target, {})

@@ -36,12 +36,15 @@ from pydantic import (
     model_validator,
 )
 
+from renderconf import sandbox
 from renderconf.case import CaseError, read_toml, validation_problems
 from renderconf.errors import UsageError
 from renderconf.features import FEATURES
 from renderconf.reference_impl.raster import TIE_RULES
 
 FORMAT_DOC = "the renderer format; see docs/external.md"
+#: The renderer file read when none is named and it exists.
+DEFAULT_CONFIG = Path("renderconf.toml")
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -79,13 +82,17 @@ class Claims(_Strict):
         return v
 
 
-class Limits(_Strict):
-    """What one run of the program may use."""
+_DEFAULT_LIMITS = sandbox.Limits()
 
-    wall_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
+
+class Limits(_Strict):
+    """What one run of the program may use, as a file may say it: the bounds of
+    :class:`renderconf.sandbox.Limits`, with its defaults."""
+
+    wall_s: Annotated[float, Field(gt=0, le=3600)] = _DEFAULT_LIMITS.wall_s
     cpu_s: Annotated[float, Field(gt=0, le=3600)] | None = None  # default: wall_s
-    memory_mb: Annotated[int, Field(ge=16, le=1 << 20)] = 1024
-    output_mb: Annotated[int, Field(ge=1, le=1 << 14)] = 64
+    memory_mb: Annotated[int, Field(ge=16, le=1 << 20)] = _DEFAULT_LIMITS.memory_mb
+    output_mb: Annotated[int, Field(ge=1, le=1 << 14)] = _DEFAULT_LIMITS.output_mb
 
 
 class RendererSpec(_Strict):
@@ -151,7 +158,7 @@ def load_config(path: str | Path) -> dict[str, dict[str, Any]]:
     problems: list[tuple[str, str]] = []
     for name, table in tables.items():
         key = f"renderers.{name}"
-        if not NAME_PATTERN.match(name) or ":" in name:
+        if not NAME_PATTERN.match(name):
             problems.append((key, "expected a name of letters, digits, '_', '.', '-'"))
             continue
         if not isinstance(table, Mapping):
@@ -168,16 +175,19 @@ def load_config(path: str | Path) -> dict[str, dict[str, Any]]:
 
 def resolve_targets(names: list[str] | None, config: Path | None = None, *,
                     hide: tuple[Path, ...] | list[Path] = (), option: str = "--targets",
-                    required: bool = True) -> tuple[list[str], dict[str, dict[str, Any]]]:
-    """The targets ``names`` asks for (every built-in one and every renderer of ``config``
+                    ) -> tuple[list[str], dict[str, dict[str, Any]]]:
+    """The targets ``names`` asks for (every built-in one and every renderer of the config
     when None), and the adapter options of the external ones: their renderer table, and
     ``hide`` — folders they must never see (the report being written, hidden cases).
-    A ``config`` that does not exist is an error when ``required``, else it is ignored.
-    Unknown names and renderers named like built-in targets raise :class:`UsageError`."""
+    The config is the file ``config`` (which must exist), or :data:`DEFAULT_CONFIG` when it
+    exists. Unknown names and renderers named like built-in targets raise
+    :class:`UsageError`."""
     from renderconf import adapters
 
     renderers: dict[str, dict[str, Any]] = {}
-    if config is not None and (required or Path(config).is_file()):
+    if config is None and DEFAULT_CONFIG.is_file():
+        config = DEFAULT_CONFIG
+    if config is not None:
         renderers = load_config(config)
         clash = [n for n in renderers if n in adapters.TARGETS]
         if clash:

@@ -87,13 +87,8 @@ class Run:
         return cls(d["run"], [Result.from_json(r) for r in d["results"]])
 
     def save(self, path: Path) -> None:
-        """Write atomically (a reader never sees half a file; an interrupted run keeps the
-        last complete version)."""
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".results-", suffix=".json")
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(self.to_json(), f, indent=1, allow_nan=False, default=_plain)
-        os.replace(tmp, path)
+        """Write atomically (an interrupted run keeps the last complete version)."""
+        write_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: Path) -> Run:
@@ -104,6 +99,16 @@ class Run:
         for r in self.results:
             out[r.verdict] += 1
         return out
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically: a reader never sees half a file. NumPy values are written as
+    plain numbers and lists; NaN is refused."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".json")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=1, allow_nan=False, default=_plain)
+    os.replace(tmp, path)
 
 
 def _plain(value: Any) -> Any:

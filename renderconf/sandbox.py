@@ -45,6 +45,11 @@ class Limits:
     memory_mb: int = 1024
     output_mb: int = 64
 
+    @property
+    def cpu_seconds(self) -> float:
+        """The CPU-time limit: ``cpu_s``, or the wall time when it is not given."""
+        return self.cpu_s if self.cpu_s is not None else self.wall_s
+
 
 @dataclass(frozen=True)
 class Isolation:
@@ -94,13 +99,10 @@ def isolation() -> Isolation:
                                   "directory writable, hidden paths emptied, no network, "
                                   "new PID namespace, no capabilities")
     unshare = shutil.which("unshare")
-    if unshare:
-        argv = [unshare, "--net"] if os.geteuid() == 0 else [unshare, "--map-root-user",
-                                                             "--net"]
-        if _works([*argv, "true"]):
-            return Isolation("unshare", "weaker: no network (unshare --net), but the file "
-                                        "system is not isolated (bubblewrap is not "
-                                        "installed or not allowed here)")
+    if unshare and _works([*_unshare_argv(unshare), "true"]):
+        return Isolation("unshare", "weaker: no network (unshare --net), but the file "
+                                    "system is not isolated (bubblewrap is not installed "
+                                    "or not allowed here)")
     return Isolation("none", "weakest: limits and a fresh directory only; the network is "
                              "reachable (neither bubblewrap nor unshare works here)")
 
@@ -122,6 +124,11 @@ def _bwrap_argv(bwrap: str, workdir: Path, hide: Sequence[Path],
     return [*argv, "--"]
 
 
+def _unshare_argv(unshare: str) -> list[str]:
+    """``unshare --net``, in a user namespace of its own where this user is not root."""
+    return [unshare, "--net"] if os.geteuid() == 0 else [unshare, "--map-root-user", "--net"]
+
+
 def _wrap(argv: Sequence[str], workdir: Path, hide: Sequence[Path],
           readable: Sequence[Path]) -> list[str]:
     iso = isolation()
@@ -132,16 +139,14 @@ def _wrap(argv: Sequence[str], workdir: Path, hide: Sequence[Path],
     if iso.kind == "unshare":
         unshare = shutil.which("unshare")
         assert unshare is not None
-        pre = [unshare, "--net"] if os.geteuid() == 0 else [unshare, "--map-root-user",
-                                                            "--net"]
-        return [*pre, *argv]
+        return [*_unshare_argv(unshare), *argv]
     return list(argv)
 
 
 def _set_limits(limits: Limits) -> None:
     """Runs in the child between fork and exec."""
     mem = limits.memory_mb * 1024 * 1024
-    cpu = max(1, round(limits.cpu_s if limits.cpu_s is not None else limits.wall_s))
+    cpu = max(1, round(limits.cpu_seconds))
     out = limits.output_mb * 1024 * 1024
     # the soft CPU limit sends SIGXCPU (which says why); the hard one, a second later, KILL
     for which, soft, hard in ((resource.RLIMIT_AS, mem, mem), (resource.RLIMIT_CPU, cpu, cpu + 1),
