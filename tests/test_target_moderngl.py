@@ -92,18 +92,26 @@ def test_student_shaders_pass_the_phong_cases(pair: tuple[str, str], frequency: 
         assert result.verdict == "not-supported" and result.reason
 
 
-def test_broken_shader_is_an_error_with_the_log(tmp_path: Path,
+def test_broken_shader_is_an_error_with_the_log(target: runner.TargetProcess, tmp_path: Path,
                                                 references: runner.ReferenceCache) -> None:
+    """With GL working here (the ``target`` fixture), a shader that does not compile makes
+    the target unavailable with the driver's log, and each case it could render an error."""
     frag = tmp_path / "broken.frag"
     frag.write_text("#version 330 core\nout vec4 frag_color;\n"
                     "void main() { frag_color = vec4(1.0) }\n")  # missing semicolon
     vert = SHADERS / "phong_per_fragment.vert"
     case = next(c for c in CASES if c.id == "shade.phong.highlight_sphere")
-    for proc in start("moderngl", {"shaders": [str(vert), str(frag)]}):
+    proc = runner.TargetProcess("moderngl", timeout_s=120,
+                                options={"shaders": [str(vert), str(frag)]})
+    try:
+        assert not proc.ensure()
+        assert "do not compile or link" in proc.why
+        assert "error" in proc.why.lower() and "0:" in proc.why  # the driver's log
         result = runner.evaluate(case, proc, references)
-        assert result.verdict == "error"
-        assert "do not compile or link" in result.reason
-        assert "error" in result.reason.lower() and "0:" in result.reason  # the driver's log
+    finally:
+        proc.close()
+    assert result.verdict == "error"
+    assert "do not compile or link" in result.reason and "0:" in result.reason
 
 
 def test_doctor_shows_gl_strings(target: runner.TargetProcess) -> None:
