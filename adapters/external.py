@@ -110,6 +110,20 @@ class ExternalAdapter:
                 out.append(arg)
         return out
 
+    def _own_files(self) -> list[Path]:
+        """What the program needs to see wherever it lies (a private ``/tmp`` hides the
+        rest of ``/tmp``): the renderer's folder, the program, the prefix it is installed
+        in when it sits in ``PREFIX/bin`` (its ``lib`` and ``share``; a Python venv's
+        ``pyvenv.cfg`` and packages), and every argument that names an existing file or
+        folder (a script, a scene library)."""
+        program = Path(self._argv[0])
+        files = [self.base_dir, program]
+        if program.parent.name == "bin":
+            files.append(program.parent.parent)
+        files += [Path(a) for a in self._argv[1:]
+                  if "{" not in a and Path(a).is_absolute() and Path(a).exists()]
+        return files
+
     def _argv_for(self, job: Path, output: Path) -> list[str]:
         argv = [a.replace("{job}", str(job)).replace("{output}", str(output))
                 for a in self._argv]
@@ -149,7 +163,7 @@ class ExternalAdapter:
                            encoding="utf-8")
             done = run_sandboxed(self._argv_for(job, output), workdir, self.limits,
                                  hide=self.hide, env=self.env,
-                                 readable=[self.base_dir, Path(self._argv[0])])
+                                 readable=self._own_files())
             self._check_exit(done)
             color = self._read(output, file_format)
         finally:

@@ -111,9 +111,8 @@ def _bwrap_argv(bwrap: str, workdir: Path, hide: Sequence[Path],
                 readable: Sequence[Path] = ()) -> list[str]:
     argv = [bwrap, "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc",
             "--tmpfs", "/tmp"]
-    for path in readable:  # the program's own files, even where the private /tmp hides them
-        if path.exists() and path.resolve() != Path("/"):
-            argv += ["--ro-bind", str(path.resolve()), str(path.resolve())]
+    for path in _own_paths(readable):
+        argv += ["--ro-bind", str(path), str(path)]
     for path in hide:
         if path.is_dir():
             argv += ["--tmpfs", str(path)]
@@ -122,6 +121,22 @@ def _bwrap_argv(bwrap: str, workdir: Path, hide: Sequence[Path],
     if os.geteuid() != 0:
         argv.insert(1, "--unshare-user")
     return [*argv, "--"]
+
+
+def _own_paths(readable: Sequence[Path]) -> list[str]:
+    """The program's own files and folders that the private ``/tmp`` would hide, to be
+    bound back read-only: each under ``/tmp`` as named and as its links resolve (a venv's
+    ``bin/python`` is a link), a folder standing for what is in it. The rest of the file
+    system is visible anyway (bound read-only whole)."""
+    tmp = Path("/tmp")
+    found = sorted({p for path in readable if path.exists()
+                    for p in (Path(os.path.abspath(path)), path.resolve()) if tmp in p.parents},
+                   key=lambda p: len(p.parts))
+    kept: list[Path] = []
+    for p in found:
+        if not any(k == p or k in p.parents for k in kept):
+            kept.append(p)
+    return [str(p) for p in kept]
 
 
 def _unshare_argv(unshare: str) -> list[str]:

@@ -15,6 +15,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import socket
 import sys
 import tempfile
@@ -218,6 +219,41 @@ def test_writing_outside_its_directory_fails(misbehaving_run: tuple, outside_dir
 def test_hidden_paths_cannot_be_read(misbehaving_run: tuple) -> None:
     for r in misbehaving_run[1]["peek"].values():
         assert r.verdict == "pass", (r.reason, r.log)
+
+
+@pytest.fixture
+def installed_in_tmp() -> Iterator[Path]:
+    """A renderer installed under /tmp, where the sandbox's private /tmp would hide it:
+    ``env/bin/python`` a link to this Python (as a venv's is), ``env/bin/render`` a script
+    that runs ``env/lib/behave.py`` through it, and a copy of behave.py in ``scripts/``."""
+    root = Path(tempfile.mkdtemp(prefix="renderconf-installed-", dir="/tmp"))
+    try:
+        (root / "env" / "bin").mkdir(parents=True)
+        (root / "env" / "lib").mkdir()
+        (root / "scripts").mkdir()
+        (root / "env" / "bin" / "python").symlink_to(sys.executable)
+        shutil.copy(PROGRAM, root / "env" / "lib" / "behave.py")
+        shutil.copy(PROGRAM, root / "scripts" / "behave.py")
+        render = root / "env" / "bin" / "render"
+        render.write_text('#!/bin/sh\nhere="$(dirname "$0")"\n'
+                          'exec "$here/python" "$here/../lib/behave.py" clear "$1"\n')
+        render.chmod(0o755)
+        yield root
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.mark.parametrize("how", ["prefix", "arguments"])
+def test_a_renderer_installed_under_tmp_sees_its_own_files(installed_in_tmp: Path,
+                                                           how: str) -> None:
+    """Its folder tree is kept visible, read-only: the program as named (a link), the
+    prefix of a program in ``PREFIX/bin``, and files named in its arguments."""
+    env = installed_in_tmp / "env"
+    cmd = (f"{env / 'bin' / 'render'} {{job}}" if how == "prefix" else
+           f"{env / 'bin' / 'python'} {installed_in_tmp / 'scripts' / 'behave.py'} clear {{job}}")
+    adapter = adapters.create("installed", {"command": cmd, "base_dir": Path("/")})
+    frame = adapter.render(outside_case())
+    assert np.allclose(frame.color[0, 0], CLEAR)
 
 
 def test_the_peek_program_does_see_the_file_without_the_hide_list(
