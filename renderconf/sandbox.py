@@ -123,15 +123,22 @@ def _bwrap_argv(bwrap: str, workdir: Path, hide: Sequence[Path],
     return [*argv, "--"]
 
 
+def _link_chain(path: Path) -> list[Path]:
+    """``path`` (made absolute), every link it goes through, and where it ends."""
+    chain = [Path(os.path.abspath(path))]
+    while chain[-1].is_symlink() and len(chain) < 40:
+        chain.append(Path(os.path.abspath(chain[-1].parent / os.readlink(chain[-1]))))
+    return [*chain, path.resolve()]
+
+
 def _own_paths(readable: Sequence[Path]) -> list[str]:
     """The program's own files and folders that the private ``/tmp`` would hide, to be
-    bound back read-only: each under ``/tmp`` as named and as its links resolve (a venv's
-    ``bin/python`` is a link), a folder standing for what is in it. The rest of the file
-    system is visible anyway (bound read-only whole)."""
+    bound back read-only: each under ``/tmp`` as named and each link it goes through (a
+    venv's ``bin/python`` is a link, perhaps to another venv's), a folder standing for
+    what is in it. The rest of the file system is visible anyway (bound read-only whole)."""
     tmp = Path("/tmp")
-    found = sorted({p for path in readable if path.exists()
-                    for p in (Path(os.path.abspath(path)), path.resolve()) if tmp in p.parents},
-                   key=lambda p: len(p.parts))
+    found = sorted({p for path in readable if path.exists() for p in _link_chain(path)
+                    if tmp in p.parents}, key=lambda p: len(p.parts))
     kept: list[Path] = []
     for p in found:
         if not any(k == p or k in p.parents for k in kept):

@@ -224,14 +224,19 @@ def test_hidden_paths_cannot_be_read(misbehaving_run: tuple) -> None:
 @pytest.fixture
 def installed_in_tmp() -> Iterator[Path]:
     """A renderer installed under /tmp, where the sandbox's private /tmp would hide it:
-    ``env/bin/python`` a link to this Python (as a venv's is), ``env/bin/render`` a script
+    ``env/bin/python`` a link to the Python behind this one (as a venv's links to the
+    system's), ``env/bin/python-chain`` a link to ``other/bin/python``, itself a link to
+    it (a venv made from a venv), ``env/bin/render`` a script
     that runs ``env/lib/behave.py`` through it, and a copy of behave.py in ``scripts/``."""
     root = Path(tempfile.mkdtemp(prefix="renderconf-installed-", dir="/tmp"))
     try:
         (root / "env" / "bin").mkdir(parents=True)
         (root / "env" / "lib").mkdir()
         (root / "scripts").mkdir()
-        (root / "env" / "bin" / "python").symlink_to(sys.executable)
+        (root / "other" / "bin").mkdir(parents=True)
+        for link in (root / "env" / "bin" / "python", root / "other" / "bin" / "python"):
+            link.symlink_to(os.path.realpath(sys.executable))
+        (root / "env" / "bin" / "python-chain").symlink_to(root / "other" / "bin" / "python")
         shutil.copy(PROGRAM, root / "env" / "lib" / "behave.py")
         shutil.copy(PROGRAM, root / "scripts" / "behave.py")
         render = root / "env" / "bin" / "render"
@@ -246,11 +251,12 @@ def installed_in_tmp() -> Iterator[Path]:
 @pytest.mark.parametrize("how", ["prefix", "arguments"])
 def test_a_renderer_installed_under_tmp_sees_its_own_files(installed_in_tmp: Path,
                                                            how: str) -> None:
-    """Its folder tree is kept visible, read-only: the program as named (a link), the
-    prefix of a program in ``PREFIX/bin``, and files named in its arguments."""
+    """Its files are kept visible, read-only: the prefix of a program in ``PREFIX/bin``;
+    the program as named and each link it goes through; files named in its arguments."""
     env = installed_in_tmp / "env"
     cmd = (f"{env / 'bin' / 'render'} {{job}}" if how == "prefix" else
-           f"{env / 'bin' / 'python'} {installed_in_tmp / 'scripts' / 'behave.py'} clear {{job}}")
+           f"{env / 'bin' / 'python-chain'} {installed_in_tmp / 'scripts' / 'behave.py'} "
+           "clear {job}")
     adapter = adapters.create("installed", {"command": cmd, "base_dir": Path("/")})
     frame = adapter.render(outside_case())
     assert np.allclose(frame.color[0, 0], CLEAR)
