@@ -9,7 +9,9 @@ Two targets share this module:
   case's own (strict) policy.
 - ``mitsuba-path`` — Mitsuba's ``path`` integrator with ``spp`` samples per pixel and a box
   filter: what a Mitsuba user sees (soft, antialiased edges; interreflection). It is
-  stochastic and declared so, and judged with the perceptual profile, informatively.
+  stochastic and declared so: its frame carries ``renders`` independent renders, and the
+  judge's per-pixel statistical test (``renderconf.stochastic``) compares their mean with
+  the reference's pixel integrals; its verdicts are informative.
 
 A case is converted from the resolved :class:`~renderconf.scene.Scene` (world-space meshes
 with normals, the camera from P and V, lights with their units converted exactly). Whatever
@@ -985,20 +987,26 @@ class MitsubaExact:
 
 
 class MitsubaPath(MitsubaExact):
-    """Target ``mitsuba-path``: Mitsuba's path integrator, ``spp`` samples per pixel, box
-    filter; stochastic."""
+    """Target ``mitsuba-path``: Mitsuba's path integrator, ``spp`` samples per pixel (in
+    ``renders`` independent renders of ``spp/renders`` each, seeds apart), box filter;
+    stochastic, judged statistically."""
 
     name = "mitsuba-path"
     capabilities = Capabilities(features=SUPPORTED - {"depth-readback"}, subpixel_bits=None,
                                 tie_rule=None, output="float32", stochastic=True,
-                                judged_as="perceptual", informative=True,
+                                judged_as="statistical", informative=True,
                                 reasons={**UNSUPPORTED, "depth-readback":
                                          "the path integrator gives no depth buffer"})
 
-    def __init__(self, variant: str | None = None, spp: int = 64, max_depth: int = 8,
-                 seed: int = 0) -> None:
+    def __init__(self, variant: str | None = None, spp: int = 256, renders: int = 16,
+                 max_depth: int = 8, seed: int = 0) -> None:
         super().__init__(variant)
-        self.spp, self.max_depth, self.seed = int(spp), int(max_depth), int(seed)
+        self.renders = int(renders)
+        if self.renders < 2 or int(spp) < self.renders:
+            raise ValueError(f"mitsuba-path: renders must be at least 2 and spp at least "
+                             f"renders (got spp={spp}, renders={renders})")
+        self.spp = int(spp) // self.renders * self.renders
+        self.max_depth, self.seed = int(max_depth), int(seed)
 
     def render(self, case: Case) -> Frame:
         self._ensure()
@@ -1021,7 +1029,7 @@ class MitsubaPath(MitsubaExact):
             "type": "scene",
             "integrator": {"type": "path", "max_depth": self.max_depth,
                            "hide_emitters": lit},
-            "sensor": _sensor_dict(cam, W, H, self.spp)}
+            "sensor": _sensor_dict(cam, W, H, self.spp // self.renders)}
         for k, draw in enumerate(scene.draws):
             sub = resolve_draw(scene, k)
             props = mi.Properties()
@@ -1044,8 +1052,17 @@ class MitsubaPath(MitsubaExact):
                 desc["environment"] = {"type": "constant", "radiance": {
                     "type": "rgb", "value": _rgb(scene.shading.scene_ambient).tolist()}}
         mi_scene = mi.load_dict(desc)
-        img = np.array(mi.render(mi_scene, spp=self.spp, seed=self.seed), dtype=np.float64)
+        # independent renders (seeds apart) of spp/renders samples each: their spread is
+        # the noise the judge's statistical test needs; their mean is the image
+        each = self.spp // self.renders
+        batches = np.stack([np.array(mi.render(mi_scene, spp=each,
+                                               seed=self.seed * self.renders + k),
+                                     dtype=np.float64) for k in range(self.renders)])
+        img = batches.mean(axis=0)
         rgb, cover = img[..., :3], np.clip(img[..., 3:4], 0.0, 1.0)
+        clear_rgb = np.asarray(case.output.clear_color, dtype=np.float64)[:3]
+        samples = (batches[..., :3] + (1.0 - np.clip(batches[..., 3:4], 0.0, 1.0))
+                   * clear_rgb).astype(np.float32)
         alphas = np.array([d.material.diffuse[3] if lit else 1.0 for d in scene.draws])
         surface_alpha = float(alphas.mean())
         if case.shading.hdr == "clamp":
@@ -1062,9 +1079,11 @@ class MitsubaPath(MitsubaExact):
         if case.output.format == "unorm8":
             enc = colour.quantize_unorm8(enc).astype(np.float64) / 255.0
         return Frame(color=enc.astype(np.float32), encoding=case.output.encoding,
-                     meta={"renderer": f"Mitsuba 3 path ({self.spp} spp)",
+                     samples=samples,
+                     meta={"renderer": f"Mitsuba 3 path ({self.spp} spp in {self.renders} "
+                                       f"independent renders)",
                            "variant": str(self._variant), "spp": self.spp,
-                           "seconds": time.perf_counter() - t0})
+                           "renders": self.renders, "seconds": time.perf_counter() - t0})
 
 
 @dataclass(frozen=True)

@@ -126,10 +126,9 @@ class Capabilities:
     why (shown in ``not-supported`` verdicts); ``subpixel_bits`` (None: unsnapped floating
     point) and ``tie_rule`` (None: unknown) decide the reference's coverage classes;
     ``output`` is the precision of its colour readback; ``stochastic`` says its frames carry
-    Monte-Carlo noise (shown by ``doctor``; such a target is judged with the profile of its
-    ``judged_as``, the perceptual one for ``mitsuba-path``: a per-pixel statistical test,
-    DESIGN §5, is not part of the judge yet); ``judged_as`` overrides every case's tolerance
-    profile.
+    Monte-Carlo noise (shown by ``doctor``; ``mitsuba-path`` returns independent renders
+    with its frames and is judged ``statistical``ly, :mod:`renderconf.stochastic`);
+    ``judged_as`` overrides every case's tolerance profile.
     """
 
     features: frozenset[str]
@@ -140,7 +139,8 @@ class Capabilities:
     reasons: dict[str, str] = field(default_factory=dict)
     #: a tolerance profile every case is judged with on this target, whatever the case
     #: says (``perceptual`` for a renderer whose model differs from the reference's on
-    #: purpose, such as pyrender's own PBR shading); None: the case's own profile
+    #: purpose, such as pyrender's own PBR shading; ``statistical`` for a stochastic one
+    #: whose frames carry independent renders); None: the case's own profile
     judged_as: str | None = None
     #: its verdicts inform but do not gate a run (exit status, pytest outcome)
     informative: bool = False

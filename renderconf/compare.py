@@ -104,7 +104,8 @@ def _non_finite(values: Array, what: str) -> str | None:
 def validate_frame(frame: Frame, case: Case) -> str | None:
     """What is wrong with a target's frame for ``case``, as one line of text, or ``None``
     when it can be compared: an H×W×4 floating-point colour array of the case's size,
-    in the case's encoding, all values finite; depth, when present, H×W and finite."""
+    in the case's encoding, all values finite; depth, when present, H×W and finite;
+    samples, when present, K×H×W×3 and finite."""
     out = case.output
     c = frame.color
     if not isinstance(c, np.ndarray):
@@ -136,6 +137,10 @@ def validate_frame(frame: Frame, case: Case) -> str | None:
         bad = _non_finite(d, "depth")
         if bad:
             return bad
+    if frame.samples is not None:
+        from renderconf.stochastic import check_samples
+
+        return check_samples(frame.samples, out.height, out.width)
     return None
 
 

@@ -29,6 +29,11 @@ class Frame:
     depth: np.ndarray | None = None  # H×W float32 window-space depth, row 0 at the top
     stencil: np.ndarray | None = None  # H×W uint8
     meta: dict[str, Any] = field(default_factory=dict)
+    #: a stochastic target's K independent renders, K×H×W×3 float32, row 0 at the top: each
+    #: the linear radiance before the output stage (no clamp, no encoding), averaged over
+    #: its own samples per pixel; the judge's statistical test reads them
+    #: (renderconf.stochastic)
+    samples: np.ndarray | None = None
 
     @property
     def height(self) -> int:

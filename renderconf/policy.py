@@ -12,10 +12,13 @@ threshold of the first tier holds, ``warn`` when the first fails but the second 
 - ``strict`` cases: tiers ``strict`` then ``weak`` (pass, or warn within the weak policy);
 - ``weak`` cases: the ``weak`` tier alone (strict is skipped: passing it is a pass);
 - ``perceptual`` cases (cross-paradigm comparisons): only the perceptual metrics decide —
-  the limits below pass, up to twice them warns.
+  the limits below pass, up to twice them warns;
+- ``statistical`` (a stochastic target's profile, never a case's): the per-pixel test of
+  :mod:`renderconf.stochastic` alone, pass or fail.
 
 Which thresholds of a tier apply follows the case's ``checks``: ``coverage``, ``color``,
-``depth``, ``perceptual`` (perceptual thresholds apply to every ``perceptual``-profile case).
+``depth``, ``perceptual`` (perceptual thresholds apply to every ``perceptual``-profile case);
+the statistical threshold applies to the ``statistical`` profile.
 """
 
 from __future__ import annotations
@@ -39,7 +42,9 @@ class Threshold:
     (a count of pixels stays a whole number)."""
 
     name: str  # the Check's name
-    when: str  # the case check that enables it: coverage | color | depth | perceptual
+    #: what enables it: the case check coverage | color | depth | perceptual, or
+    #: statistical (the profile)
+    when: str
     metric: str  # dotted path into Comparison.metrics
     limit: float
     reason: str
@@ -105,6 +110,13 @@ THRESHOLDS: dict[str, tuple[Threshold, ...]] = {
     ),
     "perceptual": PERCEPTUAL,
     "perceptual-warn": PERCEPTUAL_WARN,
+    "statistical": (
+        Threshold("statistical.rejected", "statistical", "statistical.rejected", 0,
+                  "No pixel's mean over the independent renders may differ from the "
+                  "reference's pixel integral by more than its allowance and noise: "
+                  "Student's t per pixel and channel, Bonferroni-corrected so that a correct "
+                  "renderer fails with probability at most 0.001 (renderconf.stochastic)."),
+    ),
 }
 
 #: case profile → tiers in order: the first that holds gives pass, the second warn.
@@ -112,15 +124,19 @@ PROFILE_TIERS: dict[str, tuple[str, ...]] = {
     "strict": ("strict", "weak"),
     "weak": ("weak",),
     "perceptual": ("perceptual", "perceptual-warn"),
+    "statistical": ("statistical",),
 }
 #: tier → the profile whose intervals its comparison was made with.
 TIER_COMPARISON: dict[str, str] = {"strict": "strict", "weak": "weak",
-                                   "perceptual": "perceptual", "perceptual-warn": "perceptual"}
+                                   "perceptual": "perceptual", "perceptual-warn": "perceptual",
+                                   "statistical": "strict"}
 _PERCEPTUAL_FAMILIES = ("deltae", "flip", "ssim")
 _MISSING_REASON = {
     "coverage": "The case checks coverage: the comparison needs the reference's classes.",
     "color": "The case checks values: the comparison needs the reference's intervals.",
     "depth": "The case checks depth: the target must return a depth buffer.",
+    "statistical": "The target is judged statistically: its frame must carry independent "
+                   "renders (samples).",
 }
 
 
@@ -137,6 +153,8 @@ def _applies(t: Threshold, case: Case) -> bool:
     checks = case.case.checks
     if t.when == "perceptual":
         return "perceptual" in checks or case.tolerance.profile == "perceptual"
+    if t.when == "statistical":
+        return case.tolerance.profile == "statistical"
     return t.when in checks
 
 
@@ -223,6 +241,8 @@ def _at(xy: Any) -> str:
 def _missing_sentence(when: str) -> str:
     if when == "depth":
         return "depth: the case checks depth but the target returned no depth buffer"
+    if when == "statistical":
+        return "statistical: the target returned no independent renders to test"
     return f"{when}: no metrics to judge (the reference frame lacks them)"
 
 
@@ -267,4 +287,13 @@ def describe(t: Threshold, metrics: dict[str, Any], value: float, limit: float,
             else ""
         return (f"perceptual: SSIM mean = {1.0 - value:.4g} < {1.0 - limit:g}{low} "
                 f"(x, y from the top)")
+    if t.name == "statistical.rejected":
+        m = metrics["statistical"]
+        w = m["worst"]
+        t_text = f"t = {w['t']:.3g}" if w["t"] is not None else "no noise there"
+        return (f"statistical: {_plural(int(value), 'pixel', 'pixels')} of {m['renders']} "
+                f"independent renders differ from the reference's pixel integral beyond "
+                f"noise (t > {m['critical_t']:.3g}), worst at ({w['x']}, {w['y']}) {w['channel']}"
+                f": mean {w['mean']:.5g} ± {w['se']:.2g} against {w['expected']:.5g} "
+                f"± {w['allowance']:.2g} ({t_text}; x, y from the top)")
     return f"{t.name}: {value:g} > {limit:g}"

@@ -294,6 +294,12 @@ def judge_frame(case: Case, frame: Frame, caps: Capabilities, references: Refere
         return "error", problem, [], [problem], {}, {}, strict
     comparisons = {p: compare.compare(references.get(case, caps, p), frame, case)
                    for p in PROFILES}
+    if case.tolerance.profile == "statistical" and frame.samples is not None:
+        from renderconf import stochastic
+
+        stats, t_map = stochastic.test(frame.samples, stochastic.expectation(case))
+        comparisons["strict"].metrics["statistical"] = stats
+        comparisons["strict"].maps["statistical_t"] = t_map
     verdict, checks, failures = policy.judge(case, comparisons)
     failing = [c.name for c in checks if not c.passed and c.policy == "strict"]
     reason = "; ".join(failures[:3]) if failures else ""

@@ -276,6 +276,15 @@ def _section(run_dir: Path, r: Result) -> Section:
         panels.append(Panel("flip", "FLIP", images.png_data_uri(images.ramp(flip)), W, H,
                             f"0 → 1; {_stats(np.asarray(flip, np.float64))}",
                             ramp=("0", "1")))
+    t_map = fits(arrays.get("statistical_t"), "statistical_t")
+    crit = (r.metrics.get("statistical") or {}).get("critical_t")
+    if t_map is not None and crit:
+        panels.append(Panel(
+            "statistical", "Statistical test",
+            images.png_data_uri(images.ramp(np.asarray(t_map, np.float64) / (2.0 * crit))),
+            W, H, f"Student's t of each pixel's excess over its allowance; the middle of the "
+                  f"ramp is the critical {fmt_num(crit)}, beyond it rejected",
+            ramp=("t = 0", f"≥ {fmt_num(2.0 * crit)}")))
     coverage = fits(arrays.get("coverage"), "coverage")
     if coverage is not None:
         panels.append(Panel("coverage", "Coverage classes",

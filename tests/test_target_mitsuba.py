@@ -7,14 +7,19 @@ Mitsuba is a failure: ``make test`` installs it.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from renderconf import stochastic
 from renderconf.case import parse_case
 from renderconf.library import load_library
-from renderconf.runner import ReferenceCache, TargetProcess, evaluate
+from renderconf.runner import ReferenceCache, TargetProcess, evaluate, judge_frame
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 if not HAVE_MITSUBA:
@@ -160,6 +165,78 @@ def test_path_target_renders(adapter) -> None:
     np.testing.assert_allclose(frame.color[3, 5, :3], expected, rtol=1e-3)
 
 
+@pytest.fixture(scope="module")
+def path_target() -> mt.MitsubaPath:
+    path = mt.MitsubaPath()  # 256 spp in 16 independent renders
+    ok, why = path.available()
+    assert ok, why
+    return path
+
+
+def _library_case(case_id: str):
+    return next(c for c in CASES if c.id == case_id)
+
+
+@pytest.mark.parametrize("case_id", ["shade.lambert.directional_physical",
+                                     "shade.spot.mitsuba_beam_width",
+                                     "shade.lambert.ambient_environment",
+                                     "clip.near.floor_behind_camera"])
+def test_path_target_passes_the_statistical_test_where_physics_agrees(
+        path_target: mt.MitsubaPath, references: ReferenceCache, case_id: str) -> None:
+    """Mitsuba's path-traced pixels, noisy (environment light, antialiased edges) or not,
+    average to the reference's pixel integrals (renderconf.stochastic)."""
+    case = _library_case(case_id)
+    frame = path_target.render(case)
+    assert frame.samples is not None and frame.samples.shape[0] == path_target.renders
+    verdict, reason, checks, *_ = judge_frame(case, frame, path_target.capabilities,
+                                              references)
+    assert verdict == "pass", reason
+    assert [c.name for c in checks] == ["statistical.rejected"]
+
+
+def test_a_path_traced_image_of_another_scene_fails_the_statistical_test(
+        path_target: mt.MitsubaPath, references: ReferenceCache) -> None:
+    """Real Mitsuba renders the plane with a 2 % brighter reflectance, judged against the
+    case as written: rejected, noise-free pixels (delta light) and all."""
+    case = _library_case("shade.lambert.directional_physical")
+    brighter = case.model_copy(update={"materials": {
+        name: m.model_copy(update={"diffuse": tuple(1.02 * v for v in m.diffuse[:3])
+                                   + tuple(m.diffuse[3:])})
+        for name, m in case.materials.items()}})
+    verdict, reason, _, _, metrics, *_ = judge_frame(
+        case, path_target.render(brighter), path_target.capabilities, references)
+    assert verdict == "fail" and reason.startswith("statistical:")
+    # every lit pixel that no edge crosses
+    exp = stochastic.expectation(case)
+    interior = int(((exp.mean.max(axis=-1) > 0.05) & ~exp.edge).sum())
+    assert interior > 100 and metrics["statistical"]["rejected"] >= interior
+
+
+@pytest.mark.parametrize("case_id", ["shade.lambert.sphere_point_perspective",
+                                     "shade.phong.highlight_sphere",
+                                     "shade.blinn_phong.highlight_sphere",
+                                     "shade.phong.highlight_perspective_local"])
+def test_a_tessellated_sphere_differs_only_at_its_shadow_terminator(
+        path_target: mt.MitsubaPath, references: ReferenceCache, case_id: str) -> None:
+    """What docs/targets/mitsuba.md says of the spheres: the path integrator's shadow rays
+    let the facets shadow each other, so at the terminator — where the interpolated normal
+    still sees the light and the reference's smooth sphere is faintly lit — Mitsuba's pixel
+    is black or darker. Those few pixels, and nothing else, are rejected."""
+    case = _library_case(case_id)
+    frame = path_target.render(case)
+    verdict, _, _, _, metrics, *_ = judge_frame(case, frame, path_target.capabilities,
+                                                references)
+    stats = metrics["statistical"]
+    assert verdict == "fail" and 0 < stats["rejected"] <= 8
+    assert frame.samples is not None
+    mean = frame.samples.mean(axis=0)
+    expected = stochastic.expectation(case).mean
+    for x, y in stats["examples"]:
+        assert 0.0 < expected[y, x].max() < 0.02, (x, y)  # faintly lit: the terminator
+        assert np.all(mean[y, x] <= expected[y, x]) and mean[y, x].max() < 0.6 * \
+            expected[y, x].max(), (x, y)  # shadowed, wholly or in part
+
+
 def _tris(*triangles: list[list[float]]) -> np.ndarray:
     return np.array([[[*p, 0.0] if len(p) == 2 else p for p in t] for t in triangles], float)
 
@@ -186,3 +263,19 @@ def test_planar_without_overlap_by_hand(triangles: list, expected: bool) -> None
     rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
     moved = _tris(*triangles) @ rot.T + np.array([3.0, -2.0, 5.0])
     assert mt.planar_without_overlap(moved) is expected
+
+
+def test_a_run_on_the_path_target_reports_the_statistical_test(tmp_path: Path) -> None:
+    """End to end: `renderconf run --targets mitsuba-path` judges statistically, writes the
+    test's numbers into results.json and its t map onto the case page."""
+    out = tmp_path / "report"
+    subprocess.run([sys.executable, "-m", "renderconf", "run",
+                    "shade.lambert.ambient_environment", "--targets", "mitsuba-path",
+                    "-o", str(out)], check=True, capture_output=True, timeout=600)
+    result = json.loads((out / "results.json").read_text())["results"][0]
+    assert result["verdict"] == "pass" and result["informative"]
+    stats = result["metrics"]["statistical"]
+    assert stats["renders"] == 16 and stats["rejected"] == 0 and stats["tested"] > 0
+    assert [c["name"] for c in result["checks"]] == ["statistical.rejected"]
+    page = (out / "cases" / "shade.lambert.ambient_environment.html").read_text()
+    assert "Statistical test" in page and "critical" in page
