@@ -47,6 +47,7 @@ import numpy as np
 
 from renderconf.capabilities import requirements
 from renderconf.case import Case
+from renderconf.compare import _xy_list
 
 Array = np.ndarray
 
@@ -123,11 +124,6 @@ def critical_value(dof: int, tests: int, alpha: float = ALPHA) -> float:
     return float(stats.t.isf(alpha / (2.0 * tests), dof))
 
 
-def _xy(mask: Array, limit: int = EXAMPLES) -> list[list[int]]:
-    ys, xs = np.nonzero(mask)
-    return [[int(x), int(y)] for y, x in zip(ys[:limit], xs[:limit], strict=True)]
-
-
 def check_samples(samples: Any, height: int, width: int) -> str | None:
     """What is wrong with a frame's ``samples`` for an H×W case, or None: a K×H×W×3 (or
     ×4, alpha ignored) floating-point array, K ≥ 2, all finite."""
@@ -163,7 +159,7 @@ def test(samples: Array, expected: Expectation, alpha: float = ALPHA
     metrics: dict[str, Any] = {
         "renders": int(k), "supersampling": expected.s, "alpha": alpha,
         "tested": int(t.size), "critical_t": crit, "edge_pixels": int(expected.edge.sum()),
-        "rejected": int(rejected.sum()), "examples": _xy(rejected),
+        "rejected": int(rejected.sum()), "examples": _xy_list(rejected, EXAMPLES),
         "max_t": float(tmap.max()) if np.isfinite(tmap.max()) else None}
     # the worst: among noise-free rejections (t infinite) the largest excess, else the
     # largest t
