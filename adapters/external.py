@@ -114,14 +114,13 @@ class ExternalAdapter:
         """What the program needs to see wherever it lies (a private ``/tmp`` hides the
         rest of ``/tmp``): the renderer's folder, the program, the prefix it is installed
         in when it sits in ``PREFIX/bin`` (its ``lib`` and ``share``; a Python venv's
-        ``pyvenv.cfg`` and packages), and every argument that names an existing file or
-        folder (a script, a scene library)."""
+        ``pyvenv.cfg`` and packages), and every absolute path among its arguments (a
+        script, a scene library; the sandbox keeps those that exist)."""
         program = Path(self._argv[0])
         files = [self.base_dir, program]
         if program.parent.name == "bin":
             files.append(program.parent.parent)
-        files += [Path(a) for a in self._argv[1:]
-                  if "{" not in a and Path(a).is_absolute() and Path(a).exists()]
+        files += [Path(a) for a in self._argv[1:] if "{" not in a and Path(a).is_absolute()]
         return files
 
     def _argv_for(self, job: Path, output: Path) -> list[str]:

@@ -1060,19 +1060,22 @@ class MitsubaPath(MitsubaExact):
                                      dtype=np.float64) for k in range(self.renders)])
         img = batches.mean(axis=0)
         rgb, cover = img[..., :3], np.clip(img[..., 3:4], 0.0, 1.0)
-        clear_rgb = np.asarray(case.output.clear_color, dtype=np.float64)[:3]
-        samples = (batches[..., :3] + (1.0 - np.clip(batches[..., 3:4], 0.0, 1.0))
-                   * clear_rgb).astype(np.float32)
+        clear = np.asarray(case.output.clear_color, dtype=np.float64)
+
+        def over_clear(radiance: np.ndarray, covered: np.ndarray) -> np.ndarray:
+            # the film's alpha is the covered fraction of each pixel: composite over the
+            # clear colour (what the film shows of the background is black)
+            return radiance + (1.0 - covered) * clear[:3]
+
+        samples = over_clear(batches[..., :3],
+                             np.clip(batches[..., 3:4], 0.0, 1.0)).astype(np.float32)
         alphas = np.array([d.material.diffuse[3] if lit else 1.0 for d in scene.draws])
         surface_alpha = float(alphas.mean())
         if case.shading.hdr == "clamp":
             rgb = np.clip(rgb, 0.0, 1.0)
         elif case.shading.hdr != "none":
             raise NotSupported(UNSUPPORTED["hdr-max-normalize"])
-        clear = np.asarray(case.output.clear_color, dtype=np.float64)
-        # the film's alpha is the covered fraction of each pixel: composite over the clear
-        # colour (what the film shows of the background is black)
-        out_rgb = rgb + (1.0 - cover) * clear[:3]
+        out_rgb = over_clear(rgb, cover)
         out_a = cover[..., 0] * surface_alpha + (1.0 - cover[..., 0]) * clear[3]
         rgba = np.concatenate([out_rgb, out_a[..., None]], axis=-1)
         enc = colour.encode(rgba, case.output.encoding, case.output.gamma)

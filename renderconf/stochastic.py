@@ -47,7 +47,7 @@ import numpy as np
 
 from renderconf.capabilities import requirements
 from renderconf.case import Case
-from renderconf.compare import _xy_list
+from renderconf.compare import _num, _xy_list
 
 Array = np.ndarray
 
@@ -160,7 +160,7 @@ def test(samples: Array, expected: Expectation, alpha: float = ALPHA
         "renders": int(k), "supersampling": expected.s, "alpha": alpha,
         "tested": int(t.size), "critical_t": crit, "edge_pixels": int(expected.edge.sum()),
         "rejected": int(rejected.sum()), "examples": _xy_list(rejected, EXAMPLES),
-        "max_t": float(tmap.max()) if np.isfinite(tmap.max()) else None}
+        "max_t": _num(tmap.max())}
     # the worst: among noise-free rejections (t infinite) the largest excess, else the
     # largest t
     score = np.where(np.isinf(t), excess, -np.inf) if np.isinf(t).any() else t
@@ -168,6 +168,6 @@ def test(samples: Array, expected: Expectation, alpha: float = ALPHA
     metrics["worst"] = {"x": xx, "y": y, "channel": "RGB"[c], "mean": float(m[y, xx, c]),
                         "se": float(se[y, xx, c]), "expected": float(expected.mean[y, xx, c]),
                         "allowance": float(expected.allowance[y, xx, c]),
-                        "t": float(t[y, xx, c]) if np.isfinite(t[y, xx, c]) else None,
+                        "t": _num(t[y, xx, c]),
                         "edge": bool(expected.edge[y, xx])}
     return metrics, tmap.astype(np.float32)
