@@ -194,6 +194,21 @@ def test_path_target_passes_the_statistical_test_where_physics_agrees(
     assert [c.name for c in checks] == ["statistical.rejected"]
 
 
+def test_path_target_renders_are_over_the_clear_colour(
+        path_target: mt.MitsubaPath, references: ReferenceCache) -> None:
+    """The renders the test reads are composited over the clear colour as the image is:
+    with a grey background behind the plane's antialiased edges, they still average to the
+    reference's pixel integrals (the library's Mitsuba cases all clear to black)."""
+    case = _library_case("shade.lambert.directional_physical")
+    case = case.model_copy(update={"output": case.output.model_copy(
+        update={"clear_color": (0.2, 0.3, 0.4, 1.0)})})
+    frame = path_target.render(case)
+    assert frame.samples is not None
+    assert np.allclose(frame.samples[:, 0, 0], (0.2, 0.3, 0.4))  # a corner the plane misses
+    verdict, reason, *_ = judge_frame(case, frame, path_target.capabilities, references)
+    assert verdict == "pass", reason
+
+
 def test_a_path_traced_image_of_another_scene_fails_the_statistical_test(
         path_target: mt.MitsubaPath, references: ReferenceCache) -> None:
     """Real Mitsuba renders the plane with a 2 % brighter reflectance, judged against the
