@@ -6,7 +6,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
+from imagefiles import png_bomb, png_from_samples
 
 from renderconf.cli import cli
 from renderconf.imageio import read_image, write_image
@@ -65,3 +67,43 @@ def test_different_sizes_are_a_usage_error(tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["compare", str(pa), str(small)])
     assert res.exit_code == 2
     assert "differ in size" in res.output and "Traceback" not in res.output
+
+
+def test_a_png_bomb_is_a_usage_error(tmp_path: Path) -> None:
+    """12000×12000 black pixels in about 420 KB: refused by its header, never decoded."""
+    pa, _ = _pair(tmp_path)
+    bomb = tmp_path / "bomb.png"
+    bomb.write_bytes(png_bomb(12000, 12000))
+    res = CliRunner().invoke(cli, ["compare", str(pa), str(bomb)])
+    assert res.exit_code == 2, res.output
+    assert f"{bomb}: too large: 12000×12000" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_a_truncated_exr_is_a_usage_error(tmp_path: Path) -> None:
+    pytest.importorskip("OpenEXR")
+    img = np.full((16, 12, 4), 0.5, dtype=np.float32)
+    whole = write_image(tmp_path / "whole.exr", img).read_bytes()
+    cut = tmp_path / "cut.exr"
+    cut.write_bytes(whole[:len(whole) - 10])
+    res = CliRunner().invoke(cli, ["compare", str(tmp_path / "whole.exr"), str(cut)])
+    assert res.exit_code == 2, res.output
+    assert f"{cut}: truncated OpenEXR file" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_16bit_pngs_are_compared_at_16_bits(tmp_path: Path) -> None:
+    """Two 16-bit PNGs one step of 1/65535 apart in one sample: a difference that 8 bits
+    would not see."""
+    samples = np.full((4, 4, 3), 40000, dtype=np.uint16)
+    (tmp_path / "a.png").write_bytes(png_from_samples(samples, colour_type=2))
+    samples[2, 1, 0] += 1
+    (tmp_path / "b.png").write_bytes(png_from_samples(samples, colour_type=2))
+    res = CliRunner().invoke(cli, ["compare", str(tmp_path / "a.png"), str(tmp_path / "b.png"),
+                                   "--json", "--encoding", "linear"])
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.output)
+    assert m["value"]["differing"] == 1
+    assert m["value"]["max_at"] == [1, 2]
+    step = float(np.float32(40001 / 65535) - np.float32(40000 / 65535))
+    assert m["value"]["max_abs_error"] == pytest.approx(step, rel=1e-6)
