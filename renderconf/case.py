@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -26,6 +26,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    Strict,
     ValidationError,
     field_validator,
     model_validator,
@@ -39,12 +40,18 @@ CheckName = Literal["coverage", "color", "depth", "perceptual"]
 STAGES: tuple[str, ...] = get_args(Stage)
 CHECKS: tuple[str, ...] = get_args(CheckName)
 
-Vec3 = tuple[float, float, float]
-Vec4 = tuple[float, float, float, float]
-Mat4 = tuple[Vec4, Vec4, Vec4, Vec4]
+#: TOML has arrays, not tuples: a tuple-typed key takes a list. Only the container is lax;
+#: its items stay strict (the models below are strict).
+LIST_AS_TUPLE = Strict(False)
+Vec3 = Annotated[tuple[float, float, float], LIST_AS_TUPLE]
+Vec4 = Annotated[tuple[float, float, float, float], LIST_AS_TUPLE]
+Mat4 = Annotated[tuple[Vec4, Vec4, Vec4, Vec4], LIST_AS_TUPLE]
+Mask4 = Annotated[tuple[bool, bool, bool, bool], LIST_AS_TUPLE]
 IDENTITY: Mat4 = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
-Colour = Annotated[tuple[float, ...], Field(min_length=3, max_length=4)]
-Position = Annotated[tuple[float, ...], Field(min_length=3, max_length=4)]
+Colour = Annotated[tuple[float, ...], LIST_AS_TUPLE, Field(min_length=3, max_length=4)]
+Position = Annotated[tuple[float, ...], LIST_AS_TUPLE, Field(min_length=3, max_length=4)]
+#: The longest case id: ids name files and folders of a report, with room for a suffix.
+ID_MAX_LENGTH = 120
 
 CompareFunc = Literal["never", "less", "equal", "lequal", "greater", "notequal", "gequal", "always"]
 StencilOp = Literal["keep", "zero", "replace", "incr", "decr", "invert", "incr_wrap", "decr_wrap"]
@@ -83,7 +90,24 @@ class CaseError(Exception):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    """A table of a case file: no unknown keys, no coercion (``"16"`` or ``true`` is not an
+    integer, ``1`` is not a boolean; an integer is a number), no NaN or infinity."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, strict=True,
+                              allow_inf_nan=False)
+
+
+def has_inverse(rows: Sequence[Sequence[float]]) -> bool:
+    """Whether numpy inverts the square matrix ``rows`` to finite numbers, as the reference
+    does for normals and for the eye (reference_impl/transform.py, renderconf/scene.py)."""
+    import numpy as np  # only cases with normals or explicit matrices need it
+
+    try:
+        with np.errstate(all="ignore"):
+            inverse = np.linalg.inv(np.array(rows, dtype=np.float64))
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.isfinite(inverse).all())
 
 
 def _rgba(value: tuple[float, ...], alpha: float = 1.0) -> Vec4:
@@ -93,7 +117,8 @@ def _rgba(value: tuple[float, ...], alpha: float = 1.0) -> Vec4:
 class CaseInfo(_Strict):
     """The ``[case]`` table: identity and intent."""
 
-    id: Annotated[str, Field(pattern=r"^[a-z0-9_]+(\.[a-z0-9_\-]+)+$")]
+    id: Annotated[str, Field(max_length=ID_MAX_LENGTH,
+                             pattern=r"^[a-z0-9_]+(\.[a-z0-9_\-]+)+$")]
     title: Annotated[str, Field(min_length=1)]
     stage: Stage
     why: Annotated[str, Field(min_length=1)]
@@ -195,6 +220,13 @@ class MatricesCamera(_Strict):
     projection: Mat4
     view: Mat4 = IDENTITY
 
+    @model_validator(mode="after")
+    def _view_inverse(self) -> MatricesCamera:
+        if not has_inverse(self.view):
+            raise ValueError("view: expected an invertible matrix (the eye position and the "
+                             "viewer direction come from its inverse)")
+        return self
+
 
 Camera = Annotated[
     ClipCamera | PerspectiveCamera | OrthographicCamera | MatricesCamera,
@@ -218,7 +250,7 @@ class Grid(_Strict):
     quads of two CCW triangles each, normal +z."""
 
     type: Literal["grid"]
-    size: tuple[float, float] = (2.0, 2.0)
+    size: Annotated[tuple[float, float], LIST_AS_TUPLE] = (2.0, 2.0)
     nx: Annotated[int, Field(ge=1, le=4096)] = 1
     ny: Annotated[int, Field(ge=1, le=4096)] = 1
     color: Colour = (1.0, 1.0, 1.0, 1.0)
@@ -232,7 +264,7 @@ class RandomTriangles(_Strict):
     type: Literal["random_triangles"]
     count: Annotated[int, Field(ge=1, le=10_000_000)]
     size: Annotated[float, Field(gt=0)] = 0.02
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0)] = 0  # PCG64 takes no negative seed
 
 
 Generator = Annotated[UVSphere | Grid | RandomTriangles, Field(discriminator="type")]
@@ -280,11 +312,11 @@ class State(_Strict):
     depth: DepthState = DepthState()
     stencil: StencilState = StencilState()
     blend: BlendState = BlendState()
-    color_mask: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    color_mask: Mask4 = (True, True, True, True)
     line_width: Annotated[float, Field(gt=0, le=64)] = 1.0
     point_size: Annotated[float, Field(gt=0, le=64)] = 1.0
-    viewport: tuple[int, int, int, int] | None = None
-    depth_range: tuple[float, float] = (0.0, 1.0)
+    viewport: Annotated[tuple[int, int, int, int], LIST_AS_TUPLE] | None = None
+    depth_range: Annotated[tuple[float, float], LIST_AS_TUPLE] = (0.0, 1.0)
 
     @field_validator("viewport")
     @classmethod
@@ -318,6 +350,20 @@ class Mesh(_Strict):
     @property
     def vertices_per_primitive(self) -> int:
         return {"triangles": 3, "lines": 2, "points": 1}[self.primitive]
+
+    @property
+    def has_normals(self) -> bool:
+        """Whether the draw carries normals: given, or made by a sphere or grid generator."""
+        return self.normals is not None or isinstance(self.generator, UVSphere | Grid)
+
+    @model_validator(mode="after")
+    def _normal_matrix(self) -> Mesh:
+        """Normals are carried by the inverse transpose of the model matrix's upper 3×3
+        (reference_impl/transform.py, ``normal_matrix``), for every draw that has them."""
+        if self.has_normals and not has_inverse([row[:3] for row in self.model[:3]]):
+            raise ValueError("model: expected an invertible matrix (normals use the inverse "
+                             "transpose of its upper 3×3)")
+        return self
 
     @model_validator(mode="after")
     def _attributes(self) -> Mesh:
@@ -550,13 +596,19 @@ def _key(loc: tuple[int | str, ...]) -> str:
 
 
 def _expected(error: Mapping[str, Any], doc: str = CASE_DOC) -> str:
+    """What was expected at the key, in the file's words: pydantic's "Input should be a
+    valid integer" reads "expected a valid integer (got '16')"."""
     msg = str(error["msg"])
     msg = msg.removeprefix("Value error, ")
+    if msg.startswith("Input should be "):
+        msg = "expected " + msg.removeprefix("Input should be ")
     if error["type"] == "extra_forbidden":
         return f"unknown key (not part of {doc})"
     if error["type"] == "missing":
         return "required key is missing"
     got = error.get("input")
+    if error["type"] == "string_too_long" and isinstance(got, str):
+        return f"expected at most {error['ctx']['max_length']} characters, got {len(got)}"
     if error["type"] not in ("value_error", "assertion_error") and not isinstance(
             got, (dict, list)):
         return f"{msg} (got {got!r})"
@@ -590,8 +642,12 @@ def validation_problems(exc: ValidationError, prefix: str = "",
     put before every key (e.g. ``renderers.NAME``) and ``doc`` names the format an unknown
     key is not part of."""
     problems: list[tuple[str, str]] = []
-    for err in exc.errors():
+    errors = exc.errors()
+    keys = [_key(err["loc"]) for err in errors]
+    for err in errors:
         key, what = _key(err["loc"]), _expected(err, doc)
+        if err["type"] == "too_short" and any(k.startswith(f"{key}[") for k in keys):
+            continue  # "too few items" only because an item was refused, which is said
         sub = _KEY_PREFIX.match(what)
         if sub and err["type"] in ("value_error", "assertion_error"):
             key = ".".join(k for k in (key, sub["key"]) if k)
@@ -621,10 +677,27 @@ def read_toml(path: str | Path, error: type[CaseError] = CaseError,
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise error(shown, [("", f"cannot read the file ({exc.strerror})")]) from None
+        raise error(shown, [("", f"cannot read the file ({exc.strerror or exc})")]) from None
     except UnicodeDecodeError:
         raise error(shown, [("", "expected a UTF-8 text file")]) from None
+    except ValueError as exc:  # e.g. a NUL in the path
+        raise error(shown, [("", f"cannot read the file ({exc})")]) from None
+    except MemoryError:
+        raise error(shown, [("", "cannot read the file (too large to hold in memory)")]) from None
+    return parse_toml(text, error, shown)
+
+
+def parse_toml(text: str, error: type[CaseError] = CaseError,
+               shown: str | Path | None = None) -> dict[str, Any]:
+    """Parse TOML text; what tomllib cannot parse raises ``error`` naming ``shown``: a
+    syntax error, and nesting deeper than its recursion can follow (``[[[[…]]]]``)."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        raise error(shown, [("", f"not valid TOML: {exc}")]) from None
+    except RecursionError:
+        raise error(shown, [("", "not valid TOML: nesting too deep")]) from None
+    except MemoryError:
+        raise error(shown, [("", "not valid TOML: too large to parse")]) from None
+    except ValueError as exc:  # any other value tomllib cannot make
         raise error(shown, [("", f"not valid TOML: {exc}")]) from None

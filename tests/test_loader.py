@@ -65,9 +65,9 @@ BAD_CASES: list[tuple[str, str, str, str]] = [
     ("position_with_two_numbers", _replace("[0.0, 0.5, 0.0, 1.0]", "[0.0, 0.5]"),
      "mesh[0].positions[2]", "at least 3 items"),
     ("wrong_type", _replace("width = 8", 'width = "eight"'), "output.width",
-     "valid integer"),
+     "expected a valid integer (got 'eight')"),
     ("wrong_type_bool", BASE + "\n[state.depth]\ntest = 'yes please'\n",
-     "mesh[0].state.depth.test", "valid boolean"),
+     "mesh[0].state.depth.test", "expected a valid boolean (got 'yes please')"),
     ("unknown_light_type", BASE + LIT + "\n[[light]]\ntype = 'area'\n"
      "direction = [0.0, 0.0, -1.0]\n", "light[0].type", "'directional', 'point' or 'spot'"),
     ("index_out_of_range", BASE + "indices = [[0, 1, 3]]\n", "mesh[0].indices[0]",
