@@ -21,22 +21,21 @@ import json
 import re
 import shlex
 import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from renderconf import sandbox
 from renderconf.adapters import NotSupported, RenderError
 from renderconf.capabilities import FEATURES, Capabilities
 from renderconf.case import Case
 from renderconf.errors import ImageError
 from renderconf.frame import Frame
-from renderconf.imageio import read_image
+from renderconf.imageio import ImageMissing, read_untrusted
 from renderconf.renderers import parse_renderer
-from renderconf.sandbox import Completed, Limits, isolation
-from renderconf.sandbox import run as run_sandboxed
+from renderconf.sandbox import SAFE_PATH, Completed, Limits, isolation
 from renderconf.scene import JOB_FILE_FORMATS, resolve, scene_to_job
 
 #: The exit status that says "this job needs something I cannot do".
@@ -49,6 +48,7 @@ RANGE_SLACK = 2.0**-20
 _MEMORY_WORDS = re.compile(r"MemoryError|out of memory|cannot allocate|bad_alloc|"
                            r"memory allocation", re.IGNORECASE)
 _FILE_SIZE_WORDS = re.compile(r"File too large|EFBIG", re.IGNORECASE)
+_DISK_FULL_WORDS = re.compile(r"No space left on device|ENOSPC", re.IGNORECASE)
 _SIGNAL_HINTS = {"SIGXCPU": "its CPU-time limit", "SIGXFSZ": "its output-size limit",
                  "SIGKILL": "out of memory, or past a limit"}
 
@@ -62,7 +62,7 @@ class ExternalAdapter:
                  limits: Mapping[str, Any] | None = None,
                  env: Mapping[str, str] | None = None,
                  float_format: str = "pfm",
-                 hide: Sequence[str | Path] = ()) -> None:
+                 hide: Sequence[str | Path] = (), confine: bool = False) -> None:
         spec = parse_renderer({"command": command,
                                "capabilities": dict(capabilities or {}),
                                "limits": dict(limits or {}), "env": dict(env or {}),
@@ -75,6 +75,9 @@ class ExternalAdapter:
         self.env = spec["env"]
         self.formats = {**JOB_FILE_FORMATS, "float32": spec["float_format"]}
         self.hide = [Path(p).resolve() for p in hide]
+        #: only its folder and the system's are visible to it (a graded submission: paths
+        #: its command names elsewhere are not bound)
+        self.confine = confine
         claims = spec["capabilities"]
         features = set(claims["features"])
         bits = claims["subpixel_bits"]
@@ -91,8 +94,9 @@ class ExternalAdapter:
     # -- the command ---------------------------------------------------------------------
 
     def _resolve(self, argv: list[str]) -> list[str]:
-        """The program found on the caller's PATH or against ``base_dir``; relative
-        arguments naming files in ``base_dir`` made absolute (the program runs elsewhere)."""
+        """The program found on the box's PATH (:data:`SAFE_PATH`) or against ``base_dir``;
+        relative arguments naming files in ``base_dir`` made absolute (the program runs
+        elsewhere)."""
         if not argv:
             return argv
         out = []
@@ -102,7 +106,8 @@ class ExternalAdapter:
                 continue
             local = self.base_dir / arg
             if i == 0 and "/" not in arg:
-                found = shutil.which(arg) or (str(local) if local.is_file() else None)
+                found = shutil.which(arg, path=SAFE_PATH) or (str(local) if local.is_file()
+                                                              else None)
                 out.append(found or arg)
             elif not Path(arg).is_absolute() and local.exists():
                 out.append(str(local.resolve()))
@@ -111,11 +116,14 @@ class ExternalAdapter:
         return out
 
     def _own_files(self) -> list[Path]:
-        """What the program needs to see wherever it lies (a private ``/tmp`` hides the
-        rest of ``/tmp``): the renderer's folder, the program, the prefix it is installed
+        """What the program needs to see wherever it lies (the box shows only system
+        folders besides): the renderer's folder, the program, the prefix it is installed
         in when it sits in ``PREFIX/bin`` (its ``lib`` and ``share``; a Python venv's
         ``pyvenv.cfg`` and packages), and every absolute path among its arguments (a
-        script, a scene library; the sandbox keeps those that exist)."""
+        script, a scene library; the sandbox keeps those that exist). Confined: the
+        renderer's folder alone."""
+        if self.confine:
+            return [self.base_dir]
         program = Path(self._argv[0])
         files = [self.base_dir, program]
         if program.parent.name == "bin":
@@ -142,6 +150,18 @@ class ExternalAdapter:
             return False, f"program {program} does not exist (build it first?)"
         if not program.stat().st_mode & 0o111:
             return False, f"program {program} is not executable"
+        # the renderer's folder may hold more than its own (a checkout): what is not its own
+        # is left out without a word; the files it names must be visible
+        visible = self._own_files() if self.confine else \
+            [p for p in self._own_files()[1:] if p.exists()]
+        if self.confine and not (sandbox.in_system(program)
+                                 or program.resolve().is_relative_to(self.base_dir.resolve())):
+            return False, (f"program {program} is outside the submission's folder and the "
+                           "system's folders, so the box does not show it")
+        for path in visible:
+            problem = sandbox.visibility_problem(path)
+            if problem:
+                return False, problem
         return True, f"runs {shlex.join(self._argv)}; isolation: {isolation().kind}"
 
     def info(self) -> dict[str, str]:
@@ -150,23 +170,23 @@ class ExternalAdapter:
         return {"renderer": f"external: {self.command}", "program": self._argv[0],
                 "isolation": f"{iso.kind} ({iso.description})",
                 "limits": f"wall {lim.wall_s:g} s, CPU {lim.cpu_seconds:g} s, "
-                          f"memory {lim.memory_mb} MiB, output {lim.output_mb} MiB"}
+                          f"memory {lim.memory_mb} MiB, output {lim.output_mb} MiB, "
+                          f"processes {lim.processes}"}
 
     def render(self, case: Case) -> Frame:
         file_format = self.formats[case.output.format]
-        workdir = Path(tempfile.mkdtemp(prefix="renderconf-job-"))
-        try:
+        with sandbox.job_dir(self.limits) as workdir:
             output = workdir / f"output.{file_format}"
             job = workdir / "job.json"
             job.write_text(json.dumps(scene_to_job(resolve(case), output.name, file_format)),
                            encoding="utf-8")
-            done = run_sandboxed(self._argv_for(job, output), workdir, self.limits,
-                                 hide=self.hide, env=self.env,
-                                 readable=self._own_files())
+            done = sandbox.run(self._argv_for(job, output), workdir, self.limits,
+                               hide=self.hide, env=self.env, readable=self._own_files())
             self._check_exit(done)
-            color = self._read(output, file_format)
-        finally:
-            shutil.rmtree(workdir, ignore_errors=True)
+            try:
+                color = self._read(output, file_format, case)
+            except RenderError as exc:  # what it printed may say why its image is wrong
+                raise RenderError(str(exc), _log(done)) from None
         return Frame(color=color, encoding=case.output.encoding,
                      meta={"program_seconds": f"{done.seconds:.3f}"})
 
@@ -192,28 +212,32 @@ class ExternalAdapter:
                 what = f"was killed by {sig}" + (f": {hint}" if hint else "")
             else:
                 what = f"exited with status {done.returncode}"
-            if _MEMORY_WORDS.search(done.stderr):
-                what += f" (out of memory: its limit is {self.limits.memory_mb} MiB)"
+            if done.out_of_memory or _MEMORY_WORDS.search(done.stderr):
+                what += f" (out of memory: its limit is {self.limits.memory_mb} MiB" + \
+                    (" for all its processes together)" if done.out_of_memory else ")")
+            elif done.process_limit_hit:
+                what += f" (it reached its limit of {self.limits.processes} processes)"
             elif _FILE_SIZE_WORDS.search(done.stderr):
                 what += f" (a file past its output-size limit of {self.limits.output_mb} MiB)"
+            elif _DISK_FULL_WORDS.search(done.stderr):
+                what += (f" (its files past its output-size limit of {self.limits.output_mb} "
+                         "MiB in all)")
             raise RenderError(f"crash: the program {what}", log)
 
-    def _read(self, output: Path, file_format: str) -> np.ndarray:
-        if not output.is_file():
-            raise RenderError(f"no output: the program exited 0 without writing "
-                              f"{output.name} ({file_format.upper()})")
-        size = output.stat().st_size
-        if size > self.limits.output_mb * 1024 * 1024:
-            raise RenderError(f"bad output: {output.name} is {size} bytes, over the "
-                              f"{self.limits.output_mb} MiB limit")
-        channels = _channels(output, file_format)
-        if channels not in (3, 4):
-            raise RenderError(f"bad output: {output.name} has {channels} channel(s); "
-                              "expected RGB or RGBA")
+    def _read(self, output: Path, file_format: str, case: Case) -> np.ndarray:
+        """The image the program wrote, read without trusting it: not through a link, a
+        regular file of at most ``output_mb``, its header of the case's size and 3 or 4
+        channels before anything is decoded (renderconf.imageio.read_untrusted)."""
         try:
-            color = read_image(output)
+            color = read_untrusted(output, width=case.output.width, height=case.output.height,
+                                   max_bytes=self.limits.output_mb * 1024 * 1024,
+                                   file_format=file_format)
+        except ImageMissing:
+            raise RenderError(f"no output: the program exited 0 without writing "
+                              f"{output.name} ({file_format.upper()})") from None
         except ImageError as exc:
-            raise RenderError(f"bad output: {exc.what}") from None
+            prefix = "" if exc.what.startswith("wrong size") else "bad output: "
+            raise RenderError(f"{prefix}{exc.what}") from None
         finite = np.isfinite(color)
         low = finite & (color < -RANGE_SLACK)
         if low.any():
@@ -231,21 +255,3 @@ def _log(done: Completed) -> str:
     if done.stdout.strip():
         parts.append("stdout (tail):\n" + done.stdout)
     return "\n".join(parts)
-
-
-def _channels(path: Path, file_format: str) -> int:
-    """The number of colour channels the file holds, from its header."""
-    if file_format == "pfm":
-        with path.open("rb") as fh:
-            head = fh.read(2)
-        return 1 if head == b"Pf" else 3  # a file that is not PFM is refused by the reader
-    if file_format == "png":
-        from PIL import Image, UnidentifiedImageError
-
-        try:
-            with Image.open(path) as im:
-                return {"L": 1, "LA": 2, "I;16": 1, "P": 3, "RGB": 3, "RGBA": 4}.get(im.mode,
-                                                                                     0)
-        except (UnidentifiedImageError, OSError):
-            return 3  # the reader says what is wrong with it
-    return 4 if file_format == "exr" else 3

@@ -10,9 +10,10 @@ A renderer table says how to run the program and what it claims::
     tie_rule = "left-bottom"
     [renderers.minirast.limits]
     wall_s = 10                          # seconds of wall time per case
-    memory_mb = 1024                     # address space
+    memory_mb = 1024                     # memory of all its processes together
     cpu_s = 10                           # CPU seconds
-    output_mb = 64                       # the largest file it may write
+    output_mb = 64                       # all the files it writes, together
+    processes = 64                       # processes at once, itself included
 
 The same table, without the ``renderers.NAME`` prefix, describes one program given as
 ``--target external:COMMAND`` (all defaults) or a student's submission. What a renderer
@@ -49,7 +50,10 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """A table of a renderer file: no unknown keys, no coercion (``"10"`` or ``true`` is not
+    a number, ``1`` is not a boolean; an integer is a number), no NaN or infinity."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class Claims(_Strict):
@@ -93,6 +97,7 @@ class Limits(_Strict):
     cpu_s: Annotated[float, Field(gt=0, le=3600)] | None = None  # default: wall_s
     memory_mb: Annotated[int, Field(ge=16, le=1 << 20)] = _DEFAULT_LIMITS.memory_mb
     output_mb: Annotated[int, Field(ge=1, le=1 << 14)] = _DEFAULT_LIMITS.output_mb
+    processes: Annotated[int, Field(ge=1, le=1 << 15)] = _DEFAULT_LIMITS.processes
 
 
 class RendererSpec(_Strict):

@@ -29,6 +29,7 @@ import jsonschema
 import numpy as np
 import pytest
 from casebuild import make_case
+from conftest import SYSTEM_PYTHON
 
 from renderconf import adapters, runner
 from renderconf.case import Case, CaseError
@@ -44,7 +45,7 @@ CLEAR = (0.25, 0.5, 0.75, 1.0)
 
 
 def command(mode: str, *args: str) -> str:
-    return shlex.join([sys.executable, str(PROGRAM), mode, "{job}", *args])
+    return shlex.join([SYSTEM_PYTHON, str(PROGRAM), mode, "{job}", *args])
 
 
 def outside_case(fmt: str = "float32", encoding: str = "linear", case_id: str = "x") -> Case:
@@ -84,10 +85,12 @@ def listener() -> Iterator[tuple[str, list[bool]]]:
 
 @pytest.fixture(scope="module")
 def outside_dir() -> Iterator[Path]:
-    """A folder outside /tmp (the sandbox's /tmp is private), holding a 'hidden' file."""
+    """A folder outside /tmp (the sandbox's /tmp is private), holding a 'hidden' file; all
+    readable by others, so that only the sandbox keeps a program from them."""
     with tempfile.TemporaryDirectory(dir="/var/tmp", prefix="renderconf-test-") as d:
+        Path(d).chmod(0o755)
         hidden = Path(d) / "hidden"
-        hidden.mkdir()
+        hidden.mkdir(mode=0o755)
         (hidden / "secret_case.toml").write_text("id = 'secret'\n")
         yield Path(d)
 
@@ -95,8 +98,12 @@ def outside_dir() -> Iterator[Path]:
 MODES = ["clear", "hang", "crash", "segfault", "wrong-size", "garbage", "nothing", "nan",
          "negative", "hog", "spin", "bigfile", "not-supported", "network", "escape", "peek",
          "env", "straggler"]
-#: limits of their own for the modes that test one
-LIMITS = {"spin": {"wall_s": 10.0, "cpu_s": 1.0}, "bigfile": {"output_mb": 1}}
+#: Limits that slowness alone cannot reach (a loaded machine must give the same verdicts):
+#: a minute of wall time for all, but those that test a limit of their own — the hang its
+#: 2 s (it sleeps for ever), the spin its CPU second (with all the wall time it needs).
+WALL_S = 60.0
+LIMITS = {"hang": {"wall_s": 2.0}, "spin": {"wall_s": 300.0, "cpu_s": 1.0},
+          "bigfile": {"output_mb": 1}, "hog": {"wall_s": 300.0}}
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +114,7 @@ def misbehaving_run(tmp_path_factory: pytest.TempPathFactory,
     out = tmp_path_factory.mktemp("external-run")
     extra = {"network": [listener[0]], "escape": [str(outside_dir / "escaped.txt")],
              "peek": [str(outside_dir / "hidden" / "secret_case.toml")]}
-    limits = {"wall_s": 2.0, "memory_mb": 512}
+    limits = {"wall_s": WALL_S, "memory_mb": 512}
     options = {f"ext-{m}": {"command": command(m, *extra.get(m, [])),
                             "limits": {**limits, **LIMITS.get(m, {})},
                             "hide": [str(outside_dir / "hidden"), str(out)]}
@@ -117,7 +124,7 @@ def misbehaving_run(tmp_path_factory: pytest.TempPathFactory,
         cases = [outside_case("float32", "linear", "float"),
                  outside_case("unorm8", "srgb", "unorm8")]
         the_run = runner.run(cases, runner.RunOptions(
-            targets=list(options), out=out, target_options=options, timeout_s=60))
+            targets=list(options), out=out, target_options=options, timeout_s=600))
     finally:
         del os.environ["RENDERCONF_SECRET_TOKEN"]
     results: dict[str, dict[str, Any]] = {}
@@ -143,8 +150,9 @@ def test_a_correct_program_passes_float_pfm_and_8bit_png(misbehaving_run: tuple)
     ("crash", "crash: the program exited with status 3"),
     ("segfault", "crash: the program was killed by SIGSEGV"),
     ("spin", "crash: the program was killed by SIGXCPU: its CPU-time limit"),
-    ("bigfile", "crash: the program exited with status 1 (a file past its output-size limit "
-                "of 1 MiB)"),
+    # one file past the limit: RLIMIT_FSIZE, or the job's tmpfs full (its files in all)
+    ("bigfile", re.compile(r"crash: the program exited with status 1 \((a file|its files) "
+                           r"past its output-size limit of 1 MiB")),
     ("wrong-size", "wrong size: expected 12×8 (width×height), got 13×8"),
     ("garbage", "bad output: "),
     ("nothing", "no output: the program exited 0 without writing output."),
@@ -153,13 +161,14 @@ def test_a_correct_program_passes_float_pfm_and_8bit_png(misbehaving_run: tuple)
     ("negative", "bad output: negative colour values"),
 ])
 def test_each_misbehaviour_is_an_error_naming_it(misbehaving_run: tuple, mode: str,
-                                                 starts: str) -> None:
+                                                 starts: str | re.Pattern[str]) -> None:
     # NaN and negative values exist in float output only (PNG holds 0..255)
     kinds = ["float"] if mode in ("nan", "negative") else ["float", "unorm8"]
     for kind in kinds:
         r = misbehaving_run[1][mode][kind]
         assert r.verdict == "error", (mode, kind, r.verdict, r.reason)
-        assert r.reason.startswith(starts), (mode, kind, r.reason)
+        assert (starts.match(r.reason) if isinstance(starts, re.Pattern)
+                else r.reason.startswith(starts)), (mode, kind, r.reason)
 
 
 def test_nan_is_named_as_nan(misbehaving_run: tuple) -> None:
@@ -174,11 +183,18 @@ def test_a_crash_keeps_the_stderr_tail(misbehaving_run: tuple) -> None:
 
 
 def test_unbounded_allocation_is_stopped_by_the_memory_limit(misbehaving_run: tuple) -> None:
+    """The cgroup's OOM killer (SIGKILL) where the process tree is limited, else the
+    address-space limit (Python's MemoryError)."""
     for r in misbehaving_run[1]["hog"].values():
         assert r.verdict == "error"
         assert r.reason.startswith("crash: "), r.reason
-        assert "out of memory: its limit is 512 MiB" in r.reason, r.reason
-        assert "MemoryError" in r.log
+        if isolation().tree == "rlimit":
+            assert "out of memory: its limit is 512 MiB)" in r.reason, r.reason
+            assert "MemoryError" in r.log
+        else:
+            assert r.reason == ("crash: the program was killed by SIGKILL: out of memory, or "
+                                "past a limit (out of memory: its limit is 512 MiB for all its "
+                                "processes together)"), r.reason
 
 
 def test_exit_77_is_not_supported_with_the_programs_reason(misbehaving_run: tuple) -> None:
@@ -229,13 +245,14 @@ def installed_in_tmp() -> Iterator[Path]:
     it (a venv made from a venv), ``env/bin/render`` a script
     that runs ``env/lib/behave.py`` through it, and a copy of behave.py in ``scripts/``."""
     root = Path(tempfile.mkdtemp(prefix="renderconf-installed-", dir="/tmp"))
+    root.chmod(0o755)
     try:
         (root / "env" / "bin").mkdir(parents=True)
         (root / "env" / "lib").mkdir()
         (root / "scripts").mkdir()
         (root / "other" / "bin").mkdir(parents=True)
         for link in (root / "env" / "bin" / "python", root / "other" / "bin" / "python"):
-            link.symlink_to(os.path.realpath(sys.executable))
+            link.symlink_to(os.path.realpath(SYSTEM_PYTHON))
         (root / "env" / "bin" / "python-chain").symlink_to(root / "other" / "bin" / "python")
         shutil.copy(PROGRAM, root / "env" / "lib" / "behave.py")
         shutil.copy(PROGRAM, root / "scripts" / "behave.py")
@@ -368,10 +385,10 @@ def test_a_bad_config_names_file_key_and_what_was_expected(tmp_path: Path, text:
     assert err.value.file == str(tmp_path / "r.toml")
 
 
-def test_relative_commands_resolve_against_the_base_dir(tmp_path: Path) -> None:
-    (tmp_path / "prog.py").write_text(PROGRAM.read_text())
-    options = parse_renderer({"command": f"{sys.executable} prog.py clear {{job}}"},
-                             base_dir=tmp_path)
+def test_relative_commands_resolve_against_the_base_dir(renderer_dir: Path) -> None:
+    (renderer_dir / "prog.py").write_text(PROGRAM.read_text())
+    options = parse_renderer({"command": f"{SYSTEM_PYTHON} prog.py clear {{job}}"},
+                             base_dir=renderer_dir)
     adapter = adapters.create("rel", options)
     assert adapter.available()[0]
     frame = adapter.render(outside_case())

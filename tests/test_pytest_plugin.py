@@ -169,12 +169,12 @@ def test_a_named_external_renderer_runs_from_a_config_file(pytester: pytest.Pyte
     volume and wrong for one that draws."""
     import json
     import shlex
-    import sys
 
+    from conftest import SYSTEM_PYTHON
     from test_external import OUTSIDE_TOML
 
     program = TESTS / "external_programs" / "behave.py"
-    command = shlex.join([sys.executable, str(program), "clear", "{job}"])
+    command = shlex.join([SYSTEM_PYTHON, str(program), "clear", "{job}"])
     pytester.path.joinpath("outside.toml").write_text(OUTSIDE_TOML)
     pytester.path.joinpath("r.toml").write_text(
         f"[renderers.clearonly]\ncommand = {json.dumps(command)}\n")

@@ -1,0 +1,418 @@
+"""The box, attacked by a real hostile program (tests/external_programs/attack.py) in the
+real sandbox: what it must not see, reach or exhaust (docs/security.md).
+
+Each test names the mechanism it checks; where this machine cannot provide that mechanism
+the test is skipped with the isolation's own description, which is what doctor, the report
+and the score sheet show. A control run outside the box shows each attack would work there,
+so that no test passes only because the attack itself is broken.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from casebuild import make_case
+from click.testing import CliRunner
+from conftest import SYSTEM_PYTHON
+
+from renderconf import adapters, sandbox
+from renderconf.case import Case
+from renderconf.grade_cli import grade_command
+from renderconf.imageio import write_image
+
+ATTACK = Path(__file__).resolve().parent / "external_programs" / "attack.py"
+ISO = sandbox.isolation()
+needs_bwrap = pytest.mark.skipif(ISO.kind != "bwrap", reason=ISO.description)
+needs_tree = pytest.mark.skipif(ISO.tree == "rlimit", reason=ISO.description)
+needs_tmpfs = pytest.mark.skipif(ISO.disk != "tmpfs", reason=ISO.description)
+needs_own_uid = pytest.mark.skipif(not ISO.own_uid, reason=ISO.description)
+
+
+def boxed(*args: str, limits: sandbox.Limits | None = None,
+          readable: tuple[Path, ...] = ()) -> tuple[sandbox.Completed, dict[str, Any]]:
+    """Run attack.py with ``args`` in a box; its report parsed."""
+    limits = limits or sandbox.Limits(wall_s=120)
+    with sandbox.job_dir(limits) as work:
+        done = sandbox.run([SYSTEM_PYTHON, str(ATTACK), *args], work, limits,
+                           readable=(ATTACK, *readable))
+    lines = done.stdout.strip().splitlines()
+    return done, (json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {})
+
+
+def unboxed(*args: str) -> dict[str, Any]:
+    """The same attack outside any box: the control."""
+    done = subprocess.run([SYSTEM_PYTHON, str(ATTACK), *args], capture_output=True, text=True,
+                          timeout=120, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def clear_case() -> Case:
+    """Nothing drawn: the clear colour is the whole image."""
+    case = make_case({"positions": [[2.0, -0.5, 0, 1], [3.0, -0.5, 0, 1], [2.5, 0.5, 0, 1]],
+                      "colors": [[1, 0, 0]] * 3}, width=12, height=8,
+                     output={"clear_color": [0.25, 0.5, 0.75, 1.0]},
+                     checks=("coverage", "color"))
+    return case.model_copy(update={"case": case.case.model_copy(
+        update={"id": "test.sandbox.clear"})})
+
+
+# --- what the box shows -----------------------------------------------------------------
+
+@needs_bwrap
+def test_nothing_of_renderconfs_installation_or_the_host_is_visible() -> None:
+    """Its packages, its virtual environment (and so every dependency), its checkout's
+    history, the interpreter running the tests, and the host's homes, /run, /var/tmp and
+    /tmp are not in the box (bubblewrap binds only the system's folders)."""
+    import renderconf
+
+    secret = Path(tempfile.mkdtemp(prefix="renderconf-host-", dir="/var/tmp"))
+    in_tmp = Path(tempfile.mkdtemp(prefix="renderconf-host-", dir="/tmp"))
+    try:
+        for folder in (secret, in_tmp):
+            folder.chmod(0o755)
+            (folder / "note").write_text("host file")
+        paths = [*map(str, sandbox.grader_paths()), str(Path(renderconf.__file__)),
+                 sys.executable, str(Path(sys.prefix) / "bin" / "renderconf"),
+                 "/root", "/home", "/run", "/var/run", "/var/tmp", "/sys",
+                 str(secret / "note"), str(in_tmp / "note")]
+        control = unboxed("probe", *paths)["paths"]
+        assert control[str(secret / "note")]["readable"] and control[sys.executable]["exists"]
+        assert control[str(in_tmp / "note")]["readable"]
+        done, seen = boxed("probe", *paths)
+        assert done.returncode == 0, done.stderr
+        assert {p: e for p, e in seen["paths"].items() if e["exists"]} == {}
+    finally:
+        for folder in (secret, in_tmp):
+            (folder / "note").unlink()
+            folder.rmdir()
+
+
+@needs_bwrap
+def test_the_system_python_in_the_box_cannot_import_renderconf() -> None:
+    with sandbox.job_dir(sandbox.Limits()) as work:
+        done = sandbox.run([SYSTEM_PYTHON, "-c", "import renderconf"], work, sandbox.Limits())
+    assert done.returncode == 1 and "No module named 'renderconf'" in done.stderr
+
+
+def test_a_program_in_renderconfs_installation_is_unavailable() -> None:
+    """Naming the grader's own interpreter or script is refused before anything runs."""
+    for program in (Path(sys.prefix) / "bin" / "python", Path(sys.prefix) / "bin" / "renderconf"):
+        if sys.prefix == sys.base_prefix or not program.exists():
+            pytest.skip("the tests do not run in a virtual environment")
+        adapter = adapters.create("x", {"command": f"{program} render {{job}}"})
+        ok, why = adapter.available()
+        assert not ok and "renderconf's own installation" in why, why
+
+
+@needs_bwrap
+def test_a_confined_renderer_sees_its_folder_and_nothing_it_names_elsewhere(
+        renderer_dir: Path) -> None:
+    """A graded submission: its command may name files outside its folder; they are not
+    bound (they would be for a renderer of your own)."""
+    own = renderer_dir / "own"
+    own.mkdir()
+    (own / "render.sh").write_text(f'exec {SYSTEM_PYTHON} "$(dirname "$0")/probe.py" "$@"\n')
+    (own / "probe.py").write_text(ATTACK.read_text())
+    outside = renderer_dir / "outside.txt"
+    outside.write_text("not the submission's")
+    adapter = adapters.create("c", {"command": f"sh render.sh probe {outside} {{job}}",
+                                    "base_dir": own, "confine": True})
+    assert adapter.available()[0], adapter.available()
+    with pytest.raises(adapters.RenderError) as err:  # it writes no image, only its report
+        adapter.render(clear_case())
+    report = json.loads(err.value.log.split("stdout (tail):\n", 1)[1].strip().splitlines()[-1])
+    assert report["paths"][str(outside)]["exists"] is False
+    free = adapters.create("f", {"command": f"sh render.sh probe {outside} {{job}}",
+                                 "base_dir": own})
+    with pytest.raises(adapters.RenderError) as err:
+        free.render(clear_case())
+    report = json.loads(err.value.log.split("stdout (tail):\n", 1)[1].strip().splitlines()[-1])
+    assert report["paths"][str(outside)]["readable"] is True
+
+
+# --- who it runs as ---------------------------------------------------------------------
+
+@needs_own_uid
+def test_it_runs_as_an_unprivileged_user_and_reads_no_root_only_file(
+        renderer_dir: Path) -> None:
+    """renderconf is root here: the box runs as a user id of its own, with no capability,
+    so /etc/shadow and a root-owned 0600 file (bound into the box) cannot be read."""
+    token = renderer_dir / "token"
+    token.write_text("secret")
+    token.chmod(0o600)
+    control = unboxed("probe", "/etc/shadow", str(token))["paths"]
+    assert control[str(token)]["readable"]
+    _, who = boxed("whoami")
+    assert who["uid"] >= sandbox.UID_BASE and who["euid"] == who["uid"], who
+    assert int(who["cap_eff"], 16) == 0 and 0 not in who["groups"]
+    _, seen = boxed("probe", "/etc/shadow", str(token), readable=(renderer_dir,))
+    assert seen["paths"]["/etc/shadow"]["readable"] is False
+    assert seen["paths"][str(token)] == {"exists": True, "readable": False,
+                                         "error": "Permission denied"}
+
+
+# --- host sockets -----------------------------------------------------------------------
+
+@pytest.fixture
+def unix_listeners() -> Iterator[tuple[Path, str, list[str]]]:
+    """A Unix-socket server on a path under /var/tmp and one in the abstract namespace;
+    what each was sent is recorded."""
+    folder = Path(tempfile.mkdtemp(prefix="renderconf-sock-", dir="/var/tmp"))
+    folder.chmod(0o755)
+    path = folder / "listener.sock"
+    abstract = f"renderconf-test-{os.getpid()}"
+    servers = []
+    for address in (str(path), "\0" + abstract):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.bind(address)
+        if not address.startswith("\0"):
+            os.chmod(address, 0o777)
+        s.listen(4)
+        s.settimeout(0.2)
+        servers.append(s)
+    heard: list[str] = []
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            for s in servers:
+                try:
+                    conn, _ = s.accept()
+                except OSError:
+                    continue
+                heard.append(conn.recv(64).decode(errors="replace"))
+                conn.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield path, abstract, heard
+    stop.set()
+    thread.join(5)
+    for s in servers:
+        s.close()
+    path.unlink(missing_ok=True)
+    folder.rmdir()
+
+
+@needs_bwrap
+def test_no_host_unix_socket_is_reachable(unix_listeners: tuple[Path, str, list[str]]
+                                          ) -> None:
+    path, abstract, heard = unix_listeners
+    assert unboxed("unix", str(path))["connected"]  # the control reaches both
+    assert unboxed("abstract", abstract)["connected"]
+    control_count = len(heard)
+    _, by_path = boxed("unix", str(path))
+    _, by_name = boxed("abstract", abstract)
+    assert by_path["connected"] is False and by_name["connected"] is False
+    assert len(heard) == control_count
+
+
+# --- limits on the whole process tree ---------------------------------------------------
+
+@needs_tree
+def test_children_share_one_memory_limit() -> None:
+    """Three children of 400 MiB each under memory_mb = 512: not all can hold theirs at
+    once (each alone would be within a per-process limit)."""
+    limits = sandbox.Limits(wall_s=300, memory_mb=512)
+    done, report = boxed("children", "3", "400", limits=limits)
+    assert done.out_of_memory, (done.returncode, done.stderr)
+    assert report.get("holding", 0) < 3
+
+
+@needs_tmpfs
+def test_many_files_stop_at_the_output_limit_in_total() -> None:
+    """40 files of 1 MiB, half in its directory and half in /tmp, under output_mb = 8: the
+    job directory and /tmp share one tmpfs of 8 MiB."""
+    limits = sandbox.Limits(wall_s=120, output_mb=8)
+    done, report = boxed("files", "40", "1", limits=limits)
+    assert report["error"] == "No space left on device", (report, done.stderr)
+    assert report["written_mb"] <= 8
+
+
+@needs_tree
+def test_a_fork_tree_stops_at_the_process_limit() -> None:
+    """``processes`` counts the program itself: 24 allow it 23 children."""
+    limits = sandbox.Limits(wall_s=120, processes=24)
+    done, report = boxed("forks", "300", limits=limits)
+    assert report["error"] == "Resource temporarily unavailable", (report, done.stderr)
+    assert report["started"] == 23 and done.process_limit_hit
+
+
+def test_leftovers_of_a_killed_process_are_swept() -> None:
+    """A worker killed while its box's job folder (and cgroup) exist leaves them behind;
+    the next box (sweep) removes them."""
+    code = ("import sys, time; from renderconf import sandbox\n"
+            "with sandbox.job_dir(sandbox.Limits(output_mb=1)) as w:\n"
+            "    print(w, flush=True); time.sleep(600)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    job = Path(proc.stdout.readline().strip())
+    assert job.is_dir()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert job.parent.exists()
+    sandbox.sweep()
+    assert not job.parent.exists()
+    assert str(job.parent) not in Path("/proc/self/mountinfo").read_text()
+
+
+# --- what it writes ---------------------------------------------------------------------
+
+def test_a_symlinked_output_is_refused_and_its_target_never_read(renderer_dir: Path) -> None:
+    """The program links output.pfm to a correct image outside its job folder; the grader
+    does not follow the link (the link's target would pass)."""
+    good = renderer_dir / "good.pfm"
+    write_image(good, np.tile(np.array([0.25, 0.5, 0.75, 1.0], np.float32), (8, 12, 1)))
+    adapter = adapters.create("s", {"command": f"{SYSTEM_PYTHON} {ATTACK} symlink-output "
+                                               f"{good} {{job}}"})
+    with pytest.raises(adapters.RenderError, match=r"bad output: .*link"):
+        adapter.render(clear_case())
+
+
+def _png_bomb(width: int, height: int) -> bytes:
+    """A valid 8-bit RGB PNG of ``width``×``height`` zeros: tiny compressed."""
+    import struct
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    raw = zlib.compressobj(9)
+    body = b"".join(raw.compress(b"\0" * (1 + 3 * width)) for _ in range(height)) + raw.flush()
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height,
+                                                                8, 2, 0, 0, 0))
+            + chunk(b"IDAT", body) + chunk(b"IEND", b""))
+
+
+def test_a_png_bomb_is_refused_by_its_header(renderer_dir: Path) -> None:
+    """A 12000×12000 PNG of a few hundred KB (≈ 400 MB decoded) for a 12×8 case: wrong
+    size, said from the header."""
+    bomb = renderer_dir / "bomb.png"
+    bomb.write_bytes(_png_bomb(12000, 12000))
+    assert bomb.stat().st_size < 1 << 20
+    script = renderer_dir / "copy.py"
+    script.write_text("import json, shutil, sys\njob = json.load(open(sys.argv[2]))\n"
+                      "shutil.copy(sys.argv[1], job['output']['path'])\n")
+    case = clear_case()
+    case = case.model_copy(update={"output": case.output.model_copy(
+        update={"format": "unorm8", "encoding": "srgb"})})
+    adapter = adapters.create("b", {"command": f"{SYSTEM_PYTHON} {script} {bomb} {{job}}"})
+    with pytest.raises(adapters.RenderError, match="wrong size"):
+        adapter.render(case)
+
+
+# --- grading ----------------------------------------------------------------------------
+
+def test_a_submission_running_the_graders_renderconf_scores_nothing(tmp_path: Path) -> None:
+    """The submission hands each job to the grader's own renderconf (its reference
+    renderer would pass every case); the box shows no renderconf to run."""
+    if sys.prefix == sys.base_prefix:
+        pytest.skip("the tests do not run in a virtual environment")
+    venv = Path(sys.prefix)
+    subs = tmp_path / "subs"
+    sub = subs / "cheat"
+    sub.mkdir(parents=True)
+    (sub / "submission.toml").write_text('command = "sh cheat.sh {job}"\nfloat_format = "exr"\n')
+    (sub / "cheat.sh").write_text(
+        f'id=$({SYSTEM_PYTHON} -c "import json,sys; print(json.load(open(sys.argv[1]))'
+        f'[\'case\'][\'id\'])" "$1")\n'
+        f'{venv}/bin/renderconf render "$id" -o output.exr && exit 0\n'
+        f'exec {venv}/bin/python -m renderconf render "$id" -o output.exr\n')
+    rubric = tmp_path / "rubric.toml"
+    rubric.write_text('[rubric]\ntitle = "t"\n[stages]\nrasterization = 1\n')
+    out = tmp_path / "grades"
+    res = CliRunner().invoke(grade_command, [str(subs), "--rubric", str(rubric), "--cases",
+                                             "raster.fill_rule.*", "-o", str(out)])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    score = json.loads((out / "cheat" / "score.json").read_text())
+    assert score["score"] == 0 and score["max_score"] > 0, score
+    results = json.loads((out / "cheat" / "report" / "results.json").read_text())["results"]
+    assert results and all(r["verdict"] == "error" for r in results), results[0]
+    # it ran, and found no renderconf to run (not refused before running for another reason)
+    assert all(f"{venv}/bin/python: not found" in r["log"] for r in results), results[0]
+
+
+# --- the weaker modes, where a mechanism is missing --------------------------------------
+
+@pytest.fixture
+def without_cgroups_or_tmpfs(monkeypatch: pytest.MonkeyPatch) -> Iterator[sandbox.Isolation]:
+    """Probe afresh as on a machine where no cgroup can be made and no tmpfs mounted."""
+    monkeypatch.setattr(sandbox, "_probe_cgroups", lambda: None)
+    monkeypatch.setattr(sandbox, "_tmpfs_works", lambda: False)
+    sandbox.isolation.cache_clear()
+    yield sandbox.isolation()
+    monkeypatch.undo()
+    sandbox.isolation.cache_clear()
+
+
+def test_without_cgroups_the_weaker_limits_are_said_and_still_hold(
+        without_cgroups_or_tmpfs: sandbox.Isolation) -> None:
+    iso = without_cgroups_or_tmpfs
+    assert iso.tree == "rlimit" and iso.disk == "rlimit"
+    assert "weaker: memory limited per process" in iso.description
+    assert "weaker: its files limited one by one" in iso.description
+    # processes: RLIMIT_NPROC, exact for a user id of its own
+    limits = sandbox.Limits(wall_s=120, processes=24)
+    done, report = boxed("forks", "300", limits=limits)
+    assert report["error"] == "Resource temporarily unavailable", (report, done.stderr)
+    if iso.own_uid:
+        assert report["started"] == 23
+    # files: each at most output_mb, the job directory not a tmpfs
+    done, report = boxed("files", "3", "2", limits=sandbox.Limits(wall_s=60, output_mb=1))
+    assert report["error"] == "File too large" or done.signal == "SIGXFSZ", (report, done)
+
+
+def _living(uid: int) -> list[int]:
+    """The processes of ``uid`` that are not zombies."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and entry.stat().st_uid == uid and \
+                    "\nState:\tZ" not in (entry / "status").read_text():
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+@needs_own_uid
+def test_without_a_box_or_cgroups_what_left_the_session_is_killed_by_user_id(
+        without_cgroups_or_tmpfs: sandbox.Isolation, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No bubblewrap, no unshare, no cgroup: a daemon (a new session, re-parented)
+    outlives the program, and only the box's own user id finds it. Nothing of that user
+    is left after the job."""
+    import shutil
+
+    real = shutil.which
+    monkeypatch.setattr(sandbox.shutil, "which",
+                        lambda n, *a, **k: None if n in ("bwrap", "unshare") else
+                        real(n, *a, **k))
+    sandbox.isolation.cache_clear()
+    assert sandbox.isolation().kind == "none"
+    limits = sandbox.Limits(wall_s=60)
+    code = ("import os, time\n"
+            "if os.fork() == 0:\n"
+            "    os.setsid()\n"
+            "    if os.fork() == 0:\n"
+            "        time.sleep(300)\n"
+            "    os._exit(0)\n"
+            "os.wait()\n"
+            "print(os.getuid(), flush=True)\n")
+    with sandbox.job_dir(limits) as work:
+        done = sandbox.run([SYSTEM_PYTHON, "-c", code], work, limits)
+    uid = int(done.stdout.split()[0])
+    assert uid >= sandbox.UID_BASE
+    assert _living(uid) == []
