@@ -20,7 +20,6 @@ from typing import Any
 
 import click
 from rich.console import Console
-from rich.markup import escape
 from rich.table import Table
 
 from renderconf import renderers
@@ -28,6 +27,7 @@ from renderconf.case import STAGES, Case, CaseError
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_image
 from renderconf.library import Entry, LibraryError, find_entries
+from renderconf.text import json_text, printable
 
 EXIT_USAGE = 2
 EXIT_RENDER_FAILED = 1
@@ -40,10 +40,10 @@ class _Group(click.Group):
         try:
             return super().invoke(ctx)
         except (CaseError, LibraryError) as exc:
-            click.echo(str(exc), err=True)  # one "file: key: expected" line per problem
+            click.echo(printable(exc), err=True)  # one "file: key: expected" line per problem
             ctx.exit(EXIT_USAGE)
         except UsageError as exc:
-            click.echo(f"Error: {exc}", err=True)
+            click.echo(printable(f"Error: {exc}"), err=True)
             ctx.exit(EXIT_USAGE)
 
 
@@ -95,7 +95,7 @@ def list_cases(patterns: tuple[str, ...], stage: str | None, tag: str | None,
     """List the cases of the library (or those PATTERNs name): id, stage, checks, title."""
     entries = find_entries(patterns, stage=stage, tag=tag)
     if as_json:
-        click.echo(json.dumps([_entry_json(e) for e in entries], indent=2, ensure_ascii=False))
+        click.echo(json_text([_entry_json(e) for e in entries]))
         return
     table = Table(caption=f"{len(entries)} case{'s' if len(entries) != 1 else ''}",
                   caption_justify="left")
@@ -104,7 +104,8 @@ def list_cases(patterns: tuple[str, ...], stage: str | None, tag: str | None,
     table.add_column("checks")
     table.add_column("title")
     for e in entries:
-        table.add_row(e.id, e.case.stage, ", ".join(e.case.case.checks), e.case.case.title)
+        table.add_row(*(printable(cell, markup=True) for cell in (
+            e.id, e.case.stage, ", ".join(e.case.case.checks), e.case.case.title)))
     Console().print(table)
 
 
@@ -128,7 +129,7 @@ def show(case: str) -> None:
     from renderconf.scene import resolve, scene_to_job
 
     job = scene_to_job(resolve(_one(case).case))
-    click.echo(json.dumps(job, indent=2, ensure_ascii=False))
+    click.echo(json_text(job))
 
 
 # --- render ------------------------------------------------------------------------------
@@ -220,7 +221,8 @@ def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str
         r = done[0]
         click.echo(f"{r.entry.id}: wrote {r.files[0]} ({r.seconds:.2f} s, target {target})")
         return
-    table = Table(title=f"{n} case{'s' if n != 1 else ''} rendered with {target} "
+    table = Table(title=f"{n} case{'s' if n != 1 else ''} rendered with "
+                        f"{printable(target, markup=True)} "
                         f"in {total:.2f} s", title_justify="left")
     table.add_column("stage")
     table.add_column("cases", justify="right")
@@ -313,7 +315,8 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
                     raise
                 message = f"{type(exc).__name__}: {exc}"
                 failed.append((entry, message))
-                progress.console.print(f"[red]{entry.id}[/]: {escape(message)}",
+                progress.console.print(f"[red]{printable(entry.id, markup=True)}[/]: "
+                                       f"{printable(message, markup=True)}",
                                        highlight=False, soft_wrap=True)
             else:
                 done.append(_Rendered(entry, seconds, files))
@@ -330,6 +333,23 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
 
 _VERDICT_STYLE = {"pass": "green", "warn": "yellow", "fail": "red", "error": "magenta",
                   "not-supported": "dim"}
+
+
+def _unique_ids(entries: list[Entry]) -> list[Entry]:
+    """``entries`` with one entry per case file; two files with one id are refused, naming
+    both (a run names its arrays and pages by case id, so they would overwrite each
+    other). One file named twice (by id and by path, say) is one case."""
+    by_id: dict[str, Entry] = {}
+    unique: list[Entry] = []
+    for entry in entries:
+        first = by_id.get(entry.id)
+        if first is None:
+            by_id[entry.id] = entry
+            unique.append(entry)
+        elif Path(first.source).resolve() != Path(entry.source).resolve():
+            raise UsageError(f"two selected cases share the id {entry.id!r}: {first.source} "
+                             f"and {entry.source}; a run needs each id once")
+    return unique
 
 
 @cli.command()
@@ -359,7 +379,9 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     is compared with the reference rendered for that target's declared precision, and the
     case's policy gives the verdict: pass, warn, fail, not-supported or error. Results are
     written as each case finishes, so an interrupted run keeps what it did. The folder gets
-    results.json, junit.xml and index.html with one page per case.
+    results.json, junit.xml and index.html with one page per case. It must be new, empty or
+    one a run wrote before (marked by its .renderconf-run file), and a run holds it: a
+    second run into the same folder is refused.
 
     Exit status: 0 when every supported case passes (warnings included), 1 when anything
     fails or errors, 2 for bad usage or a malformed case.
@@ -390,34 +412,40 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         else find_entries(["*"])
     if not entries:
         raise UsageError("no case matches the selection")
+    entries = _unique_ids(entries)
     err = Console(stderr=True)
     progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                         TextColumn("{task.fields[last]}"), console=err, transient=True,
                         disable=not err.is_terminal)
-    options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
-                                only_available=targets_spec is None,
-                                target_options=target_options)
     interrupted = False
-    with progress:
-        task = progress.add_task("running", total=len(entries) * len(targets), last="")
+    # the folder is held until the report is written: a second run into it is refused
+    with runner.RunFolder(out) as folder:
+        options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
+                                    only_available=targets_spec is None,
+                                    target_options=target_options, folder=folder)
+        with progress:
+            task = progress.add_task("running", total=len(entries) * len(targets), last="")
 
-        def step(result: Result) -> None:
-            progress.update(task, advance=1, last=f"{result.case_id} @ {result.target}: "
-                                                  f"{result.verdict}")
+            def step(result: Result) -> None:
+                progress.update(task, advance=1, last=printable(
+                    f"{result.case_id} @ {result.target}: {result.verdict}", markup=True))
 
-        try:
-            the_run = runner.run([e.case for e in entries], options, progress=step)
-        except KeyboardInterrupt:
-            interrupted = True
-            the_run = runner.Run.load(out / "results.json")
-    _write_reports(out)
+            try:
+                the_run = runner.run([e.case for e in entries], options, progress=step)
+            except KeyboardInterrupt:
+                interrupted = True
+                the_run = runner.Run.load(out / "results.json")
+        _write_reports(out)
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
-        click.echo(f"skipped target {name}: not available here ({why})", err=True)
+        click.echo(printable(f"skipped target {name}: not available here ({why})"), err=True)
     _run_summary(the_run, [t for t in targets if t not in
                            the_run.meta.get("unavailable_targets", {})], out)
     if interrupted:
         click.echo("interrupted: the report holds the cases that finished", err=True)
         click.get_current_context().exit(130)
+    if not the_run.results:
+        click.echo("no result: no target could run a case", err=True)
+        click.get_current_context().exit(EXIT_RENDER_FAILED)
     bad = [r for r in the_run.results if r.verdict in ("fail", "error") and not r.informative]
     click.get_current_context().exit(EXIT_RENDER_FAILED if bad else 0)
 
@@ -442,12 +470,14 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
         table.add_column(v, justify="right", style=_VERDICT_STYLE[v])
     for t in targets:
         mine = [r for r in the_run.results if r.target == t]
-        table.add_row(t, *[str(sum(r.verdict == v for r in mine)) for v in VERDICTS])
+        table.add_row(printable(t, markup=True),
+                      *[str(sum(r.verdict == v for r in mine)) for v in VERDICTS])
     Console().print(table)
     bad = [r for r in the_run.results if r.verdict in ("fail", "error")]
     for r in bad[:20]:
         note = " (informative)" if r.informative else ""
-        click.echo(f"{r.verdict.upper():5} {r.case_id} @ {r.target}{note}: {r.reason}")
+        click.echo(printable(f"{r.verdict.upper():5} {r.case_id} @ {r.target}{note}: "
+                             f"{r.reason}"))
     if len(bad) > 20:
         click.echo(f"... and {len(bad) - 20} more (see the report)")
     index = out / "index.html"
@@ -504,7 +534,8 @@ def compare_command(first: Path, second: Path, encoding: str, gamma: float, out:
         return
     flat: dict[str, Any] = {}
     _flatten("", result.metrics, flat)
-    table = Table(title=f"{first} vs {second} ({a.shape[1]}×{a.shape[0]}, {encoding})",
+    table = Table(title=printable(f"{first} vs {second} ({a.shape[1]}×{a.shape[0]}, "
+                                  f"{encoding})", markup=True),
                   title_justify="left")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -576,8 +607,9 @@ def doctor(as_json: bool, config: Path | None) -> None:
         prec = (f"{r['subpixel_bits'] if r['subpixel_bits'] is not None else 'float'} "
                 f"subpixel bits, ties {r['tie_rule'] or 'unknown'}, {r['output']} output"
                 + (", stochastic" if r["stochastic"] else ""))
-        table.add_row(r["target"], "[green]yes[/]" if r["available"] else "[red]no[/]",
-                      escape(info if r["available"] else r["why"]), prec)
+        table.add_row(printable(r["target"], markup=True),
+                      "[green]yes[/]" if r["available"] else "[red]no[/]",
+                      printable(info if r["available"] else r["why"], markup=True), prec)
     Console().print(table)
 
 

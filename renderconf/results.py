@@ -8,17 +8,31 @@ NPY), and report writers read them from there.
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
 import os
+import re
 import tempfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 SCHEMA_ID = "renderconf.results/1"
 VERDICTS = ("pass", "warn", "fail", "not-supported", "error")
 #: Display and sort order: what needs attention first.
 VERDICT_ORDER = {"error": 0, "fail": 1, "warn": 2, "not-supported": 3, "pass": 4}
+#: The mode of every file a run writes, whatever the umask: a report is there to be read.
+FILE_MODE = 0o644
+#: The mode of every folder a run makes, for the same reason.
+FOLDER_MODE = 0o755
+#: The longest name :func:`safe_name` gives: a longer text keeps a prefix and gets a hash.
+#: Below the 255 bytes a file name may have, with room for what is added around it
+#: (``-<pid>-<n>.log``, ``.html``).
+NAME_MAX = 128
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
+_HASH_LENGTH = 12
 
 
 @dataclass
@@ -101,14 +115,60 @@ class Run:
         return out
 
 
+def safe_name(text: str) -> str:
+    """``text`` (a case id, a target's name or command) as one file name: letters, digits,
+    ``.``, ``_`` and ``-``, at most :data:`NAME_MAX` characters, never starting with ``.``
+    or ``-``. A text that is such a name already is kept as it is; any other keeps a
+    readable prefix and gets a short hash of the whole text, so that two texts never share
+    a name (``a/b`` and ``a_b``, or two long commands that differ at their end)."""
+    if len(text) <= NAME_MAX and not _UNSAFE.search(text) and text[:1] not in ("", ".", "-"):
+        return text
+    digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:_HASH_LENGTH]
+    prefix = _UNSAFE.sub("_", text).lstrip(".-")[:NAME_MAX - _HASH_LENGTH - 1]
+    return f"{prefix or '_'}-{digest}"
+
+
+def make_folder(path: Path) -> None:
+    """``mkdir -p path``; each folder it makes is :data:`FOLDER_MODE` whatever the umask,
+    so that the files in it can be read (folders that exist are left as they are)."""
+    missing: list[Path] = []
+    folder = Path(path)
+    while not folder.is_dir() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    for folder in reversed(missing):
+        try:
+            folder.mkdir()
+        except FileExistsError:  # made meanwhile (another job), or a file
+            if not folder.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, "a file is in the way",
+                                         str(folder)) from None
+            continue
+        os.chmod(folder, FOLDER_MODE)
+
+
+def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
+    """Write ``path`` through ``write(file)`` on a temporary file beside it, renamed into
+    place: a reader never sees half a file, and an interrupted write leaves the old one.
+    The file is :data:`FILE_MODE` whatever the umask (a temporary file is born 0600)."""
+    make_folder(path.parent)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:64]}-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), FILE_MODE)
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically: a reader never sees half a file. NumPy values are written as
-    plain numbers and lists; NaN is refused."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".json")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=1, allow_nan=False, default=_plain)
-    os.replace(tmp, path)
+    """Write JSON atomically (:func:`write_atomic`). NumPy values are written as plain
+    numbers and lists; NaN is refused."""
+    text = json.dumps(data, indent=1, allow_nan=False, default=_plain)
+    write_atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
 def _plain(value: Any) -> Any:

@@ -9,17 +9,24 @@ The reference frames a target is judged against are rendered here, once per case
 each precision the targets declare and each tolerance profile the policy needs.
 Results are written as each case finishes (``results.json``, atomically, and the arrays
 under ``arrays/``), so an interrupted run keeps what it did.
+
+A run never claims more than it did: anything that goes wrong while a case is run and
+judged becomes that case's ``error`` result, and after the run every case × target has a
+result. The folder it writes is claimed first (:class:`RunFolder`): a run writes only into
+a missing or empty folder or one a run wrote before (it holds :data:`MARKER`), and holds a
+lock on it for as long as it lasts, so a second run into the same folder is refused.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fcntl
 import hashlib
+import json
 import multiprocessing as mp
 import os
 import platform
-import re
 import shutil
 import signal
 import subprocess
@@ -39,8 +46,18 @@ import numpy as np
 from renderconf import __version__
 from renderconf.capabilities import Capabilities
 from renderconf.case import Case
+from renderconf.errors import UsageError
 from renderconf.frame import Frame, ReferenceFrame
-from renderconf.results import Check, Result, Run
+from renderconf.results import (
+    FILE_MODE,
+    SCHEMA_ID,
+    Check,
+    Result,
+    Run,
+    make_folder,
+    safe_name,
+    write_atomic,
+)
 
 #: Profiles the reference is rendered with for judging (the policy reads them all).
 PROFILES = ("strict", "weak")
@@ -51,6 +68,9 @@ STARTUP_TIMEOUT_S = 300.0
 #: What a run writes into its folder; a new run removes these first, so a reused folder
 #: never mixes two runs' pages and arrays.
 RUN_OUTPUTS = ("results.json", "junit.xml", "index.html", "arrays", "cases", "logs")
+#: The file that marks a folder as written by renderconf, and its lock: a run holds an
+#: exclusive ``flock`` on it while it writes, and it holds that run's PID.
+MARKER = ".renderconf-run"
 
 
 # --------------------------------------------------------------------------------------
@@ -61,8 +81,13 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
                  scratch: str) -> None:
     """Serve render requests for one target until told to stop. Everything the process
     prints, native libraries included, goes to ``log_path``; its temporary files go to
-    ``scratch``, which the parent removes even when it has to kill the worker."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the parent's to handle
+    ``scratch``, which the parent removes even when it has to kill the worker.
+
+    A Ctrl-C is the parent's to handle (it stops its workers itself): the process was
+    started with SIGINT blocked (:func:`_start_without_sigint`), and ignoring it here drops
+    one that came while the interpreter was still starting."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     os.environ["TMPDIR"] = scratch
     tempfile.tempdir = None
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -100,6 +125,34 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
     adapter.close()
 
 
+def _start_without_sigint(proc: Any) -> None:
+    """Start the process ``proc`` with SIGINT blocked. The spawned interpreter inherits the
+    signal mask through ``exec``, so a Ctrl-C sent to the whole process group while it is
+    still importing (before :func:`_worker_main` can ignore it) waits there instead of
+    ending it with a KeyboardInterrupt traceback. Only the calling thread's mask changes,
+    and only while the process starts; a SIGINT meant for this process is delivered after.
+
+    Starting a process first starts multiprocessing's resource tracker if it is not
+    running, and that unblocks SIGINT when done: so it is started before the mask is set."""
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        proc.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _new_log(path: Path) -> None:
+    """An empty log file at ``path``, :data:`FILE_MODE` whatever the umask."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, FILE_MODE)
+    try:
+        os.fchmod(fd, FILE_MODE)
+    finally:
+        os.close(fd)
+
+
 def _safe_info(adapter: Any) -> dict[str, str]:
     try:
         return {str(k): str(v) for k, v in adapter.info().items()}
@@ -128,7 +181,6 @@ class TargetProcess:
         self.timeout_s = timeout_s
         self._own_logs = log_dir is None  # a folder of its own, removed on close
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="renderconf-worker-"))
-        self.log_dir.mkdir(parents=True, exist_ok=True)
         self._scratch: str | None = None
         self.available = False
         self.why = ""
@@ -139,20 +191,36 @@ class TargetProcess:
         self._log: Path | None = None
         self._starts = 0
 
-    def start(self) -> None:
+    def _spawn(self) -> Connection:
+        """Make the log file and the scratch folder and start the worker process."""
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
-        self._starts += 1
-        self._log = self.log_dir / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', self.target)}-" \
-                                   f"{os.getpid()}-{id(self)}-{self._starts}.log"
-        self._log.write_text("")
-        self._scratch = tempfile.mkdtemp(prefix="renderconf-scratch-")
-        self._proc = ctx.Process(target=_worker_main, args=(self.target, self.options, child,
-                                                             str(self._log), self._scratch),
-                                 daemon=True)
-        self._proc.start()
-        child.close()
         self._conn = parent
+        try:
+            make_folder(self.log_dir)
+            self._log = self.log_dir / (f"{safe_name(self.target)}-{os.getpid()}-{id(self)}-"
+                                        f"{self._starts}.log")
+            _new_log(self._log)
+            self._scratch = tempfile.mkdtemp(prefix="renderconf-scratch-")
+            self._proc = ctx.Process(target=_worker_main,
+                                     args=(self.target, self.options, child, str(self._log),
+                                           self._scratch), daemon=True)
+            _start_without_sigint(self._proc)
+        finally:
+            child.close()
+        return parent
+
+    def start(self) -> None:
+        """Start the worker and wait for its hello. A worker that cannot even be started
+        (its log file, the process) makes the target unavailable, with the reason."""
+        self._starts += 1
+        try:
+            parent = self._spawn()
+        except Exception as exc:
+            self._kill()
+            self.available = False
+            self.why = f"its worker could not be started: {type(exc).__name__}: {exc}"
+            return
         startup = max(self.timeout_s, STARTUP_TIMEOUT_S)
         if not parent.poll(startup):
             self._kill()
@@ -162,6 +230,11 @@ class TargetProcess:
             _, ok, why, caps, info = parent.recv()
         except EOFError:
             self.available, self.why = False, "the worker died while starting: " + self._tail()
+            self._kill()
+            return
+        except Exception as exc:  # an answer this process cannot read (unpickled)
+            self.available = False
+            self.why = f"its worker's answer could not be read: {type(exc).__name__}: {exc}"
             self._kill()
             return
         self.available, self.why, self.info = ok, why, info
@@ -185,9 +258,10 @@ class TargetProcess:
         return self._log.read_text(errors="replace")[-n:]
 
     def _kill(self) -> None:
-        if self._proc is not None and self._proc.is_alive():
+        killed = self._proc is not None and self._proc.is_alive()
+        if killed:
             self._proc.kill()
-            self._proc.join(5)
+            self._proc.join(60)
         self._proc = None
         if self._conn is not None:
             self._conn.close()
@@ -195,6 +269,10 @@ class TargetProcess:
         if self._scratch is not None:  # what a killed worker could not clean up
             shutil.rmtree(self._scratch, ignore_errors=True)
             self._scratch = None
+        if killed:  # its sandboxed program's job folder and cgroup, if it was running one
+            from renderconf import sandbox
+
+            sandbox.sweep()
 
     def render(self, case: Case) -> Outcome:
         if not self.ensure():
@@ -316,28 +394,43 @@ def _case_summary(case: Case) -> dict[str, Any]:
             "format": case.output.format, "encoding": case.output.encoding}
 
 
-def safe_name(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", text)
-
-
 def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.ndarray | None]
                 ) -> dict[str, str]:
-    """Write the arrays of one case × target as NPY; return role → relative path."""
+    """Write the arrays of one case × target as NPY (``arrays/<case>/<target>/<role>.npy``,
+    names through :func:`~renderconf.results.safe_name`); return role → relative path."""
     folder = Path("arrays") / safe_name(case.id) / safe_name(target)
-    (run_dir / folder).mkdir(parents=True, exist_ok=True)
     out = {}
     for role, array in arrays.items():
         if array is None:
             continue
-        rel = folder / f"{role}.npy"
-        np.save(run_dir / rel, np.asarray(array))
+        rel = folder / f"{safe_name(role)}.npy"
+        data = np.asarray(array)
+        write_atomic(run_dir / rel, lambda f, data=data: np.save(f, data))
         out[role] = rel.as_posix()
     return out
 
 
+def error_result(case: Case, target: str, reason: str, log: str = "") -> Result:
+    """An ``error`` result of ``case`` on ``target``."""
+    return Result(case_id=case.id, target=target, stage=case.stage, title=case.case.title,
+                  verdict="error", reason=reason, log=log,
+                  metrics={"case": _case_summary(case)})
+
+
 def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
              run_dir: Path | None = None) -> Result:
-    """Render ``case`` on ``target`` and judge it; never raises for the case's sake."""
+    """Render ``case`` on ``target`` and judge it; never raises. Whatever goes wrong on the
+    way (the target, the comparison, saving the arrays, an answer from the worker that
+    cannot be read) is this case's ``error``, with the message and the traceback."""
+    try:
+        return _evaluate(case, target, references, run_dir)
+    except Exception as exc:
+        return error_result(case, target.target, f"the run failed on this case: "
+                            f"{type(exc).__name__}: {exc}", traceback.format_exc())
+
+
+def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
+              run_dir: Path | None) -> Result:
     base = dict(case_id=case.id, target=target.target, stage=case.stage,
                 title=case.case.title)
     summary = {"case": _case_summary(case)}
@@ -413,9 +506,20 @@ def run_metadata(targets: dict[str, TargetProcess], argv: list[str]) -> dict[str
         "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command": " ".join(argv),
         "cases_git": _git_commit(cases_dir),
-        "targets": {name: {"available": t.available, "why": t.why, **t.info}
-                    for name, t in targets.items()},
+        "targets": {name: {"available": t.available, "why": t.why, **t.info,
+                           **_judging(t)} for name, t in targets.items()},
     }
+
+
+def _judging(target: TargetProcess) -> dict[str, str]:
+    """How a target is judged when not by each case's own profile: its ``judged_as`` and
+    what set it (a renderer file's ``[capabilities]``, or the target itself)."""
+    caps = target.capabilities
+    if caps is None or caps.judged_as is None:
+        return {}
+    from_file = (target.options.get("capabilities") or {}).get("judged_as") is not None
+    return {"judged_as": caps.judged_as,
+            "judged_as_set_by": "the renderer file" if from_file else "the target"}
 
 
 @dataclass
@@ -432,29 +536,204 @@ class RunOptions:
     #: reference frames to judge against, shared with other runs (e.g. grading many
     #: submissions on the same cases); a new cache for this run when None
     references: ReferenceCache | None = None
+    #: ``out``, claimed already by the caller, who holds it for longer than the run (the
+    #: command line writes the report into it afterwards); claimed by the run when None
+    folder: RunFolder | None = None
+
+
+# --------------------------------------------------------------------------------------
+# The folder a run writes
+# --------------------------------------------------------------------------------------
+
+class OutputFolderError(UsageError):
+    """The folder a run was asked to write cannot be used: a file, a folder that cannot be
+    made or written, a folder of someone else's, or one another run is writing."""
+
+
+def _why(exc: OSError) -> str:
+    """The reason of ``exc`` and the path it names, without Python's ``[Errno N]``."""
+    if exc.strerror and exc.filename:
+        return f"{exc.strerror}: {exc.filename}"
+    return exc.strerror or str(exc)
+
+
+def _earlier_run(folder: Path, names: list[str]) -> bool:
+    """Whether ``folder`` holds an earlier run's outputs and nothing else, as a run wrote
+    them before runs marked their folders: a ``results.json`` of this schema."""
+    if "results.json" not in names or not set(names) <= set(RUN_OUTPUTS):
+        return False
+    try:
+        document = json.loads((folder / "results.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(document, dict) and document.get("schema") == SCHEMA_ID
+
+
+def check_folder(folder: Path) -> None:
+    """Raise :class:`OutputFolderError` unless a run may write into ``folder``: one that
+    does not exist, an empty one, or one renderconf wrote (it holds :data:`MARKER`).
+    Anything else is someone's own folder, and a run would remove parts of it."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputFolderError(f"{folder}: expected a folder for the run's report, found "
+                                "a file")
+    if not folder.is_dir():
+        return
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError as exc:
+        raise OutputFolderError(f"{folder}: cannot be read: {_why(exc)}") from None
+    if not names or MARKER in names or _earlier_run(folder, names):
+        return
+    shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+    raise OutputFolderError(
+        f"{folder}: expected a new or empty folder, or one a renderconf run wrote; it holds "
+        f"{shown}, and no {MARKER} file says renderconf wrote it. Nothing was removed: "
+        "give another folder")
+
+
+def _read_pid(fd: int) -> int | None:
+    text = os.pread(fd, 64, 0).decode("ascii", "replace").strip()
+    return int(text) if text.isdigit() else None
+
+
+def _lock(folder: Path) -> int:
+    """Take the lock of ``folder`` (an exclusive ``flock`` on its :data:`MARKER`, which
+    then holds this process's PID); the descriptor holds it until it is closed."""
+    marker = folder / MARKER
+    try:
+        fd = os.open(marker, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, FILE_MODE)
+    except OSError as exc:
+        raise OutputFolderError(f"{marker}: cannot be written: {_why(exc)}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        pid = _read_pid(fd) if isinstance(exc, BlockingIOError) else None
+        os.close(fd)
+        if not isinstance(exc, BlockingIOError):
+            raise OutputFolderError(f"{marker}: cannot be locked: {_why(exc)}") from None
+        who = f"PID {pid}" if pid is not None else "its PID not written yet"
+        raise OutputFolderError(f"{folder}: another renderconf run ({who}) is writing into "
+                                "this folder; wait for it to end, or give another "
+                                "folder") from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        os.fchmod(fd, FILE_MODE)
+    except OSError as exc:
+        os.close(fd)
+        raise OutputFolderError(f"{marker}: cannot be written: {_why(exc)}") from None
+    return fd
+
+
+def _remove(folder: Path, names: Iterable[str]) -> None:
+    for name in names:
+        old = folder / name
+        try:
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old)
+            elif old.exists() or old.is_symlink():
+                old.unlink()
+        except OSError as exc:
+            raise OutputFolderError(f"{old}: an earlier run's output cannot be removed: "
+                                    f"{_why(exc)}") from None
+
+
+class RunFolder:
+    """The folder a run writes, claimed for as long as the ``with`` block lasts.
+
+    Entering checks that a run may write there (:func:`check_folder`), makes the folder,
+    takes its lock (:func:`_lock`: a second run into it is refused, naming this one's PID)
+    and removes ``outputs``, what an earlier run left. Leaving releases the lock; the
+    marker stays, so the next run may reuse the folder. Every refusal is an
+    :class:`OutputFolderError`, before anything is removed."""
+
+    def __init__(self, path: Path, outputs: Iterable[str] = RUN_OUTPUTS) -> None:
+        self.path = Path(path)
+        self.outputs = tuple(outputs)
+        self._fd: int | None = None
+
+    def __enter__(self) -> RunFolder:
+        check_folder(self.path)
+        try:
+            make_folder(self.path)
+        except OSError as exc:
+            raise OutputFolderError(f"{self.path}: cannot make the folder: {_why(exc)}"
+                                    ) from None
+        self._fd = _lock(self.path)
+        try:
+            _remove(self.path, self.outputs)
+        except BaseException:
+            self.release()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def clear_outputs(folder: Path, names: Iterable[str]) -> None:
-    """Remove what an earlier run wrote into ``folder`` (files or folders by name)."""
-    for name in names:
-        old = folder / name
-        if old.is_dir() and not old.is_symlink():
-            shutil.rmtree(old)
-        elif old.exists() or old.is_symlink():
-            old.unlink()
+    """Remove what an earlier run wrote into ``folder`` (files or folders by name), where
+    a run may write (:class:`RunFolder`: the folder is made and marked if need be; someone
+    else's folder, or one another run holds, raises :class:`OutputFolderError`)."""
+    with RunFolder(folder, names):
+        pass
+
+
+# --------------------------------------------------------------------------------------
+# A whole run
+# --------------------------------------------------------------------------------------
+
+def _refuse_duplicate_ids(cases: list[Case]) -> None:
+    """Two cases with one id would write the same arrays and page: refused."""
+    seen: set[str] = set()
+    for case in cases:
+        if case.id in seen:
+            raise UsageError(f"two selected cases share the id {case.id!r}; a run names its "
+                             "arrays and pages by case id, so each must be unique")
+        seen.add(case.id)
+
+
+def _complete(the_run: Run, cases: list[Case], targets: list[str], why: str) -> None:
+    """Give every case × target that has no result an ``error`` result saying ``why``, so
+    that a finished run has one result for each, and nothing is dropped unseen."""
+    have = {(r.case_id, r.target) for r in the_run.results}
+    for case in cases:
+        for target in targets:
+            if (case.id, target) not in have:
+                the_run.results.append(error_result(case, target, why))
+    missing = {(c.id, t) for c in cases for t in targets} - \
+        {(r.case_id, r.target) for r in the_run.results}
+    assert not missing, f"results missing after the run: {sorted(missing)}"
 
 
 def run(cases: Iterable[Case], options: RunOptions,
         progress: Callable[[Result], None] | None = None) -> Run:
     """Every case on every target, ``options.jobs`` at a time; results saved as they come.
 
-    ``progress`` is called with each result. A KeyboardInterrupt stops the run; what was
-    done is saved (``run.meta["interrupted"]``) and the exception propagates.
+    ``progress`` is called with each result. Every case × target gets a result (an
+    exception while one is run and judged is its ``error``). The folder is claimed first
+    (:class:`RunFolder`, unless ``options.folder`` holds it already): a folder that cannot
+    be used raises :class:`OutputFolderError`, and duplicate case ids :class:`UsageError`,
+    before anything is written. A KeyboardInterrupt stops the run; what was done is saved
+    (``run.meta["interrupted"]``) and the exception propagates.
     """
     cases = list(cases)
+    _refuse_duplicate_ids(cases)
+    options = replace(options, targets=list(dict.fromkeys(options.targets)))
+    if options.folder is not None:
+        return _run(cases, options, progress)
+    with RunFolder(options.out) as folder:
+        return _run(cases, replace(options, folder=folder), progress)
+
+
+def _run(cases: list[Case], options: RunOptions,
+         progress: Callable[[Result], None] | None) -> Run:
     out = options.out
-    out.mkdir(parents=True, exist_ok=True)
-    clear_outputs(out, RUN_OUTPUTS)
     jobs = max(1, options.jobs)
     pools = [{t: TargetProcess(t, options.timeout_s, out / "logs",
                                options.target_options.get(t)) for t in options.targets}
@@ -486,8 +765,9 @@ def run(cases: Iterable[Case], options: RunOptions,
     todo = list(range(len(cases)))
     todo_lock = threading.Lock()
     stop = threading.Event()
+    crashed: list[str] = []  # why a job stopped before its cases were done
 
-    def worker(pool: dict[str, TargetProcess]) -> None:
+    def work(pool: dict[str, TargetProcess]) -> None:
         while not stop.is_set():
             with todo_lock:
                 if not todo:
@@ -506,6 +786,12 @@ def run(cases: Iterable[Case], options: RunOptions,
                 if progress is not None:
                     progress(result)
 
+    def worker(pool: dict[str, TargetProcess]) -> None:
+        try:
+            work(pool)
+        except BaseException as exc:  # its cases get error results, saying this
+            crashed.append(f"{type(exc).__name__}: {exc}")
+
     threads = [threading.Thread(target=worker, args=(pool,), daemon=True) for pool in pools]
     try:
         for th in threads:
@@ -523,6 +809,10 @@ def run(cases: Iterable[Case], options: RunOptions,
                 proc.close()
         order = {c.id: k for k, c in enumerate(cases)}
         with lock:
+            if not the_run.meta.get("interrupted"):
+                _complete(the_run, cases, options.targets,
+                          "no result: the run stopped before this case was done ("
+                          + ("; ".join(crashed) or "no reason given") + ")")
             the_run.results.sort(key=lambda r: (order.get(r.case_id, 0),
                                                 options.targets.index(r.target)
                                                 if r.target in options.targets else 0))

@@ -20,7 +20,6 @@ through Jinja2's autoescaping.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
@@ -34,7 +33,7 @@ import jinja2
 import numpy as np
 from markupsafe import Markup
 
-from renderconf.results import VERDICT_ORDER, VERDICTS, Result, Run
+from renderconf.results import VERDICT_ORDER, VERDICTS, Result, Run, safe_name, write_atomic
 
 from . import images
 
@@ -55,17 +54,10 @@ _META_FIRST = ("time", "started", "finished", "git_commit", "git", "command", "c
 # --- names -------------------------------------------------------------------------------
 
 
-def safe_name(text: str) -> str:
-    """``text`` as a file name or URL fragment: letters, digits, ``.``, ``_``, ``-``;
-    anything else becomes ``_`` and a short hash of the original keeps names distinct."""
-    safe = re.sub(r"[^A-Za-z0-9._-]", "_", text).strip(".")[:120] or "_"
-    if safe != text:
-        safe += "-" + hashlib.sha1(text.encode("utf-8")).hexdigest()[:8]
-    return safe
-
-
 def case_filename(case_id: str) -> str:
-    """The file name of a case's page inside ``cases/``."""
+    """The file name of a case's page inside ``cases/``: the id through the run's one
+    :func:`~renderconf.results.safe_name` (bounded, hashed when changed), as the arrays'
+    folders are named."""
     return safe_name(case_id) + ".html"
 
 
@@ -407,6 +399,17 @@ def _renderer(run: Run, target: str) -> str:
     return ""
 
 
+def judged_as(run: Run, target: str) -> str:
+    """How the run judged a target when not by each case's own profile, for people:
+    "judged as perceptual (set by the renderer file)"; "" when by each case's."""
+    table = run.meta.get("targets")
+    info = table.get(target) if isinstance(table, Mapping) else None
+    if not isinstance(info, Mapping) or not info.get("judged_as"):
+        return ""
+    by = info.get("judged_as_set_by")
+    return f"judged as {info['judged_as']}" + (f" (set by {by})" if by else "")
+
+
 def _worst(verdicts: Iterable[str]) -> str:
     return min(verdicts, key=lambda v: VERDICT_ORDER.get(v, -1), default="pass")
 
@@ -440,7 +443,8 @@ def write_index(run_dir: str | Path, run: Run) -> Path:
         for r in run.results:
             if r.target == t and r.verdict in c:
                 c[r.verdict] += 1
-        counts.append({"target": t, "renderer": _renderer(run, t), "counts": c,
+        counts.append({"target": t, "renderer": _renderer(run, t),
+                       "judged_as": judged_as(run, t), "counts": c,
                        "total": sum(c.values())})
     totals = run.counts()
     html = _env().get_template("index.html.j2").render(
@@ -475,6 +479,7 @@ def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
         requires=[str(c) for c in info.get("requires", []) or []]
         if isinstance(info.get("requires"), list) else [],
         sections=sections, worst=_worst(r.verdict for r in results),
+        judged={r.target: judged_as(run, r.target) for r in results},
         css=_static("report.css"), script=_static("case.js"), ramp_css=images.ramp_css(),
         float_pixels=FLOAT_PIXELS)
     return _write(run_dir / "cases" / case_filename(case_id), html)
@@ -493,8 +498,5 @@ def write_report(run_dir: str | Path, run: Run | None = None) -> Path:
 
 
 def _write(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-    return path
+    """Write a page atomically, 0644 (:func:`~renderconf.results.write_atomic`)."""
+    return write_atomic(path, lambda f: f.write(text.encode("utf-8")))

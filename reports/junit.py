@@ -14,7 +14,7 @@ import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from renderconf.results import Result, Run
+from renderconf.results import Result, Run, write_atomic
 
 # Characters XML 1.0 cannot hold at all (even escaped): most C0 controls, surrogates,
 # U+FFFE/U+FFFF. A target's log (ANSI colours, stray NULs) can contain them.
@@ -93,9 +93,6 @@ def junit_tree(run: Run) -> ET.ElementTree:
 
 def write_junit(run: Run, path: str | Path) -> Path:
     """Write ``run`` as JUnit XML to ``path`` (UTF-8, with an XML declaration); returns it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    junit_tree(run).write(tmp, encoding="utf-8", xml_declaration=True)
-    tmp.replace(path)
-    return path
+    tree = junit_tree(run)
+    return write_atomic(Path(path), lambda f: tree.write(f, encoding="utf-8",
+                                                         xml_declaration=True))

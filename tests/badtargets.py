@@ -28,6 +28,8 @@ CRASH_MARK = "badtargets: about to crash, the driver's last words"
 RAISE_MESSAGE = "badtargets: the shader would not compile"
 NOT_SUPPORTED_REASON = "badtargets: this renderer has no fill rule today"
 UNAVAILABLE_REASON = "badtargets: no such GPU on this machine"
+#: Written to stderr when SlowStart begins to start.
+START_MARK = "badtargets: starting, slowly"
 
 
 class _Base(ReferenceAdapter):
@@ -137,10 +139,12 @@ class ExitAtStart:
 
 
 class SlowStart(_Base):
-    """Takes 3 s to start (a GL context, a browser), then renders correctly."""
+    """Never gets through its start (a GL context, a browser that hangs while it loads):
+    says :data:`START_MARK` on stderr, then waits, for a test to interrupt it there."""
 
     def __init__(self) -> None:
-        time.sleep(3)
+        print(START_MARK, file=sys.stderr, flush=True)
+        time.sleep(10**6)
 
 
 class Slow(_Base):

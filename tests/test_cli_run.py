@@ -34,9 +34,11 @@ def reports_ready() -> bool:
     return hasattr(reports, "write_all")
 
 
-def renderconf(*args: str, cwd: Path, timeout: float = 120
+def renderconf(*args: str, cwd: Path, timeout: float = 600
                ) -> subprocess.CompletedProcess[str]:
-    """``renderconf ARGS`` in a process of its own, with badtargets importable."""
+    """``renderconf ARGS`` in a process of its own, with badtargets importable. The time
+    limit only stops a run that hangs: ``doctor`` starts every target, each in a process
+    of its own, and on a busy machine that takes minutes."""
     path = [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(path), "COLUMNS": "200"}
     env.pop("RENDERCONF_DEBUG", None)

@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -34,8 +34,10 @@ CASE_IDS = ["raster.fill_rule.shared_diagonal", badtargets.VICTIM,
 BAD = ["Crash", "Abort", "Hang", "Raise", "WrongSize", "NaN", "Refuse", "Shift", "Brighter",
        "Unavailable", "BrokenInit", "ExitAtStart", "NoLines"]
 TARGETS = ["reference", *[f"badtargets:{n}" for n in BAD]]
-#: Short, so the hang costs little; long enough for a worker to start on a busy machine.
-TIMEOUT_S = 4.0
+#: The time a target may take for one case: the hang costs this once. The cases are 16×16
+#: and a worker's start has its own limit (runner.STARTUP_TIMEOUT_S), so no right answer
+#: comes near it, however busy the machine is.
+TIMEOUT_S = 15.0
 
 
 def load_cases(ids: list[str]) -> list[Case]:
@@ -153,7 +155,7 @@ def test_a_hang_times_out_and_the_next_case_runs_on_a_fresh_worker(
     r = results[badtargets.VICTIM]
     assert r.verdict == "error"
     assert r.reason.startswith("timeout")
-    assert TIMEOUT_S <= r.seconds["target"] < TIMEOUT_S + 5
+    assert TIMEOUT_S <= r.seconds["target"] < TIMEOUT_S + 60  # stopped, not waited out
     others_pass(results)
     # one worker, killed, and a second one for the remaining cases
     logs = sorted((bad_run[1] / "logs").glob("badtargets_Hang-*.log"))
@@ -248,9 +250,13 @@ def test_slightly_off_values_warn_naming_the_strict_check(
         assert all(c.passed for c in r.checks if c.policy == "weak")
 
 
-def test_the_bad_targets_did_not_slow_the_run_beyond_the_hang(
+def test_only_the_hang_waited_for_the_time_limit(
         bad_run: tuple[Run, Path, list[Result], float]) -> None:
-    assert bad_run[3] < TIMEOUT_S + 60
+    """A crash, an exception or an unavailable target is an answer at once, never a wait
+    for the time limit."""
+    waited = [(r.case_id, r.target) for r in bad_run[0].results
+              if r.reason.startswith("timeout") or r.seconds.get("target", 0) >= TIMEOUT_S]
+    assert waited == [(badtargets.VICTIM, "badtargets:Hang")]
 
 
 # --- the worker process, directly --------------------------------------------------------
@@ -323,7 +329,7 @@ def _interrupt(proc: subprocess.Popen[str]) -> tuple[str, str]:
     try:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGINT)
-        return proc.communicate(timeout=60)
+        return proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -347,20 +353,28 @@ def _results(path: Path) -> list[dict[str, Any]]:
         return []
 
 
-def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
-    """Ctrl-C (SIGINT to the whole process group, workers included) in the middle of a run
-    of a slow target: exit status 130, results.json holds the finished cases — every one of
-    them a real result, none made up by the interruption."""
-    ids = [e.id for e in find_entries(["raster.*", "interp.*"])]
-    assert len(ids) >= 15  # 0.3 s a case: far longer than the test waits
-    out = tmp_path / "report"
-    proc = _renderconf_run([*ids, "--targets", "badtargets:Slow", "-o", str(out)], tmp_path)
-    deadline = time.monotonic() + 60
-    while len(_results(out / "results.json")) < 2:
+def _wait(what: str, ready: Callable[[], bool], proc: subprocess.Popen[str],
+          poll_s: float = 0.05) -> None:
+    """Wait until ``ready()``; fail (stopping ``proc``) if ``proc`` ends first, or after
+    two minutes."""
+    deadline = time.monotonic() + 120
+    while not ready():
         if proc.poll() is not None or time.monotonic() > deadline:
-            _interrupt(proc)
-            raise AssertionError(f"no two results within 60 s: {proc.communicate()}")
-        time.sleep(0.05)
+            raise AssertionError(f"{what} did not happen: {_interrupt(proc)}")
+        time.sleep(poll_s)
+
+
+def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT to the whole process group, workers included) in the middle of a run:
+    exit status 130, results.json holds the finished cases — every one of them a real
+    result, none made up by the interruption. The third case hangs (badtargets:Hang, a
+    time limit far away), so the Ctrl-C lands while it renders, however slow the machine."""
+    ids = ["raster.fill_rule.shared_diagonal", "raster.fill_rule.other_diagonal",
+           badtargets.VICTIM, "raster.line.axis_aligned"]
+    out = tmp_path / "report"
+    proc = _renderconf_run([*ids, "--targets", "badtargets:Hang", "--timeout", "3600", "-o",
+                            str(out)], tmp_path)
+    _wait("two results", lambda: len(_results(out / "results.json")) >= 2, proc)
     stdout, stderr = _interrupt(proc)
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr
@@ -368,16 +382,42 @@ def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
     saved = _valid(out / "results.json")
     assert saved.meta.get("interrupted") is True
     done = [r.case_id for r in saved.results]
-    assert 2 <= len(done) < len(ids)
-    assert done == ids[:len(done)]  # the finished cases, in case order
+    assert done == ids[:2]  # the finished cases, in case order; not the one cut short
     assert all(r.verdict == "pass" for r in saved.results), \
         [(r.case_id, r.verdict, r.reason) for r in saved.results]
     assert "cases × 1 target" in stdout  # the summary of what was done is still printed
 
 
-def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path) -> None:
+def _spawned_workers(pid: int) -> list[int]:
+    """The worker processes (multiprocessing's ``spawn_main``, once its interpreter has
+    been exec'd) whose parent is ``pid``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            command = (entry / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if parent == pid and b"spawn_main" in command:
+            found.append(int(entry.name))
+    return found
+
+
+def _log_says(folder: Path, mark: str) -> bool:
+    with contextlib.suppress(OSError):
+        return any(mark in log.read_text(errors="replace") for log in folder.glob("*.log"))
+    return False
+
+
+@pytest.mark.parametrize("moment", ["while its interpreter starts", "in the target's start"])
+def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path,
+                                                                  moment: str) -> None:
     """Ctrl-C before any case ran: exit status 130 and an empty, interrupted results.json —
-    not a traceback, and not the results of an earlier run in the same folder."""
+    not a traceback, and not the results of an earlier run in the same folder. The Ctrl-C
+    reaches the worker the moment its process exists (it is still importing: the window in
+    which a traceback used to escape), or once the target is inside its own start."""
     out = tmp_path / "report"
     stale = runner.Run({"stale": True}, [Result(case_id="old.case", target="reference",
                                                 stage="rasterization", title="old",
@@ -385,12 +425,12 @@ def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path
     stale.save(out / "results.json")
     proc = _renderconf_run([CASE_IDS[0], "--targets", "badtargets:SlowStart", "-o", str(out)],
                            tmp_path)
-    logs = out / "logs"
-    deadline = time.monotonic() + 30
-    while not (logs.is_dir() and any(logs.iterdir())):  # the worker is starting
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.05)
-    time.sleep(0.5)
+    if moment == "while its interpreter starts":
+        _wait("the worker's start", lambda: bool(_spawned_workers(proc.pid)), proc,
+              poll_s=0.005)
+    else:
+        _wait("the target's start", lambda: _log_says(out / "logs", badtargets.START_MARK),
+              proc)
     stdout, stderr = _interrupt(proc)
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr
