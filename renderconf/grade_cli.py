@@ -15,11 +15,11 @@ from typing import Any
 
 import click
 from rich.console import Console
-from rich.markup import escape
 from rich.table import Table
 
 from renderconf.case import CaseError
 from renderconf.errors import UsageError
+from renderconf.text import printable
 
 EXIT_USAGE = 2
 #: the grader itself failed on some submission (a bug, not a student's doing)
@@ -82,10 +82,10 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
         code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
                       jobs, timeout_s, build_timeout_s)
     except (CaseError, LibraryError) as exc:
-        click.echo(str(exc), err=True)
+        click.echo(printable(exc), err=True)
         ctx.exit(EXIT_USAGE)
     except UsageError as exc:
-        click.echo(f"Error: {exc}", err=True)
+        click.echo(f"Error: {printable(exc)}", err=True)
         ctx.exit(EXIT_USAGE)
     ctx.exit(code)
 
@@ -142,7 +142,7 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
                 rest = per - seen.get(score.name, 0)
                 seen[score.name] = per
             progress.update(task, advance=max(0, rest))
-            progress.console.print(f"{escape(score.name)}: {score.score:.4g} / "
+            progress.console.print(f"{printable(score.name, markup=True)}: {score.score:.4g} / "
                                    f"{score.max_score:.4g}", highlight=False)
 
         scores = grading.grade_all(folders, cases, hidden, rubric, options, progress=step,
@@ -170,8 +170,9 @@ def _summary(scores: list[Any], out: Path, seconds: float) -> None:
         counts = s.counts()
         problem = s.error or ("grader error (see " f"{grading.HIDDEN_FOLDER}/{s.name}/"
                               "grader-error.txt)" if s.grader_error else "")
-        table.add_row(escape(s.name), f"{s.score:.4g} / {s.max_score:.4g}", f"{pct:.1f}",
-                      *[str(counts[v]) for v in VERDICTS], escape(problem[:120]))
+        table.add_row(printable(s.name, markup=True), f"{s.score:.4g} / {s.max_score:.4g}",
+                      f"{pct:.1f}", *[str(counts[v]) for v in VERDICTS],
+                      printable(problem[:120], markup=True))
     Console().print(table)
     click.echo(f"gradebook: {out / grading.GRADEBOOK}")
     click.echo(f"score sheets: {out}/<submission>/score.html")

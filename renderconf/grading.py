@@ -1,12 +1,15 @@
 """Grading: a class's submissions through the suite, scored by a rubric (docs/grading.md).
 
 - :class:`Rubric` — points per stage and per case (id or glob; later entries override),
+  the tolerance profile each case is judged with and the rasterizer precision a command
+  submission may claim (judging is the grader's decision, never the submission's),
   partial credit as a function of the verdict and the metrics (:meth:`Rubric.credit`),
   read from TOML by :func:`load_rubric` with ``file: key: expected`` errors
   (:class:`RubricError`).
 - :func:`load_submission` — one submission folder (``submission.toml``: a command, or a
   vertex and fragment shader) as the target it is run as; a missing or malformed file is
-  an error of that submission, never an exception.
+  an error of that submission, never an exception. A submission that says how it is to be
+  judged (``judged_as``, ``informative``) is refused.
 - :func:`grade_submission` — one submission: its optional build, one run of the visible
   cases and one of the hidden cases (both with the shared :class:`ReferenceCache`), and
   its outputs: ``report/`` (the run's HTML report), ``score.json``, ``score.html`` and a
@@ -70,20 +73,33 @@ class RubricError(CaseError):
 # The rubric
 # --------------------------------------------------------------------------------------
 
+#: The tolerance profiles a rubric may judge a case with (a case file's own profiles).
+PROFILES = ("strict", "weak", "perceptual")
+#: What a command submission may claim about its rasterizer when the rubric has no
+#: ``[precision]``: the reference's own (8 subpixel bits, the left-bottom tie rule).
+DEFAULT_SUBPIXEL_BITS: tuple[int | str, ...] = (8,)
+DEFAULT_TIE_RULES: tuple[str, ...] = ("left-bottom",)
+#: Claims of a submission.toml that choose how it is judged, not what it can render.
+JUDGING_CLAIMS = ("judged_as", "informative")
+
+
 @dataclass(frozen=True)
 class StageRule:
     """``points``: each case of the stage is worth this many; ``total``: the stage's cases
-    share this many, in proportion to their points (then weights)."""
+    share this many, in proportion to their points (then weights); ``judged_as``: the
+    profile its cases are judged with."""
 
     points: float | None = None
     total: float | None = None
+    judged_as: str | None = None
 
 
 @dataclass(frozen=True)
 class CaseRule:
     match: str  # a case id or an fnmatch glob on ids
-    points: float
+    points: float | None  # None: the entry sets only the profile
     key: str  # where it is in the rubric file, for messages
+    judged_as: str | None = None
 
 
 @dataclass(frozen=True)
@@ -107,6 +123,13 @@ class Rubric:
     #: a command submission's limits per case (renderconf.renderers.Limits): what it gets
     #: where its submission.toml says nothing, and the most it may ask for
     limits: Mapping[str, Any] = field(default_factory=lambda: Limits().model_dump())
+    #: the profile every case is judged with unless a stage or case entry says otherwise;
+    #: None: each case file's own
+    judged_as: str | None = None
+    #: the rasterizer precision a command submission may claim; the first of each is what
+    #: it is judged at when its submission.toml claims nothing
+    subpixel_bits: tuple[int | str, ...] = DEFAULT_SUBPIXEL_BITS
+    tie_rules: tuple[str, ...] = DEFAULT_TIE_RULES
 
     def limits_for(self, asked: Mapping[str, Any]) -> dict[str, Any]:
         """The limits a submission that asks for ``asked`` runs with: each the smaller of
@@ -134,7 +157,7 @@ class Rubric:
             if rule is not None and rule.points is not None:
                 p = rule.points
             for r in self.rules:
-                if matches(r.match, case.id):
+                if r.points is not None and matches(r.match, case.id):
                     p = r.points
             out[case.id] = 0.0 if case.id in excluded else p
         for stage, rule in self.stages.items():
@@ -145,6 +168,53 @@ class Rubric:
             for i in ids:
                 out[i] = rule.total * out[i] / weight if weight > 0 else 0.0
         return out
+
+    # --- judging --------------------------------------------------------------------
+
+    def profile(self, case: Case) -> tuple[str, str]:
+        """The tolerance profile ``case`` is judged with, and what set it: its case file's
+        ``[tolerance] profile``, replaced by the rubric's ``judged_as``, then its stage's,
+        then every ``[[cases]]`` entry with a ``judged_as`` that matches it (the last
+        wins)."""
+        profile, source = case.tolerance.profile, "the case file"
+        if self.judged_as is not None:
+            profile, source = self.judged_as, "rubric.judged_as"
+        rule = self.stages.get(case.stage)
+        if rule is not None and rule.judged_as is not None:
+            profile, source = rule.judged_as, f"stages.{case.stage}.judged_as"
+        for r in self.rules:
+            if r.judged_as is not None and matches(r.match, case.id):
+                profile, source = r.judged_as, r.key.removesuffix(".match") + ".judged_as"
+        return profile, source
+
+    def judged(self, case: Case) -> Case:
+        """``case`` as the rubric judges it: with the profile of :meth:`profile`."""
+        profile, _ = self.profile(case)
+        if profile == case.tolerance.profile:
+            return case
+        return case.model_copy(update={"tolerance": case.tolerance.model_copy(
+            update={"profile": profile})})
+
+    def precision_for(self, claimed: Mapping[str, Any]) -> tuple[dict[str, Any],
+                                                                 list[tuple[str, str]]]:
+        """The precision a command submission is judged at (``subpixel_bits``,
+        ``tie_rule``) from what its submission.toml claims (a key it does not set is
+        absent or None), and a problem for each claim the rubric does not allow."""
+        decided: dict[str, Any] = {}
+        problems: list[tuple[str, str]] = []
+        for key, allowed in (("subpixel_bits", self.subpixel_bits),
+                             ("tie_rule", self.tie_rules)):
+            asked = claimed.get(key)
+            if asked is None:
+                decided[key] = allowed[0]
+            elif asked in allowed:
+                decided[key] = asked
+            else:
+                problems.append((f"capabilities.{key}", f"the rubric allows "
+                                 f"{', '.join(map(repr, allowed))}, got {asked!r} (the "
+                                 "precision a submission is judged at is the grader's "
+                                 "decision: its [precision])"))
+        return decided, problems
 
     def check_patterns(self, ids: Iterable[str], library_ids: Iterable[str] = ()) -> None:
         """Every pattern of the rubric names at least one of ``ids`` (a typo in a glob
@@ -224,23 +294,64 @@ def matches(pattern: str, case_id: str) -> bool:
     return pattern == case_id or fnmatch.fnmatchcase(case_id, pattern)
 
 
-_RUBRIC_KEYS = {"rubric", "stages", "cases", "gradescope", "limits"}
-_RUBRIC_TABLE_KEYS = {"title", "cases", "not_supported", "warn", "warn_floor"}
+_RUBRIC_KEYS = {"rubric", "stages", "cases", "gradescope", "limits", "precision"}
+_RUBRIC_TABLE_KEYS = {"title", "cases", "not_supported", "warn", "warn_floor", "judged_as"}
+_STAGE_KEYS = ("points", "total", "judged_as")
+_CASE_KEYS = ("match", "points", "judged_as")
 
 
 def _number(value: Any) -> bool:
+    """A number as a file may give one: an integer or a float, finite; never a string or a
+    boolean (no coercion)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) \
         and math.isfinite(value)
 
 
+def non_finite(data: Any) -> list[tuple[str, str]]:
+    """Every NaN or infinity in a parsed TOML file, as (key path, what was expected): no
+    file of renderconf's may hold one. Walks the tables and arrays without recursion."""
+    problems: list[tuple[str, str]] = []
+    todo: list[tuple[str, Any]] = [("", data)]
+    while todo:
+        key, value = todo.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            problems.append((key, f"expected a finite number, got {value!r}"))
+        elif isinstance(value, Mapping):
+            todo.extend((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            todo.extend((f"{key}[{i}]", v) for i, v in enumerate(value))
+    return sorted(problems)
+
+
+def _profile_problem(value: Any) -> str | None:
+    if value is None or value in PROFILES:
+        return None
+    return f"expected a profile: one of {', '.join(PROFILES)}, got {value!r}"
+
+
+def _choices(value: Any, valid: Callable[[Any], bool]) -> tuple[Any, ...] | None:
+    """A value or a non-empty list of values, each ``valid``, as a tuple; None if not."""
+    items = value if isinstance(value, list) else [value]
+    if not items or not all(valid(v) for v in items):
+        return None
+    return tuple(dict.fromkeys(items))
+
+
+def _subpixel_bits(v: Any) -> bool:
+    return v == "float" or (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 16)
+
+
 def parse_rubric(data: Mapping[str, Any], file: str | Path = "<rubric>") -> Rubric:
     """Validate a rubric given as a mapping (the parsed TOML); raises :class:`RubricError`
-    naming every problem."""
+    naming every problem. No coercion: a number given as a string or a boolean is refused,
+    and so is NaN or infinity anywhere."""
     file = str(file)
-    problems: list[tuple[str, str]] = []
+    problems: list[tuple[str, str]] = non_finite(data)
+    said = {k for k, _ in problems}  # a key with a non-finite number: said once
 
     def bad(key: str, what: str) -> None:
-        problems.append((key, what))
+        if key not in said:
+            problems.append((key, what))
 
     for k in data:
         if k not in _RUBRIC_KEYS:
@@ -270,53 +381,14 @@ def parse_rubric(data: Mapping[str, Any], file: str | Path = "<rubric>") -> Rubr
     floor = head.get("warn_floor", 0.5)
     if not (_number(floor) and 0 <= floor <= 1):
         bad("rubric.warn_floor", f"expected a fraction in [0, 1], got {floor!r}")
+    judged_as = head.get("judged_as")
+    if (why := _profile_problem(judged_as)) is not None:
+        bad("rubric.judged_as", why)
+        judged_as = None
 
-    stages: dict[str, StageRule] = {}
-    table = data.get("stages", {})
-    if not isinstance(table, Mapping):
-        bad("stages", "expected a table: stage = points, or stage = {points = …, total = …}")
-        table = {}
-    for stage, spec in table.items():
-        key = f"stages.{stage}"
-        if stage not in STAGES:
-            bad(key, f"expected a stage: one of {', '.join(STAGES)}")
-            continue
-        if _number(spec):
-            spec = {"points": spec}
-        if not isinstance(spec, Mapping) or not spec:
-            bad(key, "expected points per case, or a table with points and/or total")
-            continue
-        values: dict[str, float] = {}
-        for k, v in spec.items():
-            if k not in ("points", "total"):
-                bad(f"{key}.{k}", f"unknown key (expected points or total; {RUBRIC_DOC})")
-            elif not (_number(v) and v >= 0):
-                bad(f"{key}.{k}", f"expected a number ≥ 0, got {v!r}")
-            else:
-                values[k] = float(v)
-        stages[stage] = StageRule(values.get("points"), values.get("total"))
-
-    rules: list[CaseRule] = []
-    entries = data.get("cases", [])
-    if not isinstance(entries, list):
-        bad("cases", "expected [[cases]] entries, each with match and points")
-        entries = []
-    for i, entry in enumerate(entries):
-        key = f"cases[{i}]"
-        if not isinstance(entry, Mapping):
-            bad(key, "expected a table with match and points")
-            continue
-        for k in entry:
-            if k not in ("match", "points"):
-                bad(f"{key}.{k}", f"unknown key (expected match and points; {RUBRIC_DOC})")
-        match = entry.get("match")
-        points = entry.get("points")
-        if not isinstance(match, str) or not match:
-            bad(f"{key}.match", "expected a case id or a glob on ids (required)")
-        if not (_number(points) and points >= 0):
-            bad(f"{key}.points", f"expected a number ≥ 0 (required), got {points!r}")
-        if isinstance(match, str) and match and _number(points) and points >= 0:
-            rules.append(CaseRule(match, float(points), f"{key}.match"))
+    stages = _parse_stages(data.get("stages", {}), bad)
+    rules = _parse_case_rules(data.get("cases", []), bad)
+    bits, ties = _parse_precision(data.get("precision", {}), bad)
 
     gs = data.get("gradescope", {})
     if not isinstance(gs, Mapping):
@@ -331,16 +403,123 @@ def parse_rubric(data: Mapping[str, Any], file: str | Path = "<rubric>") -> Rubr
             f"expected one of {', '.join(GRADESCOPE_VISIBILITY)}, got {visibility!r}")
     limits = Limits().model_dump()
     try:
-        limits = Limits.model_validate(data.get("limits", {})).model_dump()
+        limits = Limits.model_validate(data.get("limits", {}), strict=True).model_dump()
     except ValidationError as exc:
-        problems.extend(validation_problems(exc, "limits", RUBRIC_DOC))
+        for key, what in validation_problems(exc, "limits", RUBRIC_DOC):
+            bad(key, what)
     if problems:
         raise RubricError(file, problems)
     return Rubric(file=file, title=str(title).strip(), limits=limits,
                   cases=tuple(selection) if selection else None, stages=stages,
                   rules=tuple(rules), not_supported=str(not_supported),
                   warn=warn if isinstance(warn, str) else float(warn),
-                  warn_floor=float(floor), hidden_visibility=str(visibility))
+                  warn_floor=float(floor), hidden_visibility=str(visibility),
+                  judged_as=judged_as, subpixel_bits=bits, tie_rules=ties)
+
+
+Bad = Callable[[str, str], None]
+
+
+def _parse_stages(table: Any, bad: Bad) -> dict[str, StageRule]:
+    """``[stages]``: stage = points, or stage = {points, total, judged_as}."""
+    stages: dict[str, StageRule] = {}
+    if not isinstance(table, Mapping):
+        bad("stages", "expected a table: stage = points, or stage = {points = …, total = …, "
+                      "judged_as = …}")
+        return stages
+    for stage, spec in table.items():
+        key = f"stages.{stage}"
+        if stage not in STAGES:
+            bad(key, f"expected a stage: one of {', '.join(STAGES)}")
+            continue
+        if _number(spec):
+            spec = {"points": spec}
+        if not isinstance(spec, Mapping) or not spec:
+            bad(key, "expected points per case, or a table with points, total and/or "
+                     "judged_as")
+            continue
+        values: dict[str, Any] = {}
+        for k, v in spec.items():
+            if k not in _STAGE_KEYS:
+                bad(f"{key}.{k}", f"unknown key (expected points, total or judged_as; "
+                                  f"{RUBRIC_DOC})")
+            elif k == "judged_as":
+                if (why := _profile_problem(v)) is not None:
+                    bad(f"{key}.{k}", why)
+                else:
+                    values[k] = v
+            elif not (_number(v) and v >= 0):
+                bad(f"{key}.{k}", f"expected a number ≥ 0, got {v!r}")
+            else:
+                values[k] = float(v)
+        stages[stage] = StageRule(values.get("points"), values.get("total"),
+                                  values.get("judged_as"))
+    return stages
+
+
+def _parse_case_rules(entries: Any, bad: Bad) -> list[CaseRule]:
+    """``[[cases]]``: each a match and its points, its judged_as, or both."""
+    rules: list[CaseRule] = []
+    if not isinstance(entries, list):
+        bad("cases", "expected [[cases]] entries, each with match and points or judged_as")
+        return rules
+    for i, entry in enumerate(entries):
+        key = f"cases[{i}]"
+        if not isinstance(entry, Mapping):
+            bad(key, "expected a table with match and points or judged_as")
+            continue
+        for k in entry:
+            if k not in _CASE_KEYS:
+                bad(f"{key}.{k}", f"unknown key (expected match, points and judged_as; "
+                                  f"{RUBRIC_DOC})")
+        match = entry.get("match")
+        points = entry.get("points")
+        judged_as = entry.get("judged_as")
+        ok = True
+        if not isinstance(match, str) or not match:
+            bad(f"{key}.match", "expected a case id or a glob on ids (required)")
+            ok = False
+        if points is None and judged_as is None:
+            bad(f"{key}.points", "expected a number ≥ 0 (required unless the entry has a "
+                                 "judged_as)")
+            ok = False
+        elif points is not None and not (_number(points) and points >= 0):
+            bad(f"{key}.points", f"expected a number ≥ 0, got {points!r}")
+            ok = False
+        if (why := _profile_problem(judged_as)) is not None:
+            bad(f"{key}.judged_as", why)
+            ok = False
+        if ok:
+            rules.append(CaseRule(match, None if points is None else float(points),
+                                  f"{key}.match", judged_as))
+    return rules
+
+
+def _parse_precision(table: Any, bad: Bad) -> tuple[tuple[Any, ...], tuple[str, ...]]:
+    """``[precision]``: the subpixel bits and tie rules a command submission may claim."""
+    from renderconf.reference_impl.raster import TIE_RULES
+
+    if not isinstance(table, Mapping):
+        bad("precision", "expected a table with subpixel_bits and/or tie_rule")
+        return DEFAULT_SUBPIXEL_BITS, DEFAULT_TIE_RULES
+    for k in table:
+        if k not in ("subpixel_bits", "tie_rule"):
+            bad(f"precision.{k}", f"unknown key (expected subpixel_bits or tie_rule; "
+                                  f"{RUBRIC_DOC})")
+    bits: tuple[Any, ...] | None = DEFAULT_SUBPIXEL_BITS
+    if "subpixel_bits" in table:
+        bits = _choices(table["subpixel_bits"], _subpixel_bits)
+        if bits is None:
+            bad("precision.subpixel_bits", "expected subpixel bits (an integer 0 to 16, or "
+                "\"float\") or a non-empty list of them, got "
+                f"{table['subpixel_bits']!r}")
+    ties: tuple[Any, ...] | None = DEFAULT_TIE_RULES
+    if "tie_rule" in table:
+        ties = _choices(table["tie_rule"], lambda v: isinstance(v, str) and v in TIE_RULES)
+        if ties is None:
+            bad("precision.tie_rule", f"expected a tie rule (one of {', '.join(TIE_RULES)}) "
+                f"or a non-empty list of them, got {table['tie_rule']!r}")
+    return bits or DEFAULT_SUBPIXEL_BITS, tuple(ties or DEFAULT_TIE_RULES)
 
 
 def load_rubric(path: str | Path) -> Rubric:
@@ -365,6 +544,9 @@ class Submission:
     error: str = ""  # why it cannot be graded (every case is then an error)
     #: the limits its submission.toml asks for (the rubric caps them)
     asked_limits: dict[str, Any] = field(default_factory=dict)
+    #: what its submission.toml claims about its rasterizer and features (a key it does
+    #: not set: None), shown on its score sheet; the rubric decides what it is judged at
+    claims: dict[str, Any] = field(default_factory=dict)
 
 
 _SUBMISSION_KEYS = {"command", "build", "capabilities", "limits", "env", "float_format",
@@ -389,9 +571,12 @@ def load_submission(folder: Path) -> Submission:
 
 
 def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Submission:
-    """``path``: the file's name in messages."""
-    problems = [(k, f"unknown key (not part of {SUBMISSION_DOC})")
-                for k in data if k not in _SUBMISSION_KEYS]
+    """``path``: the file's name in messages. NaN and infinity are refused anywhere, and so
+    is any claim about how the submission is judged (:func:`judging_claims`)."""
+    problems = non_finite(data)
+    problems += [(k, f"unknown key (not part of {SUBMISSION_DOC})")
+                 for k in data if k not in _SUBMISSION_KEYS]
+    problems += judging_claims(data)
     if ("command" in data) == ("shaders" in data):
         given = "both are given" if "command" in data else "neither is given"
         problems.append(("", "expected either command = \"…\" or shaders = [VERT, FRAG] "
@@ -433,9 +618,22 @@ def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Subm
     table = {k: v for k, v in data.items() if k != "build"}
     sub.options = parse_renderer(table, file=path, key="", base_dir=sub.folder)
     sub.asked_limits = dict(data.get("limits") or {})
+    claimed = data.get("capabilities") or {}
+    sub.claims = {k: claimed.get(k) for k in ("subpixel_bits", "tie_rule", "features")}
     # any target name that is not built in, with a command among its options, is external
     sub.kind, sub.target, sub.build = "command", COMMAND_TARGET, build
     return sub
+
+
+def judging_claims(data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """A problem for each thing a submission.toml says about how it is judged rather than
+    what it can render (``[capabilities] judged_as``, ``informative``): the profile is the
+    rubric's, and every verdict of a submission counts."""
+    caps = data.get("capabilities")
+    if not isinstance(caps, Mapping):
+        return []
+    return [(f"capabilities.{k}", "decided by the rubric, not the submission")
+            for k in JUDGING_CLAIMS if k in caps]
 
 
 def find_submissions(folder: Path) -> list[Path]:
@@ -474,13 +672,15 @@ class CaseScore:
     reason: str = ""
     failures: list[str] = field(default_factory=list)
     page: str | None = None  # the case's page in report/, relative to the score sheet
+    judged_as: str = ""  # the tolerance profile the rubric judged it with
+    judged_by: str = ""  # what set that profile: "the case file" or the rubric's key
 
     def public(self) -> dict[str, Any]:
         """What the student's files may say: everything for a visible case; id, title,
         stage, verdict and points for a hidden one."""
         d = asdict(self)
         if self.hidden:
-            for k in ("credit", "reason", "failures", "page"):
+            for k in ("credit", "reason", "failures", "page", "judged_as", "judged_by"):
                 d.pop(k)
         return d
 
@@ -495,6 +695,9 @@ class SubmissionScore:
     error: str = ""  # the submission's own problem (malformed, build failed)
     grader_error: str = ""  # a crash of the grading itself (not the student's doing)
     seconds: float = 0.0
+    #: how it was judged beyond each case's profile: for a command submission, the
+    #: precision the rubric judged it at and what its submission.toml claimed
+    judging: dict[str, Any] = field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
         out = dict.fromkeys(VERDICTS, 0)
@@ -519,7 +722,8 @@ class SubmissionScore:
                 # the trace stays with the instructor (_hidden/NAME/grader-error.txt)
                 "error": self.error, "grader_error": bool(self.grader_error),
                 "seconds": round(self.seconds, 3), "counts": self.counts(),
-                "stages": self.stages(), "cases": [c.public() for c in self.cases]}
+                "stages": self.stages(), "judging": self.judging,
+                "cases": [c.public() for c in self.cases]}
 
 
 def _round(x: float) -> float:
@@ -527,18 +731,22 @@ def _round(x: float) -> float:
 
 
 def score_results(rubric: Rubric, cases: Sequence[Case], results: Mapping[str, Result],
-                  hidden: Iterable[str] = ()) -> list[CaseScore]:
+                  hidden: Iterable[str] = (), declined: Iterable[str] = ()
+                  ) -> list[CaseScore]:
     """Each case's points from its result (a case without one is an error): the credit
     of :meth:`Rubric.credit` times the points of :meth:`Rubric.points`, with the
-    not-supported cases excluded first when the rubric says so."""
+    not-supported cases excluded first when the rubric says so — but never those in
+    ``declined``, which the submission chose not to render (:func:`declined_cases`): they
+    keep their points and earn none."""
     hidden = set(hidden)
+    declined = set(declined)
     results = dict(results)
     for c in cases:
         if c.id not in results:
             results[c.id] = Result(c.id, "", c.stage, c.case.title, "error",
                                    reason="no result: the run ended before this case")
-    excluded = {c.id for c in cases if results[c.id].verdict == "not-supported"} \
-        if rubric.not_supported == "exclude" else set()
+    excluded = {c.id for c in cases if results[c.id].verdict == "not-supported"
+                and c.id not in declined} if rubric.not_supported == "exclude" else set()
     points = rubric.points(cases, excluded)
     out = []
     for c in cases:
@@ -546,12 +754,35 @@ def score_results(rubric: Rubric, cases: Sequence[Case], results: Mapping[str, R
         if c.id in excluded:
             credit, note = 0.0, ("not-supported: excluded from the total (rubric "
                                  "not_supported = \"exclude\")")
+        elif c.id in declined and rubric.not_supported == "exclude":
+            credit, note = 0.0, ("not-supported: no points (the submission declined the "
+                                 "case: a feature it does not claim, or its own "
+                                 "not-supported answer; only what the job protocol cannot "
+                                 "carry is excluded)")
         else:
             credit, note = rubric.credit(r)
+        profile, source = rubric.profile(c)
         out.append(CaseScore(c.id, c.case.title, c.stage, r.verdict, credit * points[c.id],
                              points[c.id], hidden=c.id in hidden, excluded=c.id in excluded,
-                             credit=note, reason=r.reason, failures=list(r.failures)))
+                             credit=note, reason=r.reason, failures=list(r.failures),
+                             judged_as=profile, judged_by=source))
     return out
+
+
+def declined_cases(sub: Submission, cases: Sequence[Case], results: Mapping[str, Result]
+                   ) -> set[str]:
+    """The not-supported cases a command submission chose not to render: it does not claim
+    a feature they need, or its program answered not-supported. Only a case that needs
+    what the job protocol cannot carry (renderconf.adapters.external.NOT_IN_PROTOCOL) is
+    beyond it. A shader submission chooses nothing: its target decides what it supports."""
+    if sub.kind != "command":
+        return set()
+    from renderconf.adapters.external import NOT_IN_PROTOCOL
+    from renderconf.capabilities import requirements
+
+    return {c.id for c in cases if c.id in results
+            and results[c.id].verdict == "not-supported"
+            and not requirements(c) & set(NOT_IN_PROTOCOL)}
 
 
 # --------------------------------------------------------------------------------------
@@ -588,18 +819,24 @@ BUILD_MEMORY_MB = 4096
 BUILD_OUTPUT_MB = 1024
 
 
-def run_build(sub: Submission, log_path: Path, timeout_s: float,
+def _build_limits(timeout_s: float) -> Any:
+    from renderconf import sandbox
+
+    return sandbox.Limits(wall_s=timeout_s, cpu_s=timeout_s, memory_mb=BUILD_MEMORY_MB,
+                          output_mb=BUILD_OUTPUT_MB)
+
+
+def run_build(sub: Submission, folder: Path, log_path: Path, timeout_s: float,
               hide: Sequence[Path] = ()) -> str:
-    """Run the submission's ``build`` (``/bin/sh -c BUILD``) in its folder, in the same
-    sandbox as its renders (renderconf.sandbox: no network, ``hide`` out of sight, a
-    scrubbed environment) with ``timeout_s`` of wall and CPU time; "" when it worked, else
-    why not. What it printed (the tails of stdout and stderr) goes to ``log_path``."""
+    """Run the submission's ``build`` (``/bin/sh -c BUILD``) in ``folder`` (its copy, from
+    :func:`stage_copy`), in the same sandbox as its renders (renderconf.sandbox: no network,
+    ``hide`` out of sight, a scrubbed environment) with ``timeout_s`` of wall and CPU time;
+    "" when it worked, else why not. What it printed (the tails of stdout and stderr) goes
+    to ``log_path``."""
     from renderconf import sandbox
 
     assert sub.build is not None
-    limits = sandbox.Limits(wall_s=timeout_s, cpu_s=timeout_s, memory_mb=BUILD_MEMORY_MB,
-                            output_mb=BUILD_OUTPUT_MB)
-    done = sandbox.run(["/bin/sh", "-c", sub.build], sub.folder.resolve(), limits,
+    done = sandbox.run(["/bin/sh", "-c", sub.build], folder, _build_limits(timeout_s),
                        hide=[Path(h) for h in hide])
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log_path.write_text(f"$ {sub.build}\n{done.stdout}{done.stderr}", encoding="utf-8")
@@ -610,6 +847,21 @@ def run_build(sub: Submission, log_path: Path, timeout_s: float,
         return (f"build failed: {sub.build!r} exited with status {done.returncode}"
                 + (f" ({tail[0][:200]})" if tail else "") + " (see build.log)")
     return ""
+
+
+def stage_copy(sub: Submission, stack: contextlib.ExitStack, build_timeout_s: float
+               ) -> tuple[Path | None, str]:
+    """A command submission's working copy, for its build and its renders: its folder
+    copied into a job directory of the sandbox (its files then readable by the box's user
+    whatever their modes; the original never written), removed when ``stack`` closes.
+    (the copy, "") or (None, why it could not be copied)."""
+    from renderconf import sandbox
+
+    try:
+        return stack.enter_context(sandbox.job_dir(_build_limits(build_timeout_s),
+                                                   copy_of=sub.folder)), ""
+    except OSError as exc:  # shutil.Error too: a file it could not read, a full copy
+        return None, f"cannot copy the submission for grading: {exc}"
 
 
 def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: GradeOptions,
@@ -652,7 +904,26 @@ def _target_options(sub: Submission, options: GradeOptions) -> dict[str, Any]:
         own = sub.folder.resolve()
         out["hide"] = [str(p) for p in dict.fromkeys(
             Path(h).resolve() for h in [options.out, *options.hide]) if p != own]
+        # the cases carry the rubric's profiles; the target never overrides them
+        out["capabilities"] = {**out.get("capabilities", {}), "judged_as": None,
+                               "informative": False}
+        out["confine"] = True  # its folder (the copy) and the system's, nothing it names
     return out
+
+
+def apply_precision(sub: Submission, rubric: Rubric) -> dict[str, Any]:
+    """Set the precision a command submission is judged at (:meth:`Rubric.precision_for`)
+    in its options, or its error when it claims one the rubric does not allow; return
+    what its score sheet says of it: that precision and what it claimed."""
+    if sub.kind != "command" or sub.error:
+        return {}
+    decided, problems = rubric.precision_for(sub.claims)
+    if problems:
+        sub.error = f"malformed {SUBMISSION_FILE}: " \
+                    f"{CaseError(SUBMISSION_FILE, problems)}"
+        return {"claimed": dict(sub.claims)}
+    sub.options["capabilities"] = {**sub.options.get("capabilities", {}), **decided}
+    return {**decided, "claimed": dict(sub.claims)}
 
 
 def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case],
@@ -672,28 +943,41 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
     runner.clear_outputs(student, SUBMISSION_OUTPUTS)
     if secret.exists():
         shutil.rmtree(secret)
+    judging = apply_precision(sub, rubric)
     failure, log = sub.error, ""
-    if sub.kind == "command":
-        sub.options["limits"] = rubric.limits_for(sub.asked_limits)
-    if not failure and sub.build:
-        failure = run_build(sub, student / "build.log", options.build_timeout_s,
-                            _target_options(sub, options).get("hide", []))
-        if failure:
-            log = (student / "build.log").read_text(errors="replace")[-4000:]
-    visible = _run_cases(sub, cases, student / "report", options, references, progress,
-                         failure, log)
-    failure = failure or _unavailable(sub, visible.values())
-    secret_results = _run_cases(sub, hidden, secret / "report", options, references,
-                                progress, failure, log)
-    scores = score_results(rubric, [*cases, *hidden], {**visible, **secret_results},
-                           hidden=[c.id for c in hidden])
+    with contextlib.ExitStack() as stack:
+        if sub.kind == "command":
+            sub.options["limits"] = rubric.limits_for(sub.asked_limits)
+            copy, failure = stage_copy(sub, stack, options.build_timeout_s)
+            failure = sub.error or failure
+            if copy is not None:
+                sub.options["base_dir"] = str(copy)
+                if not failure and sub.build:
+                    failure = run_build(sub, copy, student / "build.log",
+                                        options.build_timeout_s,
+                                        _target_options(sub, options).get("hide", []))
+                    if failure:
+                        log = (student / "build.log").read_text(errors="replace")[-4000:]
+                from renderconf import sandbox
+
+                sandbox.seal(copy)  # what the build made: read-only to every render
+        # every case as the rubric judges it, whatever the case file or the submission says
+        visible = _run_cases(sub, [rubric.judged(c) for c in cases], student / "report",
+                             options, references, progress, failure, log)
+        failure = failure or _unavailable(sub, visible.values())
+        secret_results = _run_cases(sub, [rubric.judged(c) for c in hidden],
+                                    secret / "report", options, references, progress,
+                                    failure, log)
+    results = {**visible, **secret_results}
+    scores = score_results(rubric, [*cases, *hidden], results, hidden=[c.id for c in hidden],
+                           declined=declined_cases(sub, [*cases, *hidden], results))
     for s in scores:
         page = Path("report") / "cases" / _case_page(s.case_id)
         if not s.hidden and (student / page).is_file():
             s.page = page.as_posix()
     result = SubmissionScore(sub.name, sub.kind, sum(s.points for s in scores),
                              sum(s.max_points for s in scores), scores, error=failure,
-                             seconds=time.perf_counter() - t0)
+                             seconds=time.perf_counter() - t0, judging=judging)
     write_submission_outputs(result, student, rubric)
     return result
 
@@ -745,7 +1029,8 @@ def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
         if c.hidden:
             test["output"] = f"verdict: {c.verdict} (a hidden case: no details)"
         else:
-            lines = [f"verdict: {c.verdict}", c.credit]
+            lines = [f"verdict: {c.verdict}", c.credit, f"judged as {c.judged_as} "
+                     f"(set by {_source(c.judged_by)})"]
             if c.reason and not c.failures:  # else the reason is the first failures
                 lines.append(f"reason: {c.reason}")
             lines += [f"- {f}" for f in c.failures]
@@ -792,6 +1077,14 @@ points. {{ counts }}</p>
 the score is 0 until it is regraded.</p>{% endif %}
 {% if report %}<p><a href="report/index.html">The full report</a>: every case with the
 reference, your image and the difference.</p>{% endif %}
+<h2>Judging</h2>
+<p id="judging">Each case is judged with the tolerance profile the rubric gives it (the
+&ldquo;judged as&rdquo; column); a submission cannot choose it.
+{% if precision %}The reference's coverage classes and tolerance intervals are those of
+the rasterizer precision it is judged at (within the rubric's [precision]):
+<b>{{ precision }}</b>.{% endif %}</p>
+{% if claimed %}<p class="small" id="claimed">Your submission.toml claims: {{ claimed }}.
+</p>{% endif %}
 <h2>Stages</h2>
 <table><tr><th>stage</th><th>points</th><th>of</th>
 {% for v in verdicts %}<th>{{ v }}</th>{% endfor %}</tr>
@@ -801,12 +1094,14 @@ reference, your image and the difference.</p>{% endif %}
 </table>
 {% for s, rows in by_stage %}
 <h2 id="stage-{{ s }}">{{ s }}</h2>
-<table><tr><th>case</th><th>verdict</th><th>points</th><th>why</th></tr>
+<table><tr><th>case</th><th>verdict</th><th>points</th><th>judged as</th><th>why</th></tr>
 {% for c in rows %}<tr class="{{ c.verdict }}">
 <td>{% if c.page %}<a href="{{ c.page }}">{{ c.case_id }}</a>{% else %}{{ c.case_id }}{% endif %}
 <div class="small">{{ c.title }}</div></td>
 <td>{{ c.verdict }}</td>
 <td class="n">{{ "%g"|format(c.points|round(3)) }} / {{ "%g"|format(c.max_points|round(3)) }}</td>
+<td>{% if not c.hidden %}{{ c.judged_as }}
+<div class="small">set by {{ source(c.judged_by) }}</div>{% endif %}</td>
 <td>{% if c.hidden %}<span class="small">a hidden case: no details</span>{% else %}
 <div class="small">{{ c.credit }}</div>
 {% if c.reason and not c.failures %}<div>{{ c.reason }}</div>{% endif %}
@@ -829,12 +1124,43 @@ def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
     by_stage = [(s, [c for c in score.cases if c.stage == s]) for s in STAGES
                 if any(c.stage == s for c in score.cases)]
     return env.from_string(_SHEET).render(
-        name=score.name, kind=score.kind, title=rubric.title,
+        precision=_precision_text(score.judging), claimed=_claims_text(score.judging),
+        source=_source, name=score.name, kind=score.kind, title=rubric.title,
         score=f"{_round(score.score):g}", max_score=f"{_round(score.max_score):g}",
         counts=", ".join(f"{n} {v}" for v, n in counts.items() if n),
         error=score.error, grader_error=bool(score.grader_error),
         report=any(not c.hidden for c in score.cases), verdicts=VERDICTS,
         stages=score.stages(), by_stage=by_stage, rubric_name=Path(rubric.file).name)
+
+
+def _source(judged_by: str) -> str:
+    """What set a case's profile, for people: the case file, or the rubric's key."""
+    return judged_by if judged_by == "the case file" or not judged_by \
+        else f"the rubric ({judged_by})"
+
+
+def _bits_text(bits: Any) -> str:
+    return "unsnapped floating point" if bits == "float" else f"{bits} subpixel bits"
+
+
+def _precision_text(judging: Mapping[str, Any]) -> str:
+    if "subpixel_bits" not in judging:
+        return ""
+    return f"{_bits_text(judging['subpixel_bits'])}, tie rule {judging['tie_rule']}"
+
+
+def _claims_text(judging: Mapping[str, Any]) -> str:
+    """What a command submission's submission.toml claimed, for its score sheet."""
+    claimed = judging.get("claimed")
+    if not claimed:
+        return ""
+    bits, tie, features = (claimed.get(k) for k in ("subpixel_bits", "tie_rule",
+                                                     "features"))
+    return "; ".join([
+        f"subpixel_bits = {bits!r}" if bits is not None else "no subpixel_bits",
+        f"tie_rule = {tie!r}" if tie is not None else "no tie_rule",
+        f"features: {', '.join(map(str, features))}" if features is not None
+        else "every feature (no features list)"])
 
 
 # --------------------------------------------------------------------------------------

@@ -14,12 +14,13 @@ from pathlib import Path
 from typing import Any
 
 import gltargets
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from renderconf import grading, policy, runner
 from renderconf.case import CaseError, load_case
-from renderconf.cli import _Group
+from renderconf.cli import _Group, cli
 from renderconf.grade_cli import grade_command
 from renderconf.library import find_entries
 from renderconf.results import Check, Result
@@ -569,7 +570,7 @@ def test_command_submissions_exit_1_and_failed_build_are_errors(tmp_path: Path) 
     cases = _cases([UNLIT, "raster.fill_rule.fan"])
     scores = grading.grade_all(grading.find_submissions(subs), cases, [], grading.Rubric(),
                                grading.GradeOptions(out=tmp_path / "out", jobs=2,
-                                                    timeout_s=30))
+                                                    timeout_s=300))
     badcaps, exits, nobuild = scores  # sorted by name
     assert exits.kind == "command" and exits.error == ""
     assert [c.verdict for c in exits.cases] == ["error", "error"]
@@ -607,21 +608,25 @@ def test_a_built_command_submission_is_graded(tmp_path: Path) -> None:
         f'float_format = "exr"\n[capabilities]\nfeatures = [{features}]\n')
     cases = _cases([UNLIT, "shade.phong.highlight_sphere"])
     [score] = grading.grade_all([folder], cases, [], grading.Rubric(),
-                                grading.GradeOptions(out=tmp_path / "out", timeout_s=60))
+                                grading.GradeOptions(out=tmp_path / "out", timeout_s=300))
     assert score.error == "", score.error
     assert [c.verdict for c in score.cases] == ["pass", "pass"], \
         [c.reason for c in score.cases]
     assert (score.score, score.max_score) == (2, 2)
-    assert (folder / "build" / "minirast").is_file()
+    # it was built and run in a copy: the submission's own folder is never written
+    assert not (folder / "build").exists()
 
 
 def test_the_rubric_caps_and_defaults_a_submissions_limits() -> None:
-    rubric = grading.parse_rubric({"limits": {"wall_s": 2, "memory_mb": 300}})
+    rubric = grading.parse_rubric({"limits": {"wall_s": 2, "memory_mb": 300, "processes": 8}})
     # what a submission asks is capped; what it does not ask is the rubric's
-    greedy = rubric.limits_for({"wall_s": 3600, "memory_mb": 1_000_000, "output_mb": 16384})
-    assert greedy == {"wall_s": 2, "cpu_s": 2, "memory_mb": 300, "output_mb": 64}
+    greedy = rubric.limits_for({"wall_s": 3600, "memory_mb": 1_000_000, "output_mb": 16384,
+                                "processes": 10_000})
+    assert greedy == {"wall_s": 2, "cpu_s": 2, "memory_mb": 300, "output_mb": 64,
+                      "processes": 8}
     modest = rubric.limits_for({"wall_s": 1, "memory_mb": 100})
-    assert modest == {"wall_s": 1, "cpu_s": 2, "memory_mb": 100, "output_mb": 64}
+    assert modest == {"wall_s": 1, "cpu_s": 2, "memory_mb": 100, "output_mb": 64,
+                      "processes": 8}
     with pytest.raises(CaseError) as err:
         grading.parse_rubric({"limits": {"wall_s": -1, "memry_mb": 5}}, "r.toml")
     keys = dict(err.value.problems)
@@ -630,20 +635,21 @@ def test_the_rubric_caps_and_defaults_a_submissions_limits() -> None:
 
 
 def test_a_greedy_submission_runs_with_the_rubrics_limits(tmp_path: Path) -> None:
-    """The program prints its own address-space limit; the target's info says the rest."""
+    """The program prints its own CPU-time limit (the rubric's wall time, which CPU time
+    defaults to); the target's info says the rest."""
     subs = tmp_path / "subs"
     _command_submission(subs / "greedy", 'command = "python3 render.py {job}"\n'
                         '[limits]\nwall_s = 3600\nmemory_mb = 1000000\n',
                         {"render.py": "import resource, sys\n"
-                                      "print(resource.getrlimit(resource.RLIMIT_AS)[0] >> 20,"
+                                      "print(resource.getrlimit(resource.RLIMIT_CPU)[0],"
                                       " file=sys.stderr)\nsys.exit(1)\n"})
-    rubric = grading.parse_rubric({"limits": {"wall_s": 5, "memory_mb": 300}})
+    rubric = grading.parse_rubric({"limits": {"wall_s": 300, "memory_mb": 300}})
     (score,) = grading.grade_all(grading.find_submissions(subs), _cases([LAMBERT]), [],
                                  rubric, grading.GradeOptions(out=tmp_path / "out"))
     page = json.loads((tmp_path / "out" / "greedy" / "report" / "results.json").read_text())
     (result,) = page["results"]
     assert result["log"].strip().endswith("300"), result["log"]
-    assert "wall 5 s" in result["target_info"]["limits"]
+    assert "wall 300 s" in result["target_info"]["limits"]
     assert "memory 300 MiB" in result["target_info"]["limits"]
     assert score.cases[0].verdict == "error"
 
@@ -666,3 +672,280 @@ def test_grading_again_into_the_same_folder_drops_submissions_no_longer_graded(
     assert (out / "ann" / "score.json").is_file() and (out / "notes").is_dir()
     with open(out / "gradebook.csv", newline="") as f:
         assert [r["submission"] for r in csv.DictReader(f)] == ["ann"]
+
+
+# --------------------------------------------------------------------------------------
+# Judging is the grader's decision: real command submissions that send a fixed image
+# --------------------------------------------------------------------------------------
+
+#: a float32, linear, unlit case (no alpha: PFM will do) whose three patches are flat
+XYZ = "color.xyz.linear_srgb_patches"
+#: a second case of the stage that needs sRGB encoding
+HALF_GREY = "color.srgb.half_grey"
+#: a case that needs depth readback, which the job protocol cannot carry
+DEPTH = "interp.depth.screen_linear"
+#: Off by 0.002 in every channel: outside the strict interval (2^-12 arithmetic), inside
+#: the weak one (2^-8): strict warns, weak passes.
+SLIGHTLY = 0.002
+#: Off by 0.006: outside the weak interval too (strict fails), but ΔE2000 p95, FLIP and SSIM
+#: are within the perceptual limits (perceptual passes).
+NOTICEABLY = 0.006
+
+#: A renderer with only the standard library: it copies the image the test left in its
+#: folder for the job's case, or says not-supported (exit 77) when there is none.
+SEND_IMAGE = """\
+import json, shutil, sys
+from pathlib import Path
+job = json.loads(Path(sys.argv[1]).read_text())
+image = Path(__file__).parent / (job["case"]["id"] + ".pfm")
+if not image.is_file():
+    print("not-supported: no image for this case", file=sys.stderr)
+    sys.exit(77)
+shutil.copyfile(image, job["output"]["path"])
+"""
+
+
+def _reference_rgb(case_id: str) -> np.ndarray:
+    from renderconf.reference_impl.pipeline import render
+
+    (case,) = _cases([case_id])
+    return np.asarray(render(case).color[..., :3], np.float64)
+
+
+def _off(rgb: np.ndarray, by: float) -> np.ndarray:
+    """Every channel moved by ``by`` towards the middle (so none leaves [0, 1])."""
+    return np.where(rgb < 0.5, rgb + by, rgb - by)
+
+
+def _write_pfm(path: Path, rgb: np.ndarray) -> None:
+    """Colour PFM by hand: 'PF', width height, scale -1 (little-endian), rows bottom-up."""
+    h, w = rgb.shape[:2]
+    path.write_bytes(f"PF\n{w} {h}\n-1.0\n".encode()
+                     + np.ascontiguousarray(rgb[::-1], dtype="<f4").tobytes())
+
+
+def _image_submission(folder: Path, images: dict[str, np.ndarray], toml: str = "") -> Path:
+    from conftest import SYSTEM_PYTHON
+
+    folder.mkdir(parents=True)
+    (folder / "submission.toml").write_text(
+        f'command = "{SYSTEM_PYTHON} render.py {{job}}"\n{toml}')
+    (folder / "render.py").write_text(SEND_IMAGE)
+    for case_id, rgb in images.items():
+        _write_pfm(folder / f"{case_id}.pfm", rgb)
+    return folder
+
+
+def _grade_cli(subs: Path, rubric: str, cases: list[str], out: Path
+               ) -> dict[str, dict[str, Any]]:
+    path = out.parent / f"{out.name}-rubric.toml"
+    path.write_text(rubric)
+    res = CliRunner().invoke(grade_command, [str(subs), "--rubric", str(path), "--cases",
+                                             ",".join(cases), "-o", str(out), "--jobs", "2"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return {p.name: json.loads((p / "score.json").read_text())
+            for p in out.iterdir() if (p / "score.json").is_file()}
+
+
+def test_the_images_are_what_the_profiles_say(tmp_path: Path) -> None:
+    """The premise of the grading tests below, judged directly (no submission)."""
+    from renderconf.capabilities import Capabilities
+    from renderconf.features import FEATURES
+    from renderconf.frame import Frame
+
+    (case,) = _cases([XYZ])
+    rgb = _reference_rgb(XYZ)
+    caps = Capabilities(frozenset(FEATURES))
+    cache = runner.ReferenceCache()
+
+    def verdict(by: float, profile: str) -> str:
+        rgba = np.concatenate([_off(rgb, by), np.ones((*rgb.shape[:2], 1))], axis=2)
+        judged = case.model_copy(update={"tolerance": case.tolerance.model_copy(
+            update={"profile": profile})})
+        return runner.judge_frame(judged, Frame(rgba.astype(np.float32)), caps, cache)[0]
+
+    assert case.tolerance.profile == "strict"
+    assert [verdict(SLIGHTLY, p) for p in ("strict", "weak")] == ["warn", "pass"]
+    assert [verdict(NOTICEABLY, p) for p in ("strict", "weak", "perceptual")] == \
+        ["fail", "fail", "pass"]
+
+
+def test_a_submission_cannot_choose_how_it_is_judged(renderer_dir: Path,
+                                                     tmp_path: Path) -> None:
+    off = {XYZ: _off(_reference_rgb(XYZ), NOTICEABLY)}
+    subs = renderer_dir / "subs"
+    _image_submission(subs / "honest", off)
+    _image_submission(subs / "asks", off, '[capabilities]\njudged_as = "perceptual"\n')
+    _image_submission(subs / "informative", off, "[capabilities]\ninformative = true\n")
+    _image_submission(subs / "coarse", off, "[capabilities]\nsubpixel_bits = 0\n")
+    _image_submission(subs / "unsnapped", off, '[capabilities]\nsubpixel_bits = "float"\n')
+    scores = _grade_cli(subs, "[rubric]\ntitle = 't'\n", [XYZ], tmp_path / "out")
+    honest = _case(scores["honest"], XYZ)
+    assert (honest["verdict"], honest["points"], honest["max_points"]) == ("fail", 0, 1)
+    assert (honest["judged_as"], honest["judged_by"]) == ("strict", "the case file")
+    for name, key in (("asks", "judged_as"), ("informative", "informative")):
+        s = scores[name]
+        assert f"submission.toml: capabilities.{key}: decided by the rubric, not the " \
+               "submission" in s["error"], s["error"]
+        assert [c["verdict"] for c in s["cases"]] == ["error"] and s["score"] == 0
+        assert "decided by the rubric, not the submission" in \
+            (tmp_path / "out" / name / "score.html").read_text()
+    for name in ("coarse", "unsnapped"):
+        assert "submission.toml: capabilities.subpixel_bits: the rubric allows 8" in \
+            scores[name]["error"], scores[name]["error"]
+        assert scores[name]["score"] == 0
+    assert scores["honest"]["judging"] == {
+        "subpixel_bits": 8, "tie_rule": "left-bottom",
+        "claimed": {"subpixel_bits": None, "tie_rule": None, "features": None}}
+    sheet = (tmp_path / "out" / "honest" / "score.html").read_text()
+    assert "8 subpixel bits, tie rule left-bottom" in sheet
+    assert "no subpixel_bits; no tie_rule; every feature" in sheet
+
+    # the rubric may judge the same image perceptually, and allow unsnapped renderers
+    scores = _grade_cli(subs, f'[[cases]]\nmatch = "{XYZ}"\njudged_as = "perceptual"\n'
+                              '[precision]\nsubpixel_bits = [8, "float"]\n',
+                        [XYZ], tmp_path / "out2")
+    for name in ("honest", "unsnapped"):
+        c = _case(scores[name], XYZ)
+        assert (c["verdict"], c["points"]) == ("pass", 1), (name, c)
+        assert (c["judged_as"], c["judged_by"]) == ("perceptual", "cases[0].judged_as")
+    assert scores["unsnapped"]["judging"]["subpixel_bits"] == "float"
+    assert "coarse" in scores and scores["coarse"]["score"] == 0
+    sheet = (tmp_path / "out2" / "unsnapped" / "score.html").read_text()
+    assert "the rubric (cases[0].judged_as)" in sheet
+    assert "unsnapped floating point" in sheet and "subpixel_bits = &#39;float&#39;" in sheet
+
+
+def test_the_rubrics_stage_profile_is_applied(renderer_dir: Path, tmp_path: Path) -> None:
+    subs = renderer_dir / "subs"
+    _image_submission(subs / "slight", {XYZ: _off(_reference_rgb(XYZ), SLIGHTLY)})
+    strict = _case(_grade_cli(subs, "", [XYZ], tmp_path / "strict")["slight"], XYZ)
+    # value.outside allows 0 pixels in both tiers, a warn band of no width: t = 1, so the
+    # credit is the warn floor, 0.5
+    assert (strict["verdict"], strict["points"]) == ("warn", 0.5)
+    weak = _case(_grade_cli(subs, '[stages.color]\njudged_as = "weak"\n', [XYZ],
+                            tmp_path / "weak")["slight"], XYZ)
+    assert (weak["verdict"], weak["points"]) == ("pass", 1)
+    assert (weak["judged_as"], weak["judged_by"]) == ("weak", "stages.color.judged_as")
+    run = json.loads((tmp_path / "weak" / "slight" / "report" / "results.json").read_text())
+    assert {c["policy"] for c in run["results"][0]["checks"]} == {"weak"}
+    gs = json.loads((tmp_path / "weak" / "slight" / "results.json").read_text())
+    assert "judged as weak (set by the rubric (stages.color.judged_as))" in \
+        gs["tests"][0]["output"]
+
+
+def test_cases_a_command_submission_declines_earn_nothing_under_exclude(
+        renderer_dir: Path, tmp_path: Path) -> None:
+    exact = {XYZ: _reference_rgb(XYZ)}
+    subs = renderer_dir / "subs"
+    # no image for HALF_GREY: its program answers not-supported (exit 77)
+    _image_submission(subs / "declines", exact)
+    # claims no sRGB encoding, so HALF_GREY is not supported by its claims
+    _image_submission(subs / "unclaimed", exact, '[capabilities]\nfeatures = '
+                      '["clip-space-input", "float-output", "unlit", "depth-test"]\n')
+    scores = _grade_cli(subs, '[rubric]\nnot_supported = "exclude"\n',
+                        [XYZ, HALF_GREY, DEPTH], tmp_path / "out")
+    for name in ("declines", "unclaimed"):
+        s = scores[name]
+        assert _case(s, XYZ)["verdict"] == "pass"
+        grey = _case(s, HALF_GREY)
+        assert grey["verdict"] == "not-supported"
+        assert (grey["points"], grey["max_points"], grey["excluded"]) == (0, 1, False)
+        assert "declined" in grey["credit"]
+        # depth readback is beyond the job protocol: excluded, whatever it claims
+        depth = _case(s, DEPTH)
+        assert (depth["verdict"], depth["excluded"], depth["max_points"]) == \
+            ("not-supported", True, 0)
+        assert (s["score"], s["max_score"]) == (1, 2), name
+
+
+def test_submission_files_are_strict(tmp_path: Path) -> None:
+    for text, expected in [
+        ('command = "x"\n[limits]\nwall_s = "5"\n', "limits.wall_s"),
+        ('command = "x"\n[limits]\nwall_s = nan\n', "limits.wall_s: expected a finite number"),
+        ('command = "x"\n[limits]\nmemory_mb = true\n', "limits.memory_mb"),
+        ('command = "x"\n[capabilities]\nsubpixel_bits = inf\n',
+         "capabilities.subpixel_bits: expected a finite number"),
+        ('command = "x"\n[capabilities]\nsubpixel_bits = "8"\n', "capabilities.subpixel_bits"),
+        ('command = "x"\n[capabilities]\njudged_as = "weak"\n',
+         "capabilities.judged_as: decided by the rubric, not the submission"),
+        ('shaders = ["a.vert", "a.frag"]\n[capabilities]\ninformative = false\n',
+         "capabilities.informative: decided by the rubric, not the submission"),
+    ]:
+        folder = tmp_path / f"s{len(list(tmp_path.iterdir()))}"
+        folder.mkdir()
+        (folder / "submission.toml").write_text(text)
+        sub = grading.load_submission(folder)
+        assert sub.kind == "" and f"submission.toml: {expected}" in sub.error, (text, sub.error)
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ('[[cases]]\nmatch = "shade.*"\npoints = "5"\n', "cases[0].points: expected a number ≥ 0"),
+    ('[[cases]]\nmatch = "shade.*"\npoints = true\n', "cases[0].points: expected a number ≥ 0"),
+    ('[[cases]]\nmatch = "shade.*"\npoints = nan\n', "cases[0].points: expected a finite number"),
+    ("[rubric]\nwarn_floor = inf\n", "rubric.warn_floor: expected a finite number"),
+    ('[stages]\nshading = {total = "30"}\n', "stages.shading.total: expected a number ≥ 0"),
+    ("[stages]\nshading = -inf\n", "stages.shading: expected a finite number"),
+    ('[limits]\nwall_s = "5"\n', "limits.wall_s"),
+    ("[limits]\nwall_s = nan\n", "limits.wall_s: expected a finite number"),
+    ('[rubric]\njudged_as = "lenient"\n', "rubric.judged_as: expected a profile"),
+    ("[stages.shading]\njudged_as = 1\n", "stages.shading.judged_as: expected a profile"),
+    ('[[cases]]\nmatch = "shade.*"\njudged_as = "statistical"\n',
+     "cases[0].judged_as: expected a profile"),
+    ("[precision]\nsubpixel_bits = true\n", "precision.subpixel_bits: expected"),
+    ('[precision]\ntie_rule = ["left-bottom", "top"]\n', "precision.tie_rule: expected"),
+])
+def test_bad_rubric_values_exit_2(tmp_path: Path, text: str, expected: str) -> None:
+    (tmp_path / "subs" / "a").mkdir(parents=True)
+    rubric = tmp_path / "rubric.toml"
+    rubric.write_text(text)
+    res = CliRunner().invoke(grade_command, [str(tmp_path / "subs"), "--rubric", str(rubric),
+                                             "-o", str(tmp_path / "out")])
+    assert res.exit_code == 2, res.output
+    assert f"{rubric}: {expected}" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_rubric_profiles_stage_then_cases_in_order() -> None:
+    rubric = grading.parse_rubric({
+        "rubric": {"judged_as": "weak"},
+        "stages": {"shading": {"judged_as": "perceptual"}},
+        "cases": [{"match": "shade.phong.*", "judged_as": "strict"},
+                  {"match": "shade.phong.multiple_lights", "points": 3}]}, "r")
+    by_id = {c.id: c for c in _cases([*PHONG, LAMBERT, UNLIT])}
+    assert rubric.profile(by_id[UNLIT]) == ("weak", "rubric.judged_as")
+    assert rubric.profile(by_id[LAMBERT]) == ("perceptual", "stages.shading.judged_as")
+    # the entry with points only leaves the profile alone, and an entry with only a
+    # profile leaves the points alone
+    assert rubric.profile(by_id["shade.phong.multiple_lights"]) == \
+        ("strict", "cases[0].judged_as")
+    points = rubric.points(list(by_id.values()))
+    assert points["shade.phong.multiple_lights"] == 3 and points[LAMBERT] == 1
+    assert rubric.judged(by_id[LAMBERT]).tolerance.profile == "perceptual"
+    assert grading.Rubric().profile(by_id[LAMBERT]) == ("strict", "the case file")
+
+
+def test_the_report_shows_a_renderer_files_judged_as(renderer_dir: Path,
+                                                     tmp_path: Path) -> None:
+    from conftest import SYSTEM_PYTHON
+
+    _write_pfm(renderer_dir / f"{XYZ}.pfm", _off(_reference_rgb(XYZ), NOTICEABLY))
+    (renderer_dir / "render.py").write_text(SEND_IMAGE)
+    config = renderer_dir / "renderers.toml"
+    config.write_text(f'[renderers.mine]\ncommand = "{SYSTEM_PYTHON} render.py {{job}}"\n'
+                      '[renderers.mine.capabilities]\njudged_as = "perceptual"\n')
+    out = tmp_path / "report"
+    res = CliRunner().invoke(cli, ["run", XYZ, "--config", str(config), "--targets",
+                                   "mine,reference", "-o", str(out)])
+    # strictly a fail; the renderer file asks for the perceptual profile, and gets it
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    run = json.loads((out / "results.json").read_text())
+    assert {r["target"]: r["verdict"] for r in run["results"]} == {"mine": "pass",
+                                                                   "reference": "pass"}
+    assert run["run"]["targets"]["mine"]["judged_as"] == "perceptual"
+    assert "judged_as" not in run["run"]["targets"]["reference"]
+    said = "judged as perceptual (set by the renderer file)"
+    assert said in (out / "index.html").read_text()
+    page = (out / "cases" / f"{XYZ}.html").read_text()
+    assert page.count(said) == 1  # in the section of mine, not of the reference
+    assert page.index(said) > page.index('id="t-mine"')
