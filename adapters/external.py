@@ -105,6 +105,11 @@ class ExternalAdapter:
                 out.append(arg)
                 continue
             local = self.base_dir / arg
+            try:
+                local.exists()
+            except OSError:  # a name too long for a file: an argument, not a path
+                out.append(arg)
+                continue
             if i == 0 and "/" not in arg:
                 found = shutil.which(arg, path=SAFE_PATH) or (str(local) if local.is_file()
                                                               else None)

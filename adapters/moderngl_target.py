@@ -160,7 +160,8 @@ def scene_uniforms(scene: Scene, draw: Draw, hdr_max: float) -> dict[str, Any]:
     out = scene.case.output
     return {
         "u_model": draw.model, "u_view": scene.view, "u_projection": scene.projection,
-        "u_mvp": mvp, "u_normal_matrix": np.linalg.inv(draw.model[:3, :3]).T,
+        "u_mvp": mvp, "u_normal_matrix": np.eye(3) if draw.normals is None else
+        np.linalg.inv(draw.model[:3, :3]).T,
         "u_eye": tuple(scene.eye), "u_viewer_direction": tuple(scene.viewer_direction),
         "u_viewer_local": int(sh.viewer == "local"),
         "u_ambient_m": tuple(m.ambient), "u_diffuse_m": tuple(m.diffuse),

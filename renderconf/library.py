@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import difflib
 import fnmatch
-import tomllib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from importlib.resources import files
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
-from renderconf.case import Case, CaseError, load_case, parse_case
+from renderconf.case import Case, CaseError, load_case, parse_case, parse_toml
 from renderconf.errors import UsageError
 
 _GLOB_CHARS = frozenset("*?[")
@@ -61,11 +60,8 @@ def case_files(root: Traversable | None = None) -> list[Traversable]:
 def _load(file: Traversable) -> Case:
     if isinstance(file, Path):
         return load_case(file)
-    try:  # a library inside a zip or another non-filesystem resource
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(str(file), [("", f"not valid TOML: {exc}")]) from None
-    return parse_case(data, str(file))
+    # a library inside a zip or another non-filesystem resource
+    return parse_case(parse_toml(file.read_text(encoding="utf-8"), shown=str(file)), str(file))
 
 
 def load_entries(root: Traversable | None = None) -> list[Entry]:

@@ -218,22 +218,44 @@ def _chown_tree(root: Path, uid: int) -> None:
 def seal(folder: Path) -> None:
     """Make what a box wrote in ``folder`` (a build) the grader's again and read-only to
     every later box: owned by this user, readable and searchable by all, writable by none
-    but the owner; set-id bits cleared."""
+    but the owner; set-id bits cleared. Every entry is reached through the descriptor of
+    its folder and opened without following a link, so a link put where a file was cannot
+    turn this on a file outside."""
     me = os.geteuid()
-    for dirpath, dirnames, filenames in os.walk(folder):
-        for name in [*dirnames, *filenames, ""]:
-            path = os.path.join(dirpath, name) if name else dirpath
-            st = os.lstat(path)
-            if stat.S_ISLNK(st.st_mode):
-                if me == 0:
-                    os.lchown(path, 0, 0)
-                continue
-            if me == 0:
-                os.lchown(path, 0, 0)
-            mode = stat.S_IMODE(st.st_mode) & 0o755 | 0o444
-            if stat.S_ISDIR(st.st_mode) or st.st_mode & 0o111:
-                mode |= 0o111
-            os.chmod(path, mode)
+    for _, dirnames, filenames, dir_fd in os.fwalk(folder, follow_symlinks=False):
+        for name in [*dirnames, *filenames]:
+            _seal_entry(name, dir_fd, me)
+    top = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        _seal_fd(top, me)
+    finally:
+        os.close(top)
+
+
+def _seal_entry(name: str, dir_fd: int, me: int) -> None:
+    st = os.lstat(name, dir_fd=dir_fd)
+    if stat.S_ISLNK(st.st_mode):
+        if me == 0:
+            os.chown(name, 0, 0, dir_fd=dir_fd, follow_symlinks=False)
+        return
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+        os.unlink(name, dir_fd=dir_fd)  # a FIFO, a socket, a device: no part of a build
+        return
+    fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK, dir_fd=dir_fd)
+    try:
+        _seal_fd(fd, me)
+    finally:
+        os.close(fd)
+
+
+def _seal_fd(fd: int, me: int) -> None:
+    st = os.fstat(fd)
+    if me == 0:
+        os.fchown(fd, 0, 0)
+    mode = stat.S_IMODE(st.st_mode) & 0o755 | 0o444
+    if stat.S_ISDIR(st.st_mode) or st.st_mode & 0o111:
+        mode |= 0o111
+    os.fchmod(fd, mode)
 
 
 # --------------------------------------------------------------------------------------

@@ -476,18 +476,26 @@ def test_a_pfm_renderer_does_not_claim_alpha_by_default_and_may_not_claim_it() -
 
 def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The program may run 60 s, the runner waits 3: it kills the worker, whose job folder
-    (in the worker's scratch folder) goes with it."""
+    """The program may run 600 s, the runner waits 3: it kills the worker, whose scratch
+    folder goes with it, and whose box (its job folder, mounted or not, and its cgroup)
+    is swept away as soon as the worker is gone."""
+    from renderconf import sandbox
+
     scratch_parent = tmp_path / "tmp"
     scratch_parent.mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch_parent))
     monkeypatch.setattr(tempfile, "tempdir", None)
-    options = {"slow": {"command": command("hang"), "limits": {"wall_s": 60}}}
+    before = set(Path("/tmp").glob(f"{sandbox.BOX_PREFIX}*"))
+    options = {"slow": {"command": command("hang"), "limits": {"wall_s": 600}}}
     the_run = runner.run([outside_case()], runner.RunOptions(
         targets=["slow"], out=tmp_path / "out", target_options=options, timeout_s=3))
     (result,) = the_run.results
     assert result.verdict == "error" and result.reason.startswith("timeout: no frame after 3")
     assert list(scratch_parent.iterdir()) == []
+    left = set(Path("/tmp").glob(f"{sandbox.BOX_PREFIX}*")) - before
+    dead = [p for p in left if not Path(f"/proc/{p.name.split('-')[2]}").exists()]
+    assert dead == []
+    assert not any(str(p) in Path("/proc/self/mountinfo").read_text() for p in left)
 
 
 # --- the weaker isolation levels, where bubblewrap (or unshare) cannot run ---------------

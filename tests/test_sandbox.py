@@ -13,6 +13,7 @@ import json
 import os
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import tempfile
@@ -416,3 +417,25 @@ def test_without_a_box_or_cgroups_what_left_the_session_is_killed_by_user_id(
     uid = int(done.stdout.split()[0])
     assert uid >= sandbox.UID_BASE
     assert _living(uid) == []
+
+
+def test_sealing_a_build_never_acts_through_a_link(renderer_dir: Path) -> None:
+    """What a build leaves is made read-only for the renders: files readable by all, set-id
+    bits and FIFOs gone; a link to a file outside stays a link, and that file is untouched
+    (a chmod through it would hand a root-only file to the next box)."""
+    outside = renderer_dir / "outside"
+    outside.write_text("the grader's")
+    outside.chmod(0o600)
+    build = renderer_dir / "build"
+    (build / "bin").mkdir(parents=True)
+    (build / "bin" / "render").write_text("#!/bin/sh\n")
+    (build / "bin" / "render").chmod(0o4700)
+    (build / "data").write_text("x")
+    (build / "data").chmod(0o600)
+    (build / "link").symlink_to(outside)
+    os.mkfifo(build / "pipe")
+    sandbox.seal(build)
+    assert stat.S_IMODE((build / "bin" / "render").stat().st_mode) == 0o755
+    assert stat.S_IMODE((build / "data").stat().st_mode) == 0o644
+    assert (build / "link").is_symlink() and not (build / "pipe").exists()
+    assert stat.S_IMODE(outside.stat().st_mode) == 0o600
