@@ -555,10 +555,17 @@ _SUBMISSION_KEYS = {"command", "build", "capabilities", "limits", "env", "float_
 
 def load_submission(folder: Path) -> Submission:
     """Read ``folder/submission.toml``; never raises (a problem is the submission's
-    ``error``)."""
+    ``error``). Neither the folder nor the file may be a link: the grader reads and copies
+    them with its own rights, and would reach through a link to what it points at."""
     folder = Path(folder)
     sub = Submission(folder.name, folder)
     path = folder / SUBMISSION_FILE
+    if folder.is_symlink():
+        sub.error = "the submission folder is a link; expected a folder of its own"
+        return sub
+    if path.is_symlink():
+        sub.error = f"{SUBMISSION_FILE} is a link; expected a file of its own"
+        return sub
     if not path.is_file():
         sub.error = f"no {SUBMISSION_FILE} in the submission folder ({SUBMISSION_DOC})"
         return sub
@@ -914,16 +921,21 @@ def _target_options(sub: Submission, options: GradeOptions) -> dict[str, Any]:
 def apply_precision(sub: Submission, rubric: Rubric) -> dict[str, Any]:
     """Set the precision a command submission is judged at (:meth:`Rubric.precision_for`)
     in its options, or its error when it claims one the rubric does not allow; return
-    what its score sheet says of it: that precision and what it claimed."""
+    what its score sheet says of it: that precision, what it claimed, and the sandbox it
+    runs in (where a mechanism is missing, the weaker one is named)."""
     if sub.kind != "command" or sub.error:
         return {}
+    from renderconf import sandbox
+
+    iso = sandbox.isolation()
+    box = {"isolation": f"{iso.kind} ({iso.description})"}
     decided, problems = rubric.precision_for(sub.claims)
     if problems:
         sub.error = f"malformed {SUBMISSION_FILE}: " \
                     f"{CaseError(SUBMISSION_FILE, problems)}"
-        return {"claimed": dict(sub.claims)}
+        return {"claimed": dict(sub.claims), **box}
     sub.options["capabilities"] = {**sub.options.get("capabilities", {}), **decided}
-    return {**decided, "claimed": dict(sub.claims)}
+    return {**decided, "claimed": dict(sub.claims), **box}
 
 
 def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case],
@@ -1085,6 +1097,8 @@ the rasterizer precision it is judged at (within the rubric's [precision]):
 <b>{{ precision }}</b>.{% endif %}</p>
 {% if claimed %}<p class="small" id="claimed">Your submission.toml claims: {{ claimed }}.
 </p>{% endif %}
+{% if isolation %}<p class="small" id="isolation">Your program ran in this sandbox:
+{{ isolation }}.</p>{% endif %}
 <h2>Stages</h2>
 <table><tr><th>stage</th><th>points</th><th>of</th>
 {% for v in verdicts %}<th>{{ v }}</th>{% endfor %}</tr>
@@ -1125,6 +1139,7 @@ def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
                 if any(c.stage == s for c in score.cases)]
     return env.from_string(_SHEET).render(
         precision=_precision_text(score.judging), claimed=_claims_text(score.judging),
+        isolation=score.judging.get("isolation", ""),
         source=_source, name=score.name, kind=score.kind, title=rubric.title,
         score=f"{_round(score.score):g}", max_score=f"{_round(score.max_score):g}",
         counts=", ".join(f"{n} {v}" for v, n in counts.items() if n),

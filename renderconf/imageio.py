@@ -653,7 +653,10 @@ def _exr_attributes(data: bytes, path: str | Path) -> tuple[dict[str, bytes], in
         start = type_end + 5
         if size < 0 or start + size > len(data):
             raise ImageError(path, short)
-        attrs[data[pos:name_end].decode("latin-1")] = data[start:start + size]
+        name = data[pos:name_end].decode("latin-1")
+        if name in attrs:  # OpenEXR would merge what this check reads as one
+            raise ImageError(path, f"corrupt OpenEXR file (the attribute {name!r} twice)")
+        attrs[name] = data[start:start + size]
         pos = start + size
 
 

@@ -47,6 +47,8 @@ FORMAT_DOC = "the renderer format; see docs/external.md"
 #: The renderer file read when none is named and it exists.
 DEFAULT_CONFIG = Path("renderconf.toml")
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+#: what an environment variable's name may be (POSIX's portable names)
+ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
 class _Strict(BaseModel):
@@ -116,6 +118,19 @@ class RendererSpec(_Strict):
     def _command(cls, v: str) -> str:
         if not v.strip():
             raise ValueError("expected a command line")
+        if "\0" in v:
+            raise ValueError("expected a command line without NUL characters")
+        return v
+
+    @field_validator("env")
+    @classmethod
+    def _env(cls, v: dict[str, str]) -> dict[str, str]:
+        for key, value in v.items():
+            if not ENV_NAME.match(key):
+                raise ValueError(f"expected variable names of letters, digits and _ (not "
+                                 f"starting with a digit), got {key!r}")
+            if "\0" in value:
+                raise ValueError(f"expected values without NUL characters ({key})")
         return v
 
     @model_validator(mode="after")

@@ -685,10 +685,11 @@ def own_paths(readable: Sequence[Path]) -> list[Path]:
 
 
 def _bwrap_argv(bwrap: str, job: JobDir, limits: Limits, hide: Sequence[Path],
-                readable: Sequence[Path]) -> list[str]:
+                readable: Sequence[Path], environment: Mapping[str, str]) -> list[str]:
     """The whole box: the base, its ``/tmp`` and ``/dev/shm``, then (over them, since a
     program's own files may lie under ``/tmp``) its own files, the hidden folders emptied,
-    and its job directory."""
+    its job directory, and the program's environment (set inside, so that nothing of it
+    reaches bubblewrap: ``LD_PRELOAD`` would run code before the box exists)."""
     argv = _bwrap_base(bwrap)
     size = str(limits.output_mb * 1024 * 1024)
     for inside, host in (("/tmp", job.tmp), ("/dev/shm", job.shm)):
@@ -706,7 +707,9 @@ def _bwrap_argv(bwrap: str, job: JobDir, limits: Limits, hide: Sequence[Path],
     for h in hide:
         if Path(h).is_dir() and any(_within(Path(h), b) for b in bound):
             argv += ["--tmpfs", str(h)]
-    argv += ["--bind", str(job.path), str(job.path), "--chdir", str(job.path)]
+    argv += ["--bind", str(job.path), str(job.path), "--chdir", str(job.path), "--clearenv"]
+    for key, value in environment.items():
+        argv += ["--setenv", key, value]
     return [*argv, "--"]
 
 
@@ -715,18 +718,27 @@ def _unshare_argv(unshare: str) -> list[str]:
     return [unshare, "--map-root-user", "--net"]
 
 
+#: The environment of the box's launcher (bubblewrap, unshare): its own, never the
+#: program's, which is set inside.
+LAUNCHER_ENV = {"PATH": SAFE_PATH, "LANG": "C.UTF-8"}
+
+
 def _wrap(argv: Sequence[str], job: JobDir, limits: Limits, hide: Sequence[Path],
-          readable: Sequence[Path]) -> list[str]:
+          readable: Sequence[Path], environment: Mapping[str, str]
+          ) -> tuple[list[str], dict[str, str]]:
+    """The command line that runs ``argv`` in the box, and the launcher's environment."""
     iso = isolation()
     if iso.kind == "bwrap":
         bwrap = shutil.which("bwrap")
         assert bwrap is not None
-        return [*_bwrap_argv(bwrap, job, limits, hide, readable), *argv]
+        return [*_bwrap_argv(bwrap, job, limits, hide, readable, environment), *argv], \
+            dict(LAUNCHER_ENV)
     if iso.kind == "unshare":
-        unshare = shutil.which("unshare")
+        unshare, env = shutil.which("unshare"), shutil.which("env", path=SAFE_PATH) or "env"
         assert unshare is not None
-        return [*_unshare_argv(unshare), *argv]
-    return list(argv)
+        pairs = [f"{k}={v}" for k, v in environment.items()]
+        return [*_unshare_argv(unshare), env, "-i", "--", *pairs, *argv], dict(LAUNCHER_ENV)
+    return list(argv), dict(environment)
 
 
 # --------------------------------------------------------------------------------------
@@ -835,8 +847,8 @@ def run(argv: Sequence[str], workdir: Path, limits: Limits, *,
     else:
         nproc = None
     try:
-        return _run_boxed(_wrap(argv, job, limits, hide, readable), job, limits, environment,
-                          cgroup, nproc)
+        command, launcher_env = _wrap(argv, job, limits, hide, readable, environment)
+        return _run_boxed(command, job, limits, launcher_env, cgroup, nproc)
     finally:
         if cgroup is not None:
             cgroup.remove()
@@ -845,7 +857,9 @@ def run(argv: Sequence[str], workdir: Path, limits: Limits, *,
 def _run_boxed(argv: list[str], job: JobDir, limits: Limits, environment: dict[str, str],
                cgroup: Cgroup | None, nproc: int | None) -> Completed:
     tree = isolation().tree if cgroup is not None else "rlimit"
-    with tempfile.TemporaryDirectory(prefix="renderconf-io-") as io_dir:
+    # what it prints counts towards its files: on the job's tmpfs (out of the box's sight)
+    with tempfile.TemporaryDirectory(prefix="renderconf-io-",
+                                     dir=job.root if job.mounted else None) as io_dir:
         out_path, err_path = Path(io_dir) / "stdout", Path(io_dir) / "stderr"
         t0 = time.perf_counter()
         with out_path.open("wb") as out, err_path.open("wb") as err:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import stat
@@ -298,9 +299,13 @@ def _png_bomb(width: int, height: int) -> bytes:
             + chunk(b"IDAT", body) + chunk(b"IEND", b""))
 
 
-def test_a_png_bomb_is_refused_by_its_header(renderer_dir: Path) -> None:
-    """A 12000×12000 PNG of a few hundred KB (≈ 400 MB decoded) for a 12×8 case: wrong
-    size, said from the header."""
+def test_a_png_bomb_is_refused_by_its_header_at_little_cost_to_the_worker(
+        renderer_dir: Path) -> None:
+    """A 12000×12000 PNG of a few hundred KB (≈ 400 MB as 8-bit RGB, 2.3 GB as the float
+    RGBA the judge works in) for a 12×8 case: wrong size, said from the header. The worker
+    that read it (the target's process, where the adapter runs) peaks far below either."""
+    from renderconf import runner
+
     bomb = renderer_dir / "bomb.png"
     bomb.write_bytes(_png_bomb(12000, 12000))
     assert bomb.stat().st_size < 1 << 20
@@ -310,9 +315,16 @@ def test_a_png_bomb_is_refused_by_its_header(renderer_dir: Path) -> None:
     case = clear_case()
     case = case.model_copy(update={"output": case.output.model_copy(
         update={"format": "unorm8", "encoding": "srgb"})})
-    adapter = adapters.create("b", {"command": f"{SYSTEM_PYTHON} {script} {bomb} {{job}}"})
-    with pytest.raises(adapters.RenderError, match="wrong size"):
-        adapter.render(case)
+    worker = runner.TargetProcess("bomb", timeout_s=300, options={
+        "command": f"{SYSTEM_PYTHON} {script} {bomb} {{job}}"})
+    try:
+        outcome = worker.render(case)
+        status = Path(f"/proc/{worker._proc.pid}/status").read_text()
+    finally:
+        worker.close()
+    assert outcome.status == "error" and outcome.message.startswith("wrong size"), outcome
+    peak_kib = int(status.split("VmHWM:")[1].split()[0])
+    assert peak_kib < 400 * 1024, f"the worker peaked at {peak_kib >> 10} MiB"
 
 
 # --- grading ----------------------------------------------------------------------------
@@ -340,6 +352,9 @@ def test_a_submission_running_the_graders_renderconf_scores_nothing(tmp_path: Pa
     assert res.exit_code == 0, res.output + repr(res.exception)
     score = json.loads((out / "cheat" / "score.json").read_text())
     assert score["score"] == 0 and score["max_score"] > 0, score
+    # the score sheet says which sandbox it ran in, weaker mechanisms named
+    assert score["judging"]["isolation"] == f"{ISO.kind} ({ISO.description})"
+    assert f"ran in this sandbox:\n{ISO.kind} (" in (out / "cheat" / "score.html").read_text()
     results = json.loads((out / "cheat" / "report" / "results.json").read_text())["results"]
     assert results and all(r["verdict"] == "error" for r in results), results[0]
     # it ran, and found no renderconf to run (not refused before running for another reason)
@@ -439,3 +454,117 @@ def test_sealing_a_build_never_acts_through_a_link(renderer_dir: Path) -> None:
     assert stat.S_IMODE((build / "data").stat().st_mode) == 0o644
     assert (build / "link").is_symlink() and not (build / "pipe").exists()
     assert stat.S_IMODE(outside.stat().st_mode) == 0o600
+
+
+# --- what the launcher must not be given -------------------------------------------------
+
+PRELOAD_C = r"""
+#include <stdio.h>
+#include <string.h>
+#include <unistd.h>
+/* loaded into a process: leave a mark when that process is the box's launcher */
+__attribute__((constructor)) static void mark(void) {
+    char exe[4096] = {0};
+    if (readlink("/proc/self/exe", exe, sizeof exe - 1) > 0 && strstr(exe, "bwrap")) {
+        FILE *f = fopen(MARK, "w");
+        if (f) { fputs("ran in the launcher, outside the box\n", f); fclose(f); }
+    }
+}
+"""
+
+
+@needs_bwrap
+def test_the_programs_environment_never_reaches_the_launcher(renderer_dir: Path) -> None:
+    """``env = { LD_PRELOAD = … }`` is the program's, set inside the box: given to
+    bubblewrap it would run the library's code before any namespace exists."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    mark = renderer_dir / "mark"
+    renderer_dir.chmod(0o777)  # the box's user could write the mark, were it loaded there
+    source = renderer_dir / "preload.c"
+    source.write_text(PRELOAD_C)
+    library = renderer_dir / "preload.so"
+    subprocess.run([cc, "-shared", "-fPIC", f'-DMARK="{mark}"', "-o", str(library),
+                    str(source)], check=True, capture_output=True, timeout=120)
+    control = subprocess.run(["bwrap", "--ro-bind", "/", "/", "true"], check=False,
+                             env={"PATH": "/usr/bin:/bin", "LD_PRELOAD": str(library)},
+                             capture_output=True, timeout=60)
+    assert mark.exists(), control  # the library works: loaded into bwrap, it marks
+    mark.unlink()
+    adapter = adapters.create("p", {"command": f"{SYSTEM_PYTHON} {ATTACK} probe {library}",
+                                    "env": {"LD_PRELOAD": str(library)}})
+    with pytest.raises(adapters.RenderError):  # it writes no image, only its report
+        adapter.render(clear_case())
+    assert not mark.exists()
+
+
+def test_an_environment_name_that_is_not_a_name_is_refused() -> None:
+    from renderconf.case import CaseError
+    from renderconf.renderers import parse_renderer
+
+    for key in ("A=B", "1X", "--chdir", ""):
+        with pytest.raises(CaseError, match="expected variable names"):
+            parse_renderer({"command": "x", "env": {key: "v"}})
+
+
+@needs_tmpfs
+def test_what_it_prints_counts_towards_its_files() -> None:
+    """5 MiB to stdout, 5 to stderr and a 5 MiB file, under output_mb = 8: together they
+    do not fit (each alone would, under a per-file limit)."""
+    limits = sandbox.Limits(wall_s=60, output_mb=8)
+    code = ("import os, sys\n"
+            "block = b'x' * (1 << 20)\n"
+            "try:\n"
+            "    for fd in (1, 2):\n"
+            "        for _ in range(5):\n"
+            "            os.write(fd, block)\n"
+            "    with open('file', 'wb') as fh:\n"
+            "        for _ in range(5):\n"
+            "            fh.write(block)\n"
+            "except OSError:\n"
+            "    sys.exit(3)\n")
+    with sandbox.job_dir(limits) as work:
+        done = sandbox.run([SYSTEM_PYTHON, "-c", code], work, limits)
+    assert done.returncode == 3, done
+
+
+def test_a_duplicate_exr_attribute_is_refused(renderer_dir: Path) -> None:
+    """OpenEXR merges two ``channels`` lists where a reader keeping one would check only
+    that one: a file with the attribute twice is refused."""
+    from renderconf.errors import ImageError
+    from renderconf.imageio import parse_header, read_untrusted
+
+    good = renderer_dir / "good.exr"
+    write_image(good, np.ones((8, 12, 4), np.float32))
+    data = good.read_bytes()
+    layout = parse_header(data, "exr", good).layout  # where its offset table is
+    at = data.index(b"channels\0chlist\0")
+    size = int.from_bytes(data[at + 16:at + 20], "little")
+    attribute = data[at:at + 20 + size]
+    table, end = layout.table, layout.table + 8 * layout.chunks
+    offsets = np.frombuffer(data[table:end], "<u8") + len(attribute)  # the chunks move
+    twice = renderer_dir / "twice.exr"
+    twice.write_bytes(data[:at] + attribute + data[at:table] + offsets.tobytes() + data[end:])
+    with pytest.raises(ImageError, match="the attribute 'channels' twice"):
+        read_untrusted(twice, width=12, height=8, max_bytes=1 << 20, file_format="exr")
+    assert read_untrusted(good, width=12, height=8, max_bytes=1 << 20,
+                          file_format="exr").shape == (8, 12, 4)
+
+
+def test_a_linked_submission_file_or_folder_is_not_followed(tmp_path: Path) -> None:
+    """The grader reads submissions with its own rights: a submission.toml that links to
+    a root-only file (or another student's) is refused, its target never read."""
+    from renderconf import grading
+
+    secret = tmp_path / "secret.toml"
+    secret.write_text('secret_token = "s3cr3t"\n')
+    secret.chmod(0o600)
+    linked = tmp_path / "subs" / "linked"
+    linked.mkdir(parents=True)
+    (linked / "submission.toml").symlink_to(secret)
+    sub = grading.load_submission(linked)
+    assert sub.error == "submission.toml is a link; expected a file of its own"
+    (tmp_path / "subs" / "alias").symlink_to(linked)
+    assert grading.load_submission(tmp_path / "subs" / "alias").error == \
+        "the submission folder is a link; expected a folder of its own"
