@@ -178,24 +178,42 @@ def in_system(path: Path) -> bool:
 
 
 def visibility_problem(path: Path) -> str | None:
-    """Why ``path`` (one of a program's own files) could not be seen in a box, or None."""
+    """Why ``path`` (one of a program's own files) could not be seen in a box, or None.
+    A box of its own user reads it as anyone may: the file readable by others (a folder
+    also searchable); and its folders searchable by others, unless renderconf can stage
+    it (:func:`_stage`: a bind mount where the box can reach it)."""
     g = overlaps_grader(path)
     if g is not None:
         return (f"{path} is part of renderconf's own installation ({g}), which a renderer "
                 "may not see or run")
-    if os.geteuid() == 0 and isolation().own_uid:
-        for p in [*reversed(Path(os.path.abspath(path)).parents), Path(os.path.abspath(path))]:
-            try:
-                mode = os.stat(p).st_mode
-            except OSError:
-                return None  # a missing file is reported by its user
-            need = stat.S_IXOTH if stat.S_ISDIR(mode) or p != Path(os.path.abspath(path)) \
-                else stat.S_IROTH
-            if not mode & need:
-                return (f"{path} cannot be read by the box's unprivileged user ({p} is mode "
-                        f"{stat.S_IMODE(mode):04o}): make it readable by others, or run "
-                        "renderconf as an ordinary user")
+    if not _root_boxes():
+        return None
+    named = Path(os.path.abspath(path))
+    chain = [named] if _can_stage() else [*reversed(named.parents), named]
+    for p in chain:
+        try:
+            mode = os.stat(p).st_mode
+        except OSError:
+            return None  # a missing file is reported by its user
+        if p != named:
+            need = stat.S_IXOTH
+        else:
+            need = stat.S_IROTH | (stat.S_IXOTH if stat.S_ISDIR(mode) else 0)
+        if mode & need != need:
+            return (f"{path} cannot be read by the box's unprivileged user ({p} is mode "
+                    f"{stat.S_IMODE(mode):04o}): make it readable by others, or run "
+                    "renderconf as an ordinary user")
     return None
+
+
+def _reachable(path: Path) -> bool:
+    """Whether others may search every folder on the way to ``path``."""
+    return all(os.stat(p).st_mode & stat.S_IXOTH
+               for p in Path(os.path.abspath(path)).parents)
+
+
+def _can_stage() -> bool:
+    return _root_boxes() and isolation().disk == "tmpfs"
 
 
 # --------------------------------------------------------------------------------------
@@ -427,7 +445,7 @@ def _probe_cgroups() -> tuple[str, dict[str, Path]] | None:
 # --------------------------------------------------------------------------------------
 
 _libc = ctypes.CDLL(None, use_errno=True)
-MS_NOSUID, MS_NODEV, MNT_DETACH = 2, 4, 2
+MS_NOSUID, MS_NODEV, MS_BIND, MS_REC, MNT_DETACH = 2, 4, 4096, 16384, 2
 
 
 def _mount_tmpfs(target: Path, size_bytes: int) -> None:
@@ -696,13 +714,14 @@ def _bwrap_argv(bwrap: str, job: JobDir, limits: Limits, hide: Sequence[Path],
         argv += ["--bind", str(host), inside] if host is not None else \
             ["--size", size, "--tmpfs", inside]
     bound = [Path(p) for p in SYSTEM_PATHS]
-    for p in own_paths(readable):
+    for i, p in enumerate(own_paths(readable)):
         if any(_within(p, Path(h)) for h in hide):
             continue  # a hidden folder stays hidden, whatever the command names
         if p.is_symlink():
             argv += ["--symlink", os.readlink(p), str(p)]
         else:
-            argv += ["--ro-bind", str(p), str(p)]
+            source = p if _reachable(p) or not job.mounted else _stage(job, p, i)
+            argv += ["--ro-bind", str(source), str(p)]
             bound.append(p)
     for h in hide:
         if Path(h).is_dir() and any(_within(Path(h), b) for b in bound):
@@ -711,6 +730,23 @@ def _bwrap_argv(bwrap: str, job: JobDir, limits: Limits, hide: Sequence[Path],
     for key, value in environment.items():
         argv += ["--setenv", key, value]
     return [*argv, "--"]
+
+
+def _stage(job: JobDir, path: Path, index: int) -> Path:
+    """``path`` bound (by root, on the host) into the job's tmpfs, which the box's user can
+    reach, where the folders on its way cannot be searched by others (a renderer under
+    ``/root``, a checkout in a private folder). Unmounted with the job's tmpfs."""
+    staging = job.root / "own"
+    staging.mkdir(mode=0o711, exist_ok=True)
+    target = staging / f"{secrets.token_hex(4)}-{index}"
+    if path.is_dir():
+        target.mkdir()
+    else:
+        target.touch()
+    if _libc.mount(bytes(path), bytes(target), None, MS_BIND | MS_REC, None) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, f"bind {path} into the box: {os.strerror(err)}")
+    return target
 
 
 def _unshare_argv(unshare: str) -> list[str]:

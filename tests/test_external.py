@@ -291,7 +291,7 @@ def test_the_peek_program_does_see_the_file_without_the_hide_list(
 def test_the_isolation_in_use_is_reported(misbehaving_run: tuple) -> None:
     info = misbehaving_run[1]["clear"]["float"].target_info
     assert info["isolation"].startswith(isolation().kind)
-    assert "wall 2 s" in info["limits"] and "memory 512 MiB" in info["limits"]
+    assert f"wall {WALL_S:g} s" in info["limits"] and "memory 512 MiB" in info["limits"]
 
 
 # --- the job and its schema ------------------------------------------------------------
@@ -492,10 +492,16 @@ def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
     (result,) = the_run.results
     assert result.verdict == "error" and result.reason.startswith("timeout: no frame after 3")
     assert list(scratch_parent.iterdir()) == []
+    # boxes of processes no longer alive: none left, as folders or as mounts (other tests
+    # running beside this one may hold boxes of their own)
+    def dead(name: str) -> bool:
+        return not Path(f"/proc/{name.split('-')[2]}").exists()
+
     left = set(Path("/tmp").glob(f"{sandbox.BOX_PREFIX}*")) - before
-    dead = [p for p in left if not Path(f"/proc/{p.name.split('-')[2]}").exists()]
-    assert dead == []
-    assert not any(str(p) in Path("/proc/self/mountinfo").read_text() for p in left)
+    assert [p for p in left if dead(p.name)] == []
+    mounts = re.findall(rf"/tmp/({re.escape(sandbox.BOX_PREFIX)}\d+-\S+)",
+                        Path("/proc/self/mountinfo").read_text())
+    assert [m for m in mounts if dead(m)] == []
 
 
 # --- the weaker isolation levels, where bubblewrap (or unshare) cannot run ---------------

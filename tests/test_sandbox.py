@@ -568,3 +568,23 @@ def test_a_linked_submission_file_or_folder_is_not_followed(tmp_path: Path) -> N
     (tmp_path / "subs" / "alias").symlink_to(linked)
     assert grading.load_submission(tmp_path / "subs" / "alias").error == \
         "the submission folder is a link; expected a folder of its own"
+
+
+@needs_tmpfs
+@needs_own_uid
+def test_a_renderer_in_a_private_folder_is_staged_into_the_box(renderer_dir: Path) -> None:
+    """A renderer whose folders others may not search (a checkout under /root, a private
+    temporary folder): renderconf, as root, binds its files where the box's user can reach
+    them. The files themselves must be readable by others."""
+    private = renderer_dir / "private" / "deeper"
+    private.mkdir(parents=True)
+    (renderer_dir / "private").chmod(0o700)
+    program = private / "behave.py"
+    program.write_text((ATTACK.parent / "behave.py").read_text())
+    adapter = adapters.create("p", {"command": f"{SYSTEM_PYTHON} {program} clear {{job}}"})
+    assert adapter.available()[0], adapter.available()
+    assert np.allclose(adapter.render(clear_case()).color[0, 0], [0.25, 0.5, 0.75, 1.0])
+    program.chmod(0o600)
+    ok, why = adapters.create("q", {"command": f"{SYSTEM_PYTHON} {program} clear {{job}}"
+                                    }).available()
+    assert not ok and "cannot be read by the box's unprivileged user" in why
