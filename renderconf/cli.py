@@ -596,6 +596,7 @@ def doctor(as_json: bool, config: Path | None) -> None:
             "features": None if caps is None else len(caps.features),
         })
         proc.close()
+    rows.append(_external_row())
     if as_json:
         click.echo(json.dumps(rows, indent=2))
         return
@@ -609,8 +610,22 @@ def doctor(as_json: bool, config: Path | None) -> None:
                 + (", stochastic" if r["stochastic"] else ""))
         table.add_row(printable(r["target"], markup=True),
                       "[green]yes[/]" if r["available"] else "[red]no[/]",
-                      printable(info if r["available"] else r["why"], markup=True), prec)
+                      printable(info if r["available"] else r["why"], markup=True),
+                      prec if r["output"] else "as the program declares")
     Console().print(table)
+
+
+def _external_row() -> dict[str, Any]:
+    """Any program through the job protocol: the sandbox it runs in here, weaker
+    mechanisms named (docs/security.md)."""
+    from renderconf import sandbox
+
+    iso = sandbox.isolation()
+    return {"target": "external:COMMAND", "available": True,
+            "why": "any program, through the job protocol (docs/external.md)",
+            "info": {"isolation": f"{iso.kind} ({iso.description})"},
+            "subpixel_bits": None, "tie_rule": None, "output": None, "stochastic": None,
+            "features": None}
 
 
 # --- grade -------------------------------------------------------------------------------

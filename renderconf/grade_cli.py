@@ -133,8 +133,9 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
         def step(name: str, result: Result) -> None:
             with lock:
                 seen[name] = seen.get(name, 0) + 1
-            progress.update(task, advance=1, last=f"{name}: {result.case_id}: "
-                                                  f"{result.verdict}")
+            progress.update(task, advance=1,
+                            last=printable(f"{name}: {result.case_id}: {result.verdict}",
+                                           markup=True))
 
         def done(score: Any) -> None:
             # a grader failure ends a submission early: the bar still counts all its cases

@@ -32,6 +32,7 @@ import datetime as _dt
 import fnmatch
 import math
 import shutil
+import sys
 import threading
 import time
 import traceback
@@ -856,6 +857,21 @@ def run_build(sub: Submission, folder: Path, log_path: Path, timeout_s: float,
     return ""
 
 
+def _sealed(copy: Path) -> str:
+    """Make what the build left read-only to every render (sandbox.seal); "" when done,
+    else why it could not be (the submission's doing: a tree nested past any depth)."""
+    from renderconf import sandbox
+
+    try:
+        sandbox.seal(copy)
+    except RecursionError:
+        return (f"the build left folders nested too deep to read (over "
+                f"{sys.getrecursionlimit()} levels)")
+    except OSError as exc:
+        return f"the build left what cannot be read: {exc}"
+    return ""
+
+
 def stage_copy(sub: Submission, stack: contextlib.ExitStack, build_timeout_s: float
                ) -> tuple[Path | None, str]:
     """A command submission's working copy, for its build and its renders: its folder
@@ -970,9 +986,7 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
                                         _target_options(sub, options).get("hide", []))
                     if failure:
                         log = (student / "build.log").read_text(errors="replace")[-4000:]
-                from renderconf import sandbox
-
-                sandbox.seal(copy)  # what the build made: read-only to every render
+                failure = failure or _sealed(copy)
         # every case as the rubric judges it, whatever the case file or the submission says
         visible = _run_cases(sub, [rubric.judged(c) for c in cases], student / "report",
                              options, references, progress, failure, log)
@@ -1213,7 +1227,19 @@ def write_gradebook(scores: Sequence[SubmissionScore], path: Path) -> None:
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(header)
-        w.writerows(rows)
+        w.writerows([[_cell(v) for v in row] for row in rows])
+
+
+def _cell(value: Any) -> Any:
+    """A gradebook cell as a spreadsheet and a terminal may show it: control characters
+    escaped, and text that a spreadsheet would run as a formula (``=``, ``+``, ``-``,
+    ``@`` first) quoted with a leading apostrophe. Numbers stay numbers."""
+    from renderconf.text import printable
+
+    if not isinstance(value, str):
+        return value
+    text = printable(value)
+    return "'" + text if text[:1] in ("=", "+", "-", "@", "\t", "\r") else text
 
 
 def load_hidden_cases(folder: Path) -> list[Case]:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import functools
 import os
 import re
@@ -473,11 +474,25 @@ class JobDir:
     mounted: bool
 
 
-def _box_base() -> Path:
-    """Where job directories go: ``/tmp`` (world-searchable) when a box runs as a user of
-    its own, which must be able to reach its folder; the caller's temporary folder else."""
-    return Path("/tmp") if _root_boxes() and os.path.isdir("/tmp") else \
-        Path(tempfile.gettempdir())
+@functools.cache
+def box_base() -> Path:
+    """The folder job directories go in: ``renderconf-boxes-UID`` in ``/tmp`` when boxes
+    run as users of their own (mode 0711: they must reach their folders, and only this
+    user may make anything there), in the caller's temporary folder else (0700). One that
+    is not this user's own — a link, someone else's, writable by others — is not used: a
+    fresh one is made instead (and not swept by other processes)."""
+    root = _root_boxes() and os.path.isdir("/tmp")
+    parent = Path("/tmp") if root else Path(tempfile.gettempdir())
+    mode = 0o711 if root else 0o700
+    base = parent / f"renderconf-boxes-{os.geteuid()}"
+    with contextlib.suppress(FileExistsError):
+        base.mkdir(mode=mode)
+    st = os.lstat(base)
+    if not (stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid()
+            and not st.st_mode & 0o022):
+        base = Path(tempfile.mkdtemp(prefix=f"renderconf-boxes-{os.geteuid()}-", dir=parent))
+    os.chmod(base, mode)
+    return base
 
 
 def _root_boxes() -> bool:
@@ -496,7 +511,7 @@ def job_dir(limits: Limits, copy_of: Path | None = None) -> Iterator[Path]:
     user id; else a plain folder (``RLIMIT_FSIZE`` limits each file). ``copy_of``: a folder
     whose content is copied in first (a submission, to be built)."""
     sweep()
-    root = Path(tempfile.mkdtemp(prefix=f"{BOX_PREFIX}{os.getpid()}-", dir=_box_base()))
+    root = Path(tempfile.mkdtemp(prefix=f"{BOX_PREFIX}{os.getpid()}-", dir=box_base()))
     mounted = False
     try:
         uid = None
@@ -508,7 +523,12 @@ def job_dir(limits: Limits, copy_of: Path | None = None) -> Iterator[Path]:
             uid = fresh_uid()
         job = root / "job"
         if copy_of is not None:
-            shutil.copytree(copy_of, job, symlinks=True, ignore=_special_files)
+            try:
+                shutil.copytree(copy_of, job, symlinks=True, ignore=_special_files)
+            except RecursionError:
+                raise OSError(errno.ELOOP, f"{copy_of}: folders nested too deep to copy "
+                                           f"(over {sys.getrecursionlimit()} levels)"
+                              ) from None
         else:
             job.mkdir()
         tmp = shm = None
@@ -537,12 +557,19 @@ def _special_files(folder: str, names: list[str]) -> list[str]:
 
 
 def _release(root: Path, mounted: bool) -> None:
+    """Unmount (lazily, with whatever is mounted below) and remove a box's folder: with
+    ``rm``, which walks any depth without recursion and never follows a link."""
     if mounted:
         _umount(root)
-    shutil.rmtree(root, ignore_errors=True)
+    with contextlib.suppress(OSError, subprocess.SubprocessError):
+        subprocess.run(["rm", "-rf", "--one-file-system", "--", str(root)],
+                       stdin=subprocess.DEVNULL, capture_output=True, timeout=600,
+                       check=False)
 
 
 def _alive(pid: int) -> bool:
+    if not 0 < pid < 1 << 22:  # beyond any pid_max: no process of ours made it
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -560,12 +587,11 @@ def sweep() -> None:
     mounts = {Path(line.split()[4].replace("\\040", " "))
               for line in _read(Path("/proc/self/mountinfo")).splitlines()
               if len(line.split()) > 4}
-    for base in {Path("/tmp"), Path(tempfile.gettempdir())}:
-        with contextlib.suppress(OSError):
-            for entry in base.iterdir():
-                m = pattern.match(entry.name)
-                if m and not _alive(int(m.group(1))):
-                    _release(entry, entry in mounts)
+    with contextlib.suppress(OSError):
+        for entry in box_base().iterdir():
+            m = pattern.match(entry.name)
+            if m and not entry.is_symlink() and not _alive(int(m.group(1))):
+                _release(entry, entry in mounts)
     found = _cgroup_parents() if isolation().tree.startswith("cgroup") else None
     if found is None:
         return
@@ -599,7 +625,7 @@ def _works(argv: list[str], uid: int | None) -> bool:
 def _tmpfs_works() -> bool:
     if os.geteuid() != 0:
         return False
-    probe = Path(tempfile.mkdtemp(prefix=f"{BOX_PREFIX}{os.getpid()}-probe-", dir="/tmp"))
+    probe = Path(tempfile.mkdtemp(prefix=f"renderconf-probe-{os.getpid()}-", dir="/tmp"))
     try:
         _mount_tmpfs(probe, 1 << 20)
     except OSError:

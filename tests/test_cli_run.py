@@ -172,6 +172,12 @@ def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
     assert ref["subpixel_bits"] == 8 and ref["tie_rule"] == "left-bottom"
     assert ref["output"] == "float32" and ref["features"] > 10
     assert ref["stochastic"] is False
+    # the sandbox external renderers get here, each weaker mechanism named
+    from renderconf.sandbox import isolation
+
+    iso = isolation()
+    assert rows["external:COMMAND"]["info"]["isolation"] == f"{iso.kind} ({iso.description})"
+    assert f"isolation: {iso.kind} (" in table.stdout
     if rows["mitsuba-path"]["available"]:  # a path tracer's frames are noisy, and it says so
         assert rows["mitsuba-path"]["stochastic"] is True
     for r in rows.values():  # every other target says whether it works here, and why

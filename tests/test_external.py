@@ -485,7 +485,7 @@ def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
     scratch_parent.mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch_parent))
     monkeypatch.setattr(tempfile, "tempdir", None)
-    before = set(Path("/tmp").glob(f"{sandbox.BOX_PREFIX}*"))
+    before = set(sandbox.box_base().glob(f"{sandbox.BOX_PREFIX}*"))
     options = {"slow": {"command": command("hang"), "limits": {"wall_s": 600}}}
     the_run = runner.run([outside_case()], runner.RunOptions(
         targets=["slow"], out=tmp_path / "out", target_options=options, timeout_s=3))
@@ -497,9 +497,9 @@ def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
     def dead(name: str) -> bool:
         return not Path(f"/proc/{name.split('-')[2]}").exists()
 
-    left = set(Path("/tmp").glob(f"{sandbox.BOX_PREFIX}*")) - before
+    left = set(sandbox.box_base().glob(f"{sandbox.BOX_PREFIX}*")) - before
     assert [p for p in left if dead(p.name)] == []
-    mounts = re.findall(rf"/tmp/({re.escape(sandbox.BOX_PREFIX)}\d+-\S+)",
+    mounts = re.findall(rf"{sandbox.box_base()}/({re.escape(sandbox.BOX_PREFIX)}\d+-\S+)",
                         Path("/proc/self/mountinfo").read_text())
     assert [m for m in mounts if dead(m)] == []
 

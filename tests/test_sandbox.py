@@ -588,3 +588,72 @@ def test_a_renderer_in_a_private_folder_is_staged_into_the_box(renderer_dir: Pat
     ok, why = adapters.create("q", {"command": f"{SYSTEM_PYTHON} {program} clear {{job}}"
                                     }).available()
     assert not ok and "cannot be read by the box's unprivileged user" in why
+
+
+# --- what others can leave where boxes go -------------------------------------------------
+
+def test_boxes_go_in_a_folder_of_renderconfs_own() -> None:
+    """Not straight into /tmp, where anyone could plant a folder of a box's name."""
+    base = sandbox.box_base()
+    st = os.lstat(base)
+    assert stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid()
+    assert not st.st_mode & 0o022 and base.parent in (Path("/tmp"), Path(tempfile.gettempdir()))
+
+
+def test_the_sweep_survives_odd_leftovers() -> None:
+    """A box folder named for a PID no process can have, and one of a dead process holding
+    folders nested past Python's recursion limit: both removed, nothing raised."""
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    huge = sandbox.box_base() / f"{sandbox.BOX_PREFIX}99999999999999999999-x"
+    deep = sandbox.box_base() / f"{sandbox.BOX_PREFIX}{gone.pid}-deep"
+    huge.mkdir()
+    deep.mkdir()
+    fd = os.open(deep, os.O_DIRECTORY)
+    for _ in range(1200):  # through descriptors: a path this long is past PATH_MAX
+        os.mkdir("a", dir_fd=fd)
+        inner = os.open("a", os.O_DIRECTORY, dir_fd=fd)
+        os.close(fd)
+        fd = inner
+    os.close(fd)
+    try:
+        sandbox.sweep()
+        assert not huge.exists() and not deep.exists()
+    finally:
+        subprocess.run(["rm", "-rf", str(huge), str(deep)], check=False)
+
+
+def test_a_build_nesting_folders_past_any_depth_is_the_submissions_error(
+        tmp_path: Path) -> None:
+    """Sealing what it built cannot walk it: the submission's error, not the grader's."""
+    from renderconf import grading
+
+    sub = tmp_path / "subs" / "deep"
+    sub.mkdir(parents=True)
+    (sub / "submission.toml").write_text(
+        'build = "python3 -c \\"import os\\nfor _ in range(1200): os.mkdir(\'a\'); '
+        'os.chdir(\'a\')\\""\ncommand = "python3 render.py {job}"\n')
+    (sub / "render.py").write_text("raise SystemExit(1)\n")
+    from test_grading import _cases
+
+    (score,) = grading.grade_all([sub], _cases(["raster.fill_rule.fan"]), [],
+                                 grading.Rubric(), grading.GradeOptions(out=tmp_path / "out"))
+    assert not score.grader_error, score.grader_error
+    assert "nested too deep" in score.error, score.error
+
+
+def test_the_gradebook_holds_no_formula_and_no_control_character(tmp_path: Path) -> None:
+    """Names and build output come from students: a spreadsheet must not run them, a
+    terminal must not obey them."""
+    import csv
+
+    from renderconf import grading
+
+    scores = [grading.SubmissionScore("=HYPERLINK(\"http://x\")", "command", 0, 1, []),
+              grading.SubmissionScore("ann", "command", 0, 1, [],
+                                      error="build failed (\x1b]0;title\x07)")]
+    grading.write_gradebook(scores, tmp_path / "gradebook.csv")
+    text = (tmp_path / "gradebook.csv").read_text()
+    assert "\x1b" not in text and "\x07" not in text
+    rows = list(csv.reader(text.splitlines()))
+    assert rows[1][0] == "'=HYPERLINK(\"http://x\")"
