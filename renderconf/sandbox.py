@@ -45,10 +45,12 @@ import stat
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 SAFE_PATH = "/usr/local/bin:/usr/bin:/bin"
 TAIL_CHARS = 4000
@@ -214,7 +216,10 @@ def _reachable(path: Path) -> bool:
 
 
 def _can_stage() -> bool:
-    return _root_boxes() and isolation().disk == "tmpfs"
+    """Staging binds into a bubblewrap box; without one, the program sees the host's
+    folders as they are."""
+    iso = isolation()
+    return _root_boxes() and iso.disk == "tmpfs" and iso.kind == "bwrap"
 
 
 # --------------------------------------------------------------------------------------
@@ -868,16 +873,6 @@ def _kill_user(uid: int) -> None:
                        preexec_fn=lambda: _become(uid))
 
 
-def _tail(path: Path) -> str:
-    try:
-        size = path.stat().st_size
-        with path.open("rb") as fh:
-            fh.seek(max(0, size - TAIL_CHARS))
-            return fh.read().decode("utf-8", errors="replace")
-    except OSError:
-        return ""
-
-
 def _job_for(workdir: Path) -> JobDir:
     job = _JOBS.get(Path(workdir))
     if job is None:
@@ -916,40 +911,64 @@ def run(argv: Sequence[str], workdir: Path, limits: Limits, *,
             cgroup.remove()
 
 
+class _Tail(threading.Thread):
+    """Reads a pipe to its end, keeping only the last :data:`TAIL_CHARS` characters: what
+    a program prints costs no disk and bounded memory, however much it prints."""
+
+    def __init__(self, pipe: IO[bytes]) -> None:
+        super().__init__(daemon=True)
+        self.pipe = pipe
+        self.kept = bytearray()
+
+    def run(self) -> None:
+        keep = 4 * TAIL_CHARS  # a UTF-8 character is at most 4 bytes
+        with contextlib.suppress(OSError, ValueError):
+            while chunk := self.pipe.read1(1 << 16):
+                self.kept += chunk
+                del self.kept[:-keep]
+
+    def text(self) -> str:
+        self.join(30)  # EOF came when the box was killed; a stray holder is not waited on
+        return bytes(self.kept).decode("utf-8", errors="replace")[-TAIL_CHARS:]
+
+
 def _run_boxed(argv: list[str], job: JobDir, limits: Limits, environment: dict[str, str],
                cgroup: Cgroup | None, nproc: int | None) -> Completed:
     tree = isolation().tree if cgroup is not None else "rlimit"
-    # what it prints counts towards its files: on the job's tmpfs (out of the box's sight)
-    with tempfile.TemporaryDirectory(prefix="renderconf-io-",
-                                     dir=job.root if job.mounted else None) as io_dir:
-        out_path, err_path = Path(io_dir) / "stdout", Path(io_dir) / "stderr"
-        t0 = time.perf_counter()
-        with out_path.open("wb") as out, err_path.open("wb") as err:
-            try:
-                proc = subprocess.Popen(
-                    argv, cwd=job.path, env=environment, stdin=subprocess.DEVNULL,
-                    stdout=out, stderr=err, start_new_session=True,
-                    preexec_fn=lambda: _child_setup(cgroup, limits, tree, job.uid, nproc))
-            except OSError as exc:
-                return Completed(127, False, 0.0, "", f"cannot start {argv[0]!r}: "
-                                 f"{exc.strerror or exc}")
-            except subprocess.SubprocessError as exc:  # the set-up between fork and exec
-                return Completed(127, False, 0.0, "", f"cannot start {argv[0]!r}: {exc}")
-            timed_out = False
-            try:
-                proc.wait(timeout=limits.wall_s)
-            except subprocess.TimeoutExpired:
-                timed_out = True
-            finally:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(proc.pid, signal.SIGKILL)  # it and whatever it started
-                if cgroup is not None:
-                    cgroup.kill()  # and whatever left its session
-                elif job.uid is not None:
-                    _kill_user(job.uid)
-                proc.wait()
-        seconds = time.perf_counter() - t0
-        return Completed(None if timed_out else proc.returncode, timed_out, seconds,
-                         _tail(out_path), _tail(err_path),
-                         out_of_memory=cgroup is not None and cgroup.out_of_memory(),
-                         process_limit_hit=cgroup is not None and cgroup.process_limit_hit())
+    t0 = time.perf_counter()
+    try:
+        proc = subprocess.Popen(
+            argv, cwd=job.path, env=environment, stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+            preexec_fn=lambda: _child_setup(cgroup, limits, tree, job.uid, nproc))
+    except OSError as exc:
+        return Completed(127, False, 0.0, "", f"cannot start {argv[0]!r}: "
+                         f"{exc.strerror or exc}")
+    except subprocess.SubprocessError as exc:  # the set-up between fork and exec
+        return Completed(127, False, 0.0, "", f"cannot start {argv[0]!r}: {exc}")
+    assert proc.stdout is not None and proc.stderr is not None
+    out, err = _Tail(proc.stdout), _Tail(proc.stderr)
+    out.start()
+    err.start()
+    timed_out = False
+    try:
+        proc.wait(timeout=limits.wall_s)
+    except subprocess.TimeoutExpired:
+        timed_out = True
+    finally:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)  # it and whatever it started
+        if cgroup is not None:
+            cgroup.kill()  # and whatever left its session
+        elif job.uid is not None:
+            _kill_user(job.uid)
+        proc.wait()
+    seconds = time.perf_counter() - t0
+    stdout, stderr = out.text(), err.text()
+    for pipe in (proc.stdout, proc.stderr):
+        with contextlib.suppress(OSError):
+            pipe.close()
+    return Completed(None if timed_out else proc.returncode, timed_out, seconds,
+                     stdout, stderr,
+                     out_of_memory=cgroup is not None and cgroup.out_of_memory(),
+                     process_limit_hit=cgroup is not None and cgroup.process_limit_hit())

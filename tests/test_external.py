@@ -525,25 +525,36 @@ def without(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
     sandbox.isolation.cache_clear()
 
 
+def reachable_command(folder: Path, mode: str, *args: str) -> str:
+    """``command``, with behave.py copied into ``folder``: without bubblewrap nothing binds
+    a program into the box, and its user reaches only what others may (the checkout may
+    lie in a private folder)."""
+    shutil.copy(PROGRAM, folder / "behave.py")
+    return shlex.join([SYSTEM_PYTHON, str(folder / "behave.py"), mode, "{job}", *args])
+
+
 def test_without_bubblewrap_unshare_still_cuts_the_network(
-        without: Any, listener: tuple[str, list[bool]]) -> None:
+        without: Any, listener: tuple[str, list[bool]], renderer_dir: Path) -> None:
     iso = without("bwrap")
     if iso.kind != "unshare":
         pytest.skip(f"unshare --net does not work here: {iso.description}")
     assert iso.description.startswith("weaker")
-    adapter = adapters.create("n", {"command": command("network", listener[0])})
+    adapter = adapters.create("n", {"command": reachable_command(renderer_dir, "network",
+                                                                 listener[0])})
     frame = adapter.render(outside_case())  # it writes its image only when it cannot connect
     assert np.allclose(frame.color[0, 0], CLEAR)
     assert listener[1] == []
     assert adapter.info()["isolation"].startswith("unshare (weaker")
 
 
-def test_without_either_the_program_still_runs_with_its_limits(without: Any) -> None:
+def test_without_either_the_program_still_runs_with_its_limits(without: Any,
+                                                               renderer_dir: Path) -> None:
     iso = without("bwrap", "unshare")
     assert iso.kind == "none" and "network is reachable" in iso.description
-    adapter = adapters.create("c", {"command": command("clear")})
+    adapter = adapters.create("c", {"command": reachable_command(renderer_dir, "clear")})
     assert np.allclose(adapter.render(outside_case()).color[0, 0], CLEAR)
-    hog = adapters.create("h", {"command": command("hog"), "limits": {"memory_mb": 256}})
+    hog = adapters.create("h", {"command": reachable_command(renderer_dir, "hog"),
+                                "limits": {"memory_mb": 256, "wall_s": 300}})
     with pytest.raises(adapters.RenderError, match="out of memory: its limit is 256 MiB"):
         hog.render(outside_case())
 

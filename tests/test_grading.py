@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from renderconf import grading, policy, runner
+from renderconf import grading, policy, runner, sandbox
 from renderconf.case import CaseError, load_case
 from renderconf.cli import _Group, cli
 from renderconf.grade_cli import grade_command
@@ -794,9 +794,11 @@ def test_a_submission_cannot_choose_how_it_is_judged(renderer_dir: Path,
         assert "submission.toml: capabilities.subpixel_bits: the rubric allows 8" in \
             scores[name]["error"], scores[name]["error"]
         assert scores[name]["score"] == 0
+    iso = sandbox.isolation()
     assert scores["honest"]["judging"] == {
         "subpixel_bits": 8, "tie_rule": "left-bottom",
-        "claimed": {"subpixel_bits": None, "tie_rule": None, "features": None}}
+        "claimed": {"subpixel_bits": None, "tie_rule": None, "features": None},
+        "isolation": f"{iso.kind} ({iso.description})"}
     sheet = (tmp_path / "out" / "honest" / "score.html").read_text()
     assert "8 subpixel bits, tie rule left-bottom" in sheet
     assert "no subpixel_bits; no tie_rule; every feature" in sheet

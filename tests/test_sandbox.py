@@ -44,12 +44,13 @@ needs_own_uid = pytest.mark.skipif(not ISO.own_uid, reason=ISO.description)
 
 
 def boxed(*args: str, limits: sandbox.Limits | None = None,
-          readable: tuple[Path, ...] = ()) -> tuple[sandbox.Completed, dict[str, Any]]:
-    """Run attack.py with ``args`` in a box; its report parsed."""
+          readable: tuple[Path, ...] = (), program: Path = ATTACK
+          ) -> tuple[sandbox.Completed, dict[str, Any]]:
+    """Run attack.py (or its copy ``program``) with ``args`` in a box; its report parsed."""
     limits = limits or sandbox.Limits(wall_s=120)
     with sandbox.job_dir(limits) as work:
-        done = sandbox.run([SYSTEM_PYTHON, str(ATTACK), *args], work, limits,
-                           readable=(ATTACK, *readable))
+        done = sandbox.run([SYSTEM_PYTHON, str(program), *args], work, limits,
+                           readable=(program, *readable))
     lines = done.stdout.strip().splitlines()
     return done, (json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {})
 
@@ -375,19 +376,23 @@ def without_cgroups_or_tmpfs(monkeypatch: pytest.MonkeyPatch) -> Iterator[sandbo
 
 
 def test_without_cgroups_the_weaker_limits_are_said_and_still_hold(
-        without_cgroups_or_tmpfs: sandbox.Isolation) -> None:
+        without_cgroups_or_tmpfs: sandbox.Isolation, renderer_dir: Path) -> None:
     iso = without_cgroups_or_tmpfs
+    # without a tmpfs nothing is staged: the program where the box's user reaches it
+    program = renderer_dir / "attack.py"
+    shutil.copy(ATTACK, program)
     assert iso.tree == "rlimit" and iso.disk == "rlimit"
     assert "weaker: memory limited per process" in iso.description
     assert "weaker: its files limited one by one" in iso.description
     # processes: RLIMIT_NPROC, exact for a user id of its own
     limits = sandbox.Limits(wall_s=120, processes=24)
-    done, report = boxed("forks", "300", limits=limits)
+    done, report = boxed("forks", "300", limits=limits, program=program)
     assert report["error"] == "Resource temporarily unavailable", (report, done.stderr)
     if iso.own_uid:
         assert report["started"] == 23
     # files: each at most output_mb, the job directory not a tmpfs
-    done, report = boxed("files", "3", "2", limits=sandbox.Limits(wall_s=60, output_mb=1))
+    done, report = boxed("files", "3", "2", limits=sandbox.Limits(wall_s=60, output_mb=1),
+                         program=program)
     assert report["error"] == "File too large" or done.signal == "SIGXFSZ", (report, done)
 
 
@@ -508,25 +513,24 @@ def test_an_environment_name_that_is_not_a_name_is_refused() -> None:
             parse_renderer({"command": "x", "env": {key: "v"}})
 
 
-@needs_tmpfs
-def test_what_it_prints_counts_towards_its_files() -> None:
-    """5 MiB to stdout, 5 to stderr and a 5 MiB file, under output_mb = 8: together they
-    do not fit (each alone would, under a per-file limit)."""
-    limits = sandbox.Limits(wall_s=60, output_mb=8)
-    code = ("import os, sys\n"
+def test_what_it_prints_costs_no_disk_and_only_its_tail_is_kept() -> None:
+    """20 MiB to stdout and to stderr under output_mb = 8: read through pipes, only the
+    last characters kept, so its 5 MiB file still fits and the tails end as it ended."""
+    limits = sandbox.Limits(wall_s=120, output_mb=8)
+    code = ("import os\n"
             "block = b'x' * (1 << 20)\n"
-            "try:\n"
-            "    for fd in (1, 2):\n"
-            "        for _ in range(5):\n"
-            "            os.write(fd, block)\n"
-            "    with open('file', 'wb') as fh:\n"
-            "        for _ in range(5):\n"
-            "            fh.write(block)\n"
-            "except OSError:\n"
-            "    sys.exit(3)\n")
+            "for fd in (1, 2):\n"
+            "    for _ in range(20):\n"
+            "        os.write(fd, block)\n"
+            "    os.write(fd, b'the end')\n"
+            "with open('file', 'wb') as fh:\n"
+            "    fh.write(block * 5)\n")
     with sandbox.job_dir(limits) as work:
         done = sandbox.run([SYSTEM_PYTHON, "-c", code], work, limits)
-    assert done.returncode == 3, done
+        assert (work / "file").stat().st_size == 5 << 20
+    assert done.returncode == 0, done.stderr[-200:]
+    for tail in (done.stdout, done.stderr):
+        assert tail.endswith("the end") and len(tail) == sandbox.TAIL_CHARS
 
 
 def test_a_duplicate_exr_attribute_is_refused(renderer_dir: Path) -> None:
