@@ -22,6 +22,7 @@ from typing import Any
 
 import badtargets
 import pytest
+import test_external
 from conftest import SYSTEM_PYTHON
 
 from renderconf import case as case_module
@@ -34,31 +35,12 @@ from renderconf.results import NAME_MAX, Result, Run, safe_name
 TESTS = Path(__file__).resolve().parent
 BEHAVE = TESTS / "external_programs" / "behave.py"
 #: The longest id a case file may have (checked at load), else a long one.
-LONGEST_ID = getattr(case_module, "ID_MAX_LENGTH", 400)
+LONGEST_ID = case_module.ID_MAX_LENGTH
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 
 #: A triangle wholly outside the view volume: only the clear colour shows, so that
 #: ``behave.py clear`` is right by construction (tests/external_programs/behave.py).
-OUTSIDE_TOML = """
-[case]
-id = "{id}"
-title = "A triangle wholly outside the view volume"
-stage = "culling"
-why = "Only the clear colour shows."
-checks = ["coverage", "color"]
-
-[output]
-width = 12
-height = 8
-clear_color = [0.25, 0.5, 0.75, 1.0]
-
-[camera]
-type = "clip"
-
-[[mesh]]
-positions = [[2.0, -0.5, 0, 1], [3.0, -0.5, 0, 1], [2.5, 0.5, 0, 1]]
-colors = [[1, 0, 0], [1, 0, 0], [1, 0, 0]]
-"""
+OUTSIDE_TOML = test_external.OUTSIDE_TOML.replace('id = "test.external.cli"', 'id = "{id}"')
 
 #: A target whose frames are right but carry a value whose text cannot be made: the run
 #: raises while it records the result, after the target did its work.

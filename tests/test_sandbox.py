@@ -55,6 +55,12 @@ def boxed(*args: str, limits: sandbox.Limits | None = None,
     return done, (json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {})
 
 
+def boxed_code(code: str, limits: sandbox.Limits) -> sandbox.Completed:
+    """Run Python ``code`` (the system's Python) in a box."""
+    with sandbox.job_dir(limits) as work:
+        return sandbox.run([SYSTEM_PYTHON, "-c", code], work, limits)
+
+
 def unboxed(*args: str) -> dict[str, Any]:
     """The same attack outside any box: the control."""
     done = subprocess.run([SYSTEM_PYTHON, str(ATTACK), *args], capture_output=True, text=True,
@@ -105,8 +111,7 @@ def test_nothing_of_renderconfs_installation_or_the_host_is_visible() -> None:
 
 @needs_bwrap
 def test_the_system_python_in_the_box_cannot_import_renderconf() -> None:
-    with sandbox.job_dir(sandbox.Limits()) as work:
-        done = sandbox.run([SYSTEM_PYTHON, "-c", "import renderconf"], work, sandbox.Limits())
+    done = boxed_code("import renderconf", sandbox.Limits())
     assert done.returncode == 1 and "No module named 'renderconf'" in done.stderr
 
 
@@ -432,8 +437,7 @@ def test_without_a_box_or_cgroups_what_left_the_session_is_killed_by_user_id(
             "    os._exit(0)\n"
             "os.wait()\n"
             "print(os.getuid(), flush=True)\n")
-    with sandbox.job_dir(limits) as work:
-        done = sandbox.run([SYSTEM_PYTHON, "-c", code], work, limits)
+    done = boxed_code(code, limits)
     uid = int(done.stdout.split()[0])
     assert uid >= sandbox.UID_BASE
     assert _living(uid) == []

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import test_loader
 from click.testing import CliRunner
 
 from renderconf import cli as cli_module
@@ -24,22 +25,9 @@ from renderconf.renderers import load_config
 from renderconf.results import Result
 from renderconf.text import json_text, printable
 
-BASE = """\
-[case]
-id = "test.strict.base"
-title = "A valid case to break"
-stage = "rasterization"
-why = "The starting point of every refused case below."
-checks = ["coverage"]
-
-[output]
-width = 8
-height = 8
-
-[[mesh]]
-positions = [[-0.5, -0.5, 0.0, 1.0], [0.5, -0.5, 0.0, 1.0], [0.0, 0.5, 0.0, 1.0]]
-colors = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-"""
+#: test_loader's valid case, with colours to break
+BASE = test_loader.BASE.replace("test.loader.base", "test.strict.base") + \
+    "colors = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n"
 
 #: A lit case: a perspective camera, Phong shading, a point light, normals on the mesh.
 LIT = """\
