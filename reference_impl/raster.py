@@ -393,115 +393,340 @@ def rasterize_triangles(setup: TriangleSetup, uncertainty: Array, shared: Array,
 # Lines: the diamond-exit rule
 # --------------------------------------------------------------------------------------
 
-#: The infinitesimal (ε, ε²) of the diamond-exit rule; snapped coordinates are multiples of
-#: 2^-8 pixel, so a perturbation far below that acts as an infinitesimal one.
-_LINE_EPS = (2.0**-20, 2.0**-40)
+def line_x_major(fixed: Array) -> Array:
+    """Per segment (K×2×2): x-major when its slope lies in [−1, 1] (``|Δy| ≤ |Δx|``)."""
+    d = fixed[:, 1] - fixed[:, 0]
+    return np.abs(d[:, 1]) <= np.abs(d[:, 0])
 
 
-def perturbed_endpoints(xy: Array) -> tuple[Array, Array]:
-    """The endpoints of each segment (K×2×2) moved by the diamond-exit rule's
-    infinitesimal: ``s·(ε, ε²)`` for an x-major segment, ``s·(ε², ε)`` for a y-major one,
-    with ``s`` the sign of the segment's travel along its major axis.
+def to_major_minor(xy: Array, x_major: Array) -> Array:
+    """(x, y) → (u, v) = (major, minor): unchanged where ``x_major``, swapped elsewhere. The
+    same map takes (u, v) back to (x, y). ``x_major`` broadcasts against ``xy[..., 0]``."""
+    return np.where(np.asarray(x_major)[..., None], xy, xy[..., ::-1])
 
-    The specification writes the perturbation for x-major segments as a fixed −(ε, ε²) and
-    leaves the y-major case "self-evident"; taking it along the direction of travel is
-    what Mesa's rasterizers do (a segment from x = 2.0 to 6.0 on a row of centres draws
-    pixels 2..5 in either direction), and it only decides endpoints and segments that touch
-    a diamond's boundary exactly.
+
+def _below(g: Array, nx: Array | int, ny: Array | int) -> Array:
+    """Whether ``g(C + e) < 0`` as ε → 0⁺, for the affine ``g(p) = n·p − c`` whose value at
+    the centre C is ``g``, with ``e = (ε, ε²)`` in window coordinates: ``g < 0``, or
+    ``g = 0`` and ``n·e < 0``, i.e. ``n_x < 0``, or ``n_x = 0`` and ``n_y < 0``."""
+    nx, ny = np.asarray(nx), np.asarray(ny)
+    return (g < 0) | ((g == 0) & ((nx < 0) | ((nx == 0) & (ny < 0))))
+
+
+def _sides(g: Array, nu: Array | int, nv: Array | int, x_major: Array, bound: Array
+           ) -> tuple[Array, Array, Array]:
+    """``(below, surely below, surely not below)`` of one constraint (:func:`_below`) whose
+    normal is ``(n_u, n_v)`` in major/minor terms, when the target's endpoints may move so
+    far that ``g`` changes by up to ``bound``."""
+    nu, nv = np.asarray(nu), np.asarray(nv)
+    below = _below(g, np.where(x_major, nu, nv), np.where(x_major, nv, nu))
+    decided = (np.abs(g) > bound) | (bound == 0)
+    return below, decided & below, decided & ~below
+
+
+def _segment_bound(a: Array, b: Array, r: Array, c: Array) -> Array:
+    """How far ``E(c) = d_u(c_v − a_v) − d_v(c_u − a_u)`` (d = b − a) can change when a and
+    b move by at most ``r[:, 0]``, ``r[:, 1]`` (L∞): the bound of a triangle's edge function
+    (:func:`triangle_fragment_chunks`), taken from either end."""
+    ra, rb = r[:, 0], r[:, 1]
+    u = np.abs(b - a).sum(axis=1)
+    return np.minimum((ra + rb) * np.abs(c - a).sum(axis=1) + ra * u + 2 * ra * (ra + rb),
+                      (ra + rb) * np.abs(c - b).sum(axis=1) + rb * u + 2 * rb * (ra + rb))
+
+
+def _corner_slack(d: Array) -> Array:
+    """How far (as a change of ``E``) a conformant parallelogram's long sides may pass from
+    the band's: one fixed unit (half a subpixel step) along the minor axis, ``|d_u|``, for a
+    sloped segment; none for a horizontal or vertical one.
+
+    GL lets implementations draw lines by other algorithms (OpenGL 4.6 §14.5.1, rules 1–4).
+    The usual one draws the band ``|minor − line(major)| < ½`` as a parallelogram whose
+    corners are moved along the line to where the diamond test says the line starts and
+    ends, and snapped to the subpixel grid (llvmpipe does): on a sloped line a corner then
+    lies up to half a subpixel step off it, and a centre that close to the band's boundary
+    may go either way. On horizontal and vertical lines the corners stay on the line."""
+    sloped = (d[:, 0] != 0) & (d[:, 1] != 0)
+    return np.where(sloped, np.abs(d[:, 0]), 0)
+
+
+def _diamond_exit(a: Array, b: Array, r: Array, c: Array, x_major: Array, h: int
+                  ) -> tuple[Array, Array]:
+    """The diamond-exit rule at N candidate centres ``c`` (N×2, major/minor fixed units,
+    ``x_major`` saying which is which) for the segments ``a → b`` (N×2 each):
+    ``(fragment, doubtful)``.
+
+    The perturbed segment ``a − e → b − e`` meets the open diamond ``|p − c|₁ < h`` exactly
+    when ``c + e`` lies inside the open hexagon ``segment ⊕ diamond``: four half-planes with
+    the diamond's normals ``(±1, ±1)`` (``n·p < max(n·a, n·b) + h``) and two with the
+    segment's (``±E(p) < h·max(|d_u|, |d_v|)``). The end ``b − e`` lies in the diamond
+    exactly when ``c + e`` lies in the open diamond around b. Each of the ten
+    inequalities is decided exactly by :func:`_below`. ``doubtful``: the outcome could
+    change when the target's endpoints lie up to ``r`` (N×2, L∞) from ours, or, on a
+    sloped segment, when its band's sides pass up to half a subpixel step off
+    (:func:`_corner_slack`).
     """
-    d = xy[:, 1] - xy[:, 0]
-    x_major = np.abs(d[:, 0]) >= np.abs(d[:, 1])
-    sign = np.where(np.where(x_major, d[:, 0], d[:, 1]) < 0, -1.0, 1.0)
-    big, small = _LINE_EPS
-    eps = np.where(x_major[:, None], [big, small], [small, big]) * sign[:, None]
-    return xy[:, 0] + eps, xy[:, 1] + eps
+    n = len(c)
+    d = b - a
+    ra, rb = r[:, 0], r[:, 1]
+    hit, hit_sure, hit_never = np.ones(n, bool), np.ones(n, bool), np.zeros(n, bool)
+    end, end_sure, end_never = np.ones(n, bool), np.ones(n, bool), np.zeros(n, bool)
+    for su in (1, -1):
+        for sv in (1, -1):
+            nc = su * c[:, 0] + sv * c[:, 1]
+            reach = np.maximum(su * a[:, 0] + sv * a[:, 1], su * b[:, 0] + sv * b[:, 1])
+            below, yes, no = _sides(nc - reach - h, su, sv, x_major, 2 * np.maximum(ra, rb))
+            hit, hit_sure, hit_never = hit & below, hit_sure & yes, hit_never | no
+            below, yes, no = _sides(nc - (su * b[:, 0] + sv * b[:, 1]) - h, su, sv, x_major,
+                                   2 * rb)
+            end, end_sure, end_never = end & below, end_sure & yes, end_never | no
+    e = d[:, 0] * (c[:, 1] - a[:, 1]) - d[:, 1] * (c[:, 0] - a[:, 0])
+    width = h * np.abs(d).max(axis=1)
+    bound = _segment_bound(a, b, r, c) + h * (ra + rb) + _corner_slack(d)
+    for s in (1, -1):
+        below, yes, no = _sides(s * e - width, -s * d[:, 1], s * d[:, 0], x_major, bound)
+        hit, hit_sure, hit_never = hit & below, hit_sure & yes, hit_never | no
+    fragment = hit & ~end
+    sure = (hit_sure & end_never) | hit_never | end_sure
+    return fragment, ~sure
 
 
-def _l1_distance_to_segment(cx: Array, cy: Array, ax: Array, ay: Array, bx: Array, by: Array
-                            ) -> Array:
-    """``min over t∈[0,1] of |a_x + t·d_x − c_x| + |a_y + t·d_y − c_y|``. The function is
-    convex and piecewise linear in t, so its minimum is at t = 0, t = 1, or where one of
-    the two terms is zero."""
-    dx, dy = bx - ax, by - ay
-    ts = [np.zeros_like(ax), np.ones_like(ax)]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ts.append(np.clip(np.where(dx != 0, (cx - ax) / np.where(dx != 0, dx, 1), 0), 0, 1))
-        ts.append(np.clip(np.where(dy != 0, (cy - ay) / np.where(dy != 0, dy, 1), 0), 0, 1))
-    return np.min([np.abs(ax + t * dx - cx) + np.abs(ay + t * dy - cy) for t in ts], axis=0)
+def _in_band(a: Array, b: Array, r: Array, c: Array, h: int) -> Array:
+    """Centres within the closed band of half-width ½ pixel, measured along the minor axis,
+    around the segment's infinite line (``|E(c)| ≤ h·|d_u|``; both rows where the line
+    passes through a diamond corner), widened by the endpoints' uncertainty and the corner
+    slack (:func:`_corner_slack`); for a segment of zero length, the centres whose closed
+    diamond holds the point."""
+    d = b - a
+    e = d[:, 0] * (c[:, 1] - a[:, 1]) - d[:, 1] * (c[:, 0] - a[:, 0])
+    ra, rb = r[:, 0], r[:, 1]
+    length = np.abs(d).max(axis=1)
+    band = np.abs(e) <= h * length + _segment_bound(a, b, r, c) + h * (ra + rb) \
+        + _corner_slack(d)
+    point = np.abs(c - a).sum(axis=1) <= h + 2 * np.maximum(ra, rb)
+    return np.where(length == 0, point, band)
+
+
+#: Segments whose end latitude is worked out at once (about 30 candidates each).
+_END_GROUP = 1 << 14
+
+
+def _end_latitude(uv: Array, r: Array, x_major: Array, bits: int
+                  ) -> tuple[Array, Array, Array]:
+    """Where a target may differ from the rule at a segment's ends: ``(prim, u, v)`` pixel
+    indices in major/minor terms, before wide-line replication.
+
+    The first and last fragment of a segment along its major axis may be left out, and one
+    more fragment may precede the first or follow the last (OpenGL 4.6 §14.5.1 lets other
+    algorithms differ by one fragment in number and one unit in position; llvmpipe draws a
+    parallelogram with the triangle fill rule and differs exactly there, taking either row
+    where the line passes through a diamond corner). These are the
+    pixels of the major-axis positions ``first − 1, first, last, last + 1`` inside the band
+    (:func:`_in_band`). The rule's first fragment lies within a pixel of the segment's
+    smaller major coordinate, its last within a pixel of the larger, so the rule is evaluated
+    at five positions around each end, three minor positions each. A segment that produces
+    no fragment at all may produce one: band pixels within a pixel of its extent.
+    """
+    s, h = fixed_scale(bits), 1 << bits
+    out: list[tuple[Array, Array, Array]] = []
+    steps = np.arange(-2, 3)
+    for g0 in range(0, len(uv), _END_GROUP):
+        a, b = uv[g0:g0 + _END_GROUP, 0], uv[g0:g0 + _END_GROUP, 1]
+        k = len(a)
+        cols = np.concatenate([(a[:, 0] // s)[:, None] + steps, (b[:, 0] // s)[:, None] + steps],
+                              axis=1)  # K×10
+        cu = pixel_centre_fixed(cols, bits)
+        du = (b[:, 0] - a[:, 0]).astype(np.float64)
+        slope = np.where(du != 0, (b[:, 1] - a[:, 1]) / np.where(du != 0, du, 1), 0.0)
+        v_at = a[:, 1, None] + slope[:, None] * (cu - a[:, 0, None])
+        rows = np.floor(v_at / s).astype(np.int64)[..., None] + np.arange(-1, 2)  # K×10×3
+        pu = np.broadcast_to(cols[..., None], rows.shape).reshape(k, -1)
+        pv = rows.reshape(k, -1)
+        prim = np.repeat(np.arange(k), pu.shape[1])
+        c = np.stack([pixel_centre_fixed(pu.ravel(), bits), pixel_centre_fixed(pv.ravel(), bits)],
+                     axis=1)
+        frag, _ = _diamond_exit(a[prim], b[prim], r[g0 + prim], c, x_major[g0 + prim], h)
+        frag = frag.reshape(k, -1)
+        big = np.iinfo(np.int64).max
+        first = np.where(frag, pu, big).min(axis=1, initial=big)
+        last = np.where(frag, pu, -big).max(axis=1, initial=-big)
+        have = (first <= last)[:, None]
+        at_end = (((pu == first[:, None]) | (pu == first[:, None] - 1))
+                  | ((pu == last[:, None]) | (pu == last[:, None] + 1)))
+        lo = np.minimum(a[:, 0], b[:, 0])[:, None]
+        hi = np.maximum(a[:, 0], b[:, 0])[:, None]
+        cuu = pixel_centre_fixed(pu, bits)
+        near = np.abs(cuu - np.clip(cuu, lo, hi)) <= s
+        where = np.where(have, at_end, near).ravel()
+        where &= _in_band(a[prim], b[prim], r[g0 + prim], c, h)
+        out.append((g0 + prim[where], pu.ravel()[where], pv.ravel()[where]))
+    if not out:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e, e
+    return tuple(np.concatenate([o[i] for o in out]) for i in range(3))  # type: ignore
 
 
 @dataclass
 class LineFragments:
+    """Fragments of a line list, in primitive order: ``prim``, ``x``, ``y`` (pixel, y up),
+    ``t`` (the parameter along the segment at the fragment), ``uncertain`` (the target's
+    endpoints could change this fragment); and the pixels (``may_x``, ``may_y``) where a
+    target may differ from the reference: the segments' ends, and the pixels its endpoints'
+    uncertainty could add."""
+
     prim: Array
     x: Array
     y: Array
-    t: Array  # screen-space parameter along the segment at the fragment
+    t: Array
     uncertain: Array
     may_x: Array
     may_y: Array
 
 
-def rasterize_lines(xy: Array, width: int, height: int, line_width: float,
-                    uncertainty_px: float) -> LineFragments:
-    """Diamond exit (OpenGL 4.6 §14.5.1).
+def _line_columns(uv: Array, r: Array, size_u: Array, bits: int) -> tuple[Array, Array]:
+    """Major-axis pixel index range whose centres lie within a pixel (plus the endpoints'
+    uncertainty) of each segment's extent, clamped to the framebuffer."""
+    s, half = fixed_scale(bits), 1 << bits
+    margin = s + np.ceil(r.max(axis=1)).astype(np.int64)
+    lo = uv[:, :, 0].min(axis=1) - margin
+    hi = uv[:, :, 0].max(axis=1) + margin
+    return np.maximum(-((-(lo - half)) // s), 0), np.minimum((hi - half) // s, size_u - 1)
 
-    Segment ``a → b`` produces a fragment for pixel f when the perturbed segment
-    (:data:`_LINE_EPS`) meets the open diamond ``|x − x_f| + |y − y_f| < ½``, unless its
-    perturbed end ``b`` lies inside that diamond (so joined segments share no fragment).
-    The fragment's parameter is the projection of the centre onto the segment,
-    ``t = (p − a)·(b − a) / |b − a|²``. A segment is x-major when ``|Δx| ≥ |Δy|``.
 
-    Wide lines (non-antialiased, §14.5.2.1) repeat each fragment ``round(width)`` times
-    across the minor axis. Pixels whose centre lies within ``½ ± m`` of the segment (L1),
-    or within ``½ + m`` of an endpoint, are ``may`` (``m`` = ``uncertainty_px`` + 1/64):
-    the specification lets implementations differ there.
+#: Minor-axis positions examined per major position, around the line (``floor(v) − 2`` to
+#: ``floor(v) + 1``, v the line's minor coordinate there in pixels): the band
+#: ``|minor − v| ≤ ½`` widened by the endpoints' uncertainty (far below a pixel) fits.
+_BAND_ROWS = np.arange(-2, 2)
+
+
+def _band_candidates(uv: Array, ids: Array, u0: Array, n: Array, bits: int
+                     ) -> tuple[Array, Array, Array]:
+    """``(prim, u, v)`` of the pixels near the line of each segment ``ids`` at the ``n``
+    major positions from ``u0``."""
+    prim = np.repeat(ids, n)
+    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+    pu = u0[prim] + k
+    a, b = uv[prim, 0], uv[prim, 1]
+    du = (b[:, 0] - a[:, 0]).astype(np.float64)
+    slope = np.where(du != 0, (b[:, 1] - a[:, 1]) / np.where(du != 0, du, 1.0), 0.0)
+    v_at = a[:, 1] + (pixel_centre_fixed(pu, bits) - a[:, 0]) * slope
+    base = np.floor(v_at / fixed_scale(bits)).astype(np.int64)
+    rows = len(_BAND_ROWS)
+    return (np.repeat(prim, rows), np.repeat(pu, rows),
+            (base[:, None] + _BAND_ROWS).ravel())
+
+
+def _replicate(prim: Array, pu: Array, pv: Array, x_major: Array, wi: int, width: int,
+               height: int, *extra: Array) -> tuple[Array, ...]:
+    """A wide line's column of ``wi`` fragments above each (major/minor) pixel, in (x, y),
+    inside the framebuffer: ``(prim, x, y, *extra)``."""
+    if wi > 1:
+        k = np.arange(wi)
+        pv = (pv[:, None] + k).ravel()
+        pu, prim = np.repeat(pu, wi), np.repeat(prim, wi)
+        extra = tuple(np.repeat(x, wi) for x in extra)
+    xy = to_major_minor(np.stack([pu, pv], axis=1), x_major[prim])
+    ok = (xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)
+    return (prim[ok], xy[ok, 0], xy[ok, 1], *(x[ok] for x in extra))
+
+
+def _offset_segments(fixed: Array, x_major: Array, wi: int, bits: int) -> Array:
+    """K×2×2 (major, minor) endpoints of the segments a line of width ``wi`` rasterizes:
+    moved by ``−(wi − 1)/2`` pixel along the minor axis."""
+    uv = to_major_minor(fixed, x_major[:, None]).astype(np.int64)
+    uv[..., 1] -= (wi - 1) * (1 << bits)
+    return uv
+
+
+def _line_pass(fixed: Array, r: Array, x_major: Array, wi: int, width: int, height: int,
+               bits: int) -> tuple[dict[str, Array], tuple[Array, Array, Array]]:
+    """The rule's fragments of every segment, drawn as ``x_major`` says: a dict of ``prim``,
+    ``x``, ``y``, ``t``, ``uncertain``, ``may_x``, ``may_y`` (the doubtful pixels that are
+    not fragments); and the end latitude ``(prim, x, y)``."""
+    h = 1 << bits
+    uv = _offset_segments(fixed, x_major, wi, bits)
+    size_u = np.where(x_major, width, height)
+    size_v = np.where(x_major, height, width)
+    u0, u1 = _line_columns(uv, r, size_u, bits)
+    live = np.flatnonzero((u1 >= u0) & np.any(uv[:, 0] != uv[:, 1], axis=1))
+    n = u1[live] - u0[live] + 1
+    keys = ("prim", "x", "y", "t", "uncertain", "may_x", "may_y")
+    parts: dict[str, list[Array]] = {k: [] for k in keys}
+    for g0, g1 in _chunks(n * len(_BAND_ROWS), CHUNK_PIXELS):
+        prim, pu, pv = _band_candidates(uv, live[g0:g1], u0, n[g0:g1], bits)
+        inside = (pv >= -(wi - 1)) & (pv < size_v[prim])
+        prim, p = prim[inside], np.stack([pu[inside], pv[inside]], axis=1)
+        c = pixel_centre_fixed(p, bits)
+        a, b = uv[prim, 0], uv[prim, 1]
+        frag, doubt = _diamond_exit(a, b, r[prim], c, x_major[prim], h)
+        k = np.flatnonzero(frag)
+        d = (b[k] - a[k]).astype(np.float64)
+        t = np.clip(((c[k] - a[k]) * d).sum(axis=1) / (d * d).sum(axis=1), 0.0, 1.0)
+        got = _replicate(prim[k], p[k, 0], p[k, 1], x_major, wi, width, height, t, doubt[k])
+        m = np.flatnonzero(doubt & ~frag)
+        got += _replicate(prim[m], p[m, 0], p[m, 1], x_major, wi, width, height)[1:]
+        for key, v in zip(keys, got, strict=True):
+            parts[key].append(v)
+    empty = {"t": np.zeros(0), "uncertain": np.zeros(0, dtype=bool)}
+    out = {k: np.concatenate(v) if v else empty.get(k, np.zeros(0, dtype=np.int64))
+           for k, v in parts.items()}
+    ep, eu, ev = _end_latitude(uv, r, x_major, bits)
+    return out, _replicate(ep, eu, ev, x_major, wi, width, height)  # type: ignore[return-value]
+
+
+def rasterize_lines(fixed: Array, uncertainty: Array, width: int, height: int,
+                    line_width: float, bits: int) -> LineFragments:
+    """Lines by the diamond-exit rule (OpenGL 4.6 §14.5.1), exactly.
+
+    Conventions: window coordinates, y up; pixel f has its centre at ``(i + ½, j + ½)`` and
+    the open diamond ``R_f = {p : |x − x_f| + |y − y_f| < ½}``. The endpoints ``fixed``
+    (K×2×2) are the snapped fixed-point coordinates (:func:`snap`), so every decision is
+    integer arithmetic. A segment is x-major when its slope lies in [−1, 1], else y-major.
+
+    The rule: segment ``p_a → p_b`` produces fragment f when the segment from ``p_a − e``
+    to ``p_b − e`` meets ``R_f`` and ``p_b − e`` does not lie in ``R_f``, with the
+    infinitesimal ``e = (ε, ε²)``, as the specification gives it, for every segment. The
+    perturbation is the same whichever way a segment runs; only the half-open end depends
+    on the direction, as the rule says, so that joined segments share no fragment. Moving
+    the segment by ``−e`` is moving the sample by ``+e``, which is GL's triangle tie rule
+    (left and bottom edges in): along its length a line covers exactly the centres of the
+    parallelogram ``|minor − line(major)| < ½`` under the triangle fill rule, as llvmpipe
+    draws lines. A segment on a pixel edge (y = 2 from x = 1 to x = 5) is moved down by ε²
+    and draws row 1, in either direction.
+
+    Wide lines (§14.5.2.1; the width rounded, at least 1): the segment offset by
+    ``−(w − 1)/2`` pixel along its minor axis is rasterized, and each of its fragments
+    becomes a column (a row, for y-major segments) of ``w`` fragments, the lowest being the
+    offset segment's.
+
+    Coverage classes: ``uncertainty`` (K×2, fixed units, L∞, :func:`vertex_uncertainty`)
+    bounds how far the target's snapped endpoints may lie from ours; a pixel whose outcome
+    could then change is ``may``, and so are the pixels at either end of a segment, where
+    the specification lets implementations differ (:func:`_end_latitude`). A segment whose
+    slope is within that uncertainty of ±1 may be drawn as the other kind: the other kind's
+    ends (and, for a wide line, all of its pixels) are ``may`` too. Along the length the
+    rule decides: ``must`` or ``must-not``.
+
+    The fragment's parameter is the projection of its centre onto the segment,
+    ``t = (p − p_a)·(p_b − p_a) / |p_b − p_a|²`` (for a wide line, of its column's lowest
+    fragment onto the offset segment).
     """
-    a, b = perturbed_endpoints(xy)
     wi = max(1, round(line_width))
-    margin = uncertainty_px + 2.0**-6
-    lo = np.floor(np.minimum(a, b) - 1 - wi / 2).astype(np.int64)
-    hi = np.ceil(np.maximum(a, b) + 1 + wi / 2).astype(np.int64)
-    i0, i1 = np.maximum(lo[:, 0], 0), np.minimum(hi[:, 0], width - 1)
-    j0, j1 = np.maximum(lo[:, 1], 0), np.minimum(hi[:, 1], height - 1)
-    live = np.flatnonzero((i1 >= i0) & (j1 >= j0) & np.any(a != b, axis=1))
-    parts: dict[str, list[Array]] = {k: [] for k in ("p", "x", "y", "t", "u", "mx", "my")}
-    for ids, bi0, bj0, bw, bh in _pieces(live, i0, i1, j0, j1):
-        prim, px, py = _expand(ids, bi0, bj0, bw, bh)
-        cx, cy = px + 0.5, py + 0.5
-        ax, ay, bx, by = a[prim, 0], a[prim, 1], b[prim, 0], b[prim, 1]
-        dist = _l1_distance_to_segment(cx, cy, ax, ay, bx, by)
-        end_in = np.abs(bx - cx) + np.abs(by - cy) < 0.5
-        hit = (dist < 0.5) & ~end_in
-        near_end = np.minimum(np.abs(ax - cx) + np.abs(ay - cy),
-                              np.abs(bx - cx) + np.abs(by - cy)) < 0.5 + margin
-        uncertain = (np.abs(dist - 0.5) <= margin) | near_end
-        k = np.flatnonzero(hit)
-        dx, dy = bx[k] - ax[k], by[k] - ay[k]
-        t = np.clip(((cx[k] - ax[k]) * dx + (cy[k] - ay[k]) * dy) / (dx * dx + dy * dy), 0, 1)
-        fx, fy, fu, fp, ft = px[k], py[k], uncertain[k], prim[k], t
+    x_major = line_x_major(fixed)
+    r = np.asarray(uncertainty, dtype=np.float64).reshape(len(fixed), 2)
+    out, (_, ex, ey) = _line_pass(fixed, r, x_major, wi, width, height, bits)
+    may_x, may_y = [out["may_x"], ex], [out["may_y"], ey]
+    d = np.abs(fixed[:, 1] - fixed[:, 0]) if len(fixed) else np.zeros((0, 2), np.int64)
+    amb = np.flatnonzero((np.abs(d[:, 0] - d[:, 1]) <= 2 * r.sum(axis=1)) & (r.sum(axis=1) > 0))
+    if len(amb):
+        other, (_, ox, oy) = _line_pass(fixed[amb], r[amb], ~x_major[amb], wi, width, height,
+                                        bits)
+        may_x += [other["may_x"], ox]
+        may_y += [other["may_y"], oy]
         if wi > 1:
-            x_major = np.abs(dx) >= np.abs(dy)
-            offs = np.arange(wi) - (wi - 1) // 2
-            fx = (fx[:, None] + np.where(x_major[:, None], 0, offs[None])).ravel()
-            fy = (fy[:, None] + np.where(x_major[:, None], offs[None], 0)).ravel()
-            fp, ft = np.repeat(fp, wi), np.repeat(ft, wi)
-            fu = np.ones(len(fx), dtype=bool)  # wide-line ends vary between implementations
-            ok = (fx >= 0) & (fx < width) & (fy >= 0) & (fy < height)
-            fx, fy, fp, ft, fu = fx[ok], fy[ok], fp[ok], ft[ok], fu[ok]
-        parts["p"].append(fp)
-        parts["x"].append(fx)
-        parts["y"].append(fy)
-        parts["t"].append(ft)
-        parts["u"].append(fu)
-        m = np.flatnonzero(uncertain & ~hit)
-        parts["mx"].append(px[m])
-        parts["my"].append(py[m])
-
-    def cat(key: str, dtype: type = np.int64) -> Array:
-        return np.concatenate(parts[key]) if parts[key] else np.zeros(0, dtype=dtype)
-
-    return LineFragments(cat("p"), cat("x"), cat("y"), cat("t", np.float64), cat("u", bool),
-                         cat("mx"), cat("my"))
+            may_x.append(other["x"])
+            may_y.append(other["y"])
+    return LineFragments(out["prim"], out["x"], out["y"], out["t"], out["uncertain"],
+                         np.concatenate(may_x), np.concatenate(may_y))
 
 
 # --------------------------------------------------------------------------------------

@@ -43,7 +43,7 @@ from renderconf.case import (
     UVSphere,
 )
 from renderconf.frame import Frame
-from renderconf.reference_impl import clip, color, shade, transform
+from renderconf.reference_impl import clip, color, raster, shade, transform
 from renderconf.reference_impl.pipeline import Settings, render
 from renderconf.scene import camera_matrices, grid, uv_sphere
 
@@ -359,6 +359,26 @@ class HalfPixelOffset(Mutant):
         return case.model_copy(update={"camera": camera})
 
 
+class LinesOneRowOff(Mutant):
+    name = "lines_one_row_off"
+    stage = "rasterization"
+    description = "draws every line one pixel off across its length (a row up, or a column right)"
+
+    @contextlib.contextmanager
+    def patched(self) -> Iterator[None]:
+        original = raster.rasterize_lines
+
+        def shifted(fixed: Array, uncertainty: Array, width: int, height: int,
+                    line_width: float, bits: int) -> raster.LineFragments:
+            minor = np.where(raster.line_x_major(fixed), 1, 0)
+            moved = fixed.copy()
+            moved[np.arange(len(fixed)), :, minor] += raster.fixed_scale(bits)
+            return original(moved, uncertainty, width, height, line_width, bits)
+
+        with patch(raster, "rasterize_lines", shifted):
+            yield
+
+
 class PointSizeIgnored(Mutant):
     name = "point_size_ignored"
     stage = "rasterization"
@@ -603,7 +623,7 @@ MUTANTS: tuple[type[Mutant], ...] = (
     ReversedMatrixOrder,
     NoBackfaceCulling, FrontFaceIgnored,
     NoNearClipping,
-    WrongTieRule, HalfPixelOffset, PointSizeIgnored,
+    WrongTieRule, HalfPixelOffset, LinesOneRowOff, PointSizeIgnored,
     AffineInterpolation, FlatFirstVertex,
     BlinnForPhong, MissingAmbient, FlippedNormals, LinearForQuadraticAttenuation,
     SpotExponentIgnored, SpotCutoffFullAngle, PerFragmentForPerVertex, PerVertexForPerFragment,

@@ -151,17 +151,19 @@ def render_prims(points: list[tuple[float, float]], primitive: str, size: int = 
 
 
 @pytest.mark.parametrize(("a", "b", "expected"), [
-    # diamond exit (GL 4.6 §14.5.1): a pixel is drawn when the segment leaves its diamond
-    # |x − xc| + |y − yc| < ½; the pixel holding the end point is not drawn.
+    # diamond exit (GL 4.6 §14.5.1): a pixel is drawn when the segment, both end points
+    # moved by −(ε, ε²), meets its diamond |x − xc| + |y − yc| < ½ and its moved end point
+    # does not lie in it.
     # Horizontal at the row centre y = 3.5 from x = 2.0 to x = 6.0: the start lies on the
-    # shared corner of the diamonds of pixels 1 and 2, the end on that of 5 and 6. Pixels
-    # 2..5 of row 3, as the vertical line below (rows 2..5) and as Mesa's llvmpipe draws
-    # both; a horizontal line must not be shifted by a pixel against the same vertical one.
-    ((2.0, 3.5), (6.0, 3.5), {(i, 3) for i in range(2, 6)}),
+    # shared corner of the diamonds of pixels 1 and 2, and moved left by ε inside pixel 1's;
+    # the end, moved likewise, inside pixel 5's. Pixels 1..4 of row 3 (Mesa's llvmpipe draws
+    # 2..5: the first and last pixel are the implementation's latitude).
+    ((2.0, 3.5), (6.0, 3.5), {(i, 3) for i in range(1, 5)}),
     # the same from centre to centre, 2.5 → 6.5: the start's diamond is left (drawn), the
     # end's is not: 2..5
     ((2.5, 3.5), (6.5, 3.5), {(i, 3) for i in range(2, 6)}),
-    # vertical at the column centre x = 3.5, y = 2.0 → 6.0: rows 2..5
+    # vertical at the column centre x = 3.5, y = 2.0 → 6.0: moved left by ε, the start
+    # and the end leave every diamond: rows 2..5
     ((3.5, 2.0), (3.5, 6.0), {(3, j) for j in range(2, 6)}),
     # 45° from (2.5, 2.5) to (6.5, 6.5) through the centres: (2,2)..(5,5)
     ((2.5, 2.5), (6.5, 6.5), {(k, k) for k in range(2, 6)}),
@@ -174,11 +176,12 @@ def test_lines_diamond_exit(a: tuple[float, float], b: tuple[float, float],
     f = render_prims([a, b], "lines")
     assert lit(f.color) == expected
     cov = yup(f.coverage)
-    # away from the end points the run is certain, and nothing far off the line is drawn
-    far_from_ends = {p for p in expected
-                     if min(abs(p[0] + 0.5 - a[0]) + abs(p[1] + 0.5 - a[1]),
-                            abs(p[0] + 0.5 - b[0]) + abs(p[1] + 0.5 - b[1])) > 1.0}
-    assert far_from_ends and all(cov[j, i] == MUST for i, j in far_from_ends)
+    # between the first and the last pixel (along x: these lines are x-major or vertical)
+    # the run is certain, and nothing far off the line is drawn
+    axis = 0 if a[0] != b[0] else 1
+    first, last = min(p[axis] for p in expected), max(p[axis] for p in expected)
+    inner = {p for p in expected if first < p[axis] < last}
+    assert inner and all(cov[j, i] == MUST for i, j in inner)
     assert cov[12, 12] == MUST_NOT
 
 

@@ -22,7 +22,7 @@ from renderconf.adapters.reference import ReferenceAdapter
 from renderconf.case import STAGES, Case
 from renderconf.frame import Frame
 from renderconf.library import load_library
-from renderconf.reference_impl import clip, color, shade, transform
+from renderconf.reference_impl import clip, color, raster, shade, transform
 from renderconf.runner import ReferenceCache, judge_frame
 
 CASES: list[Case] = load_library()
@@ -142,7 +142,7 @@ def test_mutants_are_adapters_with_a_stage() -> None:
 
 def _patchable() -> list[object]:
     return [clip.PLANES, color.quantize_unorm8, shade.specular_gl, transform.normal_matrix,
-            transform.model_view_projection]
+            transform.model_view_projection, raster.rasterize_lines]
 
 
 def test_patched_reference_functions_are_restored() -> None:
