@@ -139,15 +139,47 @@ def _window(verts: Array, state_viewport: tuple[int, int, int, int] | None,
     return transform.viewport_transform(ndc, vp, depth_range).reshape(-1, k, 3)
 
 
+def depth_gradients(clip_verts: Array, viewport: tuple[int, int, int, int],
+                    depth_range: tuple[float, float]) -> tuple[Array, Array]:
+    """The window-space depth plane of each triangle (K×3×4 clip-space vertices, before
+    clipping): ``∂z_w/∂x_w`` and ``∂z_w/∂y_w`` (K×2), and where they exist (K bool).
+
+    Window depth is affine in window x and y over a triangle (OpenGL 4.6 §14.6.1), so the
+    plane ``z_ndc = α·x_ndc + β·y_ndc + γ`` holds at every point of it, clipped or not:
+    ``z_c = α·x_c + β·y_c + γ·w_c`` at its three clip-space vertices, a 3×3 system solved
+    here (Cramer, rows scaled to unit size). It is taken from the vertices as given, never
+    from the snapped or the clipper's vertices, so clipping and snapping do not move it.
+    A triangle that projects to a line has no plane (False)."""
+    m = clip_verts[..., [0, 1, 3]]
+    rhs = clip_verts[..., 2]
+    scale = np.abs(m).max(axis=2)
+    scale = np.where(scale > 0, scale, 1.0)
+    m, rhs = m / scale[..., None], rhs / scale
+    r0, r1, r2 = m[:, 0], m[:, 1], m[:, 2]
+    c12, c20, c01 = np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)
+    det = np.einsum("ij,ij->i", r0, c12)
+    ok = np.abs(det) > 1e-12
+    safe = np.where(ok, det, 1.0)[:, None]
+    coef = (rhs[:, 0, None] * c12 + rhs[:, 1, None] * c20 + rhs[:, 2, None] * c01) / safe
+    ok &= np.all(np.isfinite(coef), axis=1)
+    _, _, vw, vh = viewport
+    s = (depth_range[1] - depth_range[0]) / 2.0
+    grad = np.stack([coef[:, 0] * s * 2.0 / vw, coef[:, 1] * s * 2.0 / vh], axis=1)
+    return np.where(ok[:, None], grad, 0.0), ok
+
+
 @dataclass
 class _Primitives:
     """A draw after clipping and culling: P×k×A vertex values, P×k×3 window positions,
-    the provoking vertex's values, and the rasterized fragment chunks."""
+    the provoking vertex's values, and the rasterized fragment chunks; for triangles also
+    the depth plane's window-space gradient (P×2) and where it exists (P)."""
 
     verts: Array
     win: Array
     flat: Array
     chunks: Iterator[_Chunk]
+    depth_grad: Array | None = None
+    depth_ok: Array | None = None
     varyings: Array = field(init=False)  # k×P×A: what the fragment stage interpolates
     inv_w: Array = field(init=False)  # P×k: 1/w_clip of each vertex
 
@@ -183,6 +215,10 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
     clipped = clipper(prims)
     verts = clipped.vertices
     flat = prims[clipped.source, -1]  # the provoking vertex: the last of the primitive
+    if draw.primitive == "triangles":
+        grad, grad_ok = depth_gradients(prims[..., CLIP], st.viewport or (0, 0, W, H),
+                                        st.depth_range)
+        grad, grad_ok = grad[clipped.source], grad_ok[clipped.source]
     del prims
     if screen_linear:
         verts[..., 4:] /= verts[..., 3:4]
@@ -190,7 +226,6 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
     win = (_window(verts, st.viewport, st.depth_range, W, H) if len(verts)
            else np.zeros((0, verts.shape[1], 3)))
     bits = settings.subpixel_bits
-    unc_px = 0.0 if target.subpixel_bits == bits else 2.0**-bits
     if draw.primitive == "triangles":
         fixed = raster.snap(win[..., :2], bits)
         area2 = raster.setup_triangles(fixed, bits).area2
@@ -198,6 +233,7 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
         keep = np.flatnonzero(keep_mask)
         if not keep_mask.all():
             fixed, verts, win, flat = fixed[keep], verts[keep], win[keep], flat[keep]
+            grad, grad_ok = grad[keep], grad_ok[keep]
         setup = raster.setup_triangles(fixed, bits)
         unc = raster.vertex_uncertainty(win[..., :2], clipped.generated[keep], bits, target)
         # inner mesh edges matter only where the target could disagree on the edge
@@ -212,10 +248,12 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
                 yield _Chunk(f.prim, f.x, f.y, f.bary, setup.dbary_dx[f.prim],
                              setup.dbary_dy[f.prim], f.uncertain, f.may_x, f.may_y)
 
-        return _Primitives(verts, win, flat, triangle_chunks())
+        return _Primitives(verts, win, flat, triangle_chunks(), grad, grad_ok)
     if draw.primitive == "lines":
-        snapped = raster.snap(win[..., :2], bits) / raster.fixed_scale(bits)
-        lf = raster.rasterize_lines(snapped, W, H, st.line_width, unc_px)
+        fixed = raster.snap(win[..., :2], bits)
+        snapped = fixed / raster.fixed_scale(bits)
+        unc = raster.vertex_uncertainty(win[..., :2], clipped.generated, bits, target)
+        lf = raster.rasterize_lines(fixed, unc, W, H, st.line_width, bits)
         d = snapped[lf.prim, 1] - snapped[lf.prim, 0]
         dt = d / np.maximum((d * d).sum(axis=1, keepdims=True), 1e-300)  # ∂t/∂(x, y)
         chunk = _Chunk(lf.prim, lf.x, lf.y, raster.line_weights(lf.t),
@@ -235,26 +273,46 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
                  ) -> tuple[Array, Array]:
     """Stage 4 for a chunk, at every sample offset: V×F×4 colours and V×F depths.
 
-    Depth is affine in window space (interpolated with the screen-space weights) and
-    clamped to the depth range; colours and the lighting varyings are interpolated as the
-    case's interpolation mode says."""
+    Depth is affine in window space and clamped to the depth range (:func:`_depth`);
+    colours and the lighting varyings are interpolated as the case's interpolation mode
+    says."""
     prim = chunk.prim
     # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
     values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
     inv_w = prims.inv_w[prim]
     flat_color = prims.flat[prim][:, COLOR]
-    fz = prims.win[prim, :, 2]
     lo, hi = sorted(draw.state.depth_range)
     rgba = np.empty((len(samples), len(prim), 4))
     z = np.empty((len(samples), len(prim)))
-    for i, (ox, oy, bias) in enumerate(samples):
+    for i, (ox, oy, bias) in enumerate(samples[:, :3]):
         w = chunk.weights + chunk.dw_dx * ox + chunk.dw_dy * oy
         varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
         rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max)
         if bias:
             rgba[i] += bias * precision.arithmetic_error(rgba[i], model)
-        z[i] = np.clip(raster.weighted_sum(w, fz[..., None])[:, 0], lo, hi)
+        z[i] = np.clip(_depth(prims, chunk, w, ox, oy), lo, hi)
     return rgba, z
+
+
+def _depth(prims: _Primitives, chunk: _Chunk, w: Array, ox: float, oy: float) -> Array:
+    """Window depth of the chunk's fragments at the pixel centre moved by (ox, oy).
+
+    Triangles: the exact depth plane (:func:`depth_gradients`) through the first vertex's
+    window position and depth, evaluated at the unsnapped sample position — GL interpolates
+    z linearly in window space over the primitive (OpenGL 4.6 §14.6.1), and a vertex the
+    clipper made keeps the depth of its exact clip-space intersection. Lines and points,
+    and triangles without a plane: the screen-space weights ``w`` of their vertices' depths.
+    """
+    prim = chunk.prim
+    fz = prims.win[prim, :, 2]
+    by_weights = raster.weighted_sum(w, fz[..., None])[:, 0]
+    if prims.depth_grad is None or prims.depth_ok is None:
+        return by_weights
+    ref = prims.win[prim, 0]
+    g = prims.depth_grad[prim]
+    plane = (ref[:, 2] + g[:, 0] * (chunk.x + (0.5 + ox) - ref[:, 0])
+             + g[:, 1] * (chunk.y + (0.5 + oy) - ref[:, 1]))
+    return np.where(prims.depth_ok[prim], plane, by_weights)
 
 
 def render(case: Case, settings: Settings | None = None, target: Precision | None = None,
@@ -273,10 +331,11 @@ def render(case: Case, settings: Settings | None = None, target: Precision | Non
     scene = resolve(case)
     model = precision.precision_model(case.tolerance)
     samples = (precision.samples(model, case.output.format == "unorm8") if tolerances
-               else np.zeros((1, 3)))
+               else np.zeros((1, 4)))
     out = case.output
     W, H = out.width, out.height
     fb = Framebuffer.cleared(out, len(samples))
+    depth_slack = samples[:, 3] * model.depth_abs
     written = np.zeros(W * H, dtype=bool)
     unsure = np.zeros(W * H, dtype=bool)
     hdr_max = _hdr_max(scene)
@@ -287,7 +346,7 @@ def render(case: Case, settings: Settings | None = None, target: Precision | Non
         for chunk in prims.chunks:
             rgba, z = _shade_chunk(scene, draw, prims, chunk, samples, model, hdr_max)
             pixel = chunk.y * W + chunk.x
-            passed = write_fragments(fb, pixel, rgba, z, ds)
+            passed = write_fragments(fb, pixel, rgba, z, ds, depth_slack)
             if any(draw.state.color_mask):
                 written[pixel[passed[0]]] = True
             unsure[pixel[chunk.uncertain]] = True

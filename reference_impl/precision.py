@@ -14,7 +14,11 @@ A pixel's tolerance interval ``[lo, hi]`` (per channel) is built in two steps:
    the 8-bit rounding itself decides: a value near a rounding midpoint may get either code,
    one far from it only its own.
 
-Depth gets the same position step and ``±depth_abs``.
+Depth gets the same position step and ``±depth_abs``. Two more variants run the depth
+test with the incoming fragment's depth moved by ``∓depth_abs``, so where two surfaces'
+depths lie within a correct renderer's depth error of each other the interval holds the
+values of both (an exact tie in the depth buffer's format stays a tie, see
+:func:`renderconf.reference_impl.visibility.write_fragments`).
 
 Pixels whose *coverage* is uncertain (class ``may``) are not value-checked at all: there the
 coverage check decides. The numbers per profile are below; a case may override any of them
@@ -62,15 +66,20 @@ def precision_model(tolerance: Tolerance) -> PrecisionModel:
 
 
 def samples(model: PrecisionModel, unorm8: bool) -> Array:
-    """The variants the fragment stage is evaluated at, one row ``(dx, dy, bias)`` each:
-    the pixel centre first, then the centre moved by ``±position_px`` along x and y; for
-    ``unorm8`` output two more at the centre with the fragment colour moved by
-    ``∓(color_abs + color_rel·|c|)`` (``bias`` −1 and +1), so that the 8-bit buffer itself
-    shows which codes arithmetic error can reach."""
+    """The variants the fragment stage is evaluated at, one row ``(dx, dy, bias,
+    depth_bias)`` each: the pixel centre first, then the centre moved by ``±position_px``
+    along x and y; two at the centre whose depth test sees the fragment's depth moved by
+    ``∓depth_abs`` (``depth_bias`` −1 and +1: the surface behind may win, or the one in
+    front lose, where a correct renderer's depth error allows it); for ``unorm8`` output two
+    more at the centre with the fragment colour moved by ``∓(color_abs + color_rel·|c|)``
+    (``bias`` −1 and +1), so that the 8-bit buffer itself shows which codes arithmetic error
+    can reach."""
     d = model.position_px
-    rows = [[0.0, 0.0, 0.0], [d, 0.0, 0.0], [-d, 0.0, 0.0], [0.0, d, 0.0], [0.0, -d, 0.0]]
+    rows = [[0.0, 0.0, 0.0, 0.0], [d, 0.0, 0.0, 0.0], [-d, 0.0, 0.0, 0.0],
+            [0.0, d, 0.0, 0.0], [0.0, -d, 0.0, 0.0], [0.0, 0.0, 0.0, -1.0],
+            [0.0, 0.0, 0.0, 1.0]]
     if unorm8:
-        rows += [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]
+        rows += [[0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 1.0, 0.0]]
     return np.array(rows)
 
 

@@ -3,7 +3,9 @@
 Each fragment that leaves the fragment shader meets, in GL's order (OpenGL 4.6 §17.3):
 
 1. the **stencil test** — ``(ref & mask) FUNC (stencil & mask)``;
-2. the **depth test** — ``z_fragment FUNC z_buffer`` (the Z-buffer);
+2. the **depth test** — ``z_fragment FUNC z_buffer`` (the Z-buffer), on values in the
+   depth buffer's format: the fragment's depth is converted to it first (:func:`store_depth`),
+   so that two fragments of one depth tie exactly and ``less`` keeps the first;
 3. the stencil update: ``fail`` if the stencil test failed, else ``depth_fail`` if the
    depth test failed, else ``pass``, written through ``write_mask``;
 4. the depth write, when the depth test is on, passed, and writes are enabled;
@@ -118,6 +120,35 @@ def blend(src: Array, dst: Array, state: BlendState) -> Array:
     return np.concatenate([rgb[..., :3], alpha[..., 3:4]], axis=-1)
 
 
+#: Bits of the fixed-point depth formats.
+DEPTH_BITS: dict[str, int] = {"unorm24": 24, "unorm16": 16}
+
+
+def store_depth(z: Array, depth_format: str) -> Array:
+    """What a depth buffer of ``depth_format`` keeps of window depth ``z`` (as float64).
+
+    ``float32`` (a 32F buffer): ``z`` rounded to float32. ``unorm24``/``unorm16``: ``z``
+    clamped to [0, 1] and converted to the fixed-point code ``k = round(z·(2ⁿ − 1))``
+    (OpenGL 4.6 §2.3.5.2), kept as ``k / (2ⁿ − 1)``: that map is strictly increasing in k,
+    so comparing stored values is comparing the integer codes."""
+    if depth_format == "float32":
+        return np.asarray(z, dtype=np.float32).astype(np.float64)
+    top = float((1 << DEPTH_BITS[depth_format]) - 1)
+    return np.rint(np.clip(z, 0.0, 1.0) * top) / top
+
+
+def depth_test(func: str, z: Array, stored: Array, slack: Array | None) -> Array:
+    """``z FUNC stored`` for V×F fragment depths (already in the buffer's format) against
+    V×F stored depths. ``slack`` (V, or None) moves each variant's fragment depth before the
+    test (the tolerance variants, docs/precision.md), except where the two are exactly equal:
+    a tie in the buffer's format comes from one and the same depth, which a correct
+    renderer reproduces exactly."""
+    if slack is None:
+        return compare(func, z, stored)
+    moved = np.where(z == stored, z, z + slack[:, None])
+    return compare(func, moved, stored)
+
+
 def layer_ranks(pixel: Array) -> tuple[Array, Array]:
     """Stable order of fragments by pixel, and each fragment's rank among those of its pixel
     (0 for the first fragment a pixel gets)."""
@@ -135,7 +166,7 @@ class Framebuffer:
     depth and stencil; each with the leading variant axis, pixels flattened (y-up rows)."""
 
     color: Array  # V×N×4 float64
-    depth: Array  # V×N float64
+    depth: Array  # V×N float64, values the depth format can hold (:func:`store_depth`)
     stencil: Array  # V×N int64
     output: Output
 
@@ -144,7 +175,8 @@ class Framebuffer:
         n = output.width * output.height
         clear = color.encode(np.asarray(output.clear_color, dtype=np.float64)[None],
                              output.encoding, output.gamma)
-        fb = cls(np.zeros((variants, n, 4)), np.full((variants, n), output.clear_depth),
+        clear_depth = store_depth(np.float64(output.clear_depth), output.depth_format)
+        fb = cls(np.zeros((variants, n, 4)), np.full((variants, n), clear_depth),
                  np.full((variants, n), output.clear_stencil, dtype=np.int64), output)
         fb.color[:] = fb.store(clear)
         return fb
@@ -172,11 +204,13 @@ class DrawState:
 
 
 def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
-                    state: DrawState) -> Array:
+                    state: DrawState, depth_slack: Array | None = None) -> Array:
     """Run a draw's fragments (in primitive order) through the tests and into ``fb``.
 
-    ``pixel`` F (flattened index), ``rgba`` V×F×4 linear colour, ``z`` V×F window depth.
-    Returns V×F bool: which fragments were written (passed every test).
+    ``pixel`` F (flattened index), ``rgba`` V×F×4 linear colour, ``z`` V×F window depth;
+    ``depth_slack`` (V) how far each variant's depth test moves the fragment's depth
+    (:func:`depth_test`). Returns V×F bool: which fragments were written (passed every
+    test).
     """
     passed_all = np.zeros(z.shape, dtype=bool)
     if len(pixel) == 0:
@@ -190,6 +224,7 @@ def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
         fb.color[:, p] = np.where(mask[None, None, :], stored, fb.color[:, p])
         passed_all[:] = True
         return passed_all
+    z = store_depth(z, fb.output.depth_format)
     order, rank = layer_ranks(pixel)
     mask = np.asarray(state.color_mask)
     for k in range(int(rank.max()) + 1):
@@ -203,7 +238,8 @@ def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
             s_ok = compare(st.func, st.ref & st.read_mask, s_buf & st.read_mask)
         else:
             s_ok = ok
-        d_ok = compare(state.depth.func, zf, fb.depth[:, p]) if state.depth.test else ok
+        d_ok = (depth_test(state.depth.func, zf, fb.depth[:, p], depth_slack)
+                if state.depth.test else ok)
         if st.test:
             new = np.where(~s_ok, stencil_op(st.fail, s_buf, st.ref),
                            np.where(~d_ok, stencil_op(st.depth_fail, s_buf, st.ref),

@@ -146,6 +146,8 @@ class Output(_Strict):
     gamma: Annotated[float, Field(gt=0)] = 2.2
     clear_color: Colour = (0.0, 0.0, 0.0, 1.0)
     clear_depth: Annotated[float, Field(ge=0, le=1)] = 1.0
+    #: the depth buffer's format: 32-bit float (GL_DEPTH32F) or 24/16-bit fixed point
+    depth_format: Literal["float32", "unorm24", "unorm16"] = "float32"
     clear_stencil: Annotated[int, Field(ge=0, le=255)] = 0
 
     @field_validator("clear_color")

@@ -25,7 +25,7 @@ from rich.table import Table
 from renderconf import renderers
 from renderconf.case import STAGES, Case, CaseError
 from renderconf.errors import UsageError
-from renderconf.imageio import FORMATS, write_image
+from renderconf.imageio import FORMATS, write_depth, write_image
 from renderconf.library import Entry, LibraryError, find_entries
 from renderconf.text import json_text, printable
 
@@ -170,11 +170,24 @@ def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:
     return adapter.render
 
 
+#: What ``render`` writes: the image formats, and the window depth as an H×W float32 array.
+DEPTH_FORMAT = "depth.npy"
+RENDER_FORMATS: tuple[str, ...] = (*FORMATS, DEPTH_FORMAT)
+
+
+def _format_of(path: Path) -> str:
+    """The render format a file name asks for: ``depth.npy`` for ``*.depth.npy``, else
+    its extension."""
+    if path.name.lower().endswith("." + DEPTH_FORMAT):
+        return DEPTH_FORMAT
+    return path.suffix.lower().lstrip(".")
+
+
 def _formats(spec: str) -> list[str]:
     formats = [f.strip().lower().lstrip(".") for f in spec.split(",") if f.strip()]
-    bad = [f for f in formats if f not in FORMATS]
+    bad = [f for f in formats if f not in RENDER_FORMATS]
     if bad or not formats:
-        raise UsageError(f"--format: expected one or more of {', '.join(FORMATS)} "
+        raise UsageError(f"--format: expected one or more of {', '.join(RENDER_FORMATS)} "
                          f"(comma-separated), got {spec!r}")
     return list(dict.fromkeys(formats))
 
@@ -182,8 +195,8 @@ def _formats(spec: str) -> list[str]:
 def _plan(entries: list[Entry], out: Path, format_spec: str | None) -> list[tuple[Entry,
                                                                               list[Path]]]:
     """Which files each case is written to."""
-    ext = out.suffix.lower().lstrip(".")
-    if ext in FORMATS and not out.is_dir():
+    ext = _format_of(out)
+    if ext in RENDER_FORMATS and not out.is_dir():
         if len(entries) != 1:
             raise UsageError(f"{out}: one image file, but {len(entries)} cases are selected; "
                              "give a folder as -o to write one file per case")
@@ -253,10 +266,11 @@ def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str
               help="The renderer: a target name (see `renderconf doctor`), a renderer of "
                    "the --config file, external:COMMAND, or module:Factory.")
 @click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path),
-              help="An image file (.npy, .pfm, .exr, .png) for one case, else a folder.")
+              help="An image file (.npy, .pfm, .exr, .png, .depth.npy) for one case, else "
+                   "a folder.")
 @click.option("-f", "--format", "format_spec", metavar="FORMATS",
-              help="With a folder as -o: npy, pfm, exr, png, comma-separated for several "
-                   "[default: npy].")
+              help="With a folder as -o: npy, pfm, exr, png, depth.npy, comma-separated "
+                   "for several [default: npy].")
 @CONFIG_OPTION
 def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str | None,
            target: str, out: Path, format_spec: str | None, config: Path | None) -> None:
@@ -265,14 +279,16 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
     With one case and -o ending in .npy, .pfm, .exr or .png, that one file is written; else
     -o is a folder and each case becomes <case id>.<ext> there, one file per --format.
     Files hold the frame as the case's output encoding says, row 0 at the top: .npy (H×W×4
-    float32), .pfm (RGB float32, no alpha), .exr (RGBA float32), .png (8-bit RGBA, each value
-    clamped to [0, 1] and quantised to floor(255·v + 0.5), so a float32 case loses
-    precision there).
+    float32), .pfm (RGB float32, no alpha), .exr (RGBA float32, and the window depth as a Z
+    channel when the target returns depth), .png (8-bit RGBA, each value clamped to [0, 1]
+    and quantised to floor(255·v + 0.5), so a float32 case loses precision there);
+    depth.npy is the window depth alone, an H×W float32 array.
 
     \b
     Examples:
       renderconf render raster.fill_rule.shared_diagonal -o diagonal.exr
       renderconf render 'raster.*' my_case.toml -o out/ --format npy,png
+      renderconf render vis.depth.constant_tie -o tie.depth.npy
       renderconf render --all --format npy,png -o out/reference
     """
     if all_cases and cases:
@@ -304,10 +320,17 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
             progress.update(task, case=entry.id)
             t0 = time.perf_counter()
             try:
-                color = _check_frame(entry.case, renderer(entry.case))
+                frame = renderer(entry.case)
+                color = _check_frame(entry.case, frame)
                 seconds = time.perf_counter() - t0
+                depth = getattr(frame, "depth", None)
                 for file in files:
-                    write_image(file, color, encoding_done=True)
+                    if _format_of(file) == DEPTH_FORMAT:
+                        if depth is None:
+                            raise RuntimeError(f"target {target!r} returns no depth buffer")
+                        write_depth(file, depth)
+                    else:
+                        write_image(file, color, encoding_done=True, depth=depth)
             except UsageError:
                 raise
             except Exception as exc:

@@ -99,14 +99,17 @@ def quantize8(values: np.ndarray) -> np.ndarray:
 # --- writing -----------------------------------------------------------------------------
 
 
-def write_image(path: str | Path, image: Any, *, encoding_done: bool = True) -> Path:
+def write_image(path: str | Path, image: Any, *, encoding_done: bool = True,
+                depth: Any = None) -> Path:
     """Write an H×W×4 float32 RGBA image (row 0 at the top) to ``path``, in the format its
     extension names, creating the folder if needed; returns the path.
 
     ``encoding_done`` says the values are already in their output encoding (a
     :class:`~renderconf.frame.Frame` always is). With ``encoding_done=False`` the values are
     taken as linear light, and a PNG gets them sRGB-encoded (exact curve; alpha as it is)
-    before quantisation. The float formats always store the values exactly as given.
+    before quantisation. The float formats always store the values exactly as given. An
+    EXR file also gets ``depth`` (H×W window depth, row 0 at the top), if given, as its
+    ``Z`` channel; the other formats have no place for it.
     """
     path = Path(path)
     fmt = image_format(path)
@@ -119,7 +122,7 @@ def write_image(path: str | Path, image: Any, *, encoding_done: bool = True) -> 
         elif fmt == "pfm":
             _write_pfm(path, rgba)
         elif fmt == "exr":
-            _write_exr(path, rgba)
+            _write_exr(path, rgba, _as_depth(depth, rgba) if depth is not None else None)
         else:
             _write_png(path, rgba, encoding_done=encoding_done)
     except OSError as exc:
@@ -145,14 +148,42 @@ def _openexr() -> Any:
     return OpenEXR
 
 
-def _write_exr(path: Path, rgba: np.ndarray) -> None:
+def _as_depth(depth: Any, rgba: np.ndarray) -> np.ndarray:
+    """``depth`` as a C-contiguous H×W float32 array of the image's size."""
+    z = np.ascontiguousarray(np.asarray(depth, dtype=np.float32))
+    if z.shape != rgba.shape[:2]:
+        raise ValueError(f"expected an H×W depth array of shape {rgba.shape[:2]}, "
+                         f"got {z.shape}")
+    return z
+
+
+def write_depth(path: str | Path, depth: Any) -> Path:
+    """Write window depth (H×W, row 0 at the top, as the images) to ``path`` as a float32
+    NumPy array, creating the folder if needed; returns the path."""
+    path = Path(path)
+    z = np.ascontiguousarray(np.asarray(depth, dtype=np.float32))
+    if z.ndim != 2:
+        raise ValueError(f"expected an H×W depth array, got shape {z.shape}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("wb") as fh:
+            np.save(fh, z, allow_pickle=False)
+    except OSError as exc:
+        raise ImageError(path, f"cannot write the file ({exc.strerror or exc})") from None
+    return path
+
+
+def _write_exr(path: Path, rgba: np.ndarray, depth: np.ndarray | None = None) -> None:
     try:
         exr = _openexr()
     except ImportError as exc:
         raise ImageError(path, str(exc)) from None
     header = {"type": exr.scanlineimage, "compression": exr.ZIP_COMPRESSION}
+    channels: dict[str, np.ndarray] = {"RGBA": rgba}
+    if depth is not None:
+        channels["Z"] = depth
     try:
-        with exr.File(header, {"RGBA": rgba}) as out:
+        with exr.File(header, channels) as out:
             out.write(str(path))
     except RuntimeError as exc:
         raise ImageError(path, f"cannot write the EXR file ({exc})") from None

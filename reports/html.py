@@ -315,6 +315,14 @@ def _section(run_dir: Path, r: Result) -> Section:
                                                                     images.VALUE_CLASSES)),
                             W, H, "depth against its tolerance interval",
                             _class_legend(depth_classes, images.VALUE_CLASSES[:2])))
+    ref_depth = fits(arrays.get("reference_depth"), "reference_depth")
+    if ref_depth is not None and np.ptp(np.nan_to_num(np.asarray(ref_depth, np.float64))) > 0:
+        # the reference writes depth only where a draw tests it: a constant buffer is unused
+        z = np.clip(np.nan_to_num(np.asarray(ref_depth, np.float64), nan=1.0), 0.0, 1.0)
+        grey = np.repeat(np.floor(255.0 * z + 0.5).astype(np.uint8)[..., None], 3, axis=2)
+        panels.append(Panel("reference_depth", "Reference depth", images.png_data_uri(grey),
+                            W, H, "window depth, 0 (near) black to 1 (far) white; "
+                                  f"{_stats(ref_depth)}"))
 
     data: dict[str, Any] = {"w": W, "h": H, "zoom": _default_zoom(W, H), "zooms": list(ZOOMS),
                             "floats": W * H <= FLOAT_PIXELS, "arrays": {}}
