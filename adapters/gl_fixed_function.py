@@ -43,6 +43,7 @@ from renderconf.adapters.moderngl_target import (
     COMPARE,
     CULL,
     STENCIL_OPS,
+    depth_storage,
     hdr_divisor,
 )
 from renderconf.capabilities import FEATURES, Capabilities
@@ -155,7 +156,7 @@ class FixedFunctionAdapter:
         self._context: Any = None
         self._gl: Any = None
         self._error: str | None = None
-        self._targets: dict[tuple[int, int, str], tuple[int, int, int]] = {}
+        self._targets: dict[tuple[int, int, str, str], tuple[int, int, int]] = {}
         self._subpixel_bits = 8
         self._float_fbo = False
         self._light_scale = 1.0
@@ -273,11 +274,15 @@ class FixedFunctionAdapter:
             raise NotSupported("a non-rigid view matrix: GL lights in eye space, the reference "
                                "in world space, and they differ then")
 
-    def _target(self, width: int, height: int, storage: str) -> tuple[int, int, int]:
-        key = (width, height, storage)
+    def _target(self, width: int, height: int, storage: str, case: Case
+                ) -> tuple[int, int, int]:
+        """A colour texture and a depth (and stencil) renderbuffer of the case's depth
+        format in one framebuffer; cached per size, storage and depth format."""
+        gl = self._gl
+        depth_format, depth_internal, attachment = depth_storage(gl, case)
+        key = (width, height, storage, depth_format)
         if key in self._targets:
             return self._targets[key]
-        gl = self._gl
         internal, kind = {"float": (gl.GL_RGBA32F, gl.GL_FLOAT),
                           "unorm8": (gl.GL_RGBA8, gl.GL_UNSIGNED_BYTE),
                           "srgb8": (gl.GL_SRGB8_ALPHA8, gl.GL_UNSIGNED_BYTE)}[storage]
@@ -288,13 +293,12 @@ class FixedFunctionAdapter:
         gl.glBindTexture(gl.GL_TEXTURE_2D, 0)
         rb = int(gl.glGenRenderbuffers(1))
         gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_DEPTH32F_STENCIL8, width, height)
+        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, depth_internal, width, height)
         fbo = int(gl.glGenFramebuffers(1))
         gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
         gl.glFramebufferTexture2D(gl.GL_FRAMEBUFFER, gl.GL_COLOR_ATTACHMENT0, gl.GL_TEXTURE_2D,
                                   tex, 0)
-        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, gl.GL_DEPTH_STENCIL_ATTACHMENT,
-                                     gl.GL_RENDERBUFFER, rb)
+        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, attachment, gl.GL_RENDERBUFFER, rb)
         status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
         if status != gl.GL_FRAMEBUFFER_COMPLETE:
             raise RuntimeError(f"framebuffer incomplete ({storage}, status {status:#x})")
@@ -310,7 +314,7 @@ class FixedFunctionAdapter:
         W, H = out.width, out.height
         storage = ("float" if out.format == "float32"
                    else "srgb8" if out.encoding == "srgb" else "unorm8")
-        fbo, _, _ = self._target(W, H, storage)
+        fbo, _, _ = self._target(W, H, storage, case)
         gl.glGetError()
         gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
         for cap in (gl.GL_DEPTH_TEST, gl.GL_STENCIL_TEST, gl.GL_BLEND, gl.GL_CULL_FACE,

@@ -22,9 +22,9 @@ Storage, chosen per case so that the result is exact (docs/targets/moderngl.md):
   encodes, and blends in linear light; disabled for draws that blend in encoded space).
   ``gamma`` with blending in linear light has no exact GL form: not supported.
 
-Depth and stencil: DEPTH32F_STENCIL8. moderngl lacks stencil state, separate blend factors
-and glDepthRange, so those (and the framebuffer) go through PyOpenGL on the same, current
-context.
+Depth and stencil: DEPTH32F_STENCIL8, or what the case's depth_format asks for
+(DEPTH_STORAGE). moderngl lacks stencil state, separate blend factors and glDepthRange,
+so those (and the framebuffer) go through PyOpenGL on the same, current context.
 """
 
 from __future__ import annotations
@@ -89,6 +89,24 @@ def gl_module() -> Any:
     from OpenGL import GL
 
     return GL
+
+
+#: The depth and stencil renderbuffer for a case's ``depth_format``: GL's sized formats
+#: (GL 4.6 §9.4, Table 8.13), so that the target's depth test compares what the reference
+#: stores. GL's packed formats have no 16-bit depth.
+DEPTH_STORAGE = {"float32": "GL_DEPTH32F_STENCIL8", "unorm24": "GL_DEPTH24_STENCIL8"}
+
+
+def depth_storage(gl: Any, case: Case) -> tuple[str, int, int]:
+    """(the case's depth format, GL's internal format, the attachment point) for its depth
+    and stencil renderbuffer; NotSupported for a format the targets do not offer."""
+    from renderconf.adapters import NotSupported
+
+    fmt = case.output.depth_format
+    if fmt not in DEPTH_STORAGE:
+        raise NotSupported(f"depth_format = {fmt!r}: the GL targets' depth and stencil "
+                           "buffers are float32 or 24-bit")
+    return fmt, getattr(gl, DEPTH_STORAGE[fmt]), gl.GL_DEPTH_STENCIL_ATTACHMENT
 
 
 def hdr_divisor(scene: Scene) -> float:
@@ -215,7 +233,7 @@ class ModernGLAdapter:
         self._gl: Any = None
         self._error: str | None = None
         self._programs: dict[Any, Any] = {}
-        self._targets: dict[tuple[int, int, str], dict[str, int]] = {}
+        self._targets: dict[tuple[int, int, str, str], dict[str, int]] = {}
         self._subpixel_bits = 8
 
     # --- context ------------------------------------------------------------------------
@@ -339,18 +357,20 @@ class ModernGLAdapter:
 
     # --- framebuffers -------------------------------------------------------------------
 
-    def _target(self, width: int, height: int, storage: str) -> dict[str, int]:
-        """Two colour textures (ping-pong for re-encoding) sharing one DEPTH32F_STENCIL8
-        renderbuffer, each in a framebuffer of its own; cached per size and storage."""
-        key = (width, height, storage)
+    def _target(self, width: int, height: int, storage: str, case: Case) -> dict[str, int]:
+        """Two colour textures (ping-pong for re-encoding) sharing one depth (and stencil)
+        renderbuffer of the case's depth format (:func:`depth_storage`), each in a
+        framebuffer of its own; cached per size, storage and depth format."""
+        gl = self._gl
+        depth_format, depth_internal, attachment = depth_storage(gl, case)
+        key = (width, height, storage, depth_format)
         if key in self._targets:
             return self._targets[key]
-        gl = self._gl
         fmt = {"float": (gl.GL_RGBA32F, gl.GL_FLOAT), "unorm8": (gl.GL_RGBA8,
                gl.GL_UNSIGNED_BYTE), "srgb8": (gl.GL_SRGB8_ALPHA8, gl.GL_UNSIGNED_BYTE)}[storage]
         ds = int(gl.glGenRenderbuffers(1))
         gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, ds)
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_DEPTH32F_STENCIL8, width, height)
+        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, depth_internal, width, height)
         t: dict[str, int] = {"ds": ds}
         for i in (0, 1):
             tex = int(gl.glGenTextures(1))
@@ -363,8 +383,7 @@ class ModernGLAdapter:
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
             gl.glFramebufferTexture2D(gl.GL_FRAMEBUFFER, gl.GL_COLOR_ATTACHMENT0,
                                       gl.GL_TEXTURE_2D, tex, 0)
-            gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, gl.GL_DEPTH_STENCIL_ATTACHMENT,
-                                         gl.GL_RENDERBUFFER, ds)
+            gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, attachment, gl.GL_RENDERBUFFER, ds)
             status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
             if status != gl.GL_FRAMEBUFFER_COMPLETE:
                 raise RuntimeError(f"framebuffer incomplete ({storage}, status {status:#x})")
@@ -418,7 +437,7 @@ class ModernGLAdapter:
         sh = scene.shading
         storage, spaces = self._plan(case, scene)
         W, H = out.width, out.height
-        t = self._target(W, H, storage)
+        t = self._target(W, H, storage, case)
         gl.glGetError()  # start clean
         current = 0
         gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, t["fbo0"])

@@ -203,9 +203,19 @@ def moderngl() -> Iterator[runner.TargetProcess]:
 
 
 @pytest.mark.gl
+@pytest.mark.parametrize("depth_format", ["float32", "unorm24", "unorm16"])
 @pytest.mark.parametrize("path", [TIE_CASE, NEAR_CASE], ids=lambda p: p.stem)
-def test_llvmpipe_passes_depth_cases(moderngl: runner.TargetProcess, path: Path) -> None:
-    result = runner.evaluate(load_case(path), moderngl, runner.ReferenceCache())
+def test_llvmpipe_passes_depth_cases(moderngl: runner.TargetProcess, path: Path,
+                                     depth_format: str) -> None:
+    """In each depth format: the target's buffer is the case's (GL's sized formats; no
+    packed 16-bit one, so that is not supported, with the reason)."""
+    case = load_case(path)
+    case = case.model_copy(update={"output": case.output.model_copy(
+        update={"depth_format": depth_format})})
+    result = runner.evaluate(case, moderngl, runner.ReferenceCache())
+    if depth_format == "unorm16":
+        assert result.verdict == "not-supported" and "float32 or 24-bit" in result.reason
+        return
     assert result.verdict == "pass", (result.verdict, result.reason, result.failures)
 
 
