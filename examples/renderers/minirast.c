@@ -390,9 +390,9 @@ static void triangle(Ctx *cx, const DrawState *ds, const Vert v[3], const Vert *
 }
 
 /* A line by the diamond-exit rule (OpenGL 4.6 §14.5.1): pixel f gets a fragment when the
- * segment a → b, nudged by s·(ε, ε²) along its major axis (s the direction of travel),
- * meets the diamond |x − x_f| + |y − y_f| < ½ and its end b does not lie inside it. The
- * fragment's parameter is the projection of the centre, t = (p − a)·(b − a)/|b − a|². */
+ * segment a → b, both ends moved by −(ε, ε²) whichever way it travels, meets the diamond
+ * |x − x_f| + |y − y_f| < ½ and its moved end b does not lie inside it. The fragment's
+ * parameter is the projection of the centre, t = (p − a)·(b − a)/|b − a|². */
 static void line(Ctx *cx, const DrawState *ds, const Vert v[2], const Vert *provoking) {
     double win[2][3], a[2], b[2], wz[2] = {0, 0};
     for (int i = 0; i < 2; i++) to_window(ds, &v[i], win[i]), wz[i] = win[i][2];
@@ -402,10 +402,9 @@ static void line(Ctx *cx, const DrawState *ds, const Vert v[2], const Vert *prov
     }
     double dx = b[0] - a[0], dy = b[1] - a[1];
     if (dx == 0 && dy == 0) return;
-    int xmajor = fabs(dx) >= fabs(dy);
-    double s = (xmajor ? dx : dy) < 0 ? -1.0 : 1.0, big = s * 0x1p-20, small = s * 0x1p-40;
-    a[0] += xmajor ? big : small, a[1] += xmajor ? small : big;
-    b[0] += xmajor ? big : small, b[1] += xmajor ? small : big;
+    const double eps = 0x1p-20, eps2 = 0x1p-40; /* ε and ε²: below any snapped step */
+    a[0] -= eps, a[1] -= eps2;
+    b[0] -= eps, b[1] -= eps2;
     int i0 = (int)fmax(floor(fmin(a[0], b[0]) - 2), 0);
     int i1 = (int)fmin(ceil(fmax(a[0], b[0]) + 2), cx->W - 1);
     int j0 = (int)fmax(floor(fmin(a[1], b[1]) - 2), 0);
@@ -844,6 +843,9 @@ int main(int argc, char **argv) {
     int png = is(out, "file_format", "png"), exr = is(out, "file_format", "exr");
     if (!png && !exr && !is(out, "file_format", "pfm"))
         not_supported("file formats other than pfm, exr and png");
+    const cJSON *depth_format = cJSON_GetObjectItemCaseSensitive(out, "depth_format");
+    if (depth_format && !is(out, "depth_format", "float32"))
+        not_supported("fixed-point depth buffers (its depth is a double, tested unrounded)");
     read_shading(&cx, job);
 
     size_t n = (size_t)cx.W * cx.H;
