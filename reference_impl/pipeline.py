@@ -273,7 +273,7 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
                  ) -> tuple[Array, Array]:
     """Stage 4 for a chunk, at every sample offset: V×F×4 colours and V×F depths.
 
-    Depth is affine in window space and clamped to the depth range (:func:`_depth`);
+    Depth is affine in window space and clamped to the depth range (:class:`_Depth`);
     colours and the lighting varyings are interpolated as the case's interpolation mode
     says."""
     prim = chunk.prim
@@ -282,6 +282,7 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     inv_w = prims.inv_w[prim]
     flat_color = prims.flat[prim][:, COLOR]
     lo, hi = sorted(draw.state.depth_range)
+    depth = _Depth(prims, chunk)
     rgba = np.empty((len(samples), len(prim), 4))
     z = np.empty((len(samples), len(prim)))
     for i, (ox, oy, bias) in enumerate(samples[:, :3]):
@@ -290,29 +291,38 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
         rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max)
         if bias:
             rgba[i] += bias * precision.arithmetic_error(rgba[i], model)
-        z[i] = np.clip(_depth(prims, chunk, w, ox, oy), lo, hi)
+        z[i] = np.clip(depth.at(w, ox, oy), lo, hi)
     return rgba, z
 
 
-def _depth(prims: _Primitives, chunk: _Chunk, w: Array, ox: float, oy: float) -> Array:
-    """Window depth of the chunk's fragments at the pixel centre moved by (ox, oy).
+class _Depth:
+    """Window depth of a chunk's fragments at the pixel centre moved by (ox, oy).
 
     Triangles: the exact depth plane (:func:`depth_gradients`) through the first vertex's
     window position and depth, evaluated at the unsnapped sample position — GL interpolates
     z linearly in window space over the primitive (OpenGL 4.6 §14.6.1), and a vertex the
     clipper made keeps the depth of its exact clip-space intersection. Lines and points,
     and triangles without a plane: the screen-space weights ``w`` of their vertices' depths.
-    """
-    prim = chunk.prim
-    fz = prims.win[prim, :, 2]
-    by_weights = raster.weighted_sum(w, fz[..., None])[:, 0]
-    if prims.depth_grad is None or prims.depth_ok is None:
-        return by_weights
-    ref = prims.win[prim, 0]
-    g = prims.depth_grad[prim]
-    plane = (ref[:, 2] + g[:, 0] * (chunk.x + (0.5 + ox) - ref[:, 0])
-             + g[:, 1] * (chunk.y + (0.5 + oy) - ref[:, 1]))
-    return np.where(prims.depth_ok[prim], plane, by_weights)
+    What does not depend on the sample is worked out once per chunk."""
+
+    def __init__(self, prims: _Primitives, chunk: _Chunk) -> None:
+        prim = chunk.prim
+        self.fz = prims.win[prim, :, 2][..., None]
+        self.ok: Array | None = None
+        if prims.depth_grad is not None and prims.depth_ok is not None:
+            ref = prims.win[prim, 0]
+            g = prims.depth_grad[prim]
+            self.gx, self.gy, self.ok = g[:, 0], g[:, 1], prims.depth_ok[prim]
+            self.centre = (ref[:, 2] + self.gx * (chunk.x + 0.5 - ref[:, 0])
+                           + self.gy * (chunk.y + 0.5 - ref[:, 1]))
+
+    def at(self, w: Array, ox: float, oy: float) -> Array:
+        if self.ok is None:
+            return raster.weighted_sum(w, self.fz)[:, 0]
+        plane = self.centre + self.gx * ox + self.gy * oy
+        if self.ok.all():
+            return plane
+        return np.where(self.ok, plane, raster.weighted_sum(w, self.fz)[:, 0])
 
 
 def render(case: Case, settings: Settings | None = None, target: Precision | None = None,
@@ -330,8 +340,9 @@ def render(case: Case, settings: Settings | None = None, target: Precision | Non
     t0 = time.perf_counter()
     scene = resolve(case)
     model = precision.precision_model(case.tolerance)
-    samples = (precision.samples(model, case.output.format == "unorm8") if tolerances
-               else np.zeros((1, 4)))
+    depth_tested = any(draw.state.depth.test for draw in scene.draws)
+    samples = (precision.samples(model, case.output.format == "unorm8", depth_tested)
+               if tolerances else np.zeros((1, 4)))
     out = case.output
     W, H = out.width, out.height
     fb = Framebuffer.cleared(out, len(samples))

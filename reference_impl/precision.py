@@ -65,7 +65,7 @@ def precision_model(tolerance: Tolerance) -> PrecisionModel:
     )
 
 
-def samples(model: PrecisionModel, unorm8: bool) -> Array:
+def samples(model: PrecisionModel, unorm8: bool, depth_test: bool = True) -> Array:
     """The variants the fragment stage is evaluated at, one row ``(dx, dy, bias,
     depth_bias)`` each: the pixel centre first, then the centre moved by ``±position_px``
     along x and y; two at the centre whose depth test sees the fragment's depth moved by
@@ -73,11 +73,13 @@ def samples(model: PrecisionModel, unorm8: bool) -> Array:
     front lose, where a correct renderer's depth error allows it); for ``unorm8`` output two
     more at the centre with the fragment colour moved by ``∓(color_abs + color_rel·|c|)``
     (``bias`` −1 and +1), so that the 8-bit buffer itself shows which codes arithmetic error
-    can reach."""
+    can reach. Without a depth test (``depth_test`` false) the depth variants would be the
+    centre again, and are left out."""
     d = model.position_px
     rows = [[0.0, 0.0, 0.0, 0.0], [d, 0.0, 0.0, 0.0], [-d, 0.0, 0.0, 0.0],
-            [0.0, d, 0.0, 0.0], [0.0, -d, 0.0, 0.0], [0.0, 0.0, 0.0, -1.0],
-            [0.0, 0.0, 0.0, 1.0]]
+            [0.0, d, 0.0, 0.0], [0.0, -d, 0.0, 0.0]]
+    if depth_test:
+        rows += [[0.0, 0.0, 0.0, -1.0], [0.0, 0.0, 0.0, 1.0]]
     if unorm8:
         rows += [[0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 1.0, 0.0]]
     return np.array(rows)
