@@ -47,7 +47,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -151,15 +151,21 @@ def grader_paths() -> tuple[Path, ...]:
     package = Path(__file__).resolve().parent
     if (package.parent / ".git").exists():
         found.add(package.parent / ".git")
-    kept: list[Path] = []
-    for p in sorted(found, key=lambda p: len(p.parts)):
-        if p.exists() and not any(_within(p, k) for k in kept):
-            kept.append(p)
-    return tuple(kept)
+    return tuple(_outermost(p for p in found if p.exists()))
 
 
 def _within(path: Path, folder: Path) -> bool:
     return path == folder or folder in path.parents
+
+
+def _outermost(paths: Iterable[Path]) -> list[Path]:
+    """``paths`` less those inside another of them (a folder stands for what it holds),
+    outer first."""
+    kept: list[Path] = []
+    for p in sorted(set(paths), key=lambda p: len(p.parts)):
+        if not any(_within(p, k) for k in kept):
+            kept.append(p)
+    return kept
 
 
 def overlaps_grader(path: Path) -> Path | None:
@@ -350,27 +356,34 @@ class Cgroup:
     """One box's cgroup (cgroup2: one folder; cgroup1: one per controller): made before the
     program starts, joined by it between fork and exec, killed and removed after."""
 
-    def __init__(self, version: str, parents: Mapping[str, Path], memory_mb: int,
-                 processes: int) -> None:
+    def __init__(self, version: str, parents: Mapping[str, Path], name: str) -> None:
+        """The cgroup ``name`` under ``parents`` (one per controller), made or not."""
         self.version = version
         self.files = _CGROUP_FILES[version]
-        name = f"{BOX_PREFIX}{os.getpid()}-{secrets.token_hex(4)}"
         self.dirs = list(dict.fromkeys(parents[c] / name for c in ("memory", "pids")))
         self.memory_dir, self.pids_dir = parents["memory"] / name, parents["pids"] / name
-        for d in self.dirs:
+
+    @classmethod
+    def create(cls, version: str, parents: Mapping[str, Path], memory_mb: int,
+               processes: int) -> Cgroup:
+        """A new cgroup for a box of this process, limited to ``memory_mb`` and
+        ``processes``."""
+        cg = cls(version, parents, f"{BOX_PREFIX}{os.getpid()}-{secrets.token_hex(4)}")
+        for d in cg.dirs:
             d.mkdir()
         try:
             if version == "cgroup2":
                 _enable_v2(parents["memory"])
             limit = str(memory_mb * 1024 * 1024)
-            first, swap = self.files["memory"]
-            (self.memory_dir / first).write_text(limit)
-            if (self.memory_dir / swap).exists():
-                (self.memory_dir / swap).write_text("0" if version == "cgroup2" else limit)
-            (self.pids_dir / self.files["pids"]).write_text(str(processes))
+            first, swap = cg.files["memory"]
+            (cg.memory_dir / first).write_text(limit)
+            if (cg.memory_dir / swap).exists():
+                (cg.memory_dir / swap).write_text("0" if version == "cgroup2" else limit)
+            (cg.pids_dir / cg.files["pids"]).write_text(str(processes))
         except OSError:
-            self.remove()
+            cg.remove()
             raise
+        return cg
 
     def join(self) -> None:
         """Move the calling process in (run between fork and exec, before the user id is
@@ -440,7 +453,7 @@ def _probe_cgroups() -> tuple[str, dict[str, Path]] | None:
     if found is None:
         return None
     try:
-        Cgroup(found[0], found[1], Limits().memory_mb, Limits().processes).remove()
+        Cgroup.create(found[0], found[1], Limits().memory_mb, Limits().processes).remove()
     except OSError:
         return None
     return found
@@ -606,11 +619,7 @@ def sweep() -> None:
             for entry in parent.iterdir():
                 m = pattern.match(entry.name)
                 if m and entry.is_dir() and not _alive(int(m.group(1))):
-                    cg = Cgroup.__new__(Cgroup)
-                    cg.version, cg.files = version, _CGROUP_FILES[version]
-                    cg.dirs = [parents[c] / entry.name for c in ("memory", "pids")]
-                    cg.memory_dir, cg.pids_dir = cg.dirs[0], cg.dirs[-1]
-                    cg.remove()
+                    Cgroup(version, parents, entry.name).remove()
 
 
 # --------------------------------------------------------------------------------------
@@ -722,15 +731,9 @@ def own_paths(readable: Sequence[Path]) -> list[Path]:
     it goes through and where it ends, outer folders standing for what is in them; none
     that is already visible (a system folder), renderconf's own, or out of the box user's
     reach (:func:`visibility_problem`)."""
-    found = sorted({p for path in readable if os.path.lexists(path)
-                    for p in _link_chain(Path(path))
-                    if not in_system(p) and visibility_problem(p) is None},
-                   key=lambda p: len(p.parts))
-    kept: list[Path] = []
-    for p in found:
-        if not any(_within(p, k) for k in kept):
-            kept.append(p)
-    return kept
+    return _outermost(p for path in readable if os.path.lexists(path)
+                      for p in _link_chain(Path(path))
+                      if not in_system(p) and visibility_problem(p) is None)
 
 
 def _bwrap_argv(bwrap: str, job: JobDir, limits: Limits, hide: Sequence[Path],
@@ -897,7 +900,8 @@ def run(argv: Sequence[str], workdir: Path, limits: Limits, *,
         found = _cgroup_parents()
         if found is not None:
             with contextlib.suppress(OSError):
-                cgroup = Cgroup(found[0], found[1], limits.memory_mb, _process_cap(limits))
+                cgroup = Cgroup.create(found[0], found[1], limits.memory_mb,
+                                       _process_cap(limits))
     if cgroup is None:  # RLIMIT_NPROC counts the user's processes: a fresh user has none
         base = 0 if job.uid is not None else _user_processes()
         nproc = base + _process_cap(limits)
