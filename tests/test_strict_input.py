@@ -41,14 +41,7 @@ checks = ["color"]
 [output]
 width = 8
 height = 8
-
-[camera]
-type = "perspective"
-fovy_deg = 60.0
-near = 0.1
-far = 10.0
-eye = [0.0, 0.0, 3.0]
-
+""" + test_loader.LIT + """
 [shading]
 model = "phong"
 
