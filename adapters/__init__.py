@@ -1,10 +1,11 @@
 """Targets: one module per renderer, all behind the small :class:`Adapter` protocol.
 
-An adapter turns a case into a :class:`~renderconf.frame.Frame` with a real renderer. It
-never judges: it declares what it can express (:class:`~renderconf.capabilities.Capabilities`),
-says whether it works on this machine (:meth:`Adapter.available`), renders, and reports
-its versions and renderer strings (:meth:`Adapter.info`). Expensive state (a GL context, a
-browser page) lives for the adapter's lifetime, which the runner makes a whole run.
+An adapter turns a case into a :class:`~renderconf.model.frame.Frame` with a real renderer.
+It never judges: it declares what it can express
+(:class:`~renderconf.model.capabilities.Capabilities`), says whether it works on this
+machine (:meth:`Adapter.available`), renders, and reports its versions and renderer strings
+(:meth:`Adapter.info`). Expensive state (a GL context, a browser page) lives for the
+adapter's lifetime, which the runner makes a whole run.
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ import importlib
 from collections.abc import Mapping
 from typing import Any, Protocol, runtime_checkable
 
-from renderconf.capabilities import Capabilities
-from renderconf.case import Case
-from renderconf.frame import Frame
+from renderconf.model.capabilities import Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
 
 
 class NotSupported(Exception):  # a verdict, not an error

@@ -2,7 +2,7 @@
 
 For each case the adapter writes the fully resolved scene as ``job.json`` (schema
 ``renderconf/schema/job-1.json``) into a fresh directory, runs the program there under
-:mod:`renderconf.sandbox` (limits, a scrubbed environment, no network, the run's outputs
+:mod:`renderconf.running.sandbox` (limits, a scrubbed environment, no network, the run's outputs
 and hidden cases out of sight), and reads back the image it wrote:
 
 * exit status 0 and ``output.path`` written — the frame (PFM or EXR for float cases, PNG
@@ -27,16 +27,16 @@ from typing import Any
 
 import numpy as np
 
-from renderconf import sandbox
 from renderconf.adapters import NotSupported, RenderError
-from renderconf.capabilities import FEATURES, Capabilities
-from renderconf.case import Case
 from renderconf.errors import ImageError
-from renderconf.frame import Frame
 from renderconf.imageio import ImageMissing, read_untrusted
-from renderconf.renderers import parse_renderer
-from renderconf.sandbox import SAFE_PATH, Completed, Limits, isolation
-from renderconf.scene import JOB_FILE_FORMATS, resolve, scene_to_job
+from renderconf.model.capabilities import FEATURES, Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
+from renderconf.model.scene import JOB_FILE_FORMATS, resolve, scene_to_job
+from renderconf.running import sandbox
+from renderconf.running.renderers import parse_renderer
+from renderconf.running.sandbox import SAFE_PATH, Completed, Limits, isolation
 
 #: The exit status that says "this job needs something I cannot do".
 NOT_SUPPORTED_STATUS = 77

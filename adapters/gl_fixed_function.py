@@ -46,10 +46,10 @@ from renderconf.adapters.moderngl_target import (
     depth_storage,
     hdr_divisor,
 )
-from renderconf.capabilities import FEATURES, Capabilities
-from renderconf.case import Case
-from renderconf.frame import Frame
-from renderconf.scene import Draw, Scene, resolve
+from renderconf.model.capabilities import FEATURES, Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
+from renderconf.model.scene import Draw, Scene, resolve
 
 Array = np.ndarray
 

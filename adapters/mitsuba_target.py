@@ -10,10 +10,10 @@ Two targets share this module:
 - ``mitsuba-path`` — Mitsuba's ``path`` integrator with ``spp`` samples per pixel and a box
   filter: what a Mitsuba user sees (soft, antialiased edges; interreflection). It is
   stochastic and declared so: its frame carries ``renders`` independent renders, and the
-  judge's per-pixel statistical test (``renderconf.stochastic``) compares their mean with
+  judge's per-pixel statistical test (``renderconf.judge.statistical``) compares their mean with
   the reference's pixel integrals; its verdicts are informative.
 
-A case is converted from the resolved :class:`~renderconf.scene.Scene` (world-space meshes
+A case is converted from the resolved :class:`~renderconf.model.scene.Scene` (world-space meshes
 with normals, the camera from P and V, lights with their units converted exactly). Whatever
 a physical renderer cannot express — per-vertex lighting, GL attenuation other than the
 inverse-square law, GL spot exponents, stencil, blending, lines, points, clip-space input…
@@ -39,11 +39,11 @@ from typing import Any
 import numpy as np
 
 from renderconf.adapters import NotSupported
-from renderconf.capabilities import FEATURES, Capabilities
-from renderconf.case import Case, ClipCamera
-from renderconf.frame import Frame
+from renderconf.model.capabilities import FEATURES, Capabilities
+from renderconf.model.case import Case, ClipCamera
+from renderconf.model.frame import Frame
+from renderconf.model.scene import Scene, resolve
 from renderconf.reference_impl import color as colour
-from renderconf.scene import Scene, resolve
 
 Array = np.ndarray
 
@@ -425,7 +425,7 @@ def convex(scene: Scene, k: int) -> bool:
     """Whether draw k is planar or a closed convex surface (every vertex on one side of every
     face's plane). Its tessellation can shadow only itself near the terminator, where the
     smooth surface it stands for is still lit (nᵀl > 0)."""
-    from renderconf.case import Grid, UVSphere
+    from renderconf.model.case import Grid, UVSphere
 
     gen = scene.case.mesh[k].generator
     if isinstance(gen, (Grid, UVSphere)) and np.allclose(scene.draws[k].model[3], [0, 0, 0, 1]):
@@ -447,7 +447,7 @@ MAX_PLANAR_FACES = 256
 def single_layer(scene: Scene, g: Geometry) -> bool:
     """Whether no ray can meet two surfaces (so draw order cannot matter): one draw that is
     a grid, or planar with no two faces overlapping (:func:`planar_without_overlap`)."""
-    from renderconf.case import Grid
+    from renderconf.model.case import Grid
 
     if len(scene.draws) != 1 or not unoccluded(scene):
         return False

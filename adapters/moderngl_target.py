@@ -1,7 +1,7 @@
 """The ``moderngl`` target: raw GLSL 330 on a core-profile OpenGL context (moderngl, EGL).
 
 One standalone EGL context per adapter, kept for the whole run. Each case is drawn from
-the resolved scene (:func:`renderconf.scene.resolve`) with the GL state set exactly as the
+the resolved scene (:func:`renderconf.model.scene.resolve`) with the GL state set exactly as the
 case says — cull face and front face, depth function and mask, stencil function,
 operations and masks, blend equations and factors (separate alpha), colour mask, viewport,
 ``glDepthRange``, point size, line width — into a framebuffer without multisampling, and read
@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.capabilities import FEATURES, Capabilities
-from renderconf.case import Case
-from renderconf.frame import Frame
-from renderconf.scene import Draw, Scene, resolve
+from renderconf.model.capabilities import FEATURES, Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
+from renderconf.model.scene import Draw, Scene, resolve
 
 Array = np.ndarray
 MAX_LIGHTS = 8

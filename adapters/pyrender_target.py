@@ -45,10 +45,10 @@ import numpy as np
 
 from renderconf import __version__
 from renderconf.adapters import NotSupported
-from renderconf.capabilities import Capabilities
-from renderconf.case import Case, Light
-from renderconf.frame import Frame
-from renderconf.scene import Draw, Scene, resolve
+from renderconf.model.capabilities import Capabilities
+from renderconf.model.case import Case, Light
+from renderconf.model.frame import Frame
+from renderconf.model.scene import Draw, Scene, resolve
 
 Array = np.ndarray
 

@@ -7,9 +7,9 @@ import platform
 import numpy as np
 
 from renderconf import __version__
-from renderconf.capabilities import FEATURES, Capabilities
-from renderconf.case import Case
-from renderconf.frame import Frame
+from renderconf.model.capabilities import FEATURES, Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
 from renderconf.reference_impl.pipeline import render
 
 

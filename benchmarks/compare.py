@@ -2,7 +2,7 @@
 
 SSIM, CIEDE2000 ΔE and FLIP on a 512×512 sRGB pair (a smooth gradient with a few shapes,
 the second image shifted, noisy and tinted), each on its own and together as
-:func:`renderconf.compare.perceptual` runs them (decoding and display conversion included,
+:func:`renderconf.judge.compare.perceptual` runs them (decoding and display conversion included,
 its cache of recent results bypassed).
 Times are the best and the median of ``--repeat`` runs after one warm-up: FLIP runs on
 every core (OpenMP) and slows down by up to 3× when other processes compete for them, so
@@ -10,7 +10,7 @@ the best run is the cost of the metrics and the median shows the machine's load.
 are timed apart (colour-science's import is slow and happens once per process).
 
 Target (issue 3): SSIM + ΔE + FLIP under 0.4 s together (judged on the best run of
-:func:`~renderconf.compare.perceptual`). PASS/MISS is printed, for information.
+:func:`~renderconf.judge.compare.perceptual`). PASS/MISS is printed, for information.
 ``--breakdown`` splits ΔE into its colour-science steps.
 
     python benchmarks/compare.py
@@ -65,7 +65,7 @@ def main() -> None:
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    from renderconf import compare as C
+    from renderconf.judge import compare as C
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
     colour = C._colour()
@@ -81,7 +81,7 @@ def main() -> None:
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     print(f"{args.size}×{args.size} RGB pair, best of {n} runs after a warm-up "
           f"({os.cpu_count()} CPUs, load average {load})")
-    print(f"  imports: renderconf.compare {t_import:.3f} s, colour-science {t_colour:.3f} s, "
+    print(f"  imports: renderconf.judge.compare {t_import:.3f} s, colour-science {t_colour:.3f} s, "
           f"scikit-image + flip-evaluator {t_others:.3f} s (once per process)")
     t_ssim = timed(lambda: C.ssim(a, b), n)
     t_de = timed(lambda: C.deltae(a_lin, b_lin), n)

@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 import statistics
 
-from renderconf import runner
-from renderconf.case import Case
-from renderconf.library import find_entries
+from renderconf.model.case import Case
+from renderconf.model.library import find_entries
+from renderconf.running import runner
 
 
 def scaled(case: Case, size: int | None) -> Case:

@@ -23,8 +23,9 @@ import time
 import tomllib
 from pathlib import Path
 
-from renderconf import grading, runner
-from renderconf.library import load_library
+from renderconf import grading
+from renderconf.model.library import load_library
+from renderconf.running import runner
 
 ROOT = Path(__file__).resolve().parents[1]
 MINIRAST = ROOT / "examples" / "renderers" / "build" / "minirast"

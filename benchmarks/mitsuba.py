@@ -21,8 +21,8 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
 from renderconf.adapters import NotSupported  # noqa: E402
 from renderconf.adapters.mitsuba_target import MitsubaExact  # noqa: E402
-from renderconf.case import Case  # noqa: E402
-from renderconf.library import load_library  # noqa: E402
+from renderconf.model.case import Case  # noqa: E402
+from renderconf.model.library import load_library  # noqa: E402
 
 
 def resized(case: Case, size: int) -> Case:

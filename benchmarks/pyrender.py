@@ -28,7 +28,7 @@ from typing import Any
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
-from renderconf.case import Case, parse_case  # noqa: E402
+from renderconf.model.case import Case, parse_case  # noqa: E402
 
 TARGET_MS = 20.0
 

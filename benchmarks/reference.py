@@ -63,7 +63,7 @@ def best_of(fn: Callable[[], object], repeats: int) -> float:
 def bench_library(repeats: int = 3) -> float:
     """Render every library case with and without tolerances (best of ``repeats`` each);
     returns the total with tolerances."""
-    from renderconf.case import load_case
+    from renderconf.model.case import load_case
     from renderconf.reference_impl.pipeline import render
 
     files = sorted((ROOT / "cases").glob("*/*.toml"))
@@ -94,7 +94,7 @@ def bench_library(repeats: int = 3) -> float:
 # --------------------------------------------------------------------------------------
 
 def scale_case(count: int) -> Any:
-    from renderconf.case import parse_case
+    from renderconf.model.case import parse_case
 
     return parse_case({
         "case": {"id": f"bench.random_triangles.n{count}",

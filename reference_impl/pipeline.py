@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from renderconf.case import Case
-from renderconf.frame import MAY, MUST, MUST_NOT, ReferenceFrame
+from renderconf.model.case import Case
+from renderconf.model.frame import MAY, MUST, MUST_NOT, ReferenceFrame
+from renderconf.model.scene import Draw, Scene, resolve
 from renderconf.reference_impl import clip, precision, raster, shade, transform
 from renderconf.reference_impl.raster import Precision
 from renderconf.reference_impl.visibility import DrawState, Framebuffer, write_fragments
-from renderconf.scene import Draw, Scene, resolve
 
 Array = np.ndarray
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderconf.case import Tolerance
+from renderconf.model.case import Tolerance
 
 Array = np.ndarray
 

@@ -11,7 +11,7 @@ Vectors, all ``(N, 3)`` and unit length unless said otherwise:
 
 - ``n`` the surface normal (normalised here, as the course's shader does);
 - ``l`` towards the light: ``−normalize(direction)`` for a directional light (a light's
-  ``direction`` is where its light *travels*, see :mod:`renderconf.case`),
+  ``direction`` is where its light *travels*, see :mod:`renderconf.model.case`),
   ``normalize(position − p)`` for a point or spot light, at distance ``d = |position − p|``;
 - ``v`` towards the viewer: ``viewer_direction`` for the infinite viewer,
   ``normalize(eye − p)`` for the local viewer;
@@ -48,7 +48,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from renderconf.case import Light, Material, Shading
+from renderconf.model.case import Light, Material, Shading
 
 Array = np.ndarray
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderconf.case import BlendState, DepthState, Output, StencilState
+from renderconf.model.case import BlendState, DepthState, Output, StencilState
 from renderconf.reference_impl import color
 
 Array = np.ndarray

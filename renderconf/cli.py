@@ -22,11 +22,11 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from renderconf import renderers
-from renderconf.case import STAGES, Case, CaseError
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_depth, write_image
-from renderconf.library import Entry, LibraryError, find_entries
+from renderconf.model.case import STAGES, Case, CaseError
+from renderconf.model.library import Entry, LibraryError, find_entries
+from renderconf.running import renderers
 from renderconf.text import json_text, printable
 
 EXIT_USAGE = 2
@@ -70,7 +70,7 @@ def cli() -> None:
 
 
 def _entry_json(entry: Entry) -> dict[str, Any]:
-    from renderconf.capabilities import requirements
+    from renderconf.model.capabilities import requirements
 
     info = entry.case.case
     return {
@@ -126,7 +126,7 @@ def show(case: str) -> None:
     """Print CASE fully resolved, as JSON: the job an external renderer gets (explicit
     matrices M, V, P beside the camera parameters, every vertex attribute, materials,
     lights, state, output size and encoding)."""
-    from renderconf.scene import resolve, scene_to_job
+    from renderconf.model.scene import resolve, scene_to_job
 
     job = scene_to_job(resolve(_one(case).case))
     click.echo(json_text(job))
@@ -151,7 +151,7 @@ CONFIG_OPTION = click.option(
 def _targets(spec: str | None, config: Path | None, option: str = "--targets",
              hide: tuple[Path, ...] = ()) -> tuple[list[str], dict[str, dict[str, Any]]]:
     """The targets named by the comma-separated ``spec`` and their adapter options
-    (:func:`renderconf.renderers.resolve_targets`)."""
+    (:func:`renderconf.running.renderers.resolve_targets`)."""
     names = [t.strip() for t in spec.split(",") if t.strip()] if spec else None
     return renderers.resolve_targets(names, config, hide=hide, option=option)
 
@@ -159,7 +159,6 @@ def _targets(spec: str | None, config: Path | None, option: str = "--targets",
 def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:
     """The ``render(case) -> Frame`` function of ``target``, in this process."""
     from renderconf import adapters
-
     try:
         adapter = adapters.create(target, options)
     except (ImportError, AttributeError) as exc:
@@ -420,8 +419,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from renderconf import runner
-    from renderconf.results import Result
+    from renderconf.running import runner
+    from renderconf.running.results import Result
 
     if shaders and targets_spec is None:
         targets_spec = "moderngl"
@@ -483,7 +482,7 @@ def _write_reports(out: Path) -> None:
 
 
 def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
-    from renderconf.results import VERDICTS
+    from renderconf.running.results import VERDICTS
 
     table = Table(title=f"{len({r.case_id for r in the_run.results})} cases × "
                         f"{len(targets)} target{'s' if len(targets) != 1 else ''}",
@@ -542,8 +541,8 @@ def compare_command(first: Path, second: Path, encoding: str, gamma: float, out:
       renderconf compare reference.png mine.png
       renderconf compare a.exr b.exr --encoding linear --out maps/ --json
     """
-    from renderconf import compare as judge
     from renderconf.imageio import read_image
+    from renderconf.judge import compare as judge
 
     a, b = read_image(first), read_image(second)
     try:
@@ -602,7 +601,7 @@ def doctor(as_json: bool, config: Path | None) -> None:
     Each target is started in a process of its own, as a run would start it, and asked
     whether it is available; its versions and renderer strings are listed.
     """
-    from renderconf.runner import TargetProcess
+    from renderconf.running.runner import TargetProcess
 
     rows = []
     names, options = _targets(None, config)
@@ -641,8 +640,7 @@ def doctor(as_json: bool, config: Path | None) -> None:
 def _external_row() -> dict[str, Any]:
     """Any program through the job protocol: the sandbox it runs in here, weaker
     mechanisms named (docs/security.md)."""
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     iso = sandbox.isolation()
     return {"target": "external:COMMAND", "available": True,
             "why": "any program, through the job protocol (docs/external.md)",

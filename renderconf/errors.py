@@ -1,7 +1,7 @@
 """Errors that are the user's to fix, shown as a message and never as a traceback.
 
 :class:`UsageError` covers wrong arguments, unknown names and files that cannot be read or
-written. Malformed case files raise :class:`renderconf.case.CaseError` instead, which names
+written. Malformed case files raise :class:`renderconf.model.case.CaseError` instead, which names
 the file, the key and what was expected. The CLI prints either and exits with status 2.
 """
 

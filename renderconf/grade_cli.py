@@ -17,8 +17,8 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from renderconf.case import CaseError
 from renderconf.errors import UsageError
+from renderconf.model.case import CaseError
 from renderconf.text import printable
 
 EXIT_USAGE = 2
@@ -75,7 +75,7 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
       renderconf grade submissions/ --rubric examples/grading/rubric.toml --jobs 2
       renderconf grade submissions/ --rubric rubric.toml --hidden-cases hidden/ -o grades
     """
-    from renderconf.library import LibraryError
+    from renderconf.model.library import LibraryError
 
     ctx = click.get_current_context()
     try:
@@ -96,8 +96,8 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from renderconf import grading
-    from renderconf.library import load_library
-    from renderconf.results import Result
+    from renderconf.model.library import load_library
+    from renderconf.running.results import Result
 
     if not rubric_path.is_file():
         raise UsageError(f"--rubric {rubric_path}: no such file")
@@ -154,7 +154,7 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
 
 def _summary(scores: list[Any], out: Path, seconds: float) -> None:
     from renderconf import grading
-    from renderconf.results import VERDICTS
+    from renderconf.running.results import VERDICTS
 
     table = Table(title=f"{len(scores)} submission{'s' if len(scores) != 1 else ''} graded "
                         f"in {seconds:.1f} s", title_justify="left")

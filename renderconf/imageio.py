@@ -1,7 +1,7 @@
 """Writing and reading frames as image files.
 
 Every function here speaks one array layout: H×W×4 float32, RGBA, **row 0 at the top**
-(the layout of :class:`renderconf.frame.Frame`). The file format follows the extension:
+(the layout of :class:`renderconf.model.frame.Frame`). The file format follows the extension:
 
 ``.npy``
     The array itself (NumPy format, float32, H×W×4, row 0 at the top). Exact.
@@ -105,7 +105,7 @@ def write_image(path: str | Path, image: Any, *, encoding_done: bool = True,
     extension names, creating the folder if needed; returns the path.
 
     ``encoding_done`` says the values are already in their output encoding (a
-    :class:`~renderconf.frame.Frame` always is). With ``encoding_done=False`` the values are
+    :class:`~renderconf.model.frame.Frame` always is). With ``encoding_done=False`` the values are
     taken as linear light, and a PNG gets them sRGB-encoded (exact curve; alpha as it is)
     before quantisation. The float formats always store the values exactly as given. An
     EXR file also gets ``depth`` (H×W window depth, row 0 at the top), if given, as its

@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from renderconf.case import STAGES, Case
+from renderconf.model.case import STAGES, Case
 
 _KEY_TARGET = pytest.StashKey[Any]()
 _KEY_RUN = pytest.StashKey[Any]()
@@ -76,8 +76,7 @@ class CaseItem(pytest.Item):
         self.add_marker(pytest.mark.renderconf)
 
     def runtest(self) -> None:
-        from renderconf import runner
-
+        from renderconf.running import runner
         config = self.config
         target = config.stash.get(_KEY_TARGET, None)
         if target is None:
@@ -140,10 +139,10 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     """Add the case items before -k / -m select among them."""
     if not config.getoption("--renderconf-target"):
         return
-    from renderconf.case import CaseError
     from renderconf.errors import UsageError
-    from renderconf.library import LibraryError, find_entries
-    from renderconf.renderers import resolve_targets
+    from renderconf.model.case import CaseError
+    from renderconf.model.library import LibraryError, find_entries
+    from renderconf.running.renderers import resolve_targets
 
     target = config.getoption("--renderconf-target")
     given = config.getoption("--renderconf-config")

@@ -20,7 +20,7 @@ from .junit import write_junit
 def write_all(run_dir: Path) -> Path:
     """The HTML report and ``junit.xml`` of the run in ``run_dir`` (from its
     ``results.json``); returns the path of ``index.html``."""
-    from renderconf.results import Run
+    from renderconf.running.results import Run
 
     run_dir = Path(run_dir)
     the_run = Run.load(run_dir / "results.json")

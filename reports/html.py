@@ -33,7 +33,7 @@ import jinja2
 import numpy as np
 from markupsafe import Markup
 
-from renderconf.results import VERDICT_ORDER, VERDICTS, Result, Run, safe_name, write_atomic
+from renderconf.running.results import VERDICT_ORDER, VERDICTS, Result, Run, safe_name, write_atomic
 
 from . import images
 
@@ -56,7 +56,7 @@ _META_FIRST = ("time", "started", "finished", "git_commit", "git", "command", "c
 
 def case_filename(case_id: str) -> str:
     """The file name of a case's page inside ``cases/``: the id through the run's one
-    :func:`~renderconf.results.safe_name` (bounded, hashed when changed), as the arrays'
+    :func:`~renderconf.running.results.safe_name` (bounded, hashed when changed), as the arrays'
     folders are named."""
     return safe_name(case_id) + ".html"
 
@@ -506,5 +506,5 @@ def write_report(run_dir: str | Path, run: Run | None = None) -> Path:
 
 
 def _write(path: Path, text: str) -> Path:
-    """Write a page atomically, 0644 (:func:`~renderconf.results.write_atomic`)."""
+    """Write a page atomically, 0644 (:func:`~renderconf.running.results.write_atomic`)."""
     return write_atomic(path, lambda f: f.write(text.encode("utf-8")))

@@ -4,7 +4,7 @@ Every picture on a report page comes from here: the reference and target frames 
 values clipped to [0, 1], then 8-bit), the difference (scaled so that its maximum is white),
 the ΔE, SSIM and FLIP maps through one colour ramp (bright = different), and the coverage
 classes and error classes as flat colours. All arrays have row 0 at the top, like
-:class:`renderconf.frame.Frame`.
+:class:`renderconf.model.frame.Frame`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ RAMP_STOPS: tuple[tuple[float, tuple[int, int, int]], ...] = (
     (1.0, (252, 253, 191)),
 )
 
-#: Coverage classes (renderconf.frame: 0 must-not, 1 may, 2 must) → colour and label.
+#: Coverage classes (renderconf.model.frame: 0 must-not, 1 may, 2 must) → colour and label.
 COVERAGE_CLASSES: tuple[tuple[int, str, str], ...] = (
     (2, "must", "#f2f2f2"),
     (1, "may", "#e69f00"),

@@ -10,7 +10,7 @@ import json
 from importlib import resources
 from typing import Any
 
-from renderconf.results import SCHEMA_ID
+from renderconf.running.results import SCHEMA_ID
 
 #: The schema file for each ``schema`` value of results.json.
 SCHEMA_FILES = {SCHEMA_ID: "results-1.json"}

@@ -14,7 +14,7 @@ import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from renderconf.results import Result, Run, write_atomic
+from renderconf.running.results import Result, Run, write_atomic
 
 # Characters XML 1.0 cannot hold at all (even escaped): most C0 controls, surrogates,
 # U+FFFE/U+FFFF. A target's log (ANSI colours, stray NULs) can contain them.

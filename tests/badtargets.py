@@ -17,9 +17,9 @@ import numpy as np
 
 from renderconf.adapters import NotSupported
 from renderconf.adapters.reference import ReferenceAdapter
-from renderconf.capabilities import FEATURES, Capabilities
-from renderconf.case import Case
-from renderconf.frame import Frame
+from renderconf.model.capabilities import FEATURES, Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
 
 #: The case the selective adapters misbehave on.
 VICTIM = "raster.fill_rule.fan"

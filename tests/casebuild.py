@@ -1,7 +1,7 @@
 """Terse builders of case dicts for the reference-pipeline tests.
 
 Everything here is plain data: a case is built as the dict a TOML file would parse to and
-validated by :func:`renderconf.case.parse_case`, so the tests go through the same loader
+validated by :func:`renderconf.model.case.parse_case`, so the tests go through the same loader
 as the library. Window coordinates follow GL: origin bottom-left, y up, pixel (i, j) covers
 ``[i, i+1] × [j, j+1]``.
 """
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.case import Case, parse_case
+from renderconf.model.case import Case, parse_case
 
 Vec = Sequence[float]
 WHITE = (1.0, 1.0, 1.0, 1.0)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from renderconf.case import Case, parse_case
+from renderconf.model.case import Case, parse_case
 
 
 def _base(id_: str, shading: dict[str, Any], lights: list[dict[str, Any]],

@@ -3,7 +3,7 @@
 It draws clip-space positions with per-vertex colours exactly as given: no camera, no
 shading, no MSAA, into an RGBA32F framebuffer (plus a 24-bit depth buffer when asked),
 and reads the image back with row 0 at the *top* (``glReadPixels`` rows are bottom-up), the
-convention of :class:`renderconf.frame.Frame`.
+convention of :class:`renderconf.model.frame.Frame`.
 
 - :func:`context` — one cached standalone EGL context per process (GL ≥ 3.3 core);
   :class:`GLUnavailable` when it cannot be made (no libEGL, no Mesa driver).

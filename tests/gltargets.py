@@ -9,10 +9,10 @@ from typing import Any
 
 import pytest
 
-from renderconf import runner
-from renderconf.case import Case
-from renderconf.library import find_entries
-from renderconf.results import Result
+from renderconf.model.case import Case
+from renderconf.model.library import find_entries
+from renderconf.running import runner
+from renderconf.running.results import Result
 
 
 def library() -> list[Case]:

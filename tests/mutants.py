@@ -28,8 +28,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from renderconf.adapters.reference import ReferenceAdapter
-from renderconf.capabilities import Capabilities
-from renderconf.case import (
+from renderconf.model.capabilities import Capabilities
+from renderconf.model.case import (
     BlendState,
     Case,
     DepthState,
@@ -42,10 +42,10 @@ from renderconf.case import (
     StencilState,
     UVSphere,
 )
-from renderconf.frame import Frame
+from renderconf.model.frame import Frame
+from renderconf.model.scene import camera_matrices, grid, uv_sphere
 from renderconf.reference_impl import clip, color, raster, shade, transform
 from renderconf.reference_impl.pipeline import Settings, render
-from renderconf.scene import camera_matrices, grid, uv_sphere
 
 Array = np.ndarray
 

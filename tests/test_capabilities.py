@@ -9,9 +9,9 @@ import pytest
 from casebuild import ADD, make_case
 from click.testing import CliRunner
 
-from renderconf.capabilities import Capabilities, requirements
 from renderconf.cli import cli
-from renderconf.features import FEATURES
+from renderconf.model.capabilities import Capabilities, requirements
+from renderconf.model.features import FEATURES
 
 TRI = [[-0.5, -0.5, 0, 1], [0.5, -0.5, 0, 1], [0, 0.5, 0, 1]]
 

@@ -16,11 +16,11 @@ import pytest
 from click.testing import CliRunner, Result
 
 from renderconf import cli as cli_module
-from renderconf.case import Case
 from renderconf.cli import cli
-from renderconf.frame import Frame
 from renderconf.imageio import read_image
-from renderconf.library import load_library
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame
+from renderconf.model.library import load_library
 
 LIBRARY_CASE = "raster.fill_rule.shared_diagonal"
 PIPELINE = Path(str(files("renderconf.reference_impl"))) / "pipeline.py"

@@ -17,8 +17,8 @@ import pytest
 from click.testing import CliRunner
 
 from renderconf.cli import cli
-from renderconf.library import find_entries
-from renderconf.results import Run
+from renderconf.model.library import find_entries
+from renderconf.running.results import Run
 
 TESTS = Path(__file__).resolve().parent
 RASTER = [e.id for e in find_entries(["raster.*"])]
@@ -173,7 +173,7 @@ def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
     assert ref["output"] == "float32" and ref["features"] > 10
     assert ref["stochastic"] is False
     # the sandbox external renderers get here, each weaker mechanism named
-    from renderconf.sandbox import isolation
+    from renderconf.running.sandbox import isolation
 
     iso = isolation()
     assert rows["external:COMMAND"]["info"]["isolation"] == f"{iso.kind} ({iso.description})"

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from casebuild import make_case, mesh
 
-from renderconf import compare as C
-from renderconf.case import Case, load_case
-from renderconf.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
+from renderconf.judge import compare as C
+from renderconf.model.case import Case, load_case
+from renderconf.model.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
 from renderconf.reference_impl.pipeline import Settings, render
 from renderconf.reference_impl.raster import Precision
 
@@ -179,7 +179,7 @@ def test_display_conversion_shortcut_for_srgb() -> None:
 def test_numpy_print_options_survive_the_colour_import() -> None:
     """In a fresh process: other tests import colour themselves."""
     code = ("import numpy as np; before = np.get_printoptions(); "
-            "from renderconf import compare; compare._colour(); "
+            "from renderconf.judge import compare; compare._colour(); "
             "assert np.get_printoptions() == before, np.get_printoptions(); "
             "import colour; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

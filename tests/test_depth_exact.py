@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 from casebuild import make_case, mesh
 
-from renderconf import runner
-from renderconf.case import Case, CaseError, load_case
-from renderconf.frame import MUST
+from renderconf.model.case import Case, CaseError, load_case
+from renderconf.model.frame import MUST
 from renderconf.reference_impl.pipeline import render
+from renderconf.running import runner
 
 Vert = tuple[Fraction, Fraction, Fraction, Fraction]
 W = H = 32

@@ -24,12 +24,13 @@ from typing import Any
 
 import pytest
 
-from renderconf import adapters, renderers, runner
+from renderconf import adapters
 from renderconf.adapters import NotSupported
-from renderconf.capabilities import requirements
-from renderconf.library import find_cases, load_library
-from renderconf.results import Result
-from renderconf.scene import resolve, scene_to_job
+from renderconf.model.capabilities import requirements
+from renderconf.model.library import find_cases, load_library
+from renderconf.model.scene import resolve, scene_to_job
+from renderconf.running import renderers, runner
+from renderconf.running.results import Result
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "renderers"

@@ -31,13 +31,14 @@ import pytest
 from casebuild import make_case
 from conftest import SYSTEM_PYTHON
 
-from renderconf import adapters, runner
-from renderconf.case import Case, CaseError
-from renderconf.library import load_library
-from renderconf.renderers import load_config, parse_renderer
-from renderconf.results import Run
-from renderconf.sandbox import isolation
-from renderconf.scene import resolve, scene_to_job
+from renderconf import adapters
+from renderconf.model.case import Case, CaseError
+from renderconf.model.library import load_library
+from renderconf.model.scene import resolve, scene_to_job
+from renderconf.running import runner
+from renderconf.running.renderers import load_config, parse_renderer
+from renderconf.running.results import Run
+from renderconf.running.sandbox import isolation
 
 PROGRAM = Path(__file__).resolve().parent / "external_programs" / "behave.py"
 SCHEMA = resources.files("renderconf") / "schema" / "job-1.json"
@@ -479,8 +480,7 @@ def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(
     """The program may run 600 s, the runner waits 3: it kills the worker, whose scratch
     folder goes with it, and whose box (its job folder, mounted or not, and its cgroup)
     is swept away as soon as the worker is gone."""
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     scratch_parent = tmp_path / "tmp"
     scratch_parent.mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch_parent))
@@ -511,8 +511,7 @@ def without(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
     """Pretend some programs are not installed; the isolation is probed afresh."""
     import shutil
 
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     real = shutil.which
 
     def hide(*names: str) -> Any:
@@ -560,7 +559,7 @@ def test_without_either_the_program_still_runs_with_its_limits(without: Any,
 
 
 def test_docs_list_every_feature_a_renderer_can_claim() -> None:
-    from renderconf.features import FEATURES
+    from renderconf.model.features import FEATURES
 
     docs = (Path(__file__).resolve().parents[1] / "docs" / "external.md").read_text()
     table = docs.split("They are:\n\n", 1)[1].split("\n\n", 1)[0]

@@ -28,11 +28,11 @@ import glharness as glh
 import numpy as np
 import pytest
 
-from renderconf.case import Case, parse_case
-from renderconf.frame import MAY, MUST, ReferenceFrame
+from renderconf.model.case import Case, parse_case
+from renderconf.model.frame import MAY, MUST, ReferenceFrame
+from renderconf.model.scene import resolve
 from renderconf.reference_impl.pipeline import Settings, render
 from renderconf.reference_impl.raster import Precision
-from renderconf.scene import resolve
 
 pytestmark = pytest.mark.gl
 

@@ -18,12 +18,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from renderconf import grading, policy, runner, sandbox
-from renderconf.case import CaseError, load_case
+from renderconf import grading
 from renderconf.cli import _Group, cli
 from renderconf.grade_cli import grade_command
-from renderconf.library import find_entries
-from renderconf.results import Check, Result
+from renderconf.judge import policy
+from renderconf.model.case import CaseError, load_case
+from renderconf.model.library import find_entries
+from renderconf.running import runner, sandbox
+from renderconf.running.results import Check, Result
 
 ROOT = Path(__file__).resolve().parents[1]
 SHADERS = ROOT / "examples" / "shaders"
@@ -519,7 +521,7 @@ def test_runs_share_one_reference_cache(tmp_path: Path, monkeypatch: pytest.Monk
 
 def test_reference_cache_renders_a_frame_once_for_concurrent_callers(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    from renderconf.capabilities import Capabilities
+    from renderconf.model.capabilities import Capabilities
     from renderconf.reference_impl import pipeline
 
     calls: list[str] = []
@@ -749,9 +751,9 @@ def _grade_cli(subs: Path, rubric: str, cases: list[str], out: Path
 
 def test_the_images_are_what_the_profiles_say(tmp_path: Path) -> None:
     """The premise of the grading tests below, judged directly (no submission)."""
-    from renderconf.capabilities import Capabilities
-    from renderconf.features import FEATURES
-    from renderconf.frame import Frame
+    from renderconf.model.capabilities import Capabilities
+    from renderconf.model.features import FEATURES
+    from renderconf.model.frame import Frame
 
     (case,) = _cases([XYZ])
     rgb = _reference_rgb(XYZ)

@@ -8,12 +8,12 @@ import dataclasses
 
 import numpy as np
 
-from renderconf import compare
 from renderconf.adapters.reference import ReferenceAdapter
-from renderconf.case import Case
-from renderconf.frame import MAY, Frame
-from renderconf.library import find_cases
-from renderconf.runner import ReferenceCache, judge_frame
+from renderconf.judge import compare
+from renderconf.model.case import Case
+from renderconf.model.frame import MAY, Frame
+from renderconf.model.library import find_cases
+from renderconf.running.runner import ReferenceCache, judge_frame
 
 
 def _case(case_id: str) -> Case:

@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 from casebuild import ADD, WHITE, lit, make_case, win_mesh, yup
 
-from renderconf.case import Case
-from renderconf.frame import MAY, MUST, MUST_NOT
+from renderconf.model.case import Case
+from renderconf.model.frame import MAY, MUST, MUST_NOT
 from renderconf.reference_impl.pipeline import render
 
 Point = tuple[Fraction, Fraction]

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from renderconf.case import STAGES, CaseError, load_case
 from renderconf.cli import cli
 from renderconf.errors import UsageError
-from renderconf.library import (
+from renderconf.model.case import STAGES, CaseError, load_case
+from renderconf.model.library import (
     LibraryError,
     case_files,
     find_cases,

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from casebuild import WHITE, make_case, mesh
 
-from renderconf.case import load_case, parse_case
-from renderconf.frame import MAY
+from renderconf.model.case import load_case, parse_case
+from renderconf.model.frame import MAY
 from renderconf.reference_impl.pipeline import render
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +48,7 @@ SPOT_SCENE: dict[str, Any] = {
 
 _SCRIPT = """
 import hashlib, json, sys
-from renderconf.case import parse_case
+from renderconf.model.case import parse_case
 from renderconf.reference_impl.pipeline import render
 f = render(parse_case(json.loads(sys.stdin.read())))
 print(hashlib.sha256(f.color.tobytes()).hexdigest(),

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from casebuild import make_case, mesh
 
-from renderconf import compare as C
-from renderconf.case import Case, load_case
-from renderconf.compare import Comparison
-from renderconf.frame import Frame
-from renderconf.policy import PROFILE_TIERS, THRESHOLDS, judge
+from renderconf.judge import compare as C
+from renderconf.judge.compare import Comparison
+from renderconf.judge.policy import PROFILE_TIERS, THRESHOLDS, judge
+from renderconf.model.case import Case, load_case
+from renderconf.model.frame import Frame
 from renderconf.reference_impl.pipeline import render
-from renderconf.results import Result
+from renderconf.running.results import Result
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 64  # 4096 pixels: the weak coverage allowance is max(1, ⌊4.096⌋) = 4

@@ -12,8 +12,8 @@ from pathlib import Path
 import badtargets
 import pytest
 
-from renderconf.library import find_entries
-from renderconf.results import Run
+from renderconf.model.library import find_entries
+from renderconf.running.results import Run
 
 pytest_plugins = ["pytester"]
 

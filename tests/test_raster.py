@@ -24,7 +24,7 @@ from casebuild import (
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from renderconf.frame import MAY, MUST, MUST_NOT
+from renderconf.model.frame import MAY, MUST, MUST_NOT
 from renderconf.reference_impl import raster
 from renderconf.reference_impl.pipeline import Settings, render
 from renderconf.reference_impl.raster import Precision

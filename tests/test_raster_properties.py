@@ -13,7 +13,7 @@ from casebuild import ADD, WHITE, exact_coverage, exact_ndc, make_case, mesh, yu
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from renderconf.frame import MAY, MUST
+from renderconf.model.frame import MAY, MUST
 from renderconf.reference_impl.pipeline import render
 from renderconf.reference_impl.raster import Precision
 

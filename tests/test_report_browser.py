@@ -29,7 +29,7 @@ from test_reports import (
 )
 
 from renderconf.reports import case_filename, write_report
-from renderconf.results import Run
+from renderconf.running.results import Run
 
 CHROMIUM = os.environ.get("RENDERCONF_CHROMIUM", "/usr/bin/chromium")
 #: The flags that work headless on this platform (docs: PLATFORM, WebGL 2 target).

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from renderconf.frame import MAY, MUST, MUST_NOT
-from renderconf.library import find_cases
+from renderconf.model.frame import MAY, MUST, MUST_NOT
+from renderconf.model.library import find_cases
 from renderconf.reference_impl.pipeline import render
 from renderconf.reports import (
     case_filename,
@@ -35,7 +35,7 @@ from renderconf.reports import (
     write_report,
 )
 from renderconf.reports.html import FLOAT_PIXELS, fmt_num, paragraphs, safe_name
-from renderconf.results import VERDICTS, Check, Result, Run
+from renderconf.running.results import VERDICTS, Check, Result, Run
 
 XSS_TITLE = '<script>alert(1)</script> & "friends" <b>bold</b>'
 XSS_CASE = "report.markup.title_is_text"

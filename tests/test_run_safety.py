@@ -25,12 +25,12 @@ import pytest
 import test_external
 from conftest import SYSTEM_PYTHON
 
-from renderconf import case as case_module
-from renderconf import runner
 from renderconf.errors import UsageError
-from renderconf.library import find_entries
+from renderconf.model import case as case_module
+from renderconf.model.library import find_entries
 from renderconf.reports import case_filename
-from renderconf.results import NAME_MAX, Result, Run, safe_name
+from renderconf.running import runner
+from renderconf.running.results import NAME_MAX, Result, Run, safe_name
 
 TESTS = Path(__file__).resolve().parent
 BEHAVE = TESTS / "external_programs" / "behave.py"

@@ -21,10 +21,10 @@ from typing import Any
 import badtargets
 import pytest
 
-from renderconf import runner
-from renderconf.case import Case
-from renderconf.library import find_entries
-from renderconf.results import VERDICTS, Result, Run
+from renderconf.model.case import Case
+from renderconf.model.library import find_entries
+from renderconf.running import runner
+from renderconf.running.results import VERDICTS, Result, Run
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent

@@ -30,10 +30,11 @@ from casebuild import make_case
 from click.testing import CliRunner
 from conftest import SYSTEM_PYTHON
 
-from renderconf import adapters, sandbox
-from renderconf.case import Case
+from renderconf import adapters
 from renderconf.grade_cli import grade_command
 from renderconf.imageio import write_image
+from renderconf.model.case import Case
+from renderconf.running import sandbox
 
 ATTACK = Path(__file__).resolve().parent / "external_programs" / "attack.py"
 ISO = sandbox.isolation()
@@ -262,7 +263,7 @@ def test_a_fork_tree_stops_at_the_process_limit() -> None:
 def test_leftovers_of_a_killed_process_are_swept() -> None:
     """A worker killed while its box's job folder (and cgroup) exist leaves them behind;
     the next box (sweep) removes them."""
-    code = ("import sys, time; from renderconf import sandbox\n"
+    code = ("import sys, time; from renderconf.running import sandbox\n"
             "with sandbox.job_dir(sandbox.Limits(output_mb=1)) as w:\n"
             "    print(w, flush=True); time.sleep(600)\n")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
@@ -310,8 +311,7 @@ def test_a_png_bomb_is_refused_by_its_header_at_little_cost_to_the_worker(
     """A 12000×12000 PNG of a few hundred KB (≈ 400 MB as 8-bit RGB, 2.3 GB as the float
     RGBA the judge works in) for a 12×8 case: wrong size, said from the header. The worker
     that read it (the target's process, where the adapter runs) peaks far below either."""
-    from renderconf import runner
-
+    from renderconf.running import runner
     bomb = renderer_dir / "bomb.png"
     bomb.write_bytes(_png_bomb(12000, 12000))
     assert bomb.stat().st_size < 1 << 20
@@ -509,8 +509,8 @@ def test_the_programs_environment_never_reaches_the_launcher(renderer_dir: Path)
 
 
 def test_an_environment_name_that_is_not_a_name_is_refused() -> None:
-    from renderconf.case import CaseError
-    from renderconf.renderers import parse_renderer
+    from renderconf.model.case import CaseError
+    from renderconf.running.renderers import parse_renderer
 
     for key in ("A=B", "1X", "--chdir", ""):
         with pytest.raises(CaseError, match="expected variable names"):
@@ -564,7 +564,6 @@ def test_a_linked_submission_file_or_folder_is_not_followed(tmp_path: Path) -> N
     """The grader reads submissions with its own rights: a submission.toml that links to
     a root-only file (or another student's) is refused, its target never read."""
     from renderconf import grading
-
     secret = tmp_path / "secret.toml"
     secret.write_text('secret_token = "s3cr3t"\n')
     secret.chmod(0o600)
@@ -635,7 +634,6 @@ def test_a_build_nesting_folders_past_any_depth_is_the_submissions_error(
         tmp_path: Path) -> None:
     """Sealing what it built cannot walk it: the submission's error, not the grader's."""
     from renderconf import grading
-
     sub = tmp_path / "subs" / "deep"
     sub.mkdir(parents=True)
     (sub / "submission.toml").write_text(
@@ -656,7 +654,6 @@ def test_the_gradebook_holds_no_formula_and_no_control_character(tmp_path: Path)
     import csv
 
     from renderconf import grading
-
     scores = [grading.SubmissionScore("=HYPERLINK(\"http://x\")", "command", 0, 1, []),
               grading.SubmissionScore("ann", "command", 0, 1, [],
                                       error="build failed (\x1b]0;title\x07)")]

@@ -19,11 +19,11 @@ from mutants import MUTANTS, Mutant, TruncatingUnorm8
 
 from renderconf.adapters import Adapter
 from renderconf.adapters.reference import ReferenceAdapter
-from renderconf.case import STAGES, Case
-from renderconf.frame import Frame
-from renderconf.library import load_library
+from renderconf.model.case import STAGES, Case
+from renderconf.model.frame import Frame
+from renderconf.model.library import load_library
 from renderconf.reference_impl import clip, color, raster, shade, transform
-from renderconf.runner import ReferenceCache, judge_frame
+from renderconf.running.runner import ReferenceCache, judge_frame
 
 CASES: list[Case] = load_library()
 BY_ID: dict[str, Case] = {c.id: c for c in CASES}

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from renderconf.case import Light, Material, Shading
+from renderconf.model.case import Light, Material, Shading
 from renderconf.reference_impl.shade import (
     apply_hdr,
     attenuation,

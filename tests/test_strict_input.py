@@ -16,13 +16,13 @@ import test_loader
 from click.testing import CliRunner
 
 from renderconf import cli as cli_module
-from renderconf.case import ID_MAX_LENGTH, CaseError, load_case
 from renderconf.cli import cli
-from renderconf.library import LibraryError, load_library
+from renderconf.model.case import ID_MAX_LENGTH, CaseError, load_case
+from renderconf.model.library import LibraryError, load_library
 from renderconf.reference_impl import transform
 from renderconf.reference_impl.pipeline import render
-from renderconf.renderers import load_config
-from renderconf.results import Result
+from renderconf.running.renderers import load_config
+from renderconf.running.results import Result
 from renderconf.text import json_text, printable
 
 #: test_loader's valid case, with colours to break

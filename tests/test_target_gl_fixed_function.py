@@ -14,7 +14,7 @@ import pytest
 from gl_variants import variants
 from gltargets import check_pass, library, start
 
-from renderconf import runner
+from renderconf.running import runner
 
 pytestmark = pytest.mark.gl
 

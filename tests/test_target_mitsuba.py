@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from renderconf import stochastic
-from renderconf.case import parse_case
-from renderconf.library import load_library
-from renderconf.runner import ReferenceCache, TargetProcess, evaluate, judge_frame
+from renderconf.judge import statistical
+from renderconf.model.case import parse_case
+from renderconf.model.library import load_library
+from renderconf.running.runner import ReferenceCache, TargetProcess, evaluate, judge_frame
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 if not HAVE_MITSUBA:
@@ -184,7 +184,7 @@ def _library_case(case_id: str):
 def test_path_target_passes_the_statistical_test_where_physics_agrees(
         path_target: mt.MitsubaPath, references: ReferenceCache, case_id: str) -> None:
     """Mitsuba's path-traced pixels, noisy (environment light, antialiased edges) or not,
-    average to the reference's pixel integrals (renderconf.stochastic)."""
+    average to the reference's pixel integrals (renderconf.judge.statistical)."""
     case = _library_case(case_id)
     frame = path_target.render(case)
     assert frame.samples is not None and frame.samples.shape[0] == path_target.renders
@@ -222,7 +222,7 @@ def test_a_path_traced_image_of_another_scene_fails_the_statistical_test(
         case, path_target.render(brighter), path_target.capabilities, references)
     assert verdict == "fail" and reason.startswith("statistical:")
     # every lit pixel that no edge crosses
-    exp = stochastic.expectation(case)
+    exp = statistical.expectation(case)
     interior = int(((exp.mean.max(axis=-1) > 0.05) & ~exp.edge).sum())
     assert interior > 100 and metrics["statistical"]["rejected"] >= interior
 
@@ -245,7 +245,7 @@ def test_a_tessellated_sphere_differs_only_at_its_shadow_terminator(
     assert verdict == "fail" and 0 < stats["rejected"] <= 8
     assert frame.samples is not None
     mean = frame.samples.mean(axis=0)
-    expected = stochastic.expectation(case).mean
+    expected = statistical.expectation(case).mean
     for x, y in stats["examples"]:
         assert 0.0 < expected[y, x].max() < 0.02, (x, y)  # faintly lit: the terminator
         assert np.all(mean[y, x] <= expected[y, x]) and mean[y, x].max() < 0.6 * \

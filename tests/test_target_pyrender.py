@@ -3,7 +3,7 @@ policy, every unsupported one says why, depth comes back as window-space depth f
 camera types (and converts to eye distance in closed form), and pyrender's own PBR shading
 renders plausibly.
 
-The adapters run in their worker process (:class:`renderconf.runner.TargetProcess`), one
+The adapters run in their worker process (:class:`renderconf.running.runner.TargetProcess`), one
 per test module, as in a real run. Without pyrender or EGL the tests skip with the reason,
 except in CI (``CI`` set), where that is a failure.
 """
@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from casebuild import make_case
 
-from renderconf.case import Case
-from renderconf.library import load_library
+from renderconf.model.case import Case
+from renderconf.model.library import load_library
 from renderconf.reference_impl import transform
-from renderconf.runner import ReferenceCache, TargetProcess, evaluate
+from renderconf.running.runner import ReferenceCache, TargetProcess, evaluate
 
 pytestmark = pytest.mark.gl
 

@@ -45,9 +45,9 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.capabilities import requirements
-from renderconf.case import Case
-from renderconf.compare import _num, _xy_list
+from renderconf.judge.compare import _num, _xy_list
+from renderconf.model.capabilities import requirements
+from renderconf.model.case import Case
 
 Array = np.ndarray
 

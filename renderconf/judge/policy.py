@@ -14,7 +14,7 @@ threshold of the first tier holds, ``warn`` when the first fails but the second 
 - ``perceptual`` cases (cross-paradigm comparisons): only the perceptual metrics decide —
   the limits below pass, up to twice them warns;
 - ``statistical`` (a stochastic target's profile, never a case's): the per-pixel test of
-  :mod:`renderconf.stochastic` alone, pass or fail.
+  :mod:`renderconf.judge.statistical` alone, pass or fail.
 
 Which thresholds of a tier apply follows the case's ``checks``: ``coverage``, ``color``,
 ``depth``, ``perceptual`` (perceptual thresholds apply to every ``perceptual``-profile case);
@@ -27,9 +27,9 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
-from renderconf.case import Case
-from renderconf.compare import Comparison
-from renderconf.results import Check
+from renderconf.judge.compare import Comparison
+from renderconf.model.case import Case
+from renderconf.running.results import Check
 
 #: How far beyond the perceptual limits a result still warns instead of failing.
 WARN_FACTOR = 2.0
@@ -115,7 +115,7 @@ THRESHOLDS: dict[str, tuple[Threshold, ...]] = {
                   "No pixel's mean over the independent renders may differ from the "
                   "reference's pixel integral by more than its allowance and noise: "
                   "Student's t per pixel and channel, Bonferroni-corrected so that a correct "
-                  "renderer fails with probability at most 0.001 (renderconf.stochastic)."),
+                  "renderer fails with probability at most 0.001 (renderconf.judge.statistical)."),
     ),
 }
 

@@ -32,7 +32,7 @@ class Frame:
     #: a stochastic target's K independent renders, K×H×W×3 float32, row 0 at the top: each
     #: the linear radiance before the output stage (no clamp, no encoding), averaged over
     #: its own samples per pixel; the judge's statistical test reads them
-    #: (renderconf.stochastic)
+    #: (renderconf.judge.statistical)
     samples: np.ndarray | None = None
 
     @property

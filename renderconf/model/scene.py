@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.case import (
+from renderconf.model.case import (
     Case,
     ClipCamera,
     Grid,

@@ -15,7 +15,7 @@
   its outputs: ``report/`` (the run's HTML report), ``score.json``, ``score.html`` and a
   Gradescope ``results.json``.
 - :func:`grade_all` — every submission of a folder, ``jobs`` at a time (threads; each
-  submission is its own :func:`renderconf.runner.run`), and ``gradebook.csv``. A broken
+  submission is its own :func:`renderconf.running.runner.run`), and ``gradebook.csv``. A broken
   submission, or a crash while grading one, never stops the others.
 
 Hidden cases run into ``OUT/_hidden/SUBMISSION/`` (the instructor's full report). The
@@ -44,10 +44,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from renderconf.case import STAGES, Case, CaseError, load_case, read_toml, validation_problems
 from renderconf.errors import UsageError
-from renderconf.renderers import Limits
-from renderconf.results import VERDICTS, Result, Run, write_json
+from renderconf.model.case import STAGES, Case, CaseError, load_case, read_toml, validation_problems
+from renderconf.running.renderers import Limits
+from renderconf.running.results import VERDICTS, Result, Run, write_json
 
 SUBMISSION_FILE = "submission.toml"
 #: the target name of a command submission in its report
@@ -60,7 +60,7 @@ GRADEBOOK = "gradebook.csv"
 SUBMISSION_OUTPUTS = ("score.json", "score.html", "results.json", "report", "build.log")
 DEFAULT_BUILD_TIMEOUT_S = 300.0
 GRADESCOPE_VISIBILITY = ("visible", "hidden", "after_due_date", "after_published")
-#: first tier → second tier of a profile that can warn (renderconf.policy.PROFILE_TIERS)
+#: first tier → second tier of a profile that can warn (renderconf.judge.policy.PROFILE_TIERS)
 WARN_TIERS = (("strict", "weak"), ("perceptual", "perceptual-warn"))
 RUBRIC_DOC = "the rubric format; see docs/grading.md"
 SUBMISSION_DOC = "the submission format; see docs/grading.md"
@@ -121,7 +121,7 @@ class Rubric:
     warn_floor: float = 0.5
     #: Gradescope visibility of the hidden cases' tests
     hidden_visibility: str = "after_published"
-    #: a command submission's limits per case (renderconf.renderers.Limits): what it gets
+    #: a command submission's limits per case (renderconf.running.renderers.Limits): what it gets
     #: where its submission.toml says nothing, and the most it may ask for
     limits: Mapping[str, Any] = field(default_factory=lambda: Limits().model_dump())
     #: the profile every case is judged with unless a stage or case entry says otherwise;
@@ -619,7 +619,7 @@ def _parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Subm
         raise CaseError(path, [("build", "expected a command line, e.g. \"make\"")])
     try:
         from renderconf.adapters import external  # noqa: F401  (the target must load)
-        from renderconf.renderers import parse_renderer
+        from renderconf.running.renderers import parse_renderer
     except ImportError as exc:  # an installation without external renderers
         raise CaseError(path, [("command", f"command submissions need the external target, "
                                            f"which cannot be loaded here ({exc})")]) from None
@@ -786,7 +786,7 @@ def declined_cases(sub: Submission, cases: Sequence[Case], results: Mapping[str,
     if sub.kind != "command":
         return set()
     from renderconf.adapters.external import NOT_IN_PROTOCOL
-    from renderconf.capabilities import requirements
+    from renderconf.model.capabilities import requirements
 
     return {c.id for c in cases if c.id in results
             and results[c.id].verdict == "not-supported"
@@ -828,8 +828,7 @@ BUILD_OUTPUT_MB = 1024
 
 
 def _build_limits(timeout_s: float) -> Any:
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     return sandbox.Limits(wall_s=timeout_s, cpu_s=timeout_s, memory_mb=BUILD_MEMORY_MB,
                           output_mb=BUILD_OUTPUT_MB)
 
@@ -837,12 +836,11 @@ def _build_limits(timeout_s: float) -> Any:
 def run_build(sub: Submission, folder: Path, log_path: Path, timeout_s: float,
               hide: Sequence[Path] = ()) -> str:
     """Run the submission's ``build`` (``/bin/sh -c BUILD``) in ``folder`` (its copy, from
-    :func:`stage_copy`), in the same sandbox as its renders (renderconf.sandbox: no network,
+    :func:`stage_copy`), in the same sandbox as its renders (renderconf.running.sandbox: no network,
     ``hide`` out of sight, a scrubbed environment) with ``timeout_s`` of wall and CPU time;
     "" when it worked, else why not. What it printed (the tails of stdout and stderr) goes
     to ``log_path``."""
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     assert sub.build is not None
     done = sandbox.run(["/bin/sh", "-c", sub.build], folder, _build_limits(timeout_s),
                        hide=[Path(h) for h in hide])
@@ -860,8 +858,7 @@ def run_build(sub: Submission, folder: Path, log_path: Path, timeout_s: float,
 def _sealed(copy: Path) -> str:
     """Make what the build left read-only to every render (sandbox.seal); "" when done,
     else why it could not be (the submission's doing: a tree nested past any depth)."""
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     try:
         sandbox.seal(copy)
     except RecursionError:
@@ -878,8 +875,7 @@ def stage_copy(sub: Submission, stack: contextlib.ExitStack, build_timeout_s: fl
     copied into a job directory of the sandbox (its files then readable by the box's user
     whatever their modes; the original never written), removed when ``stack`` closes.
     (the copy, "") or (None, why it could not be copied)."""
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     try:
         return stack.enter_context(sandbox.job_dir(_build_limits(build_timeout_s),
                                                    copy_of=sub.folder)), ""
@@ -891,8 +887,8 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
                references: Any, progress: Progress | None, failure: str, log: str
                ) -> dict[str, Result]:
     """One run of ``cases`` into ``folder`` (its report written); results by case id."""
-    from renderconf import reports, runner
-
+    from renderconf import reports
+    from renderconf.running import runner
     if not cases:
         return {}
     target = sub.target or "submission"
@@ -941,8 +937,7 @@ def apply_precision(sub: Submission, rubric: Rubric) -> dict[str, Any]:
     runs in (where a mechanism is missing, the weaker one is named)."""
     if sub.kind != "command" or sub.error:
         return {}
-    from renderconf import sandbox
-
+    from renderconf.running import sandbox
     iso = sandbox.isolation()
     box = {"isolation": f"{iso.kind} ({iso.description})"}
     decided, problems = rubric.precision_for(sub.claims)
@@ -960,8 +955,7 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
                      ) -> SubmissionScore:
     """Grade one submission on ``cases`` (visible) and ``hidden``; write its outputs to
     ``options.out/NAME/`` (and the hidden cases' report to ``options.out/_hidden/NAME/``)."""
-    from renderconf import runner
-
+    from renderconf.running import runner
     t0 = time.perf_counter()
     if references is None:
         references = runner.ReferenceCache()
@@ -1244,7 +1238,7 @@ def _cell(value: Any) -> Any:
 
 def load_hidden_cases(folder: Path) -> list[Case]:
     """Every ``*.toml`` under ``folder`` (any depth), as cases; all problems at once."""
-    from renderconf.library import LibraryError
+    from renderconf.model.library import LibraryError
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -1307,8 +1301,7 @@ def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequen
               references: Any = None) -> list[SubmissionScore]:
     """Grade every submission folder, ``options.jobs`` at a time, sharing the reference
     frames; write ``gradebook.csv``. Scores in the order of ``submissions``."""
-    from renderconf import runner
-
+    from renderconf.running import runner
     if not cases and not hidden:
         raise UsageError("no case to grade")
     references = references if references is not None else runner.ReferenceCache()

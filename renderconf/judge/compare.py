@@ -1,7 +1,7 @@
 """Comparison: a target's frame against the reference's, as numbers and per-pixel maps.
 
 Every metric is always computed (DESIGN §5); whether a number is good enough is the
-verdict policy's question (:mod:`renderconf.policy`). Families, as nested in
+verdict policy's question (:mod:`renderconf.judge.policy`). Families, as nested in
 :attr:`Comparison.metrics`:
 
 - ``coverage`` — the target's coverage against the reference's classes: a pixel is *covered*
@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.case import Case
-from renderconf.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
+from renderconf.model.case import Case
+from renderconf.model.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
 from renderconf.reference_impl import color as rcolor
 
 Array = np.ndarray
@@ -138,7 +138,7 @@ def validate_frame(frame: Frame, case: Case) -> str | None:
         if bad:
             return bad
     if frame.samples is not None:
-        from renderconf.stochastic import check_samples
+        from renderconf.judge.statistical import check_samples
 
         return check_samples(frame.samples, out.height, out.width)
     return None

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from renderconf.case import Case, ClipCamera, MatricesCamera, OrthographicCamera
-from renderconf.features import FEATURES
+from renderconf.model.case import Case, ClipCamera, MatricesCamera, OrthographicCamera
+from renderconf.model.features import FEATURES
 
 __all__ = ["FEATURES", "Capabilities", "requirements"]
 
@@ -127,7 +127,7 @@ class Capabilities:
     point) and ``tie_rule`` (None: unknown) decide the reference's coverage classes;
     ``output`` is the precision of its colour readback; ``stochastic`` says its frames carry
     Monte-Carlo noise (shown by ``doctor``; ``mitsuba-path`` returns independent renders
-    with its frames and is judged ``statistical``ly, :mod:`renderconf.stochastic`);
+    with its frames and is judged ``statistical``ly, :mod:`renderconf.judge.statistical`);
     ``judged_as`` overrides every case's tolerance profile.
     """
 

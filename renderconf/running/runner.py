@@ -44,11 +44,11 @@ from typing import Any
 import numpy as np
 
 from renderconf import __version__
-from renderconf.capabilities import Capabilities
-from renderconf.case import Case
 from renderconf.errors import UsageError
-from renderconf.frame import Frame, ReferenceFrame
-from renderconf.results import (
+from renderconf.model.capabilities import Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame, ReferenceFrame
+from renderconf.running.results import (
     FILE_MODE,
     SCHEMA_ID,
     Check,
@@ -94,7 +94,6 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     from renderconf import adapters
-
     try:
         adapter = adapters.create(target, options)
         ok, why = adapter.available()
@@ -270,8 +269,7 @@ class TargetProcess:
             shutil.rmtree(self._scratch, ignore_errors=True)
             self._scratch = None
         if killed:  # its sandboxed program's job folder and cgroup, if it was running one
-            from renderconf import sandbox
-
+            from renderconf.running import sandbox
             sandbox.sweep()
 
     def render(self, case: Case) -> Outcome:
@@ -361,8 +359,7 @@ def judge_frame(case: Case, frame: Frame, caps: Capabilities, references: Refere
                            dict[str, np.ndarray], ReferenceFrame]:
     """Compare a target's frame with the reference for every profile and apply the case's
     policy: (verdict, reason, checks, failures, metrics, maps, strict reference)."""
-    from renderconf import compare, policy
-
+    from renderconf.judge import compare, policy
     if caps.judged_as is not None and caps.judged_as != case.tolerance.profile:
         case = case.model_copy(update={"tolerance": case.tolerance.model_copy(
             update={"profile": caps.judged_as})})
@@ -373,9 +370,8 @@ def judge_frame(case: Case, frame: Frame, caps: Capabilities, references: Refere
     comparisons = {p: compare.compare(references.get(case, caps, p), frame, case)
                    for p in PROFILES}
     if case.tolerance.profile == "statistical" and frame.samples is not None:
-        from renderconf import stochastic
-
-        stats, t_map = stochastic.test(frame.samples, stochastic.expectation(case))
+        from renderconf.judge import statistical
+        stats, t_map = statistical.test(frame.samples, statistical.expectation(case))
         comparisons["strict"].metrics["statistical"] = stats
         comparisons["strict"].maps["statistical_t"] = t_map
     verdict, checks, failures = policy.judge(case, comparisons)
@@ -397,7 +393,7 @@ def _case_summary(case: Case) -> dict[str, Any]:
 def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.ndarray | None]
                 ) -> dict[str, str]:
     """Write the arrays of one case × target as NPY (``arrays/<case>/<target>/<role>.npy``,
-    names through :func:`~renderconf.results.safe_name`); return role → relative path."""
+    names through :func:`~renderconf.running.results.safe_name`); return role → relative path."""
     folder = Path("arrays") / safe_name(case.id) / safe_name(target)
     out = {}
     for role, array in arrays.items():

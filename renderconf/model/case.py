@@ -32,7 +32,7 @@ from pydantic import (
     model_validator,
 )
 
-from renderconf.features import FEATURES
+from renderconf.model.features import FEATURES
 
 Stage = Literal["transform", "culling", "clipping", "rasterization", "interpolation",
                 "shading", "visibility", "color"]
@@ -99,7 +99,7 @@ class _Strict(BaseModel):
 
 def has_inverse(rows: Sequence[Sequence[float]]) -> bool:
     """Whether numpy inverts the square matrix ``rows`` to finite numbers, as the reference
-    does for normals and for the eye (reference_impl/transform.py, renderconf/scene.py)."""
+    does for normals and for the eye (reference_impl/transform.py, renderconf/model/scene.py)."""
     import numpy as np  # only cases with normals or explicit matrices need it
 
     try:

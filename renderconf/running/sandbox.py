@@ -148,7 +148,7 @@ def grader_paths() -> tuple[Path, ...]:
             found.add(meta[0] if meta else path)
     if sys.prefix != sys.base_prefix:
         found.add(Path(sys.prefix).resolve())
-    package = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parents[1]  # renderconf/, above running/
     if (package.parent / ".git").exists():
         found.add(package.parent / ".git")
     return tuple(_outermost(p for p in found if p.exists()))

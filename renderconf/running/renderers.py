@@ -37,11 +37,11 @@ from pydantic import (
     model_validator,
 )
 
-from renderconf import sandbox
-from renderconf.case import CaseError, read_toml, validation_problems
 from renderconf.errors import UsageError
-from renderconf.features import FEATURES
+from renderconf.model.case import CaseError, read_toml, validation_problems
+from renderconf.model.features import FEATURES
 from renderconf.reference_impl.raster import TIE_RULES
+from renderconf.running import sandbox
 
 FORMAT_DOC = "the renderer format; see docs/external.md"
 #: The renderer file read when none is named and it exists.
@@ -61,7 +61,7 @@ class _Strict(BaseModel):
 class Claims(_Strict):
     """What a renderer says it can express and how it rasterizes."""
 
-    #: the capability names it implements (renderconf/features.py); None: all of them
+    #: the capability names it implements (renderconf/model/features.py); None: all of them
     #: (but alpha-output when float cases are written as PFM)
     features: list[str] | None = None
     #: its fixed-point subpixel precision, or "float" (no snapping: a ray tracer)
@@ -93,7 +93,7 @@ _DEFAULT_LIMITS = sandbox.Limits()
 
 class Limits(_Strict):
     """What one run of the program may use, as a file may say it: the bounds of
-    :class:`renderconf.sandbox.Limits`, with its defaults."""
+    :class:`renderconf.running.sandbox.Limits`, with its defaults."""
 
     wall_s: Annotated[float, Field(gt=0, le=3600)] = _DEFAULT_LIMITS.wall_s
     cpu_s: Annotated[float, Field(gt=0, le=3600)] | None = None  # default: wall_s
@@ -203,7 +203,6 @@ def resolve_targets(names: list[str] | None, config: Path | None = None, *,
     exists. Unknown names and renderers named like built-in targets raise
     :class:`UsageError`."""
     from renderconf import adapters
-
     renderers: dict[str, dict[str, Any]] = {}
     if config is None and DEFAULT_CONFIG.is_file():
         config = DEFAULT_CONFIG

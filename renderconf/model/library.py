@@ -15,8 +15,8 @@ from importlib.resources import files
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
-from renderconf.case import Case, CaseError, load_case, parse_case, parse_toml
 from renderconf.errors import UsageError
+from renderconf.model.case import Case, CaseError, load_case, parse_case, parse_toml
 
 _GLOB_CHARS = frozenset("*?[")
 

@@ -1,4 +1,4 @@
-"""The statistical test for stochastic targets (renderconf.stochastic) against closed forms:
+"""The statistical test for stochastic targets (renderconf.judge.statistical) against closed forms:
 the pixel integrals of shapes whose covered areas are known, the midpoint rule's exactness
 for linear colour, and the test's false-alarm rate and power on noise drawn from known
 distributions."""
@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 from casebuild import make_case, win_mesh
 
-from renderconf import runner, stochastic
-from renderconf.capabilities import Capabilities
-from renderconf.compare import validate_frame
-from renderconf.features import FEATURES
-from renderconf.frame import Frame
+from renderconf.judge import statistical
+from renderconf.judge.compare import validate_frame
+from renderconf.model.capabilities import Capabilities
+from renderconf.model.features import FEATURES
+from renderconf.model.frame import Frame
 from renderconf.reference_impl.pipeline import render
+from renderconf.running import runner
 
 W, H = 16, 8
 COLOUR = (0.8, 0.6, 0.4, 1.0)
@@ -34,7 +35,7 @@ def test_a_half_covered_pixel_expects_half_of_each_colour() -> None:
     """Pixel integral = covered area × colour + the rest × clear colour: 1 left of the
     edge, ½ in column 10 (the 8 sub-samples per row at 10 + (k + ½)/8, four of them left of
     10.5), 0 right of it."""
-    exp = stochastic.expectation(half_pixel_edge_case(), s=8)
+    exp = statistical.expectation(half_pixel_edge_case(), s=8)
     c, k = np.array(COLOUR[:3]), np.array(CLEAR[:3])
     np.testing.assert_allclose(exp.mean[:, :10], np.broadcast_to(c, (H, 10, 3)), atol=1e-6)
     np.testing.assert_allclose(exp.mean[:, 10], np.broadcast_to((c + k) / 2, (H, 3)),
@@ -42,8 +43,8 @@ def test_a_half_covered_pixel_expects_half_of_each_colour() -> None:
     np.testing.assert_allclose(exp.mean[:, 11:], np.broadcast_to(k, (H, 5, 3)), atol=1e-6)
     assert exp.edge[:, 10].all() and not exp.edge[:, 11:].any() and not exp.edge[:, :3].any()
     # the edge's allowance: the jump over s, plus the arithmetic floor
-    np.testing.assert_allclose(exp.allowance[0, 10], np.abs(c - k) / 8 + stochastic.FLOOR_ABS
-                               + stochastic.FLOOR_REL * (c + k) / 2, rtol=1e-6)
+    np.testing.assert_allclose(exp.allowance[0, 10], np.abs(c - k) / 8 + statistical.FLOOR_ABS
+                               + statistical.FLOOR_REL * (c + k) / 2, rtol=1e-6)
 
 
 def test_the_pixel_integral_of_a_linear_colour_is_its_centre_value() -> None:
@@ -53,7 +54,7 @@ def test_the_pixel_integral_of_a_linear_colour_is_its_centre_value() -> None:
     colours = [(x / W, y / H, 0.5, 1.0) for x, y in full]
     case = make_case(win_mesh(full, W, H, colors=colours), width=W, height=H,
                      checks=("color",))
-    exp = stochastic.expectation(case, s=8)
+    exp = statistical.expectation(case, s=8)
     centre = render(case, tolerances=False).color[..., :3]
     np.testing.assert_allclose(exp.mean, centre, atol=1e-6)
 
@@ -61,12 +62,12 @@ def test_the_pixel_integral_of_a_linear_colour_is_its_centre_value() -> None:
 def test_pixel_sized_content_cannot_be_supersampled() -> None:
     line = win_mesh([(1, 1), (7, 5)], 8, 8, color=COLOUR, primitive="lines")
     with pytest.raises(ValueError, match="lines"):
-        stochastic.supersampled_case(make_case(line), 8)
+        statistical.supersampled_case(make_case(line), 8)
 
 
 def flat_expectation(value: float = 0.3, allowance: float = 1e-5, h: int = 32,
-                     w: int = 32) -> stochastic.Expectation:
-    return stochastic.Expectation(np.full((h, w, 3), value), np.full((h, w, 3), allowance),
+                     w: int = 32) -> statistical.Expectation:
+    return statistical.Expectation(np.full((h, w, 3), value), np.full((h, w, 3), allowance),
                                   np.zeros((h, w), bool), 8)
 
 
@@ -79,7 +80,7 @@ def test_a_correct_noisy_renderer_fails_at_most_alpha_of_the_time() -> None:
     alarms = 0
     for _ in range(400):
         samples = rng.normal(0.3, 0.05, size=(16, 32, 32, 3))
-        metrics, _ = stochastic.test(samples, exp)
+        metrics, _ = statistical.test(samples, exp)
         alarms += metrics["rejected"] > 0
     assert alarms <= 3
 
@@ -90,7 +91,7 @@ def test_one_biased_pixel_is_found_and_named() -> None:
     rng = np.random.default_rng(12)
     samples = rng.normal(0.3, 0.05, size=(16, 32, 32, 3))
     samples[:, 20, 7, 1] += 12 * 0.05 / 4
-    metrics, t_map = stochastic.test(samples, flat_expectation())
+    metrics, t_map = statistical.test(samples, flat_expectation())
     assert 8 < metrics["critical_t"] < 9.5
     assert metrics["rejected"] == 1 and metrics["examples"] == [[7, 20]]
     worst = metrics["worst"]
@@ -103,9 +104,9 @@ def test_without_noise_only_the_allowance_counts() -> None:
     no t to show."""
     exp = flat_expectation(allowance=1e-3)
     samples = np.full((4, 32, 32, 3), 0.3 + 0.9e-3)
-    assert stochastic.test(samples, exp)[0]["rejected"] == 0
+    assert statistical.test(samples, exp)[0]["rejected"] == 0
     samples[:, 3, 5, 0] = 0.3 + 1.1e-3
-    metrics, _ = stochastic.test(samples, exp)
+    metrics, _ = statistical.test(samples, exp)
     assert metrics["rejected"] == 1 and metrics["worst"]["t"] is None
     assert (metrics["worst"]["x"], metrics["worst"]["y"]) == (5, 3)
 
@@ -133,7 +134,7 @@ def test_the_judge_tests_samples_and_fails_a_target_without_them() -> None:
     (0.012 against a standard error of 0.0025: beyond the critical t wherever the noise
     drawn does not hide it)."""
     case = half_pixel_edge_case()
-    exp = stochastic.expectation(case)
+    exp = statistical.expectation(case)
     rng = np.random.default_rng(13)
     samples = (exp.mean + rng.normal(0.0, 0.01, size=(16, H, W, 3))).astype(np.float32)
     colour = np.concatenate([samples.mean(axis=0), np.ones((H, W, 1), np.float32)], axis=-1)
