@@ -144,6 +144,11 @@ class Capabilities:
     judged_as: str | None = None
     #: its verdicts inform but do not gate a run (exit status, pytest outcome)
     informative: bool = False
+    #: features the adapter carries out itself in Python on the renderer's output (the
+    #: shared output stage, adapters/output.py: compositing, HDR, encoding, quantisation)
+    #: rather than the renderer: a case that needs one judges the adapter there, not the
+    #: renderer, and is not counted as the target's own conformance
+    emulated: frozenset[str] = frozenset()
 
     def missing(self, case: Case) -> list[str]:
         """The case's requirements this target lacks, sorted."""
