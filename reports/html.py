@@ -191,23 +191,50 @@ def _class_legend(labels: np.ndarray, classes: tuple[tuple[int, str, str], ...]
             for number, name, colour in classes]
 
 
+@dataclass
+class _Maps:
+    """One result's arrays, checked against the image size ``H × W``; what does not fit
+    is noted and left out."""
+
+    arrays: dict[str, np.ndarray | None]
+    notes: list[str]
+    H: int
+    W: int
+    _checked: dict[str, np.ndarray | None] = field(default_factory=dict)
+
+    def fits(self, role: str) -> np.ndarray | None:
+        """The array of ``role`` when it is H × W, else None (noted once)."""
+        if role not in self._checked:
+            arr = self.arrays.get(role)
+            if arr is not None and _hw(arr) != (self.H, self.W):
+                self.notes.append(f"{role}: shape {arr.shape} does not match the image "
+                                  f"({self.W}×{self.H})")
+                arr = None
+            self._checked[role] = arr
+        return self._checked[role]
+
+
+def _image(arrays: dict[str, np.ndarray | None], role: str, notes: list[str]
+           ) -> np.ndarray | None:
+    """The H×W×3 or H×W×4 frame of ``role``, or None with a note."""
+    arr = arrays.get(role)
+    if arr is not None and (arr.ndim != 3 or arr.shape[2] not in (3, 4)):
+        notes.append(f"{role}: expected H×W×4, got shape {arr.shape}")
+        return None
+    return arr
+
+
 def _section(run_dir: Path, r: Result) -> Section:
+    """One result's part of a case page: its checks, metrics, image panels and the data
+    the page's cursor readout needs."""
     notes: list[str] = []
     arrays = {role: _load_array(run_dir, rel, notes, role) for role, rel in r.arrays.items()}
-    ref = arrays.get("reference")
-    tgt = arrays.get("target")
-    if ref is not None and (ref.ndim != 3 or ref.shape[2] not in (3, 4)):
-        notes.append(f"reference: expected H×W×4, got shape {ref.shape}")
-        ref = None
-    if tgt is not None and (tgt.ndim != 3 or tgt.shape[2] not in (3, 4)):
-        notes.append(f"target: expected H×W×4, got shape {tgt.shape}")
-        tgt = None
+    ref, tgt = _image(arrays, "reference", notes), _image(arrays, "target", notes)
     size = _hw(ref) or _hw(tgt)
-    panels: list[Panel] = []
     checks = [{"name": c.name, "policy": c.policy, "value": fmt_num(c.value),
                "limit": fmt_num(c.limit), "margin": fmt_num(c.margin), "passed": c.passed,
                "reason": c.reason} for c in r.checks]
-    section = Section(r, target_anchor(r.target), panels, notes, checks, flatten(r.metrics),
+    section = Section(r, target_anchor(r.target), [], notes, checks, flatten(r.metrics),
                       None)
     if size is None:
         return section
@@ -217,29 +244,10 @@ def _section(run_dir: Path, r: Result) -> Section:
     if ref is not None and tgt is not None and not same:
         notes.append(f"the target is {tgt.shape[1]}×{tgt.shape[0]}, the reference "
                      f"{W}×{H}: no flip, difference or values under the cursor for it")
-
-    def fits(arr: np.ndarray | None, role: str) -> np.ndarray | None:
-        if arr is None:
-            return None
-        if _hw(arr) != (H, W):
-            notes.append(f"{role}: shape {arr.shape} does not match the image ({W}×{H})")
-            return None
-        return arr
-
-    alpha_note = ""
-    for arr in (ref, tgt):
-        if arr is not None and arr.shape[2] == 4 and not np.all(arr[..., 3] == 1):
-            alpha_note = "alpha not shown (it is in the values under the cursor)"
-    if ref is not None:
-        panels.append(Panel("reference", "Reference", images.png_data_uri(images.frame_rgb8(ref)),
-                            W, H, alpha_note))
-    if tgt is not None:
-        th, tw = _hw(tgt) or (H, W)
-        panels.append(Panel("target", f"Target: {r.target}",
-                            images.png_data_uri(images.frame_rgb8(tgt)), tw, th, alpha_note))
+    maps = _Maps(arrays, notes, H, W)
+    section.panels.extend(_frame_panels(r, ref, tgt, maps))
     section.flip = same
-
-    diff = fits(arrays.get("diff"), "diff")
+    diff = maps.fits("diff")
     if diff is None and same:
         assert ref is not None and tgt is not None
         diff = np.abs(tgt[..., :3].astype(np.float64) - ref[..., :3].astype(np.float64))
@@ -247,28 +255,58 @@ def _section(run_dir: Path, r: Result) -> Section:
         d = images.difference(diff)
         caption = (f"|target − reference| × {fmt_num(d.scale)} (max {fmt_num(d.maximum)} "
                    "→ white)" if d.maximum > 0 else "no difference (all black)")
-        panels.append(Panel("diff", "Difference", images.png_data_uri(d.rgb8), W, H, caption))
+        section.panels.append(Panel("diff", "Difference", images.png_data_uri(d.rgb8), W, H,
+                                    caption))
+    section.panels.extend(_metric_panels(r, maps))
+    class_panels, value_classes = _class_panels(maps)
+    section.panels.extend(class_panels)
+    section.data = _cursor_data(ref, tgt if same else None, value_classes, maps)
+    return section
 
-    deltae = fits(arrays.get("deltae"), "deltae")
+
+def _frame_panels(r: Result, ref: np.ndarray | None, tgt: np.ndarray | None, maps: _Maps
+                  ) -> list[Panel]:
+    """The reference and the target as images."""
+    W, H = maps.W, maps.H
+    alpha_note = ""
+    for arr in (ref, tgt):
+        if arr is not None and arr.shape[2] == 4 and not np.all(arr[..., 3] == 1):
+            alpha_note = "alpha not shown (it is in the values under the cursor)"
+    panels: list[Panel] = []
+    if ref is not None:
+        panels.append(Panel("reference", "Reference", images.png_data_uri(images.frame_rgb8(ref)),
+                            W, H, alpha_note))
+    if tgt is not None:
+        th, tw = _hw(tgt) or (H, W)
+        panels.append(Panel("target", f"Target: {r.target}",
+                            images.png_data_uri(images.frame_rgb8(tgt)), tw, th, alpha_note))
+    return panels
+
+
+def _metric_panels(r: Result, maps: _Maps) -> list[Panel]:
+    """ΔE, SSIM, FLIP and the statistical test's t, as ramps."""
+    W, H = maps.W, maps.H
+    panels: list[Panel] = []
+    deltae = maps.fits("deltae")
     if deltae is not None:
         panels.append(Panel(
             "deltae", "ΔE (CIEDE2000)",
             images.png_data_uri(images.ramp(np.asarray(deltae, np.float64) / DELTAE_RANGE)),
             W, H, f"0 → {fmt_num(DELTAE_RANGE)} (clipped); {_stats(deltae)}",
             ramp=("0", f"≥ {fmt_num(DELTAE_RANGE)}")))
-    ssim = fits(arrays.get("ssim"), "ssim")
+    ssim = maps.fits("ssim")
     if ssim is not None:
         ssim64 = np.asarray(ssim, np.float64)
         panels.append(Panel(
             "ssim", "SSIM", images.png_data_uri(images.ramp(1.0 - ssim64)), W, H,
             f"bright = dissimilar (shows 1 − SSIM); mean SSIM {fmt_num(float(np.nanmean(ssim64)))}",
             ramp=("SSIM 1", "≤ 0")))
-    flip = fits(arrays.get("flip"), "flip")
+    flip = maps.fits("flip")
     if flip is not None:
         panels.append(Panel("flip", "FLIP", images.png_data_uri(images.ramp(flip)), W, H,
                             f"0 → 1; {_stats(np.asarray(flip, np.float64))}",
                             ramp=("0", "1")))
-    t_map = fits(arrays.get("statistical_t"), "statistical_t")
+    t_map = maps.fits("statistical_t")
     crit = (r.metrics.get("statistical") or {}).get("critical_t")
     if t_map is not None and crit:
         panels.append(Panel(
@@ -277,22 +315,31 @@ def _section(run_dir: Path, r: Result) -> Section:
             W, H, f"Student's t of each pixel's excess over its allowance; the middle of the "
                   f"ramp is the critical {fmt_num(crit)}, beyond it rejected",
             ramp=("t = 0", f"≥ {fmt_num(2.0 * crit)}")))
-    coverage = fits(arrays.get("coverage"), "coverage")
+    return panels
+
+
+def _classes_panel(name: str, title: str, classes: np.ndarray, legend: Any, caption: str,
+                   maps: _Maps) -> Panel:
+    """A panel of per-pixel classes drawn in the colours of ``legend``."""
+    return Panel(name, title, images.png_data_uri(images.classes_rgb8(classes, legend)),
+                 maps.W, maps.H, caption, _class_legend(classes, legend))
+
+
+def _class_panels(maps: _Maps) -> tuple[list[Panel], np.ndarray | None]:
+    """Coverage classes, coverage, value and depth errors, and the reference's depth; and
+    the value classes (unchecked, checked, outside) for the cursor readout."""
+    H, W = maps.H, maps.W
+    panels: list[Panel] = []
+    coverage = maps.fits("coverage")
     if coverage is not None:
-        panels.append(Panel("coverage", "Coverage classes",
-                            images.png_data_uri(images.classes_rgb8(coverage,
-                                                                    images.COVERAGE_CLASSES)),
-                            W, H, "what the reference allows",
-                            _class_legend(coverage, images.COVERAGE_CLASSES)))
-    cov_err = fits(arrays.get("coverage_errors"), "coverage_errors")
+        panels.append(_classes_panel("coverage", "Coverage classes", coverage,
+                                     images.COVERAGE_CLASSES, "what the reference allows", maps))
+    cov_err = maps.fits("coverage_errors")
     if cov_err is not None:
-        panels.append(Panel("coverage_errors", "Coverage errors",
-                            images.png_data_uri(images.classes_rgb8(cov_err,
-                                                                    images.ERROR_CLASSES)),
-                            W, H, "the target's coverage against the classes",
-                            _class_legend(cov_err, images.ERROR_CLASSES)))
-    value_mask = fits(arrays.get("value_mask"), "value_mask")
-    value_err = fits(arrays.get("value_errors"), "value_errors")
+        panels.append(_classes_panel("coverage_errors", "Coverage errors", cov_err,
+                                     images.ERROR_CLASSES,
+                                     "the target's coverage against the classes", maps))
+    value_mask, value_err = maps.fits("value_mask"), maps.fits("value_errors")
     value_classes: np.ndarray | None = None
     if value_err is not None or value_mask is not None:
         checked = (np.asarray(value_mask, bool) if value_mask is not None
@@ -302,20 +349,17 @@ def _section(run_dir: Path, r: Result) -> Section:
         value_classes = np.where(outside, 2, np.where(checked, 1, 0)).astype(np.uint8)
         caption = ("values against the tolerance interval [lo, hi]" if value_err is not None
                    else "pixels whose values are checked")
-        panels.append(Panel("value_errors", "Value errors",
-                            images.png_data_uri(images.classes_rgb8(value_classes,
-                                                                    images.VALUE_CLASSES)),
-                            W, H, caption, _class_legend(value_classes, images.VALUE_CLASSES)))
-
-    depth_err = fits(arrays.get("depth_errors"), "depth_errors")
+        panels.append(_classes_panel("value_errors", "Value errors", value_classes,
+                                     images.VALUE_CLASSES, caption, maps))
+    depth_err = maps.fits("depth_errors")
     if depth_err is not None:
         depth_classes = np.where(np.asarray(depth_err, bool), 2, 1).astype(np.uint8)
-        panels.append(Panel("depth_errors", "Depth errors",
-                            images.png_data_uri(images.classes_rgb8(depth_classes,
-                                                                    images.VALUE_CLASSES)),
-                            W, H, "depth against its tolerance interval",
-                            _class_legend(depth_classes, images.VALUE_CLASSES[:2])))
-    ref_depth = fits(arrays.get("reference_depth"), "reference_depth")
+        panel = _classes_panel("depth_errors", "Depth errors", depth_classes,
+                               images.VALUE_CLASSES, "depth against its tolerance interval",
+                               maps)
+        panel.legend = _class_legend(depth_classes, images.VALUE_CLASSES[:2])
+        panels.append(panel)
+    ref_depth = maps.fits("reference_depth")
     if ref_depth is not None and np.ptp(np.nan_to_num(np.asarray(ref_depth, np.float64))) > 0:
         # the reference writes depth only where a draw tests it: a constant buffer is unused
         z = np.clip(np.nan_to_num(np.asarray(ref_depth, np.float64), nan=1.0), 0.0, 1.0)
@@ -323,7 +367,14 @@ def _section(run_dir: Path, r: Result) -> Section:
         panels.append(Panel("reference_depth", "Reference depth", images.png_data_uri(grey),
                             W, H, "window depth, 0 (near) black to 1 (far) white; "
                                   f"{_stats(ref_depth)}"))
+    return panels, value_classes
 
+
+def _cursor_data(ref: np.ndarray | None, tgt: np.ndarray | None,
+                 value_classes: np.ndarray | None, maps: _Maps) -> dict[str, Any]:
+    """What the page's values-under-the-cursor readout embeds: the frames, intervals and
+    per-pixel maps (floats only for small images), and the class names."""
+    W, H = maps.W, maps.H
     data: dict[str, Any] = {"w": W, "h": H, "zoom": _default_zoom(W, H), "zooms": list(ZOOMS),
                             "floats": W * H <= FLOAT_PIXELS, "arrays": {}}
     emb: dict[str, Any] = data["arrays"]
@@ -344,23 +395,21 @@ def _section(run_dir: Path, r: Result) -> Section:
     ref_ch = ref.shape[2] if ref is not None else 4
     if data["floats"]:
         put("reference", ref, "f32", ref_ch)
-        if same and tgt is not None:
+        if tgt is not None:
             put("target", tgt, "f32", tgt.shape[2])
         if W * H <= INTERVAL_PIXELS:
-            put("lo", fits(arrays.get("lo"), "lo"), "f32", ref_ch)
-            put("hi", fits(arrays.get("hi"), "hi"), "f32", ref_ch)
-        put("deltae", deltae, "f32", 1)
-        put("ssim", ssim, "f32", 1)
-        put("flip", flip, "f32", 1)
-    put("coverage", coverage, "u8", 1)
-    put("coverage_errors", cov_err, "u8", 1)
+            put("lo", maps.fits("lo"), "f32", ref_ch)
+            put("hi", maps.fits("hi"), "f32", ref_ch)
+        for name in ("deltae", "ssim", "flip"):
+            put(name, maps.fits(name), "f32", 1)
+    put("coverage", maps.fits("coverage"), "u8", 1)
+    put("coverage_errors", maps.fits("coverage_errors"), "u8", 1)
     put("value_classes", value_classes, "u8", 1)
-    data["has_target"] = bool(same)
+    data["has_target"] = tgt is not None
     data["coverage_names"] = {str(n): name for n, name, _ in images.COVERAGE_CLASSES}
     data["error_names"] = {str(n): name for n, name, _ in images.ERROR_CLASSES}
     data["value_names"] = {str(n): name for n, name, _ in images.VALUE_CLASSES}
-    section.data = data
-    return section
+    return data
 
 
 # --- pages -------------------------------------------------------------------------------
