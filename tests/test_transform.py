@@ -13,6 +13,7 @@ from casebuild import WHITE, lit, make_case, mesh, yup
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from renderconf.model import camera
 from renderconf.reference_impl import transform
 from renderconf.reference_impl.pipeline import render
 
@@ -27,7 +28,7 @@ def test_perspective_matrix_entries() -> None:
     # fovy 90° → f = cot 45° = 1; aspect 2 → P00 = 1/2; n = 1, f = 3:
     # (f+n)/(n-f) = 4/-2 = -2, 2fn/(n-f) = 6/-2 = -3
     expected = [[0.5, 0, 0, 0], [0, 1, 0, 0], [0, 0, -2, -3], [0, 0, -1, 0]]
-    np.testing.assert_allclose(transform.perspective(90.0, 2.0, 1.0, 3.0), expected,
+    np.testing.assert_allclose(camera.perspective(90.0, 2.0, 1.0, 3.0), expected,
                                atol=1e-15)
 
 
@@ -37,7 +38,7 @@ def test_perspective_matrix_entries() -> None:
 def test_perspective_near_far_and_frustum_edges(near: float, ratio: float, fovy: float,
                                                 aspect: float) -> None:
     far = near * ratio
-    p = transform.perspective(fovy, aspect, near, far)
+    p = camera.perspective(fovy, aspect, near, far)
     assert project(p, (0.0, 0.0, -near))[2] == pytest.approx(-1.0, abs=1e-9)
     assert project(p, (0.0, 0.0, -far))[2] == pytest.approx(1.0, abs=1e-9)
     # the half-angle fovy/2 reaches the top edge y_ndc = 1 at every depth; x reaches the
@@ -53,7 +54,7 @@ def test_perspective_near_far_and_frustum_edges(near: float, ratio: float, fovy:
 
 def test_orthographic_maps_box_corners() -> None:
     # glOrtho(l=-1, r=3, b=-2, t=2, n=1, f=5): the box [-1,3]×[-2,2]×[-1,-5] to the cube
-    p = transform.orthographic(-1.0, 3.0, -2.0, 2.0, 1.0, 5.0)
+    p = camera.orthographic(-1.0, 3.0, -2.0, 2.0, 1.0, 5.0)
     np.testing.assert_allclose(project(p, (-1.0, -2.0, -1.0)), [-1, -1, -1], atol=1e-15)
     np.testing.assert_allclose(project(p, (3.0, 2.0, -5.0)), [1, 1, 1], atol=1e-15)
     np.testing.assert_allclose(project(p, (1.0, 0.0, -3.0)), [0, 0, 0], atol=1e-15)
@@ -61,18 +62,18 @@ def test_orthographic_maps_box_corners() -> None:
 
 
 def test_look_at_identity_at_origin() -> None:
-    v = transform.look_at(np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0]))
+    v = camera.look_at(np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0]))
     np.testing.assert_allclose(v, np.identity(4), atol=1e-15)
 
 
 def test_look_at_translation_and_rotation() -> None:
     up = np.array([0.0, 1.0, 0.0])
-    v = transform.look_at(np.array([0.0, 0.0, 5.0]), np.zeros(3), up)
+    v = camera.look_at(np.array([0.0, 0.0, 5.0]), np.zeros(3), up)
     # only a translation by -5 along z: the origin is 5 in front of the eye
     np.testing.assert_allclose(v @ [0, 0, 0, 1], [0, 0, -5, 1], atol=1e-15)
     np.testing.assert_allclose(v[:3, :3], np.identity(3), atol=1e-15)
     # eye on +x looking at the origin: forward f = -x, right s = f × up = -z, up u = +y.
-    v = transform.look_at(np.array([5.0, 0.0, 0.0]), np.zeros(3), up)
+    v = camera.look_at(np.array([5.0, 0.0, 0.0]), np.zeros(3), up)
     np.testing.assert_allclose(v @ [0, 0, 0, 1], [0, 0, -5, 1], atol=1e-15)
     np.testing.assert_allclose(v @ [0, 0, 1, 1], [-1, 0, -5, 1], atol=1e-15)  # +z is left
     np.testing.assert_allclose(v @ [0, 1, 0, 1], [0, 1, -5, 1], atol=1e-15)

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from renderconf.model import camera
 from renderconf.model.case import (
     Case,
     ClipCamera,
@@ -27,7 +28,6 @@ from renderconf.model.case import (
     State,
     UVSphere,
 )
-from renderconf.reference_impl import transform
 
 Array = np.ndarray
 
@@ -75,12 +75,12 @@ def camera_matrices(case: Case) -> tuple[Array, Array]:
         return np.identity(4), np.identity(4)
     if isinstance(cam, MatricesCamera):
         return np.array(cam.projection, dtype=np.float64), np.array(cam.view, dtype=np.float64)
-    view = transform.look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up))
+    view = camera.look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up))
     if isinstance(cam, PerspectiveCamera):
         aspect = cam.aspect if cam.aspect is not None else w / h
-        return transform.perspective(cam.fovy_deg, aspect, cam.near, cam.far), view
+        return camera.perspective(cam.fovy_deg, aspect, cam.near, cam.far), view
     assert isinstance(cam, OrthographicCamera)
-    return transform.orthographic(cam.left, cam.right, cam.bottom, cam.top,
+    return camera.orthographic(cam.left, cam.right, cam.bottom, cam.top,
                                   cam.near, cam.far), view
 
 
@@ -163,7 +163,7 @@ def resolve_mesh(index: int, mesh: Mesh, case: Case) -> Draw:
     return Draw(
         index=index,
         primitive=mesh.primitive,
-        positions=transform.to_homogeneous(positions),
+        positions=camera.to_homogeneous(positions),
         colors=np.asarray(colors, dtype=np.float64),
         normals=None if normals is None else np.asarray(normals, dtype=np.float64),
         indices=indices,
