@@ -10,13 +10,13 @@ from renderconf import __version__
 from renderconf.model.capabilities import FEATURES, Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame
+from renderconf.model.precision import GL
 from renderconf.reference_impl.pipeline import render
 
 
 class ReferenceAdapter:
     name = "reference"
-    capabilities = Capabilities(features=frozenset(FEATURES), subpixel_bits=8,
-                                tie_rule="left-bottom", output="float32")
+    capabilities = Capabilities(features=frozenset(FEATURES), output="float32")
 
     def available(self) -> tuple[bool, str]:
         return True, "pure Python and NumPy; always available"
@@ -26,9 +26,14 @@ class ReferenceAdapter:
                 "numpy": np.__version__, "python": platform.python_version()}
 
     def render(self, case: Case) -> Frame:
-        ref = render(case, tolerances=False)
-        return Frame(color=ref.color, encoding=ref.encoding, depth=ref.depth,
-                     stencil=ref.stencil, meta=dict(ref.meta))
+        """The reference's image at the pixel centres; its meta also tells the precision
+        it declares (``target_precision``: its own, GL's)."""
+        frame = render(case, GL).frame
+        meta = frame.meta
+        frame.meta = {"renderer": meta["renderer"], **GL.as_dict(),
+                      "target_precision": GL.as_dict(), "format": meta["format"],
+                      "seconds": meta["seconds"]}
+        return frame
 
     def close(self) -> None:
         pass

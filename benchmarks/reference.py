@@ -1,7 +1,7 @@
 """Benchmark of the reference pipeline: numbers to read, not a test (nothing is asserted).
 
-(a) The case library: every ``cases/*/*.toml``, its time with tolerances (the default: five
-    sample positions) and without, and the totals.
+(a) The case library: every ``cases/*/*.toml``, its expected frame with tolerances (the
+    default: five sample positions and more) and the image alone, and the totals.
 (b) A scale series: N random small triangles (``random_triangles``, size 0.02, seed 1,
     unlit, clip camera) at 512×512, each size in a fresh subprocess so that its peak RSS is
     its own: time, peak traced memory (tracemalloc sees NumPy's buffers), peak RSS, the
@@ -60,22 +60,33 @@ def best_of(fn: Callable[[], object], repeats: int) -> float:
     return min(times)
 
 
+def render_case(case: Any, tolerances: bool) -> object:
+    """The expected frame with the case's tolerance intervals and GL's coverage classes
+    (what judging a target needs), or the reference's image alone."""
+    from renderconf.expectation import expected_frame
+    from renderconf.model.precision import GL
+    from renderconf.reference_impl.pipeline import render
+
+    if tolerances:
+        return expected_frame(case, GL, case.tolerance.profile)
+    return render(case, GL)
+
+
 def bench_library(repeats: int = 3) -> float:
     """Render every library case with and without tolerances (best of ``repeats`` each);
     returns the total with tolerances."""
     from renderconf.model.case import load_case
-    from renderconf.reference_impl.pipeline import render
 
     files = sorted((ROOT / "cases").glob("*/*.toml"))
     if not files:
         print("no case files under cases/*/*.toml")
         return 0.0
     cases = [load_case(f) for f in files]
-    render(cases[0], tolerances=False)  # warm imports and caches
+    render_case(cases[0], tolerances=False)  # warm imports and caches
     rows: list[tuple[str, float, float]] = []
     for case in cases:
-        rows.append((case.id, best_of(lambda c=case: render(c), repeats),
-                     best_of(lambda c=case: render(c, tolerances=False), repeats)))
+        rows.append((case.id, best_of(lambda c=case: render_case(c, True), repeats),
+                     best_of(lambda c=case: render_case(c, False), repeats)))
     width = max(len(r[0]) for r in rows)
     print(f"\n(a) library: {len(rows)} cases, best of {repeats} runs each\n")
     print(f"  {'case':<{width}}  {'tolerances':>10}  {'no tol.':>8}")
@@ -126,7 +137,7 @@ def worker(count: int, tolerances: bool, profile: bool) -> dict[str, Any]:
     t0 = time.perf_counter()
     if profiler is not None:
         profiler.enable()
-    pipeline.render(case, tolerances=tolerances)
+    render_case(case, tolerances)
     if profiler is not None:
         profiler.disable()
     seconds = time.perf_counter() - t0

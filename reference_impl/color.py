@@ -1,8 +1,8 @@
 """Stage 6 — colour: output encodings, 8-bit quantisation and colour spaces.
 
 The frame the earlier stages produce is *linear light*: RGB values proportional to
-radiance, with the sRGB / Rec.709 primaries and the D65 white point (DESIGN §2.6). This
-module turns it into what a display or a file holds:
+radiance, with the sRGB / Rec.709 primaries and the D65 white point (docs/design.md §2.6).
+This module turns it into what a display or a file holds:
 
 - an **encoding** (transfer function): ``linear`` (none), ``srgb`` (the exact piecewise
   curve of IEC 61966-2-1) or ``gamma`` (the pure power law ``v^(1/γ)``; the course's

@@ -1,4 +1,4 @@
-"""The whole reference pipeline: a case in, a :class:`ReferenceFrame` out.
+"""The whole reference pipeline: a case in, the rendered frame out.
 
 For every draw (mesh), in order:
 
@@ -11,23 +11,28 @@ For every draw (mesh), in order:
 5. visibility tests and blending (:mod:`.visibility`) into buffers that store what the
    output says (:mod:`.color`).
 
-The frame comes back with row 0 at the *top* (window space has row 0 at the bottom), with
-per-pixel coverage classes and tolerance intervals (:mod:`.precision`).
+The frame comes back with row 0 at the *top* (window space has row 0 at the bottom).
+
+:func:`render` can run the framebuffer pass at several :class:`Variant` s at once — the
+sample moved off the pixel centre, the fragment colour perturbed, the depth test's depth
+moved — and hands back every variant's buffers and the rasterized primitives of every
+draw; a verifier builds tolerance intervals and coverage classes from them
+(:mod:`renderconf.expectation`). The pipeline itself knows nothing of tolerances.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from renderconf.model.case import Case
-from renderconf.model.frame import MAY, MUST, MUST_NOT, ReferenceFrame
+from renderconf.model.frame import Frame
+from renderconf.model.precision import GL, Precision
 from renderconf.model.scene import Draw, Scene, resolve
-from renderconf.reference_impl import clip, precision, raster, shade, transform
-from renderconf.reference_impl.raster import Precision
+from renderconf.reference_impl import clip, raster, shade, transform
 from renderconf.reference_impl.visibility import DrawState, Framebuffer, write_fragments
 
 Array = np.ndarray
@@ -41,11 +46,52 @@ N_ATTR = 14
 
 
 @dataclass(frozen=True)
-class Settings:
-    """How the reference itself rasterizes (GL's defaults)."""
+class Variant:
+    """One evaluation of the fragment stage and the visibility tests: the sample moved by
+    ``(dx, dy)`` pixel from the pixel centre, the shaded RGBA passed through ``color``
+    (None: unchanged) before it is stored, and the depth test seeing the incoming
+    fragment's depth moved by ``depth_slack``
+    (:func:`renderconf.reference_impl.visibility.depth_test`)."""
 
-    subpixel_bits: int = raster.DEFAULT_SUBPIXEL_BITS
-    tie_rule: str = raster.DEFAULT_TIE_RULE
+    dx: float = 0.0
+    dy: float = 0.0
+    color: Callable[[Array], Array] | None = None
+    depth_slack: float = 0.0
+
+
+#: The pixel centre alone: the image.
+CENTRE: tuple[Variant, ...] = (Variant(),)
+
+
+@dataclass(frozen=True)
+class Primitives:
+    """What one draw rasterized, after clipping and back-face culling: ``kind``
+    (triangles, lines or points), the unsnapped window positions ``window`` (P×k×2), the
+    snapped ones ``fixed`` (P×k×2 fixed units, :func:`raster.snap`), which vertices the
+    clipper made (``generated``, P×k), the line width and point size, and the viewport."""
+
+    kind: str
+    window: Array
+    fixed: Array
+    generated: Array
+    line_width: float
+    point_size: float
+    viewport: tuple[int, int, int, int]
+
+
+@dataclass
+class Rendering:
+    """What :func:`render` hands back: the ``frame`` (the first variant's image, depth and
+    stencil, row 0 at the top); every variant's stored colours ``color`` (V×H×W×4) and
+    depths ``depth`` (V×H×W), row 0 at the top; ``written`` (H×W): the pixels a fragment
+    of the first variant was written to with some colour channel enabled; and the
+    rasterized primitives of every draw, in draw order."""
+
+    frame: Frame
+    color: Array
+    depth: Array
+    written: Array
+    primitives: list[Primitives]
 
 
 def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
@@ -74,8 +120,7 @@ def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
 def _hdr_max(scene: Scene) -> float:
     """The largest value the scene's lighting can reach, over all its draws (the divisor
     of HDR ``max-normalize``, the course's "aperture" correction)."""
-    return max(shade.hdr_max(d.material, scene.lights, scene.shading, d.colors)
-               for d in scene.draws)
+    return scene.hdr_max
 
 
 def _lit_per_fragment(scene: Scene, draw: Draw) -> bool:
@@ -125,18 +170,16 @@ class _Chunk:
     weights: Array  # F×k screen-space weights of the primitive's vertices
     dw_dx: Array  # F×k their change per pixel along x
     dw_dy: Array
-    uncertain: Array  # F bool: coverage could differ on the target
-    may_x: Array  # pixels the target may cover although the reference does not
-    may_y: Array
 
 
-def _window(verts: Array, state_viewport: tuple[int, int, int, int] | None,
-            depth_range: tuple[float, float], width: int, height: int) -> Array:
+def _window(verts: Array, viewport: tuple[int, int, int, int],
+            depth_range: tuple[float, float]) -> Array:
     k = verts.shape[1]
+    if len(verts) == 0:
+        return np.zeros((0, k, 3))
     flat = verts.reshape(-1, verts.shape[2])
     ndc = transform.perspective_divide(flat[:, CLIP])
-    vp = state_viewport or (0, 0, width, height)
-    return transform.viewport_transform(ndc, vp, depth_range).reshape(-1, k, 3)
+    return transform.viewport_transform(ndc, viewport, depth_range).reshape(-1, k, 3)
 
 
 def depth_gradients(clip_verts: Array, viewport: tuple[int, int, int, int],
@@ -189,11 +232,31 @@ class _Primitives:
         self.inv_w = 1.0 / self.verts[:, :, 3]
 
 
-def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
-              hdr_max: float) -> _Primitives:
-    """Stages 1–3 for one draw: vertex transform, culling and clipping, viewport, snapping,
-    back-face culling and rasterization (lazily, chunk by chunk)."""
-    W, H = scene.width, scene.height
+@dataclass
+class _Clipped:
+    """A draw's primitives after culling and clipping: vertex values (P×k×A), window
+    positions (P×k×3), the provoking vertex's values, which vertices the clipper made,
+    and for triangles the depth plane (:func:`depth_gradients`)."""
+
+    verts: Array
+    win: Array
+    flat: Array
+    generated: Array
+    grad: Array | None
+    grad_ok: Array | None
+
+    def keep(self, sel: Array) -> None:
+        """Keep only the primitives ``sel``."""
+        self.verts, self.win, self.flat = self.verts[sel], self.win[sel], self.flat[sel]
+        self.generated = self.generated[sel]
+        if self.grad is not None and self.grad_ok is not None:
+            self.grad, self.grad_ok = self.grad[sel], self.grad_ok[sel]
+
+
+def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
+                hdr_max: float) -> _Clipped:
+    """Stages 1–2 for one draw: vertex transform, frustum culling, clipping, perspective
+    division and the viewport."""
     st = draw.state
     attrs = _vertex_stage(scene, draw, hdr_max)
     if not _lit_per_fragment(scene, draw):
@@ -214,68 +277,99 @@ def _geometry(scene: Scene, draw: Draw, settings: Settings, target: Precision,
         prims[..., 4:] *= prims[..., 3:4]
     clipped = clipper(prims)
     verts = clipped.vertices
-    flat = prims[clipped.source, -1]  # the provoking vertex: the last of the primitive
+    flat = raster.interpolate_flat(prims)[clipped.source]  # the provoking vertex's values
+    grad = grad_ok = None
     if draw.primitive == "triangles":
-        grad, grad_ok = depth_gradients(prims[..., CLIP], st.viewport or (0, 0, W, H),
-                                        st.depth_range)
+        grad, grad_ok = depth_gradients(prims[..., CLIP], viewport, st.depth_range)
         grad, grad_ok = grad[clipped.source], grad_ok[clipped.source]
     del prims
     if screen_linear:
         verts[..., 4:] /= verts[..., 3:4]
         flat[..., 4:] /= flat[..., 3:4]
-    win = (_window(verts, st.viewport, st.depth_range, W, H) if len(verts)
-           else np.zeros((0, verts.shape[1], 3)))
-    bits = settings.subpixel_bits
-    if draw.primitive == "triangles":
-        fixed = raster.snap(win[..., :2], bits)
-        area2 = raster.setup_triangles(fixed, bits).area2
-        keep_mask = clip.backface_keep(area2, st.cull, st.front_face) & (area2 != 0)
-        keep = np.flatnonzero(keep_mask)
-        if not keep_mask.all():
-            fixed, verts, win, flat = fixed[keep], verts[keep], win[keep], flat[keep]
-            grad, grad_ok = grad[keep], grad_ok[keep]
-        setup = raster.setup_triangles(fixed, bits)
-        unc = raster.vertex_uncertainty(win[..., :2], clipped.generated[keep], bits, target)
-        # inner mesh edges matter only where the target could disagree on the edge
-        ambiguous = (unc[:, [1, 2, 0]] + unc[:, [2, 0, 1]]) > 0
-        if target.tie_rule != settings.tie_rule:
-            ambiguous[:] = True
-        shared = raster.shared_edges(fixed, setup.orient, ambiguous)
+    win = _window(verts, viewport, st.depth_range)
+    return _Clipped(verts, win, flat, clipped.generated, grad, grad_ok)
 
-        def triangle_chunks() -> Iterator[_Chunk]:
-            for f in raster.triangle_fragment_chunks(setup, unc, shared, W, H, bits,
-                                                     settings.tie_rule, target):
-                yield _Chunk(f.prim, f.x, f.y, f.bary, setup.dbary_dx[f.prim],
-                             setup.dbary_dy[f.prim], f.uncertain, f.may_x, f.may_y)
 
-        return _Primitives(verts, win, flat, triangle_chunks(), grad, grad_ok)
-    if draw.primitive == "lines":
-        fixed = raster.snap(win[..., :2], bits)
-        snapped = fixed / raster.fixed_scale(bits)
-        unc = raster.vertex_uncertainty(win[..., :2], clipped.generated, bits, target)
-        lf = raster.rasterize_lines(fixed, unc, W, H, st.line_width, bits)
-        d = snapped[lf.prim, 1] - snapped[lf.prim, 0]
-        dt = d / np.maximum((d * d).sum(axis=1, keepdims=True), 1e-300)  # ∂t/∂(x, y)
-        chunk = _Chunk(lf.prim, lf.x, lf.y, raster.line_weights(lf.t),
-                       np.stack([-dt[:, 0], dt[:, 0]], axis=1),
-                       np.stack([-dt[:, 1], dt[:, 1]], axis=1),
-                       lf.uncertain, lf.may_x, lf.may_y)
-        return _Primitives(verts, win, flat, iter([chunk]))
-    pf = raster.rasterize_points(win[:, 0, :2], st.point_size, W, H, bits,
-                                 settings.tie_rule, target)
+def _triangles(c: _Clipped, draw: Draw, width: int, height: int, precision: Precision
+               ) -> tuple[Iterator[_Chunk], Array]:
+    """Stage 3 for triangles: snapping, back-face culling on the exact signed area
+    (:func:`clip.signed_area2`; zero-area triangles go too) and the edge-function loop.
+    Returns the fragment chunks and the snapped vertices of the triangles kept."""
+    bits, st = precision.subpixel_bits, draw.state
+    assert bits is not None and precision.tie_rule is not None
+    fixed = raster.snap(c.win[..., :2], bits)
+    area2 = clip.signed_area2(fixed)
+    keep = clip.backface_keep(area2, st.cull, st.front_face) & (area2 != 0)
+    if not keep.all():
+        sel = np.flatnonzero(keep)
+        c.keep(sel)
+        fixed, area2 = fixed[sel], area2[sel]
+    setup = raster.setup_triangles(fixed, area2, bits)
+
+    def chunks() -> Iterator[_Chunk]:
+        for f in raster.triangle_fragment_chunks(setup, width, height, bits,
+                                                 precision.tie_rule):
+            yield _Chunk(f.prim, f.x, f.y, f.bary, setup.dbary_dx[f.prim],
+                         setup.dbary_dy[f.prim])
+
+    return chunks(), fixed
+
+
+def _lines(c: _Clipped, draw: Draw, width: int, height: int, bits: int
+           ) -> tuple[Iterator[_Chunk], Array]:
+    """Stage 3 for lines: snapping and the diamond-exit rule; the weights of the two ends
+    are ``(1 − t, t)`` and change by ``∂t/∂(x, y) = d / |d|²`` per pixel."""
+    fixed = raster.snap(c.win[..., :2], bits)
+    lf = raster.rasterize_lines(fixed, width, height, draw.state.line_width, bits)
+    snapped = fixed / raster.fixed_scale(bits)
+    d = snapped[lf.prim, 1] - snapped[lf.prim, 0]
+    dt = d / np.maximum((d * d).sum(axis=1, keepdims=True), 1e-300)  # ∂t/∂(x, y)
+    chunk = _Chunk(lf.prim, lf.x, lf.y, raster.line_weights(lf.t),
+                   np.stack([-dt[:, 0], dt[:, 0]], axis=1),
+                   np.stack([-dt[:, 1], dt[:, 1]], axis=1))
+    return iter([chunk]), fixed
+
+
+def _points(c: _Clipped, draw: Draw, width: int, height: int, precision: Precision
+            ) -> tuple[Iterator[_Chunk], Array]:
+    """Stage 3 for points: the square rule; every fragment takes the point's values."""
+    bits = precision.subpixel_bits
+    assert bits is not None and precision.tie_rule is not None
+    pf = raster.rasterize_points(c.win[:, 0, :2], draw.state.point_size, width, height, bits,
+                                 precision.tie_rule)
     ones, zeros = np.ones((len(pf.prim), 1)), np.zeros((len(pf.prim), 1))
-    chunk = _Chunk(pf.prim, pf.x, pf.y, ones, zeros, zeros, pf.uncertain, pf.may_x, pf.may_y)
-    return _Primitives(verts, win, flat, iter([chunk]))
+    return iter([_Chunk(pf.prim, pf.x, pf.y, ones, zeros, zeros)]), raster.snap(
+        c.win[..., :2], bits)
+
+
+def _geometry(scene: Scene, draw: Draw, precision: Precision, hdr_max: float
+              ) -> tuple[_Primitives, Primitives]:
+    """Stages 1–3 for one draw: the primitives as the fragment stage needs them (fragments
+    lazily, chunk by chunk), and as the rasterizer saw them."""
+    W, H = scene.width, scene.height
+    st = draw.state
+    viewport = st.viewport or (0, 0, W, H)
+    c = _clip_stage(scene, draw, viewport, hdr_max)
+    bits = precision.subpixel_bits
+    assert bits is not None
+    if draw.primitive == "triangles":
+        chunks, fixed = _triangles(c, draw, W, H, precision)
+    elif draw.primitive == "lines":
+        chunks, fixed = _lines(c, draw, W, H, bits)
+    else:
+        chunks, fixed = _points(c, draw, W, H, precision)
+    seen = Primitives(draw.primitive, c.win[..., :2], fixed, c.generated, st.line_width,
+                      st.point_size, viewport)
+    return _Primitives(c.verts, c.win, c.flat, chunks, c.grad, c.grad_ok), seen
 
 
 def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
-                 samples: Array, model: precision.PrecisionModel, hdr_max: float
-                 ) -> tuple[Array, Array]:
-    """Stage 4 for a chunk, at every sample offset: V×F×4 colours and V×F depths.
+                 variants: Sequence[Variant], hdr_max: float) -> tuple[Array, Array]:
+    """Stage 4 for a chunk, at every variant: V×F×4 colours and V×F depths.
 
     Depth is affine in window space and clamped to the depth range (:class:`_Depth`);
     colours and the lighting varyings are interpolated as the case's interpolation mode
-    says."""
+    says, at the centre moved by the variant's offset: ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy``."""
     prim = chunk.prim
     # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
     values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
@@ -283,15 +377,15 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     flat_color = prims.flat[prim][:, COLOR]
     lo, hi = sorted(draw.state.depth_range)
     depth = _Depth(prims, chunk)
-    rgba = np.empty((len(samples), len(prim), 4))
-    z = np.empty((len(samples), len(prim)))
-    for i, (ox, oy, bias) in enumerate(samples[:, :3]):
-        w = chunk.weights + chunk.dw_dx * ox + chunk.dw_dy * oy
+    rgba = np.empty((len(variants), len(prim), 4))
+    z = np.empty((len(variants), len(prim)))
+    for i, v in enumerate(variants):
+        w = chunk.weights + chunk.dw_dx * v.dx + chunk.dw_dy * v.dy
         varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
         rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max)
-        if bias:
-            rgba[i] += bias * precision.arithmetic_error(rgba[i], model)
-        z[i] = np.clip(depth.at(w, ox, oy), lo, hi)
+        if v.color is not None:
+            rgba[i] = v.color(rgba[i])
+        z[i] = np.clip(depth.at(w, v.dx, v.dy), lo, hi)
     return rgba, z
 
 
@@ -325,71 +419,49 @@ class _Depth:
         return np.where(self.ok, plane, raster.weighted_sum(w, self.fz)[:, 0])
 
 
-def render(case: Case, settings: Settings | None = None, target: Precision | None = None,
-           tolerances: bool = True) -> ReferenceFrame:
-    """Render ``case`` with the reference pipeline.
+def _check_precision(precision: Precision) -> None:
+    if precision.subpixel_bits is None or precision.tie_rule is None:
+        raise ValueError(f"the reference rasterizes with fixed subpixel bits and a known tie "
+                         f"rule; got {precision.describe()}")
 
-    ``settings`` is how the reference rasterizes (8 subpixel bits, GL's tie rule);
-    ``target`` what the renderer under test declares, which decides the coverage classes
-    (by default the same as the reference). With ``tolerances=False`` only the centre
-    sample is evaluated (the image alone, faster; intervals then hold the arithmetic
-    widening only).
-    """
-    settings = settings or Settings()
-    target = target or Precision(settings.subpixel_bits, settings.tie_rule)
+
+def render(case: Case, precision: Precision = GL,
+           variants: Sequence[Variant] = CENTRE) -> Rendering:
+    """Render ``case`` with the reference pipeline, rasterizing with ``precision`` (GL's
+    by default: 8 subpixel bits, ``left-bottom``), once per variant (the pixel centre by
+    default); the first variant gives the frame."""
+    _check_precision(precision)
     t0 = time.perf_counter()
     scene = resolve(case)
-    model = precision.precision_model(case.tolerance)
-    depth_tested = any(draw.state.depth.test for draw in scene.draws)
-    samples = (precision.samples(model, case.output.format == "unorm8", depth_tested)
-               if tolerances else np.zeros((1, 4)))
     out = case.output
     W, H = out.width, out.height
-    fb = Framebuffer.cleared(out, len(samples))
-    depth_slack = samples[:, 3] * model.depth_abs
+    fb = Framebuffer.cleared(out, len(variants))
+    depth_slack = np.array([v.depth_slack for v in variants])
     written = np.zeros(W * H, dtype=bool)
-    unsure = np.zeros(W * H, dtype=bool)
     hdr_max = _hdr_max(scene)
+    seen: list[Primitives] = []
     for draw in scene.draws:
-        prims = _geometry(scene, draw, settings, target, hdr_max)
+        prims, rasterized = _geometry(scene, draw, precision, hdr_max)
+        seen.append(rasterized)
         ds = DrawState(draw.state.depth, draw.state.stencil, draw.state.blend,
                        draw.state.color_mask)
         for chunk in prims.chunks:
-            rgba, z = _shade_chunk(scene, draw, prims, chunk, samples, model, hdr_max)
+            rgba, z = _shade_chunk(scene, draw, prims, chunk, variants, hdr_max)
             pixel = chunk.y * W + chunk.x
             passed = write_fragments(fb, pixel, rgba, z, ds, depth_slack)
             if any(draw.state.color_mask):
                 written[pixel[passed[0]]] = True
-            unsure[pixel[chunk.uncertain]] = True
-            unsure[chunk.may_y * W + chunk.may_x] = True
-    coverage = np.where(unsure, MAY, np.where(written, MUST, MUST_NOT)).astype(np.uint8)
 
     def top_down(a: Array, *trail: int) -> Array:
-        return a.reshape(H, W, *trail)[::-1].copy()
+        return a.reshape(-1, H, W, *trail)[:, ::-1].copy()
 
-    lo, hi = precision.color_interval(fb.color, model, out.format == "unorm8")
-    dlo, dhi = precision.depth_interval(fb.depth, model)
-    value_mask = coverage != MAY
-    frame = ReferenceFrame(
-        color=top_down(fb.color[0], 4).astype(np.float32),
+    frame = Frame(
+        color=top_down(fb.color[:1], 4)[0].astype(np.float32),
         encoding=out.encoding,
-        depth=top_down(fb.depth[0]).astype(np.float32),
-        stencil=top_down(fb.stencil[0]).astype(np.uint8),
-        meta={
-            "renderer": "renderconf reference",
-            "subpixel_bits": settings.subpixel_bits,
-            "tie_rule": settings.tie_rule,
-            "target_precision": {"subpixel_bits": target.subpixel_bits,
-                                 "tie_rule": target.tie_rule},
-            "format": out.format,
-            "seconds": time.perf_counter() - t0,
-        },
-        coverage=top_down(coverage),
-        lo=top_down(lo, 4).astype(np.float32),
-        hi=top_down(hi, 4).astype(np.float32),
-        value_mask=top_down(value_mask),
-        depth_lo=top_down(dlo).astype(np.float32),
-        depth_hi=top_down(dhi).astype(np.float32),
+        depth=top_down(fb.depth[:1])[0].astype(np.float32),
+        stencil=top_down(fb.stencil[:1])[0].astype(np.uint8),
+        meta={"renderer": "renderconf reference", **precision.as_dict(),
+              "format": out.format, "seconds": time.perf_counter() - t0},
     )
-    return frame
-
+    return Rendering(frame, top_down(fb.color, 4), top_down(fb.depth), top_down(written)[0],
+                     seen)

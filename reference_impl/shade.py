@@ -1,8 +1,8 @@
 """Stage 4 — fragment shading: the colour of a surface point under the case's lights.
 
-The same :func:`shade` serves both frequencies (DESIGN §2.4): per vertex (Gouraud — light the
-vertices, then interpolate the colours) and per fragment (interpolate normals, light every
-fragment). It is given N surface points at once and returns N linear RGBA colours.
+The same :func:`shade` serves both frequencies (docs/design.md §2.4): per vertex (Gouraud —
+light the vertices, then interpolate the colours) and per fragment (interpolate normals,
+light every fragment). It is given N surface points at once and returns N linear RGBA colours.
 
 Lighting is computed in **world space**. (OpenGL lights in eye space; as long as the view
 matrix is rigid, the angles and distances — and so the result — are the same.)
@@ -49,6 +49,7 @@ from typing import NamedTuple
 import numpy as np
 
 from renderconf.model.case import Light, Material, Shading
+from renderconf.model.scene import COLOR_MATERIAL_TRACKS, reachable_max
 
 Array = np.ndarray
 
@@ -204,17 +205,6 @@ class MaterialColors(NamedTuple):
     shininess: float
 
 
-COLOR_MATERIAL_TRACKS: dict[str, tuple[str, ...]] = {
-    "none": (),
-    "ambient": ("ambient",),
-    "diffuse": ("diffuse",),
-    "specular": ("specular",),
-    "emission": ("emission",),
-    "ambient_and_diffuse": ("ambient", "diffuse"),
-}
-"""Which material colours follow the vertex colour under each ``color_material`` mode."""
-
-
 def material_colors(material: Material, color_material: str, colors: Array) -> MaterialColors:
     """The material per point: each colour named by ``color_material`` is replaced by the
     point's interpolated colour, the others are the material's (glColorMaterial, GL 2.1
@@ -359,46 +349,14 @@ def shade(model: str, positions: Array, normals: Array | None, colors: Array,
 
 def hdr_max(material: Material, lights: Sequence[Light], shading: Shading,
             colors: Array | None = None) -> float:
-    """The largest value the scene can reach, for ``hdr = "max-normalize"`` (the course's
-    "HDR correction": divide by the potentially maximal value, the camera's "aperture").
-
-    It is the largest RGB channel of the model's equation with every cosine, every
-    highlight, every spot factor and every attenuation set to 1:
-
-    - ``phong``, ``blinn-phong``: ``a_cs·A + Σ_l (I_A·A + I_D·D + I_S·S)``;
-    - ``gl-fixed-function``: ``E + a_cs·A + Σ_l (I_A·A + I_D·D + I_S·S)``;
-    - ``lambert``: ``a_cs·D + D/π · Σ_l E_l``;
-    - ``unlit``: the largest RGB channel of ``colors`` (1 without them).
-
-    Under ``color_material`` the tracked material colours are, channel by channel, the
-    largest of ``colors`` (an upper bound over the fragments), or the material's own when
-    ``colors`` is not given.
-    """
-    model = shading.model
-    if model == "unlit":
-        return 1.0 if colors is None else float(_as_rgba_rows(colors)[:, :3].max())
-    if colors is None:
-        m = material_colors(material, "none", np.ones((1, 4)))
-    else:
-        brightest = _as_rgba_rows(colors).max(axis=0, keepdims=True)
-        m = material_colors(material, shading.color_material, brightest)
-    A, D, S, E = (_rgb(c[0]) for c in (m.ambient, m.diffuse, m.specular, m.emission))
-    a_cs = _rgb(shading.scene_ambient)
-    if model == "lambert":
-        total = a_cs * D + D / np.pi * sum((_rgb(li.diffuse) for li in lights), np.zeros(3))
-    else:
-        total = a_cs * A + sum(
-            (_rgb(li.ambient) * A + _rgb(li.diffuse) * D + _rgb(li.specular) * S
-             for li in lights),
-            np.zeros(3),
-        )
-        if model == "gl-fixed-function":
-            total = total + E
-    return float(np.max(total))
+    """The largest value one draw can reach, for ``hdr = "max-normalize"``: a property of
+    the case, defined in the model (:func:`renderconf.model.scene.reachable_max`, whose
+    docstring states the formula) so that the reference and the targets share it."""
+    return reachable_max(material, lights, shading, colors)
 
 
 def apply_hdr(rgba: Array, mode: str, max_value: float = 1.0) -> Array:
-    """HDR handling of shaded colours (DESIGN §2.4):
+    """HDR handling of shaded colours (docs/design.md §2.4):
 
     - ``"clamp"``: every channel clamped to [0, 1] (GL's colour clamp);
     - ``"max-normalize"``: RGB divided by ``max_value`` (:func:`hdr_max`), then clamped to

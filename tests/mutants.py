@@ -43,9 +43,10 @@ from renderconf.model.case import (
     UVSphere,
 )
 from renderconf.model.frame import Frame
+from renderconf.model.precision import Precision
 from renderconf.model.scene import camera_matrices, grid, uv_sphere
 from renderconf.reference_impl import clip, color, raster, shade, transform
-from renderconf.reference_impl.pipeline import Settings, render
+from renderconf.reference_impl.pipeline import render
 
 Array = np.ndarray
 
@@ -61,7 +62,7 @@ class Mutant:
     stage: ClassVar[str] = ""
     description: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = ReferenceAdapter.capabilities
-    settings: ClassVar[Settings] = Settings()
+    settings: ClassVar[Precision] = Precision()  # how the mistaken renderer rasterizes
 
     def available(self) -> tuple[bool, str]:
         return True, f"the reference with one mistake: {self.description}"
@@ -85,7 +86,7 @@ class Mutant:
 
     def render(self, case: Case) -> Frame:
         with self.patched():
-            ref = render(self.transform_case(case), settings=self.settings, tolerances=False)
+            ref = render(self.transform_case(case), self.settings).frame
         frame = Frame(color=ref.color, encoding=case.output.encoding, depth=ref.depth,
                       stencil=ref.stencil, meta={**ref.meta, "renderer": f"mutant {self.name}"})
         return self.postprocess(case, frame)
@@ -340,7 +341,7 @@ class WrongTieRule(Mutant):
     name = "wrong_tie_rule"
     stage = "rasterization"
     description = "breaks ties on pixel centres right-top instead of GL's left-bottom"
-    settings = Settings(tie_rule="right-top")
+    settings = Precision(tie_rule="right-top")
 
 
 class HalfPixelOffset(Mutant):
@@ -368,12 +369,12 @@ class LinesOneRowOff(Mutant):
     def patched(self) -> Iterator[None]:
         original = raster.rasterize_lines
 
-        def shifted(fixed: Array, uncertainty: Array, width: int, height: int,
-                    line_width: float, bits: int) -> raster.LineFragments:
+        def shifted(fixed: Array, width: int, height: int, line_width: float, bits: int
+                    ) -> raster.LineFragments:
             minor = np.where(raster.line_x_major(fixed), 1, 0)
             moved = fixed.copy()
             moved[np.arange(len(fixed)), :, minor] += raster.fixed_scale(bits)
-            return original(moved, uncertainty, width, height, line_width, bits)
+            return original(moved, width, height, line_width, bits)
 
         with patch(raster, "rasterize_lines", shifted):
             yield

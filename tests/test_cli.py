@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner, Result
+from oracle import expected_of
 
 from renderconf import cli as cli_module
 from renderconf.cli import cli
@@ -319,10 +320,9 @@ def test_a_failing_case_does_not_stop_the_others(tmp_path: Path, stub: list[str]
 @needs_pipeline
 @pytest.mark.parametrize("fmt", ["npy", "pfm", "exr", "png"])
 def test_render_reference_to_each_format(tmp_path: Path, fmt: str) -> None:
-    from renderconf.reference_impl.pipeline import render
 
     case = next(c for c in load_library() if c.id == LIBRARY_CASE)
-    want = np.asarray(render(case).color, dtype=np.float32)
+    want = np.asarray(expected_of(case).color, dtype=np.float32)
     out = tmp_path / f"ref.{fmt}"
     result = invoke("render", LIBRARY_CASE, "--target", "reference", "-o", str(out))
     assert result.exit_code == 0, result.output

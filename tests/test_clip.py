@@ -9,9 +9,9 @@ import pytest
 from casebuild import WHITE, lit, make_case, mesh, win_mesh, yup
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracle import expected_of, image_of
 
 from renderconf.reference_impl import clip
-from renderconf.reference_impl.pipeline import render
 
 
 def tri(*vs: tuple[float, float, float, float]) -> np.ndarray:
@@ -42,7 +42,7 @@ def test_frustum_cull_keeps_triangles_outside_different_planes() -> None:
         assert clip.frustum_cull(t)[0]
     c = make_case(mesh(spanning[0].tolist(), color=WHITE), width=8, height=8)
     # the triangle covers the NDC origin, i.e. the centre pixels (3..4, 3..4) of 8×8
-    assert {(3, 3), (4, 3), (3, 4), (4, 4)} <= lit(render(c, tolerances=False).color)
+    assert {(3, 3), (4, 3), (3, 4), (4, 4)} <= lit(image_of(c).color)
 
 
 # --------------------------------------------------------------------------------------
@@ -138,7 +138,7 @@ def test_near_plane_crossing_renders_exactly_the_visible_part() -> None:
     size = 64
     cam = {"type": "perspective", "fovy_deg": 90.0, "near": 1.0, "far": 100.0}
     floor = mesh([[-1.5, -0.9, -3.0], [1.5, -0.9, -3.0], [0.0, -0.9, 2.0]], color=WHITE)
-    f = render(make_case(floor, width=size, height=size, camera=cam, stage="clipping"),
+    f = expected_of(make_case(floor, width=size, height=size, camera=cam, stage="clipping"),
                tolerances=False)
     covered = yup(f.color)[..., 0] > 0
     poly = np.array([[3.2, 3.2], [60.8, 3.2], [48.0, 22.4], [16.0, 22.4]])
@@ -161,7 +161,7 @@ def test_triangle_wholly_behind_the_camera_draws_nothing() -> None:
     # behind the eye (z > 0), where a missing clip would divide by w < 0 and flip it
     # into view
     behind = mesh([[-3.0, -3.0, 2.0], [3.0, -3.0, 2.0], [0.0, 3.0, 2.0]], color=WHITE)
-    f = render(make_case(behind, width=8, height=8, camera=cam, stage="clipping"))
+    f = expected_of(make_case(behind, width=8, height=8, camera=cam, stage="clipping"))
     assert not np.any(f.color[..., :3])
     assert f.coverage is not None and not np.any(f.coverage)
 
@@ -172,7 +172,7 @@ def test_pipeline_never_divides_by_non_positive_w(tris: list) -> None:
     """``perspective_divide`` raises on w ≤ 0; the pipeline must clip first, whatever the
     input."""
     pos = [list(v) for t in tris for v in t]
-    f = render(make_case(mesh(pos, color=WHITE), width=8, height=8, stage="clipping"))
+    f = expected_of(make_case(mesh(pos, color=WHITE), width=8, height=8, stage="clipping"))
     assert np.all(np.isfinite(f.color)) and np.all(np.isfinite(f.lo))
 
 
@@ -200,7 +200,7 @@ def test_backface_culling_by_winding(cull: str, front_face: str, ccw_drawn: bool
     c = make_case(win_mesh(CCW, W, H, color=(1, 0, 0, 1)), win_mesh(CW, W, H, color=(0, 1, 0, 1)),
                   width=W, height=H, state={"cull": cull, "front_face": front_face},
                   stage="culling")
-    img = render(c, tolerances=False).color
+    img = image_of(c).color
     assert bool(lit(img, 0)) == ccw_drawn
     assert bool(lit(img, 1)) == cw_drawn
     assert not (lit(img, 0) and max(i for i, _ in lit(img, 0)) > 8)  # each stays in its half
@@ -239,7 +239,7 @@ def test_clipped_triangle_attributes_match_the_unclipped_triangle(interpolation:
     size = 16
     c = make_case(mesh(CLIPPED_TRI, colors=RGB), width=size, height=size, stage="clipping",
                   shading={"interpolation": interpolation})
-    img = yup(render(c, tolerances=False).color)
+    img = yup(image_of(c).color)
     i, j, lam = _screen_barycentrics(size)
     keep = (i < size) & (j < size)
     i, j, lam = i[keep], j[keep], lam[keep]

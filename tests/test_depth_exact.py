@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from casebuild import make_case, mesh
+from oracle import expected_of
 
 from renderconf.model.case import Case, CaseError, load_case
 from renderconf.model.frame import MUST
-from renderconf.reference_impl.pipeline import render
 from renderconf.running import runner
 
 Vert = tuple[Fraction, Fraction, Fraction, Fraction]
@@ -121,7 +121,7 @@ def test_depth_matches_exact_rational_model(clipped: bool) -> None:
     for _ in range(12):
         verts = random_triangle(rng, clipped)
         exact = exact_depth(verts)
-        ref = render(depth_case(verts))
+        ref = expected_of(depth_case(verts))
         rows, cols = np.nonzero(ref.coverage == MUST)
         for r, i in zip(rows, cols, strict=True):
             j = H - 1 - r  # frames are top-down, window space is y up
@@ -158,8 +158,8 @@ def tie_case(depth_format: str, green: bool = True) -> Case:
 
 @pytest.mark.parametrize("depth_format", ["float32", "unorm24", "unorm16"])
 def test_constant_depth_tie_keeps_the_first(depth_format: str) -> None:
-    ref = render(tie_case(depth_format))
-    red_px = render(tie_case(depth_format, green=False)).coverage == MUST
+    ref = expected_of(tie_case(depth_format))
+    red_px = expected_of(tie_case(depth_format, green=False)).coverage == MUST
     assert red_px.sum() > 200
     # wherever the red triangle is, it stays: no green pixel inside it
     assert np.all(ref.color[red_px] == [1.0, 0.0, 0.0, 1.0]), \
@@ -188,8 +188,8 @@ def test_library_tie_case_first_stays() -> None:
     """The library's tie case: inside the first triangle the frame is the first
     triangle's colour, as if the second had not been drawn."""
     case = load_case(TIE_CASE)
-    ref = render(case)
-    alone = render(case.model_copy(update={"mesh": case.mesh[:1]}))
+    ref = expected_of(case)
+    alone = expected_of(case.model_copy(update={"mesh": case.mesh[:1]}))
     inside = alone.coverage == MUST
     assert inside.sum() > 100
     assert np.array_equal(ref.color[inside], alone.color[inside])
@@ -230,7 +230,7 @@ def test_render_writes_depth(tmp_path: Path) -> None:
     res = CliRunner().invoke(cli, ["render", str(TIE_CASE), "-o", str(out),
                                    "--format", "exr,depth.npy"])
     assert res.exit_code == 0, res.output
-    ref = render(load_case(TIE_CASE), tolerances=False)
+    ref = expected_of(load_case(TIE_CASE), tolerances=False)
     z = np.load(out / "vis.depth.constant_tie.depth.npy")
     assert z.dtype == np.float32 and np.array_equal(z, ref.depth)
     assert np.any(z == 0.625) and np.any(z == 1.0)
@@ -247,7 +247,7 @@ def test_near_tie_interval_holds_both_surfaces() -> None:
     def frame(dz: float):
         green = [[x, y, 0.25 - dz, w] for x, y, _, w in
                  ([[-0.9, -0.8, 0, 1.0], [0.7, -0.9, 0, 1.0], [-0.6, 0.9, 0, 1.0]])]
-        return render(make_case(mesh(RED_TRIANGLE, color=(1.0, 0.0, 0.0, 1.0)),
+        return expected_of(make_case(mesh(RED_TRIANGLE, color=(1.0, 0.0, 0.0, 1.0)),
                                 mesh(green, color=(0.0, 1.0, 0.0, 1.0)), width=W, height=H,
                                 state={"depth": {"test": True, "func": "less"}},
                                 checks=("coverage", "color")))

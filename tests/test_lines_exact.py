@@ -23,10 +23,10 @@ from fractions import Fraction
 import numpy as np
 import pytest
 from casebuild import ADD, WHITE, lit, make_case, win_mesh, yup
+from oracle import expected_of, image_of
 
 from renderconf.model.case import Case
 from renderconf.model.frame import MAY, MUST, MUST_NOT
-from renderconf.reference_impl.pipeline import render
 
 Point = tuple[Fraction, Fraction]
 Segment = tuple[Point, Point]
@@ -236,7 +236,7 @@ def test_pixel_edge_line_draws_row_1_both_ways() -> None:
     Mesa and both GL targets; drawn right to left, the same. Row 2 is must-not along the
     length, so a line one row off fails."""
     for a, b in (((1.0, 2.0), (5.0, 2.0)), ((5.0, 2.0), (1.0, 2.0))):
-        f = render(make_case(win_mesh([a, b], 8, 4, primitive="lines", color=WHITE),
+        f = expected_of(make_case(win_mesh([a, b], 8, 4, primitive="lines", color=WHITE),
                              width=8, height=4))
         assert lit(f.color) == {(i, 1) for i in range(1, 5)}
         cov = yup(f.coverage)
@@ -253,7 +253,7 @@ def test_random_lines_match_the_rule(seed: int) -> None:
     the ends of segments and next to the band's boundary on sloped ones."""
     checked_body = 0
     for segs in scenes(seed, n_scenes=2, per_scene=24):
-        f = render(scene_case(segs))
+        f = expected_of(scene_case(segs))
         got = np.rint(yup(f.color)[..., 0]).astype(np.int64)
         want = counts(segs)
         bad = np.argwhere(got != want)
@@ -303,7 +303,7 @@ def test_wide_lines_replicate_along_the_minor_axis(w: int) -> None:
         pts = [(float(p[0]), float(p[1])) for seg in s for p in seg]
         case = make_case(win_mesh(pts, SIZE, SIZE, primitive="lines", color=WHITE, blend=ADD,
                                   line_width=float(w)), width=SIZE, height=SIZE)
-        got = np.rint(yup(render(case, tolerances=False).color)[..., 0]).astype(np.int64)
+        got = np.rint(yup(image_of(case).color)[..., 0]).astype(np.int64)
         want = np.zeros_like(got)
         for seg in s:
             for i, j in wide(seg, w):
@@ -332,7 +332,7 @@ def test_a_line_one_row_off_breaks_the_classes(seed: int) -> None:
         if not body:
             continue
         tried += 1
-        cov = yup(render(scene_case([seg])).coverage)
+        cov = yup(expected_of(scene_case([seg])).coverage)
         off = diamond_exit(one_row_off([seg])[0])
         moved_onto_must_not = any(cov[j, i] == MUST_NOT for i, j in off
                                   if 0 <= i < SIZE and 0 <= j < SIZE)
@@ -359,7 +359,7 @@ def test_moderngl_within_the_classes(moderngl_target: object, seed: int) -> None
     draws differently is printed."""
     for segs in scenes(seed, n_scenes=1, per_scene=32):
         case = scene_case(segs)
-        ref = render(case)
+        ref = expected_of(case)
         outcome = moderngl_target.render(case)  # type: ignore[attr-defined]
         assert outcome.status == "ok", outcome.message
         got = np.rint(outcome.frame.color[..., 0]).astype(np.int64)

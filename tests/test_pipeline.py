@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 import pytest
 from casebuild import WHITE, make_case, mesh
+from oracle import expected_of
 
 from renderconf.model.case import load_case, parse_case
 from renderconf.model.frame import MAY
-from renderconf.reference_impl.pipeline import render
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = sorted((ROOT / "cases").glob("*/*.toml"))
@@ -48,9 +48,10 @@ SPOT_SCENE: dict[str, Any] = {
 
 _SCRIPT = """
 import hashlib, json, sys
+from renderconf.expectation import expected_frame
 from renderconf.model.case import parse_case
-from renderconf.reference_impl.pipeline import render
-f = render(parse_case(json.loads(sys.stdin.read())))
+from renderconf.model.precision import GL
+f = expected_frame(parse_case(json.loads(sys.stdin.read())), GL, "strict")
 print(hashlib.sha256(f.color.tobytes()).hexdigest(),
       hashlib.sha256(f.lo.tobytes() + f.hi.tobytes() + f.coverage.tobytes()).hexdigest())
 """
@@ -65,7 +66,7 @@ def test_bit_identical_across_processes() -> None:
                              capture_output=True, text=True, check=True, timeout=120)
         digests.append(out.stdout.split())
     assert digests[0] == digests[1]
-    f = render(parse_case(SPOT_SCENE))
+    f = expected_of(parse_case(SPOT_SCENE))
     assert digests[0][0] == hashlib.sha256(f.color.tobytes()).hexdigest()
     assert np.any(f.color[..., 0] > 0.5)  # the scene is not black
 
@@ -78,14 +79,14 @@ def test_upper_half_of_clip_space_is_the_top_rows() -> None:
     # a triangle wholly in y_ndc > 0 (window y > H/2): row 0 of ``.color`` is the top
     c = make_case(mesh([[-0.5, 0.25, 0, 1], [0.5, 0.25, 0, 1], [0.0, 0.9, 0, 1]],
                        color=WHITE), width=8, height=8)
-    f = render(c)
+    f = expected_of(c)
     rows = np.nonzero(f.color[..., 0].any(axis=1))[0]
     assert len(rows) and rows.max() < 4
     assert f.coverage is not None and not f.coverage[4:].any()
     # and the right half of NDC is the right columns
     c = make_case(mesh([[0.25, -0.5, 0, 1], [0.9, 0.0, 0, 1], [0.25, 0.5, 0, 1]],
                        color=WHITE), width=8, height=8)
-    cols = np.nonzero(render(c).color[..., 0].any(axis=0))[0]
+    cols = np.nonzero(expected_of(c).color[..., 0].any(axis=0))[0]
     assert len(cols) and cols.min() >= 4
 
 
@@ -113,7 +114,7 @@ def _plane_radius(size: int) -> np.ndarray:
 def test_intervals_contain_the_image_and_widen_at_the_spot_cutoff() -> None:
     data = json.loads(json.dumps(SPOT_SCENE))
     data["tolerance"] = {"position_px": 0.5, "reason": "wide sample spread for the test"}
-    f = render(parse_case(data))
+    f = expected_of(parse_case(data))
     _contains(f)
     width = (f.hi - f.lo)[..., 0]
     r = _plane_radius(32)
@@ -127,7 +128,7 @@ def test_intervals_contain_the_image_and_widen_at_the_spot_cutoff() -> None:
     assert width[near_cut].min() > 0.3
     assert width[far_from_cut].max() < 0.1
     # with the default (1/256 pixel) sample spread the same pixels are narrow again
-    g = render(parse_case(SPOT_SCENE))
+    g = expected_of(parse_case(SPOT_SCENE))
     _contains(g)
     gw = (g.hi - g.lo)[..., 0]
     assert np.median(gw[near_cut]) < 0.05 < np.median(width[near_cut])
@@ -138,7 +139,7 @@ def _flat(tolerance: dict[str, Any] | None = None, value: float = 0.5, **output:
                        color=(value, value, value, 1.0), indices=[[0, 1, 2], [0, 2, 3]],
                        depth={"test": True, "func": "always"}),
                   width=4, height=4, tolerance=tolerance, output=output or None)
-    return render(c)
+    return expected_of(c)
 
 
 def test_intervals_strict_profile_closed_form() -> None:
@@ -174,7 +175,7 @@ def test_intervals_respect_tolerance_overrides() -> None:
 
 
 def test_may_pixels_are_not_value_checked() -> None:
-    f = render(parse_case(SPOT_SCENE), target=None)
+    f = expected_of(parse_case(SPOT_SCENE))
     assert f.coverage is not None and f.value_mask is not None
     np.testing.assert_array_equal(f.value_mask, f.coverage != MAY)
 
@@ -190,7 +191,7 @@ def test_library_is_found() -> None:
 @pytest.mark.parametrize("path", LIBRARY, ids=[f"{p.parent.name}/{p.stem}" for p in LIBRARY])
 def test_library_case_renders(path: Path) -> None:
     case = load_case(path)
-    f = render(case)
+    f = expected_of(case)
     h, w = case.output.height, case.output.width
     assert f.color.shape == (h, w, 4) and f.color.dtype == np.float32
     for a in (f.color, f.lo, f.hi, f.depth, f.depth_lo, f.depth_hi):

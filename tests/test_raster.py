@@ -1,8 +1,8 @@
 """Stage 3, rasterization and interpolation: edge functions and tie rules, an exact
 brute-force oracle (``casebuild.exact_coverage``: Fraction arithmetic, a per-pixel loop, the
-tie rule read from its name) against ``render``, lines by the diamond-exit rule, points,
-coverage classes, and perspective-correct / screen-linear / flat interpolation against
-analytic values."""
+tie rule read from its name) against the rendered image, lines by the diamond-exit rule,
+points, and perspective-correct / screen-linear / flat interpolation against analytic
+values. The coverage classes a target is judged by are tested in ``test_expectation.py``."""
 
 from __future__ import annotations
 
@@ -23,11 +23,11 @@ from casebuild import (
 )
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracle import expected_of, image_of
 
-from renderconf.model.frame import MAY, MUST, MUST_NOT
+from renderconf.model.frame import MUST, MUST_NOT
+from renderconf.model.precision import TIE_RULES, Precision
 from renderconf.reference_impl import raster
-from renderconf.reference_impl.pipeline import Settings, render
-from renderconf.reference_impl.raster import Precision
 
 # --------------------------------------------------------------------------------------
 # Unit checks
@@ -92,12 +92,12 @@ def render_triangles(tris: list[tuple], bits: int, rule: str, size: int = SIZE
     positions = [[exact_ndc(x, size), exact_ndc(y, size), 0.0, 1.0] for t in tris for x, y in t]
     c = make_case(mesh(positions, color=WHITE, blend=ADD), width=size, height=size,
                   shading={"hdr": "none"})
-    f = render(c, Settings(subpixel_bits=bits, tie_rule=rule), tolerances=False)
+    f = expected_of(c, Precision(subpixel_bits=bits, tie_rule=rule), tolerances=False)
     return yup(f.color)[..., 0]
 
 
 @pytest.mark.parametrize("bits", [0, 4, 8])
-@pytest.mark.parametrize("rule", sorted(raster.TIE_RULES))
+@pytest.mark.parametrize("rule", sorted(TIE_RULES))
 @settings(max_examples=30, deadline=None)
 @given(t=triangle)
 def test_coverage_matches_exact_oracle(t: tuple, bits: int, rule: str) -> None:
@@ -134,7 +134,7 @@ def test_vertices_on_pixel_centres(rule: str, expected_count: int) -> None:
     [(0.5, 0.5), (7.5, 0.5), (4.5, 0.5)],  # along a row of centres
 ])
 def test_zero_area_triangles_draw_nothing(t: list[tuple[float, float]]) -> None:
-    f = render(make_case(win_mesh(t, 8, 8, color=WHITE), width=8, height=8))
+    f = expected_of(make_case(win_mesh(t, 8, 8, color=WHITE), width=8, height=8))
     assert not np.any(f.color[..., :3])
     assert f.coverage is not None and not np.any(f.coverage == MUST)
 
@@ -147,7 +147,7 @@ def render_prims(points: list[tuple[float, float]], primitive: str, size: int = 
                  **state: object):
     c = make_case(win_mesh(points, size, size, primitive=primitive, color=WHITE, **state),
                   width=size, height=size)
-    return render(c, tolerances=False)
+    return expected_of(c, tolerances=False)
 
 
 @pytest.mark.parametrize(("a", "b", "expected"), [
@@ -199,30 +199,6 @@ def test_points(size: float, at: tuple[float, float], expected: set[tuple[int, i
 
 
 # --------------------------------------------------------------------------------------
-# Coverage classes
-# --------------------------------------------------------------------------------------
-
-CENTRED = [(1.5, 1.5), (6.5, 1.5), (1.5, 6.5)]  # edges through pixel centres (see above)
-
-
-def test_coverage_classes_on_edge_centres() -> None:
-    c = make_case(win_mesh(CENTRED, 8, 8, color=WHITE), width=8, height=8)
-    own = yup(render(c).coverage)
-    drawn = lit(render(c).color)
-    # with the reference's own precision nothing is uncertain: lit ⇔ must
-    assert not np.any(own == MAY)
-    assert {(i, j) for j, i in zip(*np.nonzero(own == MUST), strict=True)} == drawn
-    on_bottom = [(i, 1) for i in range(1, 6)]  # centres on the bottom edge: in
-    on_hyp = [(i, 7 - i) for i in range(1, 7)]  # centres on the hypotenuse: out
-    assert all(own[j, i] == MUST for i, j in on_bottom)
-    assert all(own[j, i] == MUST_NOT for i, j in on_hyp)
-    # unsnapped target, unknown tie rule: every centre on an edge may go either way
-    unknown = yup(render(c, target=Precision(subpixel_bits=None, tie_rule=None)).coverage)
-    assert all(unknown[j, i] == MAY for i, j in on_bottom + on_hyp)
-    assert unknown[2, 2] == MUST and unknown[7, 7] == MUST_NOT  # well inside / outside
-
-
-# --------------------------------------------------------------------------------------
 # Interpolation
 # --------------------------------------------------------------------------------------
 
@@ -248,7 +224,7 @@ def quad_case(size: int, interpolation: str):
 
 def test_perspective_correct_matches_ray_plane_intersection() -> None:
     size = 24
-    f = render(quad_case(size, "smooth"), tolerances=False)
+    f = expected_of(quad_case(size, "smooth"), tolerances=False)
     img = yup(f.color)
     j, i = np.nonzero(img[..., 3] > 0)
     assert len(i) > 100
@@ -288,7 +264,7 @@ def screen_linear(i: np.ndarray, j: np.ndarray, size: int) -> np.ndarray:
 
 def test_noperspective_is_screen_linear() -> None:
     size = 24
-    img = yup(render(quad_case(size, "noperspective"), tolerances=False).color)
+    img = yup(image_of(quad_case(size, "noperspective")).color)
     j, i = np.nonzero(img[..., 3] > 0)
     expected = screen_linear(i, j, size)
     ok = ~np.isnan(expected[:, 0])
@@ -303,7 +279,7 @@ def test_flat_uses_the_last_vertex() -> None:
     cols = [(1, 0, 0, 1), (0, 1, 0, 1), (0, 0, 1, 1), (1, 1, 0, 1)]
     c = make_case(win_mesh(pts, size, size, colors=cols, indices=[[0, 1, 2], [0, 2, 3]]),
                   width=size, height=size, shading={"interpolation": "flat"})
-    img = yup(render(c, tolerances=False).color)
+    img = yup(image_of(c).color)
     frac = [(Fraction(x), Fraction(y)) for x, y in pts]
     first = exact_coverage([frac[0], frac[1], frac[2]], size, size)
     second = exact_coverage([frac[0], frac[2], frac[3]], size, size)

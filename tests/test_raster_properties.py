@@ -12,10 +12,10 @@ import numpy as np
 from casebuild import ADD, WHITE, exact_coverage, exact_ndc, make_case, mesh, yup
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from oracle import expected_of, image_of
 
 from renderconf.model.frame import MAY, MUST
-from renderconf.reference_impl.pipeline import render
-from renderconf.reference_impl.raster import Precision
+from renderconf.model.precision import Precision
 
 SIZE = 16
 GRID = 256  # vertices on the 1/256 grid: snapping leaves them where they are
@@ -27,7 +27,7 @@ def counts(tris: list[Tri], size: int = SIZE) -> np.ndarray:
     pos = [[exact_ndc(x, size), exact_ndc(y, size), 0.0, 1.0] for t in tris for x, y in t]
     c = make_case(mesh(pos, color=WHITE, blend=ADD), width=size, height=size,
                   shading={"hdr": "none"})
-    return yup(render(c, tolerances=False).color)[..., 0]
+    return yup(image_of(c).color)[..., 0]
 
 
 def q(v: float, grid: int = GRID) -> Fraction:
@@ -119,7 +119,7 @@ def test_convex_quad_covers_each_pixel_once(pts: list[tuple[float, float]],
 def frame_of(tri: list[tuple[float, float]], target: Precision | None = None):
     pos = [[2 * x / SIZE - 1, 2 * y / SIZE - 1, 0.0, 1.0] for x, y in tri]
     c = make_case(mesh(pos, color=WHITE), width=SIZE, height=SIZE)
-    return render(c, target=target, tolerances=False)
+    return expected_of(c, target=target, tolerances=False)
 
 
 window_point = st.tuples(st.floats(0, SIZE), st.floats(0, SIZE))

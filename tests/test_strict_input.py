@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 import test_loader
 from click.testing import CliRunner
+from oracle import expected_of
 
 from renderconf import cli as cli_module
 from renderconf.cli import cli
 from renderconf.model.case import ID_MAX_LENGTH, CaseError, load_case
 from renderconf.model.library import LibraryError, load_library
 from renderconf.reference_impl import transform
-from renderconf.reference_impl.pipeline import render
 from renderconf.running.renderers import load_config
 from renderconf.running.results import Result
 from renderconf.text import json_text, printable
@@ -214,7 +214,7 @@ def test_a_singular_model_without_normals_is_accepted_and_renders(tmp_path: Path
     the plane z = 0 exactly where the identity draws it."""
     flat = load_case(_write(tmp_path, BASE + FLATTEN_Z, "flat.toml"))
     plain = load_case(_write(tmp_path, BASE, "plain.toml"))
-    flat_color, plain_color = render(flat).color, render(plain).color
+    flat_color, plain_color = expected_of(flat).color, expected_of(plain).color
     assert np.isfinite(flat_color).all()
     assert (plain_color[..., 0] > 0).sum() > 4  # the triangle covers pixels
     np.testing.assert_array_equal(flat_color, plain_color)
@@ -223,7 +223,7 @@ def test_a_singular_model_without_normals_is_accepted_and_renders(tmp_path: Path
 def test_an_invertible_model_with_lighting_is_accepted(tmp_path: Path) -> None:
     scaled = "model = [[2, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, -1, 0], [0, 0, 0, 1]]\n"
     case = load_case(_write(tmp_path, LIT + scaled))
-    assert np.isfinite(render(case).color).all()
+    assert np.isfinite(expected_of(case).color).all()
 
 
 # --- renderer files ---------------------------------------------------------------------

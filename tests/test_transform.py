@@ -12,10 +12,10 @@ import pytest
 from casebuild import WHITE, lit, make_case, mesh, yup
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracle import expected_of
 
 from renderconf.model import camera
 from renderconf.reference_impl import transform
-from renderconf.reference_impl.pipeline import render
 
 
 def project(p: np.ndarray, xyz: tuple[float, float, float]) -> np.ndarray:
@@ -116,7 +116,7 @@ def test_pipeline_viewport_offset_covers_its_rectangle() -> None:
     # covers window x in [2, 8], y in [1, 4]: pixels i = 2..7, j = 1..3
     c = make_case(mesh(FULL_QUAD, color=WHITE, indices=[[0, 1, 2], [0, 2, 3]],
                        viewport=[2, 1, 6, 3]), width=10, height=8)
-    f = render(c, tolerances=False)
+    f = expected_of(c, tolerances=False)
     assert f.color.shape == (8, 10, 4)
     assert lit(f.color) == {(i, j) for i in range(2, 8) for j in range(1, 4)}
 
@@ -127,7 +127,7 @@ def test_pipeline_depth_range() -> None:
     c = make_case(mesh(quad, color=WHITE, indices=[[0, 1, 2], [0, 2, 3]],
                        depth={"test": True, "func": "always"}, depth_range=[0.2, 0.6]),
                   width=4, height=4)
-    f = render(c, tolerances=False)
+    f = expected_of(c, tolerances=False)
     assert f.depth is not None
     np.testing.assert_allclose(f.depth, 0.3, atol=1e-7)
 
@@ -140,6 +140,6 @@ def test_pipeline_perspective_point_lands_on_hand_pixel() -> None:
            "eye": [0.0, 0.0, 2.0], "target": [0.0, 0.0, 0.0]}
     c = make_case(mesh([[0.6, -0.9, 0.0]], primitive="points", color=WHITE),
                   width=16, height=16, camera=cam)
-    f = render(c, tolerances=False)
+    f = expected_of(c, tolerances=False)
     assert lit(f.color) == {(10, 4)}
     assert yup(f.color)[4, 10, 0] == 1.0

@@ -10,8 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 from casebuild import lit, make_case, mesh, win_mesh, yup
-
-from renderconf.reference_impl.pipeline import render
+from oracle import expected_of
 
 FULL = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
 QUAD_IDX = [[0, 1, 2], [0, 2, 3]]
@@ -30,7 +29,7 @@ def rect(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
 
 
 def frame(*meshes: dict[str, Any], size: int = 8, **kw: Any):
-    return render(make_case(*meshes, width=size, height=size, stage="visibility", **kw),
+    return expected_of(make_case(*meshes, width=size, height=size, stage="visibility", **kw),
                   tolerances=False)
 
 

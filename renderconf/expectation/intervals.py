@@ -1,4 +1,4 @@
-"""The precision model: how far a correct renderer's value may lie from the reference's.
+"""Tolerance intervals: how far a correct renderer's value may lie from the reference's.
 
 A pixel's tolerance interval ``[lo, hi]`` (per channel) is built in two steps:
 
@@ -27,11 +27,14 @@ in its ``[tolerance]`` table, with the reason.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from renderconf.model.case import Tolerance
+from renderconf.model.profiles import CASE_PROFILES
+from renderconf.reference_impl.pipeline import CENTRE, Variant
 
 Array = np.ndarray
 
@@ -54,6 +57,7 @@ PROFILES: dict[str, PrecisionModel] = {
     "weak": PrecisionModel(2.0**-8, 2.0**-8, 2.0**-5, 2.0**-12),
     "perceptual": PrecisionModel(2.0**-6, 2.0**-6, 2.0**-3, 2.0**-10),
 }
+assert set(PROFILES) == set(CASE_PROFILES)
 
 
 def precision_model(tolerance: Tolerance) -> PrecisionModel:
@@ -65,24 +69,32 @@ def precision_model(tolerance: Tolerance) -> PrecisionModel:
     )
 
 
-def samples(model: PrecisionModel, unorm8: bool, depth_test: bool = True) -> Array:
-    """The variants the fragment stage is evaluated at, one row ``(dx, dy, bias,
-    depth_bias)`` each: the pixel centre first, then the centre moved by ``±position_px``
-    along x and y; two at the centre whose depth test sees the fragment's depth moved by
-    ``∓depth_abs`` (``depth_bias`` −1 and +1: the surface behind may win, or the one in
+def variants(model: PrecisionModel, unorm8: bool, depth_test: bool = True
+             ) -> tuple[Variant, ...]:
+    """The variants the reference's fragment stage and visibility tests run at
+    (:class:`renderconf.reference_impl.pipeline.Variant`): the pixel centre first, then the
+    centre moved by ``±position_px`` along x and y; two at the centre whose depth test sees
+    the fragment's depth moved by ``∓depth_abs`` (the surface behind may win, or the one in
     front lose, where a correct renderer's depth error allows it); for ``unorm8`` output two
-    more at the centre with the fragment colour moved by ``∓(color_abs + color_rel·|c|)``
-    (``bias`` −1 and +1), so that the 8-bit buffer itself shows which codes arithmetic error
-    can reach. Without a depth test (``depth_test`` false) the depth variants would be the
-    centre again, and are left out."""
+    more at the centre with the fragment colour moved by ``∓(color_abs + color_rel·|c|)``,
+    so that the 8-bit buffer itself shows which codes arithmetic error can reach. Without a
+    depth test (``depth_test`` false) the depth variants would be the centre again, and are
+    left out."""
     d = model.position_px
-    rows = [[0.0, 0.0, 0.0, 0.0], [d, 0.0, 0.0, 0.0], [-d, 0.0, 0.0, 0.0],
-            [0.0, d, 0.0, 0.0], [0.0, -d, 0.0, 0.0]]
+    out = [*CENTRE, Variant(d, 0.0), Variant(-d, 0.0), Variant(0.0, d), Variant(0.0, -d)]
     if depth_test:
-        rows += [[0.0, 0.0, 0.0, -1.0], [0.0, 0.0, 0.0, 1.0]]
+        out += [Variant(depth_slack=-1.0 * model.depth_abs),
+                Variant(depth_slack=1.0 * model.depth_abs)]
     if unorm8:
-        rows += [[0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 1.0, 0.0]]
-    return np.array(rows)
+        out += [Variant(color=_perturb(model, -1.0)), Variant(color=_perturb(model, 1.0))]
+    return tuple(out)
+
+
+def _perturb(model: PrecisionModel, sign: float) -> Callable[[Array], Array]:
+    """The colour moved by ``sign·(color_abs + color_rel·|c|)``."""
+    def moved(rgba: Array) -> Array:
+        return rgba + sign * arithmetic_error(rgba, model)
+    return moved
 
 
 def arithmetic_error(rgba: Array, model: PrecisionModel) -> Array:
