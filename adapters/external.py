@@ -35,7 +35,7 @@ from renderconf.model.case import Case
 from renderconf.model.frame import Frame
 from renderconf.model.scene import JOB_FILE_FORMATS, resolve, scene_to_job
 from renderconf.running import sandbox
-from renderconf.running.renderers import parse_renderer
+from renderconf.running.renderers import Claims, parse_renderer
 from renderconf.running.sandbox import SAFE_PATH, Completed, Limits, isolation
 
 #: The exit status that says "this job needs something I cannot do".
@@ -80,11 +80,9 @@ class ExternalAdapter:
         self.confine = confine
         claims = spec["capabilities"]
         features = set(claims["features"])
-        bits = claims["subpixel_bits"]
         self.capabilities = Capabilities(
             features=frozenset(features - set(NOT_IN_PROTOCOL)),
-            subpixel_bits=None if bits == "float" else int(bits),
-            tie_rule=claims["tie_rule"], output="float32",
+            precision=Claims.model_validate(claims).precision, output="float32",
             judged_as=claims["judged_as"], informative=claims["informative"],
             reasons={**NOT_IN_PROTOCOL,
                      **{f: "the renderer does not claim it" for f in FEATURES

@@ -68,7 +68,7 @@ def main() -> None:
     from renderconf.judge import compare as C
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
-    colour = C._colour()
+    colour = C.transfer.colour_science()
     t_colour = time.perf_counter() - t0
     t0 = time.perf_counter()
     import flip_evaluator  # noqa: F401

@@ -1,11 +1,11 @@
 """The ``renderconf`` command line.
 
 Commands: ``list`` (the case library), ``show`` (a case fully resolved, as the JSON job of
-DESIGN §6) and ``render`` (cases through a target into image files). A malformed case or a
-usage mistake prints what is wrong (``file: key: expected``) on stderr and exits with status
-2, never with a traceback; a case that fails to render is reported and the others go on
-(exit status 1 at the end). Set ``RENDERCONF_DEBUG=1`` to get the traceback of a failing
-render instead.
+docs/design.md §6) and ``render`` (cases through a target into image files). A malformed
+case or a usage mistake prints what is wrong (``file: key: expected``) on stderr and exits
+with status 2, never with a traceback; a case that fails to render is reported and the
+others go on (exit status 1 at the end). Set ``RENDERCONF_DEBUG=1`` to get the traceback
+of a failing render instead.
 """
 
 from __future__ import annotations
@@ -611,8 +611,8 @@ def doctor(as_json: bool, config: Path | None) -> None:
         caps = proc.capabilities
         rows.append({
             "target": name, "available": proc.available, "why": proc.why, "info": proc.info,
-            "subpixel_bits": None if caps is None else caps.subpixel_bits,
-            "tie_rule": None if caps is None else caps.tie_rule,
+            **(dict.fromkeys(("subpixel_bits", "tie_rule")) if caps is None
+               else caps.precision.as_dict()),
             "output": None if caps is None else caps.output,
             "stochastic": None if caps is None else caps.stochastic,
             "features": None if caps is None else len(caps.features),

@@ -471,6 +471,24 @@ def _worst(verdicts: Iterable[str]) -> str:
     return min(verdicts, key=lambda v: VERDICT_ORDER.get(v, -1), default="pass")
 
 
+def _target_counts(run: Run, target: str) -> dict[str, Any]:
+    """One target's row of the summary: its verdicts counted over the cases that judge
+    its renderer, and apart from them how many judge what its adapter emulates
+    (``Result.emulated``), which are not the target's own conformance."""
+    c = dict.fromkeys(VERDICTS, 0)
+    emulated = 0
+    for r in run.results:
+        if r.target != target or r.verdict not in c:
+            continue
+        if r.emulated:
+            emulated += 1
+        else:
+            c[r.verdict] += 1
+    return {"target": target, "renderer": _renderer(run, target),
+            "judged_as": judged_as(run, target), "counts": c, "total": sum(c.values()),
+            "emulated": emulated}
+
+
 def write_index(run_dir: str | Path, run: Run) -> Path:
     """Write ``index.html`` of ``run`` into ``run_dir``; returns its path."""
     run_dir = Path(run_dir)
@@ -488,24 +506,17 @@ def write_index(run_dir: str | Path, run: Run) -> Path:
             r = by_target.get(t)
             cells.append(None if r is None else
                          {"target": t, "verdict": r.verdict, "reason": r.reason,
-                          "href": f"{page}#{target_anchor(t)}"})
+                          "emulated": r.emulated, "href": f"{page}#{target_anchor(t)}"})
         rows.append({"case_id": case_id, "title": first.title, "stage": first.stage,
                      "href": page, "worst": worst, "cells": cells,
                      "verdicts": " ".join(sorted({r.verdict for r in by_target.values()}))})
     rows.sort(key=lambda row: (VERDICT_ORDER.get(row["worst"], -1), row["stage"],
                                row["case_id"]))
-    counts = []
-    for t in targets:
-        c = dict.fromkeys(VERDICTS, 0)
-        for r in run.results:
-            if r.target == t and r.verdict in c:
-                c[r.verdict] += 1
-        counts.append({"target": t, "renderer": _renderer(run, t),
-                       "judged_as": judged_as(run, t), "counts": c,
-                       "total": sum(c.values())})
-    totals = run.counts()
+    counts = [_target_counts(run, t) for t in targets]
+    totals = {v: sum(c["counts"][v] for c in counts) for v in VERDICTS}
     html = _env().get_template("index.html.j2").render(
         rows=rows, targets=targets, counts=counts, totals=totals,
+        emulated=sum(c["emulated"] for c in counts),
         stages=sorted({r.stage for r in run.results}), meta=_ordered_meta(run.meta),
         css=_static("report.css"), script=_static("index.js"))
     return _write(run_dir / "index.html", html)

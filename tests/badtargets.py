@@ -168,6 +168,14 @@ class NoLines(_Base):
         return super().render(case)
 
 
+class Emulating(_Base):
+    """Correct, and declares that it encodes sRGB itself rather than its renderer: such
+    cases judge the adapter and are recorded as emulated."""
+
+    capabilities = Capabilities(features=frozenset(FEATURES),
+                                emulated=frozenset({"srgb-encoding"}))
+
+
 class Brighter(_Base):
     """Every colour channel 0.3 % too bright: outside the strict tolerance, inside the weak
     one (a renderer with coarser arithmetic) — a ``warn``."""

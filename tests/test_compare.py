@@ -16,11 +16,14 @@ import numpy as np
 import pytest
 from casebuild import make_case, mesh
 
+from renderconf.expectation import expected_frame
+from renderconf.expectation.tie_rules import tie_rule_frames
 from renderconf.judge import compare as C
+from renderconf.judge.validation import validate_frame
 from renderconf.model.case import Case, load_case
 from renderconf.model.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
-from renderconf.reference_impl.pipeline import Settings, render
-from renderconf.reference_impl.raster import Precision
+from renderconf.model.precision import GL, Precision
+from renderconf.reference_impl import color as rcolor
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,7 +160,7 @@ def test_delta_e_pipeline_matches_hand_computation(a: tuple[float, float, float]
 
 def test_lab_conversion_equals_colour_science_rgb_to_xyz() -> None:
     """The spelled-out matrix product is colour.RGB_to_XYZ without adaptation."""
-    colour = C._colour()
+    colour = C.transfer.colour_science()
     rng = np.random.default_rng(3)
     lin = rng.random((5, 7, 3)) * 1.2
     cs = colour.RGB_COLOURSPACES["sRGB"]
@@ -169,17 +172,17 @@ def test_lab_conversion_equals_colour_science_rgb_to_xyz() -> None:
 def test_display_conversion_shortcut_for_srgb() -> None:
     rng = np.random.default_rng(4)
     stored = rng.random((6, 5, 4)) * 1.4 - 0.2
-    slow = C.rcolor.srgb_encode(np.clip(C.to_linear(stored, "srgb"), 0.0, 1.0))
+    slow = rcolor.srgb_encode(np.clip(C.to_linear(stored, "srgb"), 0.0, 1.0))
     np.testing.assert_allclose(C.to_display(stored, "srgb"), slow, atol=1e-12)
     lin = C.to_display(stored, "linear")
     np.testing.assert_allclose(
-        lin, C.rcolor.srgb_encode(np.clip(stored[..., :3], 0.0, 1.0)), atol=1e-12)
+        lin, rcolor.srgb_encode(np.clip(stored[..., :3], 0.0, 1.0)), atol=1e-12)
 
 
 def test_numpy_print_options_survive_the_colour_import() -> None:
     """In a fresh process: other tests import colour themselves."""
     code = ("import numpy as np; before = np.get_printoptions(); "
-            "from renderconf.judge import compare; compare._colour(); "
+            "from renderconf.model import encoding; encoding.colour_science(); "
             "assert np.get_printoptions() == before, np.get_printoptions(); "
             "import colour; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -193,7 +196,7 @@ def test_numpy_print_options_survive_the_colour_import() -> None:
 def test_delta_e_respects_the_encoding() -> None:
     """The same colour stored linear and sRGB-encoded is the same colour."""
     lin = constant((0.5, 0.2, 0.05))
-    enc = constant(tuple(C.rcolor.srgb_encode(np.array([0.5, 0.2, 0.05]))))
+    enc = constant(tuple(rcolor.srgb_encode(np.array([0.5, 0.2, 0.05]))))
     a = C.stored_to_lab(lin, "linear")
     b = C.stored_to_lab(enc, "srgb")
     np.testing.assert_allclose(a, b, atol=1e-9)
@@ -374,7 +377,7 @@ def test_coverage_uses_the_stored_clear_colour() -> None:
     """sRGB unorm8 output: the clear colour is encoded and quantised before comparing."""
     case = hand_case(encoding="srgb", format="unorm8")
     stored = C.clear_stored(case)
-    expected = np.floor(255 * C.rcolor.srgb_encode(np.array(CLEAR[:3])) + 0.5) / 255
+    expected = np.floor(255 * rcolor.srgb_encode(np.array(CLEAR[:3])) + 0.5) / 255
     np.testing.assert_allclose(stored[:3], expected)
     frame = Frame(color=np.broadcast_to(stored, (H, W, 4)).astype(np.float32), encoding="srgb")
     assert not C.covered(frame, case).any()
@@ -415,7 +418,7 @@ def test_value_errors_in_linear_light_for_srgb() -> None:
     c = ref.color.copy()
     c[2, 4, 0] = 0.9
     v = C.compare(ref, Frame(color=c, encoding="srgb"), case).metrics["value"]
-    lin = C.rcolor.srgb_decode(np.array([0.9, 0.8]))
+    lin = rcolor.srgb_decode(np.array([0.9, 0.8]))
     assert v["max_abs_error"] == pytest.approx(0.1, abs=1e-6)
     assert v["max_abs_error_linear"] == pytest.approx(lin[0] - lin[1], abs=1e-6)
 
@@ -441,30 +444,30 @@ def test_depth_outside_interval() -> None:
 def test_validate_frame() -> None:
     case = hand_case()
     good = np.zeros((H, W, 4), dtype=np.float32)
-    assert C.validate_frame(Frame(color=good), case) is None
-    assert "wrong size" in C.validate_frame(Frame(color=np.zeros((H + 1, W, 4))), case)
-    assert "6×4" in C.validate_frame(Frame(color=np.zeros((W, H, 4))), case)
-    three = C.validate_frame(Frame(color=np.zeros((H, W, 3), dtype=np.float32)), case)
+    assert validate_frame(Frame(color=good), case) is None
+    assert "wrong size" in validate_frame(Frame(color=np.zeros((H + 1, W, 4))), case)
+    assert "6×4" in validate_frame(Frame(color=np.zeros((W, H, 4))), case)
+    three = validate_frame(Frame(color=np.zeros((H, W, 3), dtype=np.float32)), case)
     assert "4 channels" in three and "got 3" in three
-    assert "uint8" in C.validate_frame(Frame(color=np.zeros((H, W, 4), np.uint8)), case)
-    assert "encoding" in C.validate_frame(Frame(color=good, encoding="srgb"), case)
+    assert "uint8" in validate_frame(Frame(color=np.zeros((H, W, 4), np.uint8)), case)
+    assert "encoding" in validate_frame(Frame(color=good, encoding="srgb"), case)
     nan = good.copy()
     nan[1, 5, 2] = np.nan
     nan[3, 0, 0] = np.nan
-    msg = C.validate_frame(Frame(color=nan), case)
+    msg = validate_frame(Frame(color=nan), case)
     assert "2 NaN" in msg and "(5, 1) channel B" in msg
     inf = good.copy()
     inf[2, 1, 3] = -np.inf
-    msg = C.validate_frame(Frame(color=inf), case)
+    msg = validate_frame(Frame(color=inf), case)
     assert "1 Inf" in msg and "(1, 2) channel A" in msg
     both = nan.copy()
     both[0, 4, 0] = np.inf
-    msg = C.validate_frame(Frame(color=both), case)
+    msg = validate_frame(Frame(color=both), case)
     assert "2 NaN and 1 Inf" in msg and "(4, 0)" in msg
     bad_depth = np.zeros((H, W), dtype=np.float32)
     bad_depth[3, 2] = np.nan
-    assert "depth" in C.validate_frame(Frame(color=good, depth=bad_depth), case)
-    assert "depth" in C.validate_frame(Frame(color=good, depth=np.zeros((W, H))), case)
+    assert "depth" in validate_frame(Frame(color=good, depth=bad_depth), case)
+    assert "depth" in validate_frame(Frame(color=good, depth=np.zeros((W, H))), case)
     with pytest.raises(ValueError, match="NaN"):
         C.compare(hand_reference(), Frame(color=nan), case)
 
@@ -479,7 +482,7 @@ def library_case(name: str) -> Case:
 
 def test_reference_against_itself_on_a_library_case() -> None:
     case = library_case("shading/phong_highlight_sphere.toml")
-    ref = render(case)
+    ref = expected_frame(case, GL, case.tolerance.profile)
     cmp = C.compare(ref, Frame(color=ref.color.copy(), encoding=ref.encoding,
                                depth=ref.depth.copy()), case)
     assert cmp.metrics["value"]["outside"] == 0
@@ -489,7 +492,7 @@ def test_reference_against_itself_on_a_library_case() -> None:
     # (coverage is read off the colour: the sphere's unlit black side looks like the clear
     # colour, which is why this case does not check coverage; a coverage case does)
     case = library_case("rasterization/fill_rule_fan.toml")
-    ref = render(case)
+    ref = expected_frame(case, GL, case.tolerance.profile)
     cov = C.compare(ref, Frame(color=ref.color.copy()), case).metrics["coverage"]
     assert cov["missed_must"] == cov["extra_must_not"] == 0
     assert cov["must"] > 0
@@ -498,9 +501,10 @@ def test_reference_against_itself_on_a_library_case() -> None:
 @pytest.mark.parametrize("rule", ["left-bottom", "left-top", "right-bottom", "right-top"])
 def test_suggest_tie_rule_finds_the_rule_used(rule: str) -> None:
     case = library_case("rasterization/fill_rule_fan.toml")
-    target = render(case, Settings(tie_rule=rule), tolerances=False)
+    alternatives = tie_rule_frames(case, Precision())
+    target = alternatives[rule]
     s = C.suggest_tie_rule(case, Frame(color=target.color, encoding=target.encoding),
-                           Precision())
+                           alternatives)
     assert s["best"] == rule
     assert s["agreement"][rule] == 1.0
     assert s["pixels"] > 0
@@ -509,8 +513,9 @@ def test_suggest_tie_rule_finds_the_rule_used(rule: str) -> None:
 
 def test_suggest_tie_rule_without_ties() -> None:
     case = library_case("rasterization/fill_rule_shared_diagonal.toml")
-    ref = render(case, tolerances=False)
-    s = C.suggest_tie_rule(case, Frame(color=ref.color, encoding=ref.encoding), Precision())
+    ref = expected_frame(case, GL, case.tolerance.profile, tolerances=False)
+    s = C.suggest_tie_rule(case, Frame(color=ref.color, encoding=ref.encoding),
+                           tie_rule_frames(case, Precision()))
     assert s["best"] is None and s["pixels"] == 0
 
 

@@ -353,7 +353,7 @@ wall_s = 3
     adapter = adapters.create("mine", options)
     caps = adapter.capabilities
     assert caps.features == {"float-output", "clip-space-input", "unlit"}
-    assert caps.subpixel_bits == 4 and adapter.limits.wall_s == 3
+    assert caps.precision.subpixel_bits == 4 and adapter.limits.wall_s == 3
     assert caps.why_not(outside_case("unorm8", "srgb")) == (
         "needs srgb-encoding (the renderer does not claim it), unorm8-output (the renderer "
         "does not claim it)")

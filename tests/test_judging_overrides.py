@@ -13,7 +13,7 @@ from renderconf.judge import compare
 from renderconf.model.case import Case
 from renderconf.model.frame import MAY, Frame
 from renderconf.model.library import find_cases
-from renderconf.running.runner import ReferenceCache, judge_frame
+from renderconf.running.runner import ReferenceCache, judged
 
 
 def _case(case_id: str) -> Case:
@@ -29,22 +29,22 @@ def test_a_target_can_be_judged_perceptually_whatever_the_case_says() -> None:
     # the sphere is brighter than about 0.05, invisible to a person (ΔE2000 well under 1)
     off = Frame(frame.color * np.float32(1.005), frame.encoding, frame.depth)
     off.color[..., 3] = frame.color[..., 3]
-    strict_verdict = judge_frame(case, off, caps, ReferenceCache())[0]
+    strict_verdict = judged(case, off, caps, ReferenceCache()).verdict
     assert strict_verdict in ("warn", "fail")
     perceptual = dataclasses.replace(caps, judged_as="perceptual")
-    verdict, reason, checks, *_ = judge_frame(case, off, perceptual, ReferenceCache())
-    assert verdict == "pass", reason
-    assert checks and all(c.policy.startswith("perceptual") for c in checks)
+    v = judged(case, off, perceptual, ReferenceCache())
+    assert v.verdict == "pass", v.reason
+    assert v.checks and all(c.policy.startswith("perceptual") for c in v.checks)
 
 
 def test_perceptual_metrics_ignore_pixels_whose_coverage_is_ambiguous() -> None:
     case = _case("raster.pixel_centre.vertices_on_centres")
     ref = ReferenceCache().get(case, ReferenceAdapter.capabilities, "strict")
     # an unsnapped target with unknown ties: centres on the silhouette become "may"
-    from renderconf.reference_impl.pipeline import render
-    from renderconf.reference_impl.raster import Precision
+    from renderconf.expectation import expected_frame
+    from renderconf.model.precision import Precision
 
-    loose = render(case, target=Precision(None, None))
+    loose = expected_frame(case, Precision(None, None), case.tolerance.profile)
     may = loose.coverage == MAY
     assert may.any()
     changed = ref.color.copy()

@@ -12,12 +12,15 @@ import numpy as np
 import pytest
 from casebuild import make_case, mesh
 
+from renderconf.expectation import expected_frame
 from renderconf.judge import compare as C
 from renderconf.judge.compare import Comparison
-from renderconf.judge.policy import PROFILE_TIERS, THRESHOLDS, judge
+from renderconf.judge.policy import THRESHOLDS, decide
+from renderconf.model import profiles
 from renderconf.model.case import Case, load_case
 from renderconf.model.frame import Frame
-from renderconf.reference_impl.pipeline import render
+from renderconf.model.precision import GL
+from renderconf.model.profiles import PROFILE_TIERS
 from renderconf.running.results import Result
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,9 +97,43 @@ def test_thresholds_carry_reasons() -> None:
         assert all(t in THRESHOLDS for t in tiers)
 
 
+def test_the_profile_table_is_consistent() -> None:
+    """Every profile a result may be judged with has tiers, every tier thresholds and a
+    reference profile the runner renders; a case file's profiles are among them."""
+    assert set(PROFILE_TIERS) == set(profiles.JUDGED_PROFILES)
+    assert set(profiles.CASE_PROFILES) < set(profiles.JUDGED_PROFILES)
+    assert {t for tiers in PROFILE_TIERS.values() for t in tiers} == set(THRESHOLDS)
+    assert set(profiles.TIERS) == set(THRESHOLDS)
+    assert set(profiles.TIER_REFERENCE) == set(THRESHOLDS)
+    assert set(profiles.TIER_REFERENCE.values()) <= set(profiles.REFERENCE_PROFILES)
+    assert profiles.WARN_TIERS == (("strict", "weak"), ("perceptual", "perceptual-warn"))
+
+
+def test_perceptual_tiers_read_the_strict_comparison_or_refuse() -> None:
+    """No fallback: a perceptual case judged without the strict comparison is the caller's
+    error, naming what is missing; the weak comparison's metrics are not used for it."""
+    case = case_with(("perceptual",), profile="perceptual")
+    with pytest.raises(ValueError, match="'strict'"):
+        decide(case, {"weak": Comparison(clean())})
+    bad = Comparison(with_perceptual(5.0, 0.2, 0.5))
+    assert decide(case, {"strict": Comparison(clean()), "weak": bad})[0] == "pass"
+    assert decide(case, {"strict": bad, "weak": Comparison(clean())})[0] == "fail"
+
+
+def test_the_profile_given_replaces_the_cases() -> None:
+    """A target's judged_as is handed to the policy, not written into the case."""
+    case = case_with(("color",))
+    m = with_perceptual(1.0, 0.01, 0.99)
+    m["value"]["outside"] = 1000
+    assert decide(case, {"strict": Comparison(m), "weak": Comparison(m)})[0] == "fail"
+    verdict, checks, _ = decide(case, {"strict": Comparison(m)}, "perceptual")
+    assert verdict == "pass" and {c.policy for c in checks} == {"perceptual",
+                                                                  "perceptual-warn"}
+
+
 def test_clean_comparison_passes_every_tier() -> None:
     case = case_with(("coverage", "color", "depth", "perceptual"))
-    verdict, checks, failures = judge(case, comps())
+    verdict, checks, failures = decide(case, comps())
     assert verdict == "pass" and failures == []
     assert {c.policy for c in checks} == {"strict", "weak"}
     names = {c.name for c in checks if c.policy == "strict"}
@@ -108,13 +145,13 @@ def test_clean_comparison_passes_every_tier() -> None:
 def test_only_the_case_checks_are_judged() -> None:
     m = clean()
     m["value"]["outside"] = 50
-    verdict, checks, _ = judge(case_with(("coverage",)), comps(m, m))
+    verdict, checks, _ = decide(case_with(("coverage",)), comps(m, m))
     assert verdict == "pass"
     assert {c.name for c in checks} == {"coverage.missed_must", "coverage.extra_must_not"}
 
 
 def test_value_outside_strict_but_inside_weak_warns() -> None:
-    verdict, checks, failures = judge(case_with(("color",)),
+    verdict, checks, failures = decide(case_with(("color",)),
                                       comps(strict=with_value_errors(12, WORST)))
     assert verdict == "warn"
     assert failures == ["color: 12 pixels outside the strict tolerance, worst at (10, 3) "
@@ -125,7 +162,7 @@ def test_value_outside_strict_but_inside_weak_warns() -> None:
 
 def test_value_outside_weak_fails_and_names_the_weak_worst_pixel() -> None:
     weak_worst = dict(WORST, x=7, y=9, channel="B", value=0.5, lo=0.6, hi=0.7, excess=0.1)
-    verdict, _, failures = judge(case_with(("color",)),
+    verdict, _, failures = decide(case_with(("color",)),
                                  comps(with_value_errors(30, WORST),
                                        with_value_errors(2, weak_worst)))
     assert verdict == "fail"
@@ -136,14 +173,14 @@ def test_value_outside_weak_fails_and_names_the_weak_worst_pixel() -> None:
 
 def test_coverage_weak_allowance() -> None:
     case = case_with(("coverage",))
-    verdict, checks, failures = judge(case, comps(with_missed(3, [4, 7]),
+    verdict, checks, failures = decide(case, comps(with_missed(3, [4, 7]),
                                                   with_missed(3, [4, 7])))
     assert verdict == "warn"
     assert failures == ["coverage: 3 pixels must be covered but are not, first at (4, 7) "
                         "(x, y from the top)"]
     weak = next(c for c in checks if c.policy == "weak" and c.name == "coverage.missed_must")
     assert weak.limit == 4 and weak.passed
-    verdict, _, failures = judge(case, comps(with_missed(5, [4, 7]), with_missed(5, [4, 7])))
+    verdict, _, failures = decide(case, comps(with_missed(5, [4, 7]), with_missed(5, [4, 7])))
     assert verdict == "fail"
     assert failures == ["coverage: 5 pixels must be covered but are not (the weak policy "
                         "allows 4), first at (4, 7) (x, y from the top)"]
@@ -155,7 +192,7 @@ def test_weak_allowance_is_at_least_one_pixel() -> None:
     m = clean()
     m["coverage"]["extra_must_not"] = 1
     m["coverage"]["examples"]["extra_must_not"] = [[2, 5]]
-    verdict, _, failures = judge(small, comps(m, m))
+    verdict, _, failures = decide(small, comps(m, m))
     assert verdict == "warn"
     assert failures == ["coverage: 1 pixel must not be covered but is, first at (2, 5) "
                         "(x, y from the top)"]
@@ -164,18 +201,18 @@ def test_weak_allowance_is_at_least_one_pixel() -> None:
 def test_weak_profile_skips_strict() -> None:
     case = case_with(("color",), profile="weak")
     bad_strict = with_value_errors(40, WORST)
-    verdict, checks, failures = judge(case, {"weak": Comparison(clean()),
+    verdict, checks, failures = decide(case, {"weak": Comparison(clean()),
                                              "strict": Comparison(bad_strict)})
     assert verdict == "pass" and failures == []
     assert {c.policy for c in checks} == {"weak"}
-    verdict, _, failures = judge(case, {"weak": Comparison(with_value_errors(1, WORST))})
+    verdict, _, failures = decide(case, {"weak": Comparison(with_value_errors(1, WORST))})
     assert verdict == "fail"
     assert "weak tolerance" in failures[0]
 
 
 def test_missing_comparison_is_an_error_of_the_caller() -> None:
     with pytest.raises(ValueError, match="'weak'"):
-        judge(case_with(("color",)), {"strict": Comparison(with_value_errors(1, WORST))})
+        decide(case_with(("color",)), {"strict": Comparison(with_value_errors(1, WORST))})
 
 
 @pytest.mark.parametrize(("deltae", "flip", "ssim", "verdict"), [
@@ -191,7 +228,7 @@ def test_perceptual_profile(deltae: float, flip: float, ssim: float, verdict: st
     case = case_with(("color",), profile="perceptual")
     m = with_perceptual(deltae, flip, ssim)
     m["value"]["outside"] = 1000  # perceptual cases are decided by perceptual metrics alone
-    got, checks, failures = judge(case, {"perceptual": Comparison(m)})
+    got, checks, failures = decide(case, {"strict": Comparison(m)})
     assert got == verdict
     assert {c.policy for c in checks} == {"perceptual", "perceptual-warn"}
     assert {c.name for c in checks} == {"deltae.p95", "flip.mean", "ssim.dissimilarity"}
@@ -200,7 +237,7 @@ def test_perceptual_profile(deltae: float, flip: float, ssim: float, verdict: st
 
 def test_perceptual_sentences_name_pixels() -> None:
     case = case_with(("perceptual",), profile="perceptual")
-    verdict, _, failures = judge(case, {"perceptual": Comparison(with_perceptual(5.0, 0.2,
+    verdict, _, failures = decide(case, {"strict": Comparison(with_perceptual(5.0, 0.2,
                                                                                  0.5))})
     assert verdict == "fail"
     assert failures[0] == ("perceptual: ΔE2000 p95 = 5 > 4 (mean 2.5, worst 15 at (11, 22), "
@@ -214,7 +251,7 @@ def test_perceptual_sentences_name_pixels() -> None:
 def test_perceptual_check_in_a_strict_case_uses_the_warn_band_for_weak() -> None:
     case = case_with(("color", "perceptual"))
     m = with_perceptual(deltae_p95=3.0)
-    verdict, checks, failures = judge(case, comps(m, m))
+    verdict, checks, failures = decide(case, comps(m, m))
     assert verdict == "warn"
     assert [f.split(" =")[0] for f in failures] == ["perceptual: ΔE2000 p95"]
     weak = next(c for c in checks if c.policy == "weak" and c.name == "deltae.p95")
@@ -225,7 +262,7 @@ def test_undefined_ssim_is_not_judged() -> None:
     case = case_with(("perceptual",), profile="perceptual")
     m = clean()
     m["ssim"] = {"mean": None, "min": None, "win_size": None}
-    verdict, checks, _ = judge(case, {"perceptual": Comparison(m)})
+    verdict, checks, _ = decide(case, {"strict": Comparison(m)})
     assert verdict == "pass"
     assert "ssim.dissimilarity" not in {c.name for c in checks}
 
@@ -233,14 +270,14 @@ def test_undefined_ssim_is_not_judged() -> None:
 def test_missing_depth_fails() -> None:
     m = clean()
     m["depth"] = None
-    verdict, checks, failures = judge(case_with(("depth",)), comps(m, copy.deepcopy(m)))
+    verdict, checks, failures = decide(case_with(("depth",)), comps(m, copy.deepcopy(m)))
     assert verdict == "fail"
     assert failures == ["depth: the case checks depth but the target returned no depth buffer"]
     assert any(c.name == "depth.missing" and not c.passed for c in checks)
 
 
 def test_checks_serialise_in_a_result() -> None:
-    verdict, checks, failures = judge(case_with(("coverage", "color", "perceptual")),
+    verdict, checks, failures = decide(case_with(("coverage", "color", "perceptual")),
                                       comps(with_value_errors(3, WORST)))
     r = Result("c", "t", "rasterization", "title", verdict, failures=failures, checks=checks)
     d = json.loads(json.dumps(r.to_json(), allow_nan=False))
@@ -256,13 +293,12 @@ def test_round_trip_on_a_library_case() -> None:
     case = load_case(ROOT / "cases" / "rasterization" / "fill_rule_fan.toml")
     refs = {}
     for profile in ("strict", "weak"):
-        tol = case.tolerance.model_copy(update={"profile": profile})
-        refs[profile] = render(case.model_copy(update={"tolerance": tol}))
+        refs[profile] = expected_frame(case, GL, profile)
     good = Frame(color=refs["strict"].color.copy())
 
     def run(frame: Frame) -> tuple[str, list[str]]:
         comparisons = {p: C.compare(r, frame, case) for p, r in refs.items()}
-        verdict, _, failures = judge(case, comparisons)
+        verdict, _, failures = decide(case, comparisons)
         return verdict, failures
 
     assert run(good) == ("pass", [])

@@ -22,9 +22,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from renderconf.expectation import expected_frame
 from renderconf.model.frame import MAY, MUST, MUST_NOT
 from renderconf.model.library import find_cases
-from renderconf.reference_impl.pipeline import render
+from renderconf.model.precision import GL
 from renderconf.reports import (
     case_filename,
     images,
@@ -141,7 +142,7 @@ def build_run_folder(run_dir: Path) -> Run:
     results: list[Result] = []
     rng = np.random.default_rng(7)
     for case in find_cases(CASES):
-        frame = render(case)
+        frame = expected_frame(case, GL, case.tolerance.profile)
         ref = frame.color.copy()
         clear = np.asarray(case.output.clear_color, np.float32)
         frame.meta["clear"] = clear
@@ -161,7 +162,7 @@ def build_run_folder(run_dir: Path) -> Run:
                                    case.case.why, run_dir, ref, tgt, frame))
     # a case whose title is markup, failing on the mutant and erroring on another target
     fan = find_cases([KNOWN_CASE])[0]
-    frame = render(fan)
+    frame = expected_frame(fan, GL, fan.tolerance.profile)
     frame.meta["clear"] = np.asarray(fan.output.clear_color, np.float32)
     ref = frame.color
     bad = ref.copy()
@@ -389,6 +390,29 @@ def test_write_report_reads_results_json_and_is_repeatable(tmp_path: Path) -> No
     assert not list(tmp_path.rglob(".*.tmp"))
 
 
+def test_results_of_emulated_features_are_shown_apart_and_not_counted(tmp_path: Path
+                                                                       ) -> None:
+    """A result that needs a feature the adapter emulates judges the adapter: the summary
+    counts the target's verdicts without it and shows it as emulated, and its cell says
+    so; the schema accepts it."""
+    run = Run({"time": "now"}, [
+        Result("a.own", "t", "color", "A", "pass"),
+        Result("a.enc", "t", "color", "B", "fail", reason="colour: 3 pixels",
+               emulated=["srgb-encoding"]),
+    ])
+    run.save(tmp_path / "results.json")
+    validate_results(json.loads((tmp_path / "results.json").read_text(encoding="utf-8")))
+    html = write_report(tmp_path).read_text(encoding="utf-8")
+    row = re.search(r'<tr data-target="t">(.*?)</tr>', html, re.S)
+    assert row is not None
+    numbers = re.findall(r'<td class="num[^"]*"[^>]*>(\d+)</td>', row.group(1))
+    # pass warn fail not-supported error, total, emulated
+    assert numbers == ["1", "0", "0", "0", "0", "1", "1"]
+    assert "1 emulated by the adapter (not counted)" in html
+    assert "emulated by the adapter: srgb-encoding" in html
+    assert Result.from_json(run.to_json()["results"][1]).emulated == ["srgb-encoding"]
+
+
 # --- pieces ------------------------------------------------------------------------------
 
 
@@ -491,8 +515,9 @@ def test_schema_matches_the_data_model() -> None:
     assert schema["properties"]["schema"]["const"] == "renderconf.results/1"
     assert tuple(schema["$defs"]["verdict"]["enum"]) == VERDICTS
     result = schema["$defs"]["result"]
-    assert set(result["required"]) == set(result["properties"]) == {f.name for f in
-                                                                    fields(Result)}
+    assert set(result["properties"]) == {f.name for f in fields(Result)}
+    # fields added within version 1 are optional: files written before them stay valid
+    assert set(result["properties"]) - set(result["required"]) == {"emulated"}
     check = schema["$defs"]["check"]
     assert set(check["required"]) == {f.name for f in fields(Check)} | {"margin"}
 

@@ -125,6 +125,21 @@ def test_the_reference_passes_every_case_and_its_arrays_are_saved(
         assert r.target_info.get("renderer", "").startswith("renderconf reference")
 
 
+def test_a_result_that_needs_an_emulated_feature_records_it(tmp_path: Path) -> None:
+    """The target emulates sRGB encoding: the sRGB case's result names it, the linear
+    case's names nothing; both are judged as usual."""
+    srgb, linear = load_cases(["color.srgb.half_grey", "raster.fill_rule.shared_diagonal"])
+    target = runner.TargetProcess("badtargets:Emulating", TIMEOUT_S, tmp_path / "logs")
+    references = runner.ReferenceCache()
+    try:
+        results = [runner.evaluate(c, target, references) for c in (srgb, linear)]
+    finally:
+        target.close()
+    assert [r.verdict for r in results] == ["pass", "pass"], [r.reason for r in results]
+    assert [r.emulated for r in results] == [["srgb-encoding"], []]
+    assert results[0].to_json()["emulated"] == ["srgb-encoding"]
+
+
 def test_run_metadata_names_every_target_and_whether_it_is_available(
         bad_run: tuple[Run, Path, list[Result], float]) -> None:
     meta = bad_run[0].meta["targets"]

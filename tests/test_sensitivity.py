@@ -23,7 +23,7 @@ from renderconf.model.case import STAGES, Case
 from renderconf.model.frame import Frame
 from renderconf.model.library import load_library
 from renderconf.reference_impl import clip, color, raster, shade, transform
-from renderconf.running.runner import ReferenceCache, judge_frame
+from renderconf.running.runner import ReferenceCache, judged
 
 CASES: list[Case] = load_library()
 BY_ID: dict[str, Case] = {c.id: c for c in CASES}
@@ -83,9 +83,9 @@ class Bench:
         self._mutants: dict[tuple[str, str], Outcome] = {}
 
     def _judge(self, case: Case, frame: Frame) -> tuple[str, str, frozenset[tuple[str, str]]]:
-        verdict, reason, checks, *_ = judge_frame(case, frame, ReferenceAdapter.capabilities,
-                                                  self.cache)
-        return verdict, reason, frozenset((c.name, c.policy) for c in checks if not c.passed)
+        v = judged(case, frame, ReferenceAdapter.capabilities, self.cache)
+        return v.verdict, v.reason, frozenset((c.name, c.policy) for c in v.checks
+                                              if not c.passed)
 
     def frame(self, case: Case) -> Frame:
         if case.id not in self._frames:

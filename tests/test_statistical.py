@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 from casebuild import make_case, win_mesh
 
+from renderconf.expectation import expected_frame
+from renderconf.expectation import statistical as expectation
 from renderconf.judge import statistical
-from renderconf.judge.compare import validate_frame
+from renderconf.judge.validation import validate_frame
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.features import FEATURES
 from renderconf.model.frame import Frame
-from renderconf.reference_impl.pipeline import render
+from renderconf.model.precision import GL
 from renderconf.running import runner
 
 W, H = 16, 8
@@ -35,7 +37,7 @@ def test_a_half_covered_pixel_expects_half_of_each_colour() -> None:
     """Pixel integral = covered area × colour + the rest × clear colour: 1 left of the
     edge, ½ in column 10 (the 8 sub-samples per row at 10 + (k + ½)/8, four of them left of
     10.5), 0 right of it."""
-    exp = statistical.expectation(half_pixel_edge_case(), s=8)
+    exp = expectation.expectation(half_pixel_edge_case(), s=8)
     c, k = np.array(COLOUR[:3]), np.array(CLEAR[:3])
     np.testing.assert_allclose(exp.mean[:, :10], np.broadcast_to(c, (H, 10, 3)), atol=1e-6)
     np.testing.assert_allclose(exp.mean[:, 10], np.broadcast_to((c + k) / 2, (H, 3)),
@@ -43,8 +45,8 @@ def test_a_half_covered_pixel_expects_half_of_each_colour() -> None:
     np.testing.assert_allclose(exp.mean[:, 11:], np.broadcast_to(k, (H, 5, 3)), atol=1e-6)
     assert exp.edge[:, 10].all() and not exp.edge[:, 11:].any() and not exp.edge[:, :3].any()
     # the edge's allowance: the jump over s, plus the arithmetic floor
-    np.testing.assert_allclose(exp.allowance[0, 10], np.abs(c - k) / 8 + statistical.FLOOR_ABS
-                               + statistical.FLOOR_REL * (c + k) / 2, rtol=1e-6)
+    np.testing.assert_allclose(exp.allowance[0, 10], np.abs(c - k) / 8 + expectation.FLOOR_ABS
+                               + expectation.FLOOR_REL * (c + k) / 2, rtol=1e-6)
 
 
 def test_the_pixel_integral_of_a_linear_colour_is_its_centre_value() -> None:
@@ -54,20 +56,20 @@ def test_the_pixel_integral_of_a_linear_colour_is_its_centre_value() -> None:
     colours = [(x / W, y / H, 0.5, 1.0) for x, y in full]
     case = make_case(win_mesh(full, W, H, colors=colours), width=W, height=H,
                      checks=("color",))
-    exp = statistical.expectation(case, s=8)
-    centre = render(case, tolerances=False).color[..., :3]
+    exp = expectation.expectation(case, s=8)
+    centre = expected_frame(case, GL, "strict", tolerances=False).color[..., :3]
     np.testing.assert_allclose(exp.mean, centre, atol=1e-6)
 
 
 def test_pixel_sized_content_cannot_be_supersampled() -> None:
     line = win_mesh([(1, 1), (7, 5)], 8, 8, color=COLOUR, primitive="lines")
     with pytest.raises(ValueError, match="lines"):
-        statistical.supersampled_case(make_case(line), 8)
+        expectation.supersampled_case(make_case(line), 8)
 
 
 def flat_expectation(value: float = 0.3, allowance: float = 1e-5, h: int = 32,
-                     w: int = 32) -> statistical.Expectation:
-    return statistical.Expectation(np.full((h, w, 3), value), np.full((h, w, 3), allowance),
+                     w: int = 32) -> expectation.Expectation:
+    return expectation.Expectation(np.full((h, w, 3), value), np.full((h, w, 3), allowance),
                                   np.zeros((h, w), bool), 8)
 
 
@@ -134,17 +136,32 @@ def test_the_judge_tests_samples_and_fails_a_target_without_them() -> None:
     (0.012 against a standard error of 0.0025: beyond the critical t wherever the noise
     drawn does not hide it)."""
     case = half_pixel_edge_case()
-    exp = statistical.expectation(case)
+    exp = expectation.expectation(case)
     rng = np.random.default_rng(13)
     samples = (exp.mean + rng.normal(0.0, 0.01, size=(16, H, W, 3))).astype(np.float32)
     colour = np.concatenate([samples.mean(axis=0), np.ones((H, W, 1), np.float32)], axis=-1)
     refs = runner.ReferenceCache()
-    verdict, reason, checks, *_ = runner.judge_frame(
-        case, Frame(color=colour, samples=samples), STATISTICAL, refs)
-    assert verdict == "pass", reason
-    assert [c.name for c in checks] == ["statistical.rejected"]
-    verdict, reason, *_ = runner.judge_frame(case, Frame(color=colour), STATISTICAL, refs)
-    assert verdict == "fail" and "no independent renders" in reason
+    v = runner.judged(case, Frame(color=colour, samples=samples), STATISTICAL, refs)
+    assert v.verdict == "pass", v.reason
+    assert [c.name for c in v.checks] == ["statistical.rejected"]
+    v = runner.judged(case, Frame(color=colour), STATISTICAL, refs)
+    assert v.verdict == "fail" and "no independent renders" in v.reason
     darker = dataclasses.replace(Frame(color=colour), samples=samples * 0.98)
-    verdict, reason, *_ = runner.judge_frame(case, darker, STATISTICAL, refs)
-    assert verdict == "fail" and reason.startswith("statistical:") and "pixels of 16" in reason
+    v = runner.judged(case, darker, STATISTICAL, refs)
+    assert v.verdict == "fail" and v.reason.startswith("statistical:")
+    assert "pixels of 16" in v.reason
+
+
+def test_the_reference_cache_keeps_the_expectation() -> None:
+    """The runner's cache makes the 8× expectation once per case (a second judging of the
+    case reuses it), and it is the expectation made directly."""
+    case = half_pixel_edge_case()
+    refs = runner.ReferenceCache()
+    first = refs.statistical(case)
+    assert refs.statistical(case) is first and len(refs) == 1
+    direct = expectation.expectation(case)
+    np.testing.assert_array_equal(first.mean, direct.mean)
+    np.testing.assert_array_equal(first.allowance, direct.allowance)
+    other = half_pixel_edge_case().model_copy(update={"output": half_pixel_edge_case(
+        ).output.model_copy(update={"clear_color": (0.0, 0.0, 0.0, 1.0)})})
+    assert refs.statistical(other) is not first and len(refs) == 2

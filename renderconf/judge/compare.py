@@ -1,7 +1,7 @@
 """Comparison: a target's frame against the reference's, as numbers and per-pixel maps.
 
-Every metric is always computed (DESIGN §5); whether a number is good enough is the
-verdict policy's question (:mod:`renderconf.judge.policy`). Families, as nested in
+Every metric is always computed (docs/design.md, "The judge"); whether a number is good
+enough is the verdict policy's question (:mod:`renderconf.judge.policy`). Families, as nested in
 :attr:`Comparison.metrics`:
 
 - ``coverage`` — the target's coverage against the reference's classes: a pixel is *covered*
@@ -28,23 +28,21 @@ Metrics hold only JSON-able finite numbers; what is undefined is ``None``.
 from __future__ import annotations
 
 import copy
-import functools
 import hashlib
-import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from renderconf.judge.numbers import CHANNELS, EXAMPLES, num, xy_list
+from renderconf.judge.validation import non_finite, validate_frame
+from renderconf.model import encoding as transfer
 from renderconf.model.case import Case
 from renderconf.model.frame import MAY, MUST, MUST_NOT, Frame, ReferenceFrame
-from renderconf.reference_impl import color as rcolor
 
 Array = np.ndarray
 
-#: How many offending pixels the ``examples`` lists hold.
-EXAMPLES = 8
 #: A pixel is covered by the target when some channel differs from the clear colour by more
 #: than this (half an 8-bit step: below any visible difference, above float noise).
 COVERAGE_THRESHOLD = 0.5 / 255.0
@@ -52,7 +50,6 @@ COVERAGE_THRESHOLD = 0.5 / 255.0
 #: odd window still used on images smaller than that.
 SSIM_WIN = 7
 SSIM_MIN_WIN = 3
-CHANNELS = "RGBA"
 
 # coverage error map codes
 COVERAGE_OK = 0
@@ -75,92 +72,8 @@ class Comparison:
 
 
 # --------------------------------------------------------------------------------------
-# Input checks
-# --------------------------------------------------------------------------------------
-
-def _first_bad(bad: Array) -> str:
-    """``(x, y)`` (and the channel) of the first True element of an H×W(×C) mask."""
-    idx = np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape)
-    where = f"({int(idx[1])}, {int(idx[0])})"
-    if len(idx) == 3:
-        where += f" channel {CHANNELS[int(idx[2])] if idx[2] < 4 else idx[2]}"
-    return where
-
-
-def _non_finite(values: Array, what: str) -> str | None:
-    nan, inf = np.isnan(values), np.isinf(values)
-    n_nan, n_inf = int(nan.sum()), int(inf.sum())
-    if not (n_nan or n_inf):
-        return None
-    parts = []
-    if n_nan:
-        parts.append(f"{n_nan} NaN")
-    if n_inf:
-        parts.append(f"{n_inf} Inf")
-    return (f"{what} has {' and '.join(parts)} value{'s' if n_nan + n_inf > 1 else ''}, "
-            f"first at {_first_bad(nan | inf)} (x, y from the top)")
-
-
-def validate_frame(frame: Frame, case: Case) -> str | None:
-    """What is wrong with a target's frame for ``case``, as one line of text, or ``None``
-    when it can be compared: an H×W×4 floating-point colour array of the case's size,
-    in the case's encoding, all values finite; depth, when present, H×W and finite;
-    samples, when present, K×H×W×3 and finite."""
-    out = case.output
-    c = frame.color
-    if not isinstance(c, np.ndarray):
-        return f"colour: expected a numpy array, got {type(c).__name__}"
-    if c.ndim != 3:
-        return f"colour: expected an H×W×4 array, got shape {tuple(c.shape)}"
-    h, w, ch = c.shape
-    if (h, w) != (out.height, out.width):
-        return (f"wrong size: expected {out.width}×{out.height} (width×height), "
-                f"got {w}×{h}")
-    if ch != 4:
-        return f"colour: expected 4 channels (RGBA), got {ch}"
-    if not np.issubdtype(c.dtype, np.floating):
-        return (f"colour: expected float32 values (unorm8 output as the 8-bit value / 255), "
-                f"got {c.dtype}")
-    if frame.encoding != out.encoding:
-        return (f"colour: expected values in the case's encoding {out.encoding!r}, "
-                f"the frame says {frame.encoding!r}")
-    bad = _non_finite(c, "colour")
-    if bad:
-        return bad
-    d = frame.depth
-    if d is not None:
-        if not isinstance(d, np.ndarray) or d.shape != (out.height, out.width):
-            shape = tuple(d.shape) if isinstance(d, np.ndarray) else type(d).__name__
-            return f"depth: expected an H×W array of {out.height}×{out.width}, got {shape}"
-        if not np.issubdtype(d.dtype, np.floating):
-            return f"depth: expected floating-point values, got {d.dtype}"
-        bad = _non_finite(d, "depth")
-        if bad:
-            return bad
-    if frame.samples is not None:
-        from renderconf.judge.statistical import check_samples
-
-        return check_samples(frame.samples, out.height, out.width)
-    return None
-
-
-# --------------------------------------------------------------------------------------
 # Helpers
 # --------------------------------------------------------------------------------------
-
-def _num(v: Any) -> float | None:
-    """A finite Python float, or None."""
-    if v is None:
-        return None
-    f = float(v)
-    return f if np.isfinite(f) else None
-
-
-def _xy_list(mask: Array, limit: int = EXAMPLES) -> list[list[int]]:
-    """The first ``limit`` True pixels of an H×W mask, row-major from the top, as [x, y]."""
-    ys, xs = np.nonzero(mask)
-    return [[int(x), int(y)] for y, x in zip(ys[:limit], xs[:limit], strict=True)]
-
 
 def _argmax_xy(a: Array) -> list[int]:
     y, x = np.unravel_index(int(np.argmax(a)), a.shape[:2])
@@ -176,9 +89,9 @@ def clear_stored(case: Case) -> Array:
     """The case's clear colour as a frame stores it: encoded, and for ``unorm8`` quantised
     (and divided by 255 again)."""
     out = case.output
-    v = rcolor.encode(np.asarray(out.clear_color, dtype=np.float64), out.encoding, out.gamma)
+    v = transfer.encode(np.asarray(out.clear_color, dtype=np.float64), out.encoding, out.gamma)
     if out.format == "unorm8":
-        v = rcolor.dequantize_unorm8(rcolor.quantize_unorm8(v))
+        v = transfer.unorm8_value(v)
     return v
 
 
@@ -202,8 +115,8 @@ def _rgb(a: Array) -> Array:
 
 
 def to_linear(stored: Array, encoding: str, gamma: float = 2.2) -> Array:
-    """Stored (encoded) RGB → linear light (:func:`renderconf.reference_impl.color.decode`)."""
-    return rcolor.decode(_rgb(stored), encoding, gamma)
+    """Stored (encoded) RGB → linear light (:func:`renderconf.model.encoding.decode`)."""
+    return transfer.decode(_rgb(stored), encoding, gamma)
 
 
 def to_display(stored: Array, encoding: str, gamma: float = 2.2,
@@ -215,7 +128,7 @@ def to_display(stored: Array, encoding: str, gamma: float = 2.2,
     if encoding == "srgb":
         return np.clip(_rgb(stored), 0.0, 1.0)
     lin = to_linear(stored, encoding, gamma) if linear is None else linear
-    return rcolor.srgb_encode(np.clip(lin, 0.0, 1.0))
+    return transfer.srgb_encode(np.clip(lin, 0.0, 1.0))
 
 
 # --------------------------------------------------------------------------------------
@@ -254,9 +167,9 @@ def coverage_metrics(ref_classes: Array, target_covered: Array,
         "may_filled": int(may_filled.sum()),
         "may_empty": int(may_empty.sum()),
         "examples": {
-            "missed_must": _xy_list(missed),
-            "extra_must_not": _xy_list(extra),
-            "may_filled": _xy_list(may_filled),
+            "missed_must": xy_list(missed),
+            "extra_must_not": xy_list(extra),
+            "may_filled": xy_list(may_filled),
         },
     }
     return metrics, codes
@@ -286,10 +199,10 @@ def _interval_metrics(v: Array, lo: Array, hi: Array, mask: Array,
     metrics = {
         "checked": n_checked,
         "outside": int(outside.sum()),
-        "outside_fraction": _num(outside.sum() / n_checked) if n_checked else 0.0,
-        "max_abs_error": _num(err.max()) if err.size else 0.0,
-        "mean_abs_error": _num(err.mean()) if err.size else 0.0,
-        "max_excess": _num(excess.max()) if excess.size else 0.0,
+        "outside_fraction": num(outside.sum() / n_checked) if n_checked else 0.0,
+        "max_abs_error": num(err.max()) if err.size else 0.0,
+        "mean_abs_error": num(err.mean()) if err.size else 0.0,
+        "max_excess": num(excess.max()) if excess.size else 0.0,
         "examples": examples,
         "worst": worst,
     }
@@ -301,8 +214,8 @@ def _pixel_record(x: int, y: int, c: int, v: Array, lo: Array, hi: Array,
     rec: dict[str, Any] = {"x": x, "y": y}
     if v.shape[-1] > 1:
         rec["channel"] = CHANNELS[c] if c < 4 else str(c)
-    rec.update(value=_num(v[y, x, c]), lo=_num(lo[y, x, c]), hi=_num(hi[y, x, c]),
-               excess=_num(excess[y, x, c]))
+    rec.update(value=num(v[y, x, c]), lo=num(lo[y, x, c]), hi=num(hi[y, x, c]),
+               excess=num(excess[y, x, c]))
     return rec
 
 
@@ -318,9 +231,10 @@ def value_metrics(ref: ReferenceFrame, test: Frame, encoding: str,
     lo = np.asarray(ref.lo, dtype=np.float64) if ref.lo is not None else r
     hi = np.asarray(ref.hi, dtype=np.float64) if ref.hi is not None else r
     metrics, outside = _interval_metrics(t, lo, hi, mask, r)
-    lin_err = np.abs(rcolor.decode(t, encoding, gamma) - rcolor.decode(r, encoding, gamma))[mask]
-    metrics["max_abs_error_linear"] = _num(lin_err.max()) if lin_err.size else 0.0
-    metrics["mean_abs_error_linear"] = _num(lin_err.mean()) if lin_err.size else 0.0
+    lin_err = np.abs(transfer.decode(t, encoding, gamma)
+                     - transfer.decode(r, encoding, gamma))[mask]
+    metrics["max_abs_error_linear"] = num(lin_err.max()) if lin_err.size else 0.0
+    metrics["mean_abs_error_linear"] = num(lin_err.mean()) if lin_err.size else 0.0
     return metrics, outside
 
 
@@ -359,28 +273,15 @@ def ssim(a: Array, b: Array) -> tuple[dict[str, Any], Array | None]:
                                        channel_axis=-1, data_range=1.0, full=True,
                                        win_size=win)
     smap = full.mean(axis=-1).astype(np.float32)
-    return {"mean": _num(mean), "min": _num(smap.min()), "min_at": _argmin_xy(smap),
+    return {"mean": num(mean), "min": num(smap.min()), "min_at": _argmin_xy(smap),
             "win_size": int(win)}, smap
-
-
-@functools.cache
-def _colour() -> Any:
-    """colour-science, imported once, quietly (its import warns about optional packages
-    and changes numpy's print options globally: restored here)."""
-    os.environ.setdefault("COLOUR_SCIENCE__FILTER_USAGE_WARNINGS", "True")
-    saved = np.get_printoptions()
-    try:
-        import colour
-    finally:
-        np.set_printoptions(**saved)
-    return colour
 
 
 def linear_to_lab(linear: Array) -> Array:
     """Linear sRGB (…×3, clipped at 0) → CIE L*a*b* (L in 0–100): ``XYZ = M·RGB`` with the
     sRGB primaries and D65 (IEC 61966-2-1), then CIE 1976 L*a*b* relative to the D65 white
     (colour-science's ``RGB_to_XYZ`` and ``XYZ_to_Lab``)."""
-    colour = _colour()
+    colour = transfer.colour_science()
     cs = colour.RGB_COLOURSPACES["sRGB"]
     rgb = np.maximum(np.asarray(linear, dtype=np.float64), 0.0)
     # colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False) with no chromatic adaptation is
@@ -399,7 +300,8 @@ def stored_to_lab(stored: Array, encoding: str, gamma: float = 2.2) -> Array:
 def delta_e2000(lab_a: Array, lab_b: Array) -> Array:
     """CIEDE2000 colour difference (CIE 142-2001; Sharma, Wu & Dalal 2005) of L*a*b*
     colours on the last axis (colour-science's ``delta_E(method='CIE 2000')``)."""
-    return np.asarray(_colour().delta_E(lab_a, lab_b, method="CIE 2000"), dtype=np.float64)
+    colour = transfer.colour_science()
+    return np.asarray(colour.delta_E(lab_a, lab_b, method="CIE 2000"), dtype=np.float64)
 
 
 def deltae(a_linear: Array, b_linear: Array) -> tuple[dict[str, Any], Array]:
@@ -407,8 +309,8 @@ def deltae(a_linear: Array, b_linear: Array) -> tuple[dict[str, Any], Array]:
     the max is. Both images are converted in one call (half the fixed overhead)."""
     lab = linear_to_lab(np.stack([a_linear, b_linear]))
     de = delta_e2000(lab[0], lab[1]).astype(np.float32)
-    return {"mean": _num(de.mean()), "p95": _num(np.percentile(de, 95)),
-            "max": _num(de.max()), "max_at": _argmax_xy(de)}, de
+    return {"mean": num(de.mean()), "p95": num(np.percentile(de, 95)),
+            "max": num(de.max()), "max_at": _argmax_xy(de)}, de
 
 
 def flip(a: Array, b: Array) -> tuple[dict[str, Any], Array]:
@@ -429,8 +331,8 @@ def flip(a: Array, b: Array) -> tuple[dict[str, Any], Array]:
     test = np.ascontiguousarray(b, dtype=np.float32)
     emap, mean, _ = flip_evaluator.evaluate(ref, test, "LDR", applyMagma=False)
     emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
-    return {"mean": _num(mean), "p99": _num(np.percentile(emap, 99)),
-            "max": _num(emap.max()), "max_at": _argmax_xy(emap)}, emap
+    return {"mean": num(mean), "p99": num(np.percentile(emap, 99)),
+            "max": num(emap.max()), "max_at": _argmax_xy(emap)}, emap
 
 
 #: The last few perceptual results, by the bytes of both images: the runner compares a
@@ -486,8 +388,8 @@ def _perceptual(a_stored: Array, b_stored: Array, encoding: str,
 def compare(ref: ReferenceFrame, test: Frame, case: Case) -> Comparison:
     """Every metric of ``test`` against the reference frame ``ref`` of ``case``.
 
-    Raises ValueError when :func:`validate_frame` finds the test frame unusable (the runner
-    checks first and makes that an ``error`` verdict)."""
+    Raises ValueError when :func:`~renderconf.judge.validation.validate_frame` finds the
+    test frame unusable (the judge checks first and makes that an ``error`` verdict)."""
     problem = validate_frame(test, case)
     if problem:
         raise ValueError(problem)
@@ -531,23 +433,23 @@ def compare_images(a: Array, b: Array, encoding: str = "srgb",
         raise ValueError(f"the images differ in size: {a.shape[1]}×{a.shape[0]} and "
                          f"{b.shape[1]}×{b.shape[0]} (width×height)")
     for name, img in (("first", a), ("second", b)):
-        bad = _non_finite(img, f"the {name} image")
+        bad = non_finite(img, f"the {name} image")
         if bad:
             raise ValueError(bad)
     both_alpha = a.ndim == 3 and b.ndim == 3 and a.shape[2] == 4 and b.shape[2] == 4
     ea = a if both_alpha else _rgb(a)
     eb = b if both_alpha else _rgb(b)
     err = np.abs(ea - eb)
-    lin = np.abs(rcolor.decode(ea, encoding, gamma) - rcolor.decode(eb, encoding, gamma))
+    lin = np.abs(transfer.decode(ea, encoding, gamma) - transfer.decode(eb, encoding, gamma))
     diff = np.abs(_rgb(a) - _rgb(b)).astype(np.float32)
     metrics: dict[str, Any] = {
         "value": {
             "pixels": int(a.shape[0] * a.shape[1]),
             "differing": int((err > 0).any(axis=-1).sum()),
-            "max_abs_error": _num(err.max()),
-            "mean_abs_error": _num(err.mean()),
-            "max_abs_error_linear": _num(lin.max()),
-            "mean_abs_error_linear": _num(lin.mean()),
+            "max_abs_error": num(err.max()),
+            "mean_abs_error": num(err.mean()),
+            "max_abs_error_linear": num(lin.max()),
+            "mean_abs_error_linear": num(lin.mean()),
             "max_at": _argmax_xy(err.max(axis=-1)),
         },
     }
@@ -556,28 +458,22 @@ def compare_images(a: Array, b: Array, encoding: str = "srgb",
     return Comparison(metrics, {"diff": diff, **pmaps})
 
 
-def suggest_tie_rule(case: Case, test: Frame, precision: Any) -> dict[str, Any]:
+
+def suggest_tie_rule(case: Case, test: Frame, alternatives: dict[str, ReferenceFrame]
+                     ) -> dict[str, Any]:
     """Which tie rule the target's coverage agrees with best.
 
-    The reference is rendered once per rule of
-    :data:`renderconf.reference_impl.raster.TIE_RULES` (with the target's subpixel bits,
-    centre samples only); on the pixels where the rules' coverage differs (leaving out any
-    pixel whose coverage is uncertain for another reason, or drawn in the clear colour
-    under some rule, which no image can show), the target's coverage (pixels
-    differing from the clear colour) is compared with each rule's. ``best`` is the rule
-    with the highest agreement, None when no pixel tells the rules apart or several rules
-    agree equally well (those are listed in ``candidates``)."""
-    from renderconf.reference_impl import raster
-    from renderconf.reference_impl.pipeline import Settings, render
-
-    bits = getattr(precision, "subpixel_bits", None)
-    bits = raster.DEFAULT_SUBPIXEL_BITS if bits is None else int(bits)
-    rules = list(raster.TIE_RULES)
+    ``alternatives`` holds the reference's frame under each tie rule
+    (:func:`renderconf.expectation.tie_rules.tie_rule_frames`). On the pixels where the
+    rules' coverage differs (leaving out any pixel whose coverage is uncertain for another
+    reason, or drawn in the clear colour under some rule, which no image can show), the
+    target's coverage (pixels differing from the clear colour) is compared with each
+    rule's. ``best`` is the rule with the highest agreement, None when no pixel tells the
+    rules apart or several rules agree equally well (those are listed in ``candidates``)."""
+    rules = list(alternatives)
     cov = {}
     uncertain = np.zeros((case.output.height, case.output.width), dtype=bool)
-    for rule in rules:
-        frame = render(case, Settings(subpixel_bits=bits, tie_rule=rule),
-                       target=raster.Precision(bits, rule), tolerances=False)
+    for rule, frame in alternatives.items():
         classes = np.asarray(frame.coverage)
         cov[rule] = classes == MUST
         uncertain |= classes == MAY

@@ -1,11 +1,13 @@
 """Verdict policy: from the metrics of a comparison to ``pass``, ``warn`` or ``fail``.
 
-The policy is data (:data:`THRESHOLDS`, :data:`PROFILE_TIERS`), so that a report can show
+The policy is data (:data:`THRESHOLDS`, and the profiles' tiers,
+:data:`renderconf.model.profiles.PROFILE_TIERS`), so that a report can show
 each threshold with its value, limit, margin and the reason the limit is what it is.
 
 A case's tolerance profile names an ordered list of *tiers* (:data:`PROFILE_TIERS`). Each
-tier is a set of thresholds, evaluated on the comparison made with that tier's intervals
-(the runner renders the reference once per profile). The verdict is ``pass`` when every
+tier is a set of thresholds, evaluated on the comparison made with the intervals of its
+reference profile (:data:`~renderconf.model.profiles.TIER_REFERENCE`; the reference is
+rendered once per reference profile). The verdict is ``pass`` when every
 threshold of the first tier holds, ``warn`` when the first fails but the second holds, and
 ``fail`` otherwise:
 
@@ -28,8 +30,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from renderconf.judge.compare import Comparison
+from renderconf.judge.verdict import Check
 from renderconf.model.case import Case
-from renderconf.running.results import Check
+from renderconf.model.profiles import PROFILE_TIERS, STATISTICAL, TIER_REFERENCE
 
 #: How far beyond the perceptual limits a result still warns instead of failing.
 WARN_FACTOR = 2.0
@@ -119,17 +122,6 @@ THRESHOLDS: dict[str, tuple[Threshold, ...]] = {
     ),
 }
 
-#: case profile → tiers in order: the first that holds gives pass, the second warn.
-PROFILE_TIERS: dict[str, tuple[str, ...]] = {
-    "strict": ("strict", "weak"),
-    "weak": ("weak",),
-    "perceptual": ("perceptual", "perceptual-warn"),
-    "statistical": ("statistical",),
-}
-#: tier → the profile whose intervals its comparison was made with.
-TIER_COMPARISON: dict[str, str] = {"strict": "strict", "weak": "weak",
-                                   "perceptual": "perceptual", "perceptual-warn": "perceptual",
-                                   "statistical": "strict"}
 _PERCEPTUAL_FAMILIES = ("deltae", "flip", "ssim")
 _MISSING_REASON = {
     "coverage": "The case checks coverage: the comparison needs the reference's classes.",
@@ -149,39 +141,40 @@ def _get(metrics: dict[str, Any], path: str) -> Any:
     return node
 
 
-def _applies(t: Threshold, case: Case) -> bool:
+def _applies(t: Threshold, case: Case, profile: str) -> bool:
     checks = case.case.checks
     if t.when == "perceptual":
-        return "perceptual" in checks or case.tolerance.profile == "perceptual"
-    if t.when == "statistical":
-        return case.tolerance.profile == "statistical"
+        return "perceptual" in checks or profile == "perceptual"
+    if t.when == STATISTICAL:
+        return profile == STATISTICAL
     return t.when in checks
 
 
-def _comparison_for(tier: str, t: Threshold, comparisons: dict[str, Comparison]) -> Comparison:
-    key = TIER_COMPARISON[tier]
-    if key in comparisons:
-        return comparisons[key]
-    if t.metric.split(".")[0] in _PERCEPTUAL_FAMILIES and comparisons:
-        # perceptual metrics do not depend on the intervals: any comparison will do
-        return next(iter(comparisons.values()))
-    raise ValueError(f"judging {t.name} needs the comparison made with the {key!r} "
-                     f"intervals; got {sorted(comparisons)}")
+def _comparison_for(tier: str, comparisons: dict[str, Comparison]) -> Comparison:
+    """The comparison a tier's thresholds read: the one made with the intervals of its
+    reference profile (:data:`~renderconf.model.profiles.TIER_REFERENCE`)."""
+    key = TIER_REFERENCE[tier]
+    if key not in comparisons:
+        raise ValueError(f"judging the {tier} tier needs the comparison made with the "
+                         f"{key!r} reference; got {sorted(comparisons)}")
+    return comparisons[key]
 
 
 def _pixels(case: Case) -> int:
     return case.output.width * case.output.height
 
 
-def evaluate_tier(case: Case, tier: str, comparisons: dict[str, Comparison]
-                  ) -> tuple[list[Check], list[str]]:
-    """The checks of one tier and a sentence for each that failed."""
+def evaluate_tier(case: Case, tier: str, comparisons: dict[str, Comparison],
+                  profile: str | None = None) -> tuple[list[Check], list[str]]:
+    """The checks of one tier for a case judged with ``profile`` (None: the case's own),
+    and a sentence for each that failed."""
+    profile = profile or case.tolerance.profile
     checks: list[Check] = []
     sentences: list[str] = []
+    metrics = _comparison_for(tier, comparisons).metrics
     for t in THRESHOLDS[tier]:
-        if not _applies(t, case):
+        if not _applies(t, case, profile):
             continue
-        metrics = _comparison_for(tier, t, comparisons).metrics
         raw = _get(metrics, t.metric)
         if raw is None:
             family = t.metric.split(".")[0]
@@ -202,16 +195,20 @@ def evaluate_tier(case: Case, tier: str, comparisons: dict[str, Comparison]
     return checks, sentences
 
 
-def judge(case: Case, comparisons: dict[str, Comparison]) -> tuple[str, list[Check], list[str]]:
-    """The verdict (``pass`` | ``warn`` | ``fail``), every check of every tier of the case's
-    profile, and the failures: sentences naming pixels and numbers — for ``warn`` what
-    misses the first tier; for ``fail`` what misses the last, then whatever else misses
-    the first."""
-    tiers = PROFILE_TIERS[case.tolerance.profile]
+def decide(case: Case, comparisons: dict[str, Comparison], profile: str | None = None
+           ) -> tuple[str, list[Check], list[str]]:
+    """The verdict (``pass`` | ``warn`` | ``fail``) of a case judged with ``profile`` (None:
+    the case's own), every check of every tier of that profile, and the failures:
+    sentences naming pixels and numbers — for ``warn`` what misses the first tier; for
+    ``fail`` what misses the last, then whatever else misses the first. ``comparisons``
+    holds the comparison with each reference profile its tiers read (reference profile →
+    comparison)."""
+    profile = profile or case.tolerance.profile
+    tiers = PROFILE_TIERS[profile]
     all_checks: list[Check] = []
     per_tier: list[tuple[bool, list[str], list[tuple[str, str]]]] = []
     for tier in tiers:
-        checks, sentences = evaluate_tier(case, tier, comparisons)
+        checks, sentences = evaluate_tier(case, tier, comparisons, profile)
         all_checks.extend(checks)
         named = list(zip([c.name for c in checks if not c.passed], sentences, strict=True))
         per_tier.append((all(c.passed for c in checks), sentences, named))

@@ -12,8 +12,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from renderconf.model.case import Case, ClipCamera, MatricesCamera, OrthographicCamera
+from renderconf.model.case import (
+    Case,
+    ClipCamera,
+    MatricesCamera,
+    Mesh,
+    OrthographicCamera,
+    Output,
+)
 from renderconf.model.features import FEATURES
+from renderconf.model.precision import GL, Precision
+from renderconf.model.profiles import JudgedProfile
 
 __all__ = ["FEATURES", "Capabilities", "requirements"]
 
@@ -56,46 +65,53 @@ def requirements(case: Case) -> set[str]:
             if tuple(light.attenuation) != (0.0, 0.0, 1.0):
                 need.add("attenuation-klq")
     for mesh in case.mesh:
-        st = mesh.state
-        if mesh.primitive == "lines":
-            need.add("lines")
-            if round(st.line_width) > 1:
-                need.add("wide-lines")
-        elif mesh.primitive == "points":
-            need.add("points")
-        if st.cull != "none":
-            need.add("cull-face")
-        if st.front_face == "cw" and st.cull != "none":
-            need.add("front-face-cw")
-        if st.depth.test:
-            need.add("depth-test")
-            if st.depth.func != "less":
-                need.add("depth-functions")
-            if not st.depth.write:
-                need.add("depth-write-mask")
-        if st.stencil.test:
-            need.add("stencil")
-        if not all(st.color_mask):
-            need.add("color-mask")
-        if st.viewport is not None and tuple(st.viewport) != (0, 0, out.width, out.height):
-            need.add("viewport-offset")
-        if tuple(st.depth_range) != (0.0, 1.0):
-            need.add("depth-range")
-        b = st.blend
-        if b.enabled:
-            factors = {b.src, b.dst, b.src_alpha or b.src, b.dst_alpha or b.dst}
-            if factors <= {"one", "zero"}:
-                need.add("additive-blend")
-            else:
-                need.add("alpha-blend")
-            if {b.equation, b.equation_alpha or b.equation} != {"add"}:
-                need.add("blend-equations")
-            if b.space == "encoded" and out.encoding != "linear":
-                need.add("blend-encoded-space")
+        need |= _mesh_needs(mesh, out)
     if "depth" in case.case.checks:
         need.add("depth-readback")
     if _alpha_matters(case):
         need.add("alpha-output")
+    return need
+
+
+def _mesh_needs(mesh: Mesh, out: Output) -> set[str]:
+    """What one draw call needs: its primitive and the fixed-function state it sets."""
+    need: set[str] = set()
+    st = mesh.state
+    if mesh.primitive == "lines":
+        need.add("lines")
+        if round(st.line_width) > 1:
+            need.add("wide-lines")
+    elif mesh.primitive == "points":
+        need.add("points")
+    if st.cull != "none":
+        need.add("cull-face")
+    if st.front_face == "cw" and st.cull != "none":
+        need.add("front-face-cw")
+    if st.depth.test:
+        need.add("depth-test")
+        if st.depth.func != "less":
+            need.add("depth-functions")
+        if not st.depth.write:
+            need.add("depth-write-mask")
+    if st.stencil.test:
+        need.add("stencil")
+    if not all(st.color_mask):
+        need.add("color-mask")
+    if st.viewport is not None and tuple(st.viewport) != (0, 0, out.width, out.height):
+        need.add("viewport-offset")
+    if tuple(st.depth_range) != (0.0, 1.0):
+        need.add("depth-range")
+    b = st.blend
+    if b.enabled:
+        factors = {b.src, b.dst, b.src_alpha or b.src, b.dst_alpha or b.dst}
+        if factors <= {"one", "zero"}:
+            need.add("additive-blend")
+        else:
+            need.add("alpha-blend")
+        if {b.equation, b.equation_alpha or b.equation} != {"add"}:
+            need.add("blend-equations")
+        if b.space == "encoded" and out.encoding != "linear":
+            need.add("blend-encoded-space")
     return need
 
 
@@ -123,8 +139,9 @@ class Capabilities:
     """What a target can express and how precisely it rasterizes.
 
     ``features`` — the :data:`FEATURES` it supports; ``reasons`` — for features it lacks,
-    why (shown in ``not-supported`` verdicts); ``subpixel_bits`` (None: unsnapped floating
-    point) and ``tie_rule`` (None: unknown) decide the reference's coverage classes;
+    why (shown in ``not-supported`` verdicts); ``precision`` (its subpixel bits and tie
+    rule, :class:`~renderconf.model.precision.Precision`) decides the reference's coverage
+    classes;
     ``output`` is the precision of its colour readback; ``stochastic`` says its frames carry
     Monte-Carlo noise (shown by ``doctor``; ``mitsuba-path`` returns independent renders
     with its frames and is judged ``statistical``ly, :mod:`renderconf.judge.statistical`);
@@ -132,8 +149,7 @@ class Capabilities:
     """
 
     features: frozenset[str]
-    subpixel_bits: int | None = 8
-    tie_rule: str | None = "left-bottom"
+    precision: Precision = GL
     output: str = "float32"
     stochastic: bool = False
     reasons: dict[str, str] = field(default_factory=dict)
@@ -141,7 +157,7 @@ class Capabilities:
     #: says (``perceptual`` for a renderer whose model differs from the reference's on
     #: purpose, such as pyrender's own PBR shading; ``statistical`` for a stochastic one
     #: whose frames carry independent renders); None: the case's own profile
-    judged_as: str | None = None
+    judged_as: JudgedProfile | None = None
     #: its verdicts inform but do not gate a run (exit status, pytest outcome)
     informative: bool = False
     #: features the adapter carries out itself in Python on the renderer's output (the
@@ -153,6 +169,11 @@ class Capabilities:
     def missing(self, case: Case) -> list[str]:
         """The case's requirements this target lacks, sorted."""
         return sorted(requirements(case) - self.features)
+
+    def emulated_for(self, case: Case) -> list[str]:
+        """The case's requirements this target's adapter emulates (:attr:`emulated`),
+        sorted."""
+        return sorted(requirements(case) & self.emulated)
 
     def why_not(self, case: Case) -> str | None:
         """A sentence saying why the case is not supported here, or None."""

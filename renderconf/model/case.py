@@ -1,6 +1,6 @@
 """The case model: what a case file may say, checked at load time.
 
-A case is one TOML file (DESIGN §3). This module turns such a file into a validated,
+A case is one TOML file (docs/design.md §3). This module turns such a file into a validated,
 immutable :class:`Case`, or refuses it with a :class:`CaseError` that names the file, the
 key and what was expected. Defaults are OpenGL's: no culling, no depth test, no stencil,
 no blending, smooth interpolation, the whole output as viewport, depth range [0, 1], the GL
@@ -33,6 +33,7 @@ from pydantic import (
 )
 
 from renderconf.model.features import FEATURES
+from renderconf.model.profiles import CaseProfile
 
 Stage = Literal["transform", "culling", "clipping", "rasterization", "interpolation",
                 "shading", "visibility", "color"]
@@ -307,7 +308,7 @@ class BlendState(_Strict):
 
 
 class State(_Strict):
-    """Fixed-function state of a draw (DESIGN §3 ``[state]``)."""
+    """Fixed-function state of a draw (docs/design.md §3 ``[state]``)."""
 
     cull: Literal["none", "back", "front", "front_and_back"] = "none"
     front_face: Literal["ccw", "cw"] = "ccw"
@@ -476,7 +477,7 @@ class Light(_Strict):
 
 
 class Shading(_Strict):
-    """How fragments get their colour (DESIGN §2.4)."""
+    """How fragments get their colour (docs/design.md §2.4)."""
 
     model: Literal["unlit", "phong", "blinn-phong", "gl-fixed-function", "lambert"] = "unlit"
     frequency: Literal["per-vertex", "per-fragment"] = "per-fragment"
@@ -500,7 +501,7 @@ class Tolerance(_Strict):
     ``profile`` names the defaults; any override must come with its ``reason``.
     """
 
-    profile: Literal["strict", "weak", "perceptual"] = "strict"
+    profile: CaseProfile = "strict"
     color_abs: Annotated[float, Field(ge=0)] | None = None
     color_rel: Annotated[float, Field(ge=0)] | None = None
     position_px: Annotated[float, Field(ge=0, le=4)] | None = None
@@ -587,8 +588,8 @@ def _key(loc: tuple[int | str, ...]) -> str:
         if isinstance(item, int):
             parts.append(f"[{item}]")
         else:
-            if _UNION_TAG.match(str(item)):  # which branch of a union pydantic tried
-                continue
+            if _UNION_TAG.match(str(item)) or item == "[key]":  # a union's branch tried;
+                continue  # a table's key (not its value) refused
             if item in ("ClipCamera", "PerspectiveCamera", "OrthographicCamera",
                         "MatricesCamera", "clip", "perspective", "orthographic", "matrices",
                         "uv_sphere", "grid", "random_triangles"):

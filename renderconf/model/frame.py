@@ -6,7 +6,8 @@ values divided by 255), plus depth when there is one, and metadata.
 
 A :class:`ReferenceFrame` also carries, for every pixel, the coverage class (:data:`MUST`,
 :data:`MAY`, :data:`MUST_NOT`), the tolerance interval ``[lo, hi]`` per channel, and the mask
-of pixels whose value is checked (docs/precision.md).
+of pixels whose value is checked (docs/precision.md). An :class:`Expectation` is what a
+stochastic target's independent renders are expected to average to.
 """
 
 from __future__ import annotations
@@ -52,3 +53,17 @@ class ReferenceFrame(Frame):
     value_mask: np.ndarray | None = None  # H×W bool: where [lo, hi] is checked
     depth_lo: np.ndarray | None = None  # H×W float32
     depth_hi: np.ndarray | None = None  # H×W float32
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """What a correct box-filtered Monte-Carlo estimator averages to, pixel by pixel (row 0
+    at the top): ``mean`` and ``allowance`` H×W×3 linear RGB, ``edge`` H×W (an edge
+    crosses the pixel), and the supersampling ``s`` they came from — the expected frame of
+    a stochastic target (made by :mod:`renderconf.expectation.statistical`, tested by
+    :mod:`renderconf.judge.statistical`)."""
+
+    mean: np.ndarray
+    allowance: np.ndarray
+    edge: np.ndarray
+    s: int

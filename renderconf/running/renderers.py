@@ -40,7 +40,14 @@ from pydantic import (
 from renderconf.errors import UsageError
 from renderconf.model.case import CaseError, read_toml, validation_problems
 from renderconf.model.features import FEATURES
-from renderconf.reference_impl.raster import TIE_RULES
+from renderconf.model.precision import (
+    DEFAULT_SUBPIXEL_BITS,
+    DEFAULT_TIE_RULE,
+    MAX_SUBPIXEL_BITS,
+    TIE_RULES,
+    Precision,
+)
+from renderconf.model.profiles import CaseProfile
 from renderconf.running import sandbox
 
 FORMAT_DOC = "the renderer format; see docs/external.md"
@@ -65,10 +72,11 @@ class Claims(_Strict):
     #: (but alpha-output when float cases are written as PFM)
     features: list[str] | None = None
     #: its fixed-point subpixel precision, or "float" (no snapping: a ray tracer)
-    subpixel_bits: Annotated[int, Field(ge=0, le=16)] | Literal["float"] = 8
-    tie_rule: str = "left-bottom"
+    subpixel_bits: Annotated[int, Field(ge=0, le=MAX_SUBPIXEL_BITS)] | Literal["float"] = \
+        DEFAULT_SUBPIXEL_BITS
+    tie_rule: str = DEFAULT_TIE_RULE
     #: a tolerance profile every case is judged with (e.g. "perceptual")
-    judged_as: Literal["strict", "weak", "perceptual"] | None = None
+    judged_as: CaseProfile | None = None
     informative: bool = False
 
     @field_validator("features")
@@ -86,6 +94,12 @@ class Claims(_Strict):
         if v not in TIE_RULES:
             raise ValueError(f"expected one of {', '.join(TIE_RULES)}, got {v!r}")
         return v
+
+    @property
+    def precision(self) -> Precision:
+        """What it claims about its rasterizer (``"float"``: unsnapped)."""
+        bits = self.subpixel_bits
+        return Precision(None if bits == "float" else bits, self.tie_rule)
 
 
 _DEFAULT_LIMITS = sandbox.Limits()

@@ -19,8 +19,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from renderconf.judge.verdict import VERDICTS, Check, Verdict
+
 SCHEMA_ID = "renderconf.results/1"
-VERDICTS = ("pass", "warn", "fail", "not-supported", "error")
 #: Display and sort order: what needs attention first.
 VERDICT_ORDER = {"error": 0, "fail": 1, "warn": 2, "not-supported": 3, "pass": 4}
 #: The mode of every file a run writes, whatever the umask: a report is there to be read.
@@ -33,22 +34,6 @@ FOLDER_MODE = 0o755
 NAME_MAX = 128
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
 _HASH_LENGTH = 12
-
-
-@dataclass
-class Check:
-    """One threshold of a verdict policy, applied: ``passed`` is ``value <= limit``."""
-
-    name: str  # e.g. "coverage.missed_must", "value.outside", "deltae.p95"
-    value: float
-    limit: float
-    passed: bool
-    policy: str  # "strict" | "weak" | "perceptual"
-    reason: str  # why the limit is what it is
-
-    @property
-    def margin(self) -> float:
-        return self.limit - self.value
 
 
 @dataclass
@@ -67,6 +52,19 @@ class Result:
     arrays: dict[str, str] = field(default_factory=dict)  # role → path relative to the run
     log: str = ""  # stderr tail of a crashed or timed-out target
     informative: bool = False  # the target's verdicts inform but do not gate a run
+    #: the case's features the target's adapter emulates rather than its renderer
+    #: (Capabilities.emulated): the verdict judges the adapter there, and the result is
+    #: not counted as the target's own conformance
+    emulated: list[str] = field(default_factory=list)
+
+    @classmethod
+    def judged(cls, verdict: Verdict, **fields: Any) -> Result:
+        """The result of a judged case: the judge's ``verdict`` (its verdict, reason,
+        failures and checks; its metrics after those in ``fields``) and the rest."""
+        metrics = {**fields.pop("metrics", {}), **verdict.metrics}
+        return cls(verdict=verdict.verdict, reason=verdict.reason,
+                   failures=list(verdict.failures), checks=list(verdict.checks),
+                   metrics=metrics, **fields)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)

@@ -43,15 +43,16 @@ from typing import Any
 
 import numpy as np
 
-from renderconf import __version__
+from renderconf import __version__, judge
 from renderconf.errors import UsageError
+from renderconf.judge.verdict import Verdict
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
-from renderconf.model.frame import Frame, ReferenceFrame
+from renderconf.model.frame import Expectation, Frame, ReferenceFrame
+from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
 from renderconf.running.results import (
     FILE_MODE,
     SCHEMA_ID,
-    Check,
     Result,
     Run,
     make_folder,
@@ -59,8 +60,6 @@ from renderconf.running.results import (
     write_atomic,
 )
 
-#: Profiles the reference is rendered with for judging (the policy reads them all).
-PROFILES = ("strict", "weak")
 DEFAULT_TIMEOUT_S = 120.0
 #: How long a target may take to start (a GL context, LLVM, a browser), whatever the
 #: per-case limit is.
@@ -314,73 +313,74 @@ class TargetProcess:
 # --------------------------------------------------------------------------------------
 
 class ReferenceCache:
-    """Reference frames per (case, precision, profile), rendered on first use.
+    """The expected frames a target is judged against, made on first use: the reference
+    frames per (case, precision, profile), and the statistical expectation per case.
 
     Thread-safe, and shareable between runs (grading many submissions renders each
     reference once): a frame that one thread is rendering is waited for by the others
     asking for it, not rendered twice."""
 
     def __init__(self) -> None:
-        self._frames: dict[tuple[str, int | None, str | None, str], ReferenceFrame] = {}
+        self._frames: dict[tuple[Any, ...], Any] = {}
         self._lock = threading.Lock()
-        self._pending: dict[tuple[str, int | None, str | None, str], threading.Lock] = {}
+        self._pending: dict[tuple[Any, ...], threading.Lock] = {}
 
-    def get(self, case: Case, caps: Capabilities, profile: str) -> ReferenceFrame:
-        from renderconf.reference_impl.pipeline import render
-        from renderconf.reference_impl.raster import Precision
-
-        content = hashlib.sha256(case.model_dump_json().encode()).hexdigest()
-        key = (case.id + "\0" + content, caps.subpixel_bits, caps.tie_rule, profile)
+    def _cached(self, key: tuple[Any, ...], make: Callable[[], Any]) -> Any:
+        """The value under ``key``, made by ``make()`` by the first thread that asks."""
         with self._lock:
             hit = self._frames.get(key)
             if hit is not None:
                 return hit
             pending = self._pending.setdefault(key, threading.Lock())
-        with pending:  # one thread renders; the others wait here for its frame
+        with pending:  # one thread makes it; the others wait here for its value
             with self._lock:
                 hit = self._frames.get(key)
             if hit is not None:
                 return hit
-            variant = case.model_copy(update={"tolerance": case.tolerance.model_copy(
-                update={"profile": profile})})
-            frame = render(variant, target=Precision(caps.subpixel_bits, caps.tie_rule))
+            value = make()
             with self._lock:
-                self._frames[key] = frame
+                self._frames[key] = value
                 self._pending.pop(key, None)
-        return frame
+        return value
+
+    @staticmethod
+    def _content(case: Case) -> str:
+        """The case's id and a hash of its whole content (two versions never share one)."""
+        return case.id + "\0" + hashlib.sha256(case.model_dump_json().encode()).hexdigest()
+
+    def get(self, case: Case, caps: Capabilities, profile: str) -> ReferenceFrame:
+        """The reference's frame of ``case`` with the intervals of ``profile`` and the
+        coverage classes of the target's precision ``caps.precision``."""
+        from renderconf.expectation import expected_frame
+
+        def make() -> ReferenceFrame:
+            return expected_frame(case, caps.precision, profile)
+        return self._cached((self._content(case), caps.precision, profile), make)
+
+    def expected(self, case: Case, caps: Capabilities) -> dict[str, ReferenceFrame]:
+        """Reference profile → the reference frame, for each profile the judge reads."""
+        return {p: self.get(case, caps, p) for p in REFERENCE_PROFILES}
+
+    def statistical(self, case: Case) -> Expectation:
+        """The statistical expectation of ``case``
+        (:func:`renderconf.expectation.statistical.expectation`)."""
+        from renderconf.expectation import statistical
+
+        return self._cached((self._content(case), STATISTICAL),
+                            lambda: statistical.expectation(case))
 
     def __len__(self) -> int:
         with self._lock:
             return len(self._frames)
 
 
-def judge_frame(case: Case, frame: Frame, caps: Capabilities, references: ReferenceCache,
-                ) -> tuple[str, str, list[Check], list[str], dict[str, Any],
-                           dict[str, np.ndarray], ReferenceFrame]:
-    """Compare a target's frame with the reference for every profile and apply the case's
-    policy: (verdict, reason, checks, failures, metrics, maps, strict reference)."""
-    from renderconf.judge import compare, policy
-    if caps.judged_as is not None and caps.judged_as != case.tolerance.profile:
-        case = case.model_copy(update={"tolerance": case.tolerance.model_copy(
-            update={"profile": caps.judged_as})})
-    strict = references.get(case, caps, "strict")
-    problem = compare.validate_frame(frame, case)
-    if problem is not None:
-        return "error", problem, [], [problem], {}, {}, strict
-    comparisons = {p: compare.compare(references.get(case, caps, p), frame, case)
-                   for p in PROFILES}
-    if case.tolerance.profile == "statistical" and frame.samples is not None:
-        from renderconf.judge import statistical
-        stats, t_map = statistical.test(frame.samples, statistical.expectation(case))
-        comparisons["strict"].metrics["statistical"] = stats
-        comparisons["strict"].maps["statistical_t"] = t_map
-    verdict, checks, failures = policy.judge(case, comparisons)
-    failing = [c.name for c in checks if not c.passed and c.policy == "strict"]
-    reason = "; ".join(failures[:3]) if failures else ""
-    if verdict == "warn" and not reason:
-        reason = "within the weak policy only: " + ", ".join(failing)
-    return (verdict, reason, checks, failures, comparisons["strict"].metrics,
-            comparisons["strict"].maps, strict)
+def judged(case: Case, frame: Frame, caps: Capabilities, references: ReferenceCache
+           ) -> Verdict:
+    """The judge's verdict on a target's ``frame`` of ``case``, against the expected frames
+    of ``references`` (:func:`renderconf.judge.judge`)."""
+    expectation = references.statistical(case) \
+        if judge.needs_expectation(case, caps, frame) else None
+    return judge.judge(case, frame, caps, references.expected(case, caps), expectation)
 
 
 def _case_summary(case: Case) -> dict[str, Any]:
@@ -427,34 +427,34 @@ def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
 
 def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
               run_dir: Path | None) -> Result:
-    base = dict(case_id=case.id, target=target.target, stage=case.stage,
-                title=case.case.title)
-    summary = {"case": _case_summary(case)}
+    base: dict[str, Any] = dict(case_id=case.id, target=target.target, stage=case.stage,
+                                title=case.case.title, metrics={"case": _case_summary(case)})
     available = target.ensure()
     caps = target.capabilities
     missing = caps.why_not(case) if caps is not None else None
     if not available and not missing:  # what it could not do anyway stays not-supported
-        return Result(**base, verdict="error", metrics=summary,
+        return Result(**base, verdict="error",
                       reason=f"target {target.target} unavailable: {target.why}")
     assert caps is not None
     if missing:
-        return Result(**base, verdict="not-supported", reason=missing, metrics=summary,
+        return Result(**base, verdict="not-supported", reason=missing,
                       target_info=target.info)
+    base["emulated"] = caps.emulated_for(case)
     outcome = target.render(case)
     seconds = {"target": outcome.seconds}
     if outcome.status != "ok":
         verdict = "not-supported" if outcome.status == "not-supported" else "error"
         return Result(**base, verdict=verdict, reason=outcome.message, log=outcome.log,
-                      metrics=summary, seconds=seconds, target_info=target.info)
+                      seconds=seconds, target_info=target.info)
     assert outcome.frame is not None
     t0 = time.perf_counter()
     try:
-        verdict, reason, checks, failures, metrics, maps, ref = judge_frame(
-            case, outcome.frame, caps, references)
+        verdict = judged(case, outcome.frame, caps, references)
+        ref = references.get(case, caps, "strict")
     except Exception as exc:  # a judging crash is this case's error
         return Result(**base, verdict="error", reason=f"comparison failed: "
                       f"{type(exc).__name__}: {exc}", log=traceback.format_exc(),
-                      metrics=summary, seconds=seconds, target_info=target.info)
+                      seconds=seconds, target_info=target.info)
     seconds["compare"] = time.perf_counter() - t0
     seconds["reference"] = float(ref.meta.get("seconds", 0.0))
     arrays: dict[str, str] = {}
@@ -464,13 +464,11 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
             "reference": ref.color, "target": test.color, "lo": ref.lo, "hi": ref.hi,
             "coverage": ref.coverage, "value_mask": ref.value_mask,
             "reference_depth": ref.depth if test.depth is not None else None,
-            "target_depth": test.depth, **maps})
-    return Result(**base, verdict=verdict, reason=reason, failures=failures, checks=checks,
-                  informative=caps.informative,
-                  metrics={**summary, **metrics}, seconds=seconds,
-                  target_info={**target.info, **{k: str(v) for k, v in
-                                                 outcome.frame.meta.items()}},
-                  arrays=arrays)
+            "target_depth": test.depth, **verdict.maps})
+    return Result.judged(verdict, **base, seconds=seconds, informative=caps.informative,
+                         target_info={**target.info, **{k: str(v) for k, v in
+                                                        outcome.frame.meta.items()}},
+                         arrays=arrays)
 
 
 # --------------------------------------------------------------------------------------
@@ -727,30 +725,59 @@ def run(cases: Iterable[Case], options: RunOptions,
         return _run(cases, replace(options, folder=folder), progress)
 
 
-def _run(cases: list[Case], options: RunOptions,
-         progress: Callable[[Result], None] | None) -> Run:
-    out = options.out
-    jobs = max(1, options.jobs)
-    pools = [{t: TargetProcess(t, options.timeout_s, out / "logs",
+Pools = list[dict[str, TargetProcess]]
+
+
+def _start(options: RunOptions) -> tuple[Pools, RunOptions, dict[str, str]]:
+    """The targets' worker pools, one per job, the first started; with
+    ``only_available``, the targets unavailable here are left out (the options say which
+    remain) and returned with why. A Ctrl-C while they start closes them and saves an
+    empty run (not an earlier run's file) before it propagates."""
+    pools = [{t: TargetProcess(t, options.timeout_s, options.out / "logs",
                                options.target_options.get(t)) for t in options.targets}
-             for _ in range(jobs)]
+             for _ in range(max(1, options.jobs))]
     try:
         for proc in pools[0].values():
             proc.ensure()
-    except KeyboardInterrupt:  # before any case: an empty run, not an earlier run's file
-        for pool in pools:
-            for proc in pool.values():
-                proc.close()
+    except KeyboardInterrupt:
+        _close(pools)
         Run({**run_metadata(pools[0], options.argv), "interrupted": True}).save(
-            out / "results.json")
+            options.out / "results.json")
         raise
-    skipped = {}
+    skipped: dict[str, str] = {}
     if options.only_available:
         skipped = {t: p.why for t, p in pools[0].items() if not p.available}
         options = replace(options, targets=[t for t in options.targets if t not in skipped])
         for pool in pools:
             for t in skipped:
                 pool.pop(t).close()
+    return pools, options, skipped
+
+
+def _close(pools: Pools) -> None:
+    for pool in pools:
+        for proc in pool.values():
+            proc.close()
+
+
+def _finish(the_run: Run, cases: list[Case], targets: list[str], crashed: list[str]) -> None:
+    """Complete the run (every case × target a result, unless it was interrupted), sort its
+    results by case then target, and stamp its end."""
+    if not the_run.meta.get("interrupted"):
+        _complete(the_run, cases, targets,
+                  "no result: the run stopped before this case was done ("
+                  + ("; ".join(crashed) or "no reason given") + ")")
+    order = {c.id: k for k, c in enumerate(cases)}
+    the_run.results.sort(key=lambda r: (order.get(r.case_id, 0),
+                                        targets.index(r.target)
+                                        if r.target in targets else 0))
+    the_run.meta["finished"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def _run(cases: list[Case], options: RunOptions,
+         progress: Callable[[Result], None] | None) -> Run:
+    out = options.out
+    pools, options, skipped = _start(options)
     the_run = Run(run_metadata(pools[0], options.argv))
     the_run.meta["unavailable_targets"] = skipped
     references = options.references if options.references is not None \
@@ -800,18 +827,8 @@ def _run(cases: list[Case], options: RunOptions,
         the_run.meta["interrupted"] = True
         raise
     finally:
-        for pool in pools:
-            for proc in pool.values():
-                proc.close()
-        order = {c.id: k for k, c in enumerate(cases)}
+        _close(pools)
         with lock:
-            if not the_run.meta.get("interrupted"):
-                _complete(the_run, cases, options.targets,
-                          "no result: the run stopped before this case was done ("
-                          + ("; ".join(crashed) or "no reason given") + ")")
-            the_run.results.sort(key=lambda r: (order.get(r.case_id, 0),
-                                                options.targets.index(r.target)
-                                                if r.target in options.targets else 0))
-            the_run.meta["finished"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+            _finish(the_run, cases, options.targets, crashed)
             the_run.save(results_path)
     return the_run
