@@ -37,21 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.adapters.moderngl_target import (
-    BLEND_EQUATIONS,
-    BLEND_FACTORS,
-    COMPARE,
-    CULL,
-    STENCIL_OPS,
-    depth_storage,
-    hdr_divisor,
-)
+from renderconf.adapters import gl as glcore
 from renderconf.model.capabilities import FEATURES, Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame
+from renderconf.model.precision import Precision
 from renderconf.model.scene import Draw, Scene, resolve
-
-Array = np.ndarray
 
 UNSUPPORTED: dict[str, str] = {
     "phong": "fixed-function GL has only its own lighting equation (GL 2.1 §2.14.1)",
@@ -156,7 +147,7 @@ class FixedFunctionAdapter:
         self._context: Any = None
         self._gl: Any = None
         self._error: str | None = None
-        self._targets: dict[tuple[int, int, str, str], tuple[int, int, int]] = {}
+        self._targets: dict[tuple[int, int, str, str], glcore.Framebuffers] = {}
         self._subpixel_bits = 8
         self._float_fbo = False
         self._light_scale = 1.0
@@ -221,17 +212,14 @@ class FixedFunctionAdapter:
             missing.add("float-output")
             reasons["float-output"] = "no RGBA32F framebuffer objects on this context"
         return Capabilities(features=frozenset(set(FEATURES) - missing),
-                            subpixel_bits=self._subpixel_bits, tie_rule="left-bottom",
+                            precision=Precision(self._subpixel_bits),
                             output="float32" if self._float_fbo else "unorm8",
                             reasons=reasons)
 
     def close(self) -> None:
         if self._gl is not None:
-            gl = self._gl
-            for fbo, tex, rb in self._targets.values():
-                gl.glDeleteFramebuffers(1, [fbo])
-                gl.glDeleteTextures(1, [tex])
-                gl.glDeleteRenderbuffers(1, [rb])
+            for t in self._targets.values():
+                t.delete(self._gl)
             self._targets.clear()
             self._context.release()
             self._gl = None
@@ -275,35 +263,16 @@ class FixedFunctionAdapter:
                                "in world space, and they differ then")
 
     def _target(self, width: int, height: int, storage: str, case: Case
-                ) -> tuple[int, int, int]:
+                ) -> glcore.Framebuffers:
         """A colour texture and a depth (and stencil) renderbuffer of the case's depth
         format in one framebuffer; cached per size, storage and depth format."""
         gl = self._gl
-        depth_format, depth_internal, attachment = depth_storage(gl, case)
+        depth_format, depth_internal, attachment = glcore.depth_storage(gl, case)
         key = (width, height, storage, depth_format)
-        if key in self._targets:
-            return self._targets[key]
-        internal, kind = {"float": (gl.GL_RGBA32F, gl.GL_FLOAT),
-                          "unorm8": (gl.GL_RGBA8, gl.GL_UNSIGNED_BYTE),
-                          "srgb8": (gl.GL_SRGB8_ALPHA8, gl.GL_UNSIGNED_BYTE)}[storage]
-        tex = int(gl.glGenTextures(1))
-        gl.glBindTexture(gl.GL_TEXTURE_2D, tex)
-        gl.glTexImage2D(gl.GL_TEXTURE_2D, 0, internal, width, height, 0, gl.GL_RGBA, kind, None)
-        gl.glTexParameteri(gl.GL_TEXTURE_2D, gl.GL_TEXTURE_MIN_FILTER, gl.GL_NEAREST)
-        gl.glBindTexture(gl.GL_TEXTURE_2D, 0)
-        rb = int(gl.glGenRenderbuffers(1))
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, depth_internal, width, height)
-        fbo = int(gl.glGenFramebuffers(1))
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
-        gl.glFramebufferTexture2D(gl.GL_FRAMEBUFFER, gl.GL_COLOR_ATTACHMENT0, gl.GL_TEXTURE_2D,
-                                  tex, 0)
-        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, attachment, gl.GL_RENDERBUFFER, rb)
-        status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
-        if status != gl.GL_FRAMEBUFFER_COMPLETE:
-            raise RuntimeError(f"framebuffer incomplete ({storage}, status {status:#x})")
-        self._targets[key] = (fbo, tex, rb)
-        return fbo, tex, rb
+        if key not in self._targets:
+            self._targets[key] = glcore.make_framebuffers(gl, width, height, storage,
+                                                          depth_internal, attachment)
+        return self._targets[key]
 
     def render(self, case: Case) -> Frame:
         t0 = time.perf_counter()
@@ -311,36 +280,19 @@ class FixedFunctionAdapter:
         scene = resolve(case)
         self._check(case, scene)
         out, sh = case.output, scene.shading
-        W, H = out.width, out.height
-        storage = ("float" if out.format == "float32"
-                   else "srgb8" if out.encoding == "srgb" else "unorm8")
-        fbo, _, _ = self._target(W, H, storage, case)
+        storage = glcore.color_storage(case)
+        fbo = self._target(out.width, out.height, storage, case).fbos[0]
         gl.glGetError()
         gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
-        for cap in (gl.GL_DEPTH_TEST, gl.GL_STENCIL_TEST, gl.GL_BLEND, gl.GL_CULL_FACE,
-                    gl.GL_SCISSOR_TEST, gl.GL_LIGHTING, gl.GL_COLOR_MATERIAL,
-                    gl.GL_DITHER, gl.GL_MULTISAMPLE, gl.GL_TEXTURE_2D):
-            gl.glDisable(cap)
+        glcore.reset_state(gl, ("GL_LIGHTING", "GL_COLOR_MATERIAL", "GL_DITHER",
+                                "GL_TEXTURE_2D"))
         if storage == "srgb8":
             gl.glEnable(gl.GL_FRAMEBUFFER_SRGB)
-        else:
-            gl.glDisable(gl.GL_FRAMEBUFFER_SRGB)
-        gl.glColorMask(True, True, True, True)
-        gl.glDepthMask(True)
-        gl.glStencilMask(0xFF)
-        gl.glViewport(0, 0, W, H)
-        gl.glClearColor(*out.clear_color)
-        gl.glClearDepth(out.clear_depth)
-        gl.glClearStencil(out.clear_stencil)
-        gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT | gl.GL_STENCIL_BUFFER_BIT)
+        gl.glViewport(0, 0, out.width, out.height)
+        glcore.clear(gl, case)
         lit = sh.model != "unlit"
-        clamp = sh.hdr != "none"
-        # lit colours are clamped at the vertices, unlit ones after interpolation
-        gl.glClampColor(gl.GL_CLAMP_VERTEX_COLOR, gl.GL_TRUE if lit and clamp else gl.GL_FALSE)
-        gl.glClampColor(gl.GL_CLAMP_FRAGMENT_COLOR, gl.GL_TRUE if clamp else gl.GL_FALSE)
-        gl.glClampColor(gl.GL_CLAMP_READ_COLOR, gl.GL_FALSE)
+        self._colour_clamp(lit, sh.hdr != "none")
         gl.glShadeModel(gl.GL_FLAT if sh.interpolation == "flat" else gl.GL_SMOOTH)
-        gl.glProvokingVertex(gl.GL_LAST_VERTEX_CONVENTION)
         gl.glMatrixMode(gl.GL_PROJECTION)
         gl.glLoadMatrixd(np.ascontiguousarray(scene.projection.T))
         gl.glMatrixMode(gl.GL_MODELVIEW)
@@ -350,13 +302,22 @@ class FixedFunctionAdapter:
         for draw in scene.draws:
             self._draw(scene, draw, lit)
         gl.glFinish()
-        color, depth, stencil = self._read(W, H, storage)
-        err = gl.glGetError()
-        if err != gl.GL_NO_ERROR:
-            raise RuntimeError(f"OpenGL error {err:#x} while drawing {case.id}")
-        return Frame(color=color, encoding=out.encoding, depth=depth, stencil=stencil,
+        color, depth, stencil = glcore.read_framebuffer(gl, fbo, out.width, out.height,
+                                                        storage)
+        glcore.check_error(gl, case)
+        # an sRGB framebuffer stores sRGB; nothing else here encodes (no shader)
+        produced = "srgb" if storage == "srgb8" else "linear"
+        return Frame(color=color, encoding=produced, depth=depth, stencil=stencil,
                      meta={"renderer": gl.glGetString(gl.GL_RENDERER).decode(),
                            "storage": storage, "seconds": time.perf_counter() - t0})
+
+    def _colour_clamp(self, lit: bool, clamp: bool) -> None:
+        """GL's colour clamp for HDR ``clamp``: lit colours at the vertices (as the
+        reference does it), unlit ones after interpolation; readback unclamped."""
+        gl = self._gl
+        gl.glClampColor(gl.GL_CLAMP_VERTEX_COLOR, gl.GL_TRUE if lit and clamp else gl.GL_FALSE)
+        gl.glClampColor(gl.GL_CLAMP_FRAGMENT_COLOR, gl.GL_TRUE if clamp else gl.GL_FALSE)
+        gl.glClampColor(gl.GL_CLAMP_READ_COLOR, gl.GL_FALSE)
 
     def _lights(self, scene: Scene) -> None:
         """GL_LIGHTi from the case's lights, with the view matrix on the modelview stack
@@ -365,7 +326,7 @@ class FixedFunctionAdapter:
         sh = scene.shading
         scale = 1.0
         if sh.hdr == "max-normalize":
-            top = hdr_divisor(scene)
+            top = scene.hdr_max
             scale = 1.0 / top if top > 0 else 1.0
         gl.glEnable(gl.GL_LIGHTING)
         gl.glEnable(gl.GL_NORMALIZE)
@@ -461,62 +422,10 @@ class FixedFunctionAdapter:
         del positions, colors, normals
 
     def _state(self, scene: Scene, draw: Draw) -> None:
+        """The draw's state (:func:`~renderconf.adapters.gl.apply_state`), its point size,
+        no point or line smoothing."""
         gl = self._gl
-        st = draw.state
-        E = lambda name: getattr(gl, name)  # noqa: E731 - GL enum by name
-        gl.glViewport(*(st.viewport or (0, 0, scene.width, scene.height)))
-        gl.glDepthRange(*st.depth_range)
-        if st.cull != "none":
-            gl.glEnable(gl.GL_CULL_FACE)
-            gl.glCullFace(E(CULL[st.cull]))
-        else:
-            gl.glDisable(gl.GL_CULL_FACE)
-        gl.glFrontFace(gl.GL_CW if st.front_face == "cw" else gl.GL_CCW)
-        if st.depth.test:
-            gl.glEnable(gl.GL_DEPTH_TEST)
-            gl.glDepthFunc(E(COMPARE[st.depth.func]))
-            gl.glDepthMask(bool(st.depth.write))
-        else:
-            gl.glDisable(gl.GL_DEPTH_TEST)
-        s = st.stencil
-        if s.test:
-            gl.glEnable(gl.GL_STENCIL_TEST)
-            gl.glStencilFunc(E(COMPARE[s.func]), s.ref, s.read_mask)
-            gl.glStencilOp(E(STENCIL_OPS[s.fail]), E(STENCIL_OPS[s.depth_fail]),
-                           E(STENCIL_OPS[s.pass_]))
-            gl.glStencilMask(s.write_mask)
-        else:
-            gl.glDisable(gl.GL_STENCIL_TEST)
-        b = st.blend
-        if b.enabled:
-            gl.glEnable(gl.GL_BLEND)
-            gl.glBlendEquationSeparate(E(BLEND_EQUATIONS[b.equation]),
-                                       E(BLEND_EQUATIONS[b.equation_alpha or b.equation]))
-            gl.glBlendFuncSeparate(E(BLEND_FACTORS[b.src]), E(BLEND_FACTORS[b.dst]),
-                                   E(BLEND_FACTORS[b.src_alpha or b.src]),
-                                   E(BLEND_FACTORS[b.dst_alpha or b.dst]))
-            gl.glBlendColor(*b.constant)
-        else:
-            gl.glDisable(gl.GL_BLEND)
-        gl.glColorMask(*(bool(c) for c in st.color_mask))
-        gl.glLineWidth(float(st.line_width))
-        gl.glPointSize(float(st.point_size))
+        glcore.apply_state(gl, draw.state, scene.width, scene.height)
+        gl.glPointSize(float(draw.state.point_size))
         gl.glDisable(gl.GL_POINT_SMOOTH)
         gl.glDisable(gl.GL_LINE_SMOOTH)
-
-    def _read(self, W: int, H: int, storage: str) -> tuple[Array, Array, Array]:
-        gl = self._gl
-        gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0)
-        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
-        if storage == "float":
-            color = np.empty((H, W, 4), dtype=np.float32)
-            gl.glReadPixels(0, 0, W, H, gl.GL_RGBA, gl.GL_FLOAT, color)
-        else:
-            raw = np.empty((H, W, 4), dtype=np.uint8)
-            gl.glReadPixels(0, 0, W, H, gl.GL_RGBA, gl.GL_UNSIGNED_BYTE, raw)
-            color = raw.astype(np.float32) / np.float32(255.0)
-        depth = np.empty((H, W), dtype=np.float32)
-        gl.glReadPixels(0, 0, W, H, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, depth)
-        stencil = np.empty((H, W), dtype=np.uint8)
-        gl.glReadPixels(0, 0, W, H, gl.GL_STENCIL_INDEX, gl.GL_UNSIGNED_BYTE, stencil)
-        return color[::-1].copy(), depth[::-1].copy(), stencil[::-1].copy()

@@ -4,14 +4,22 @@
 camera, ``OffscreenRenderer``) with the course's shading (unlit, Phong, Blinn-Phong, GL
 fixed function, Lambert; per vertex or per fragment; directional, point and spot lights with
 attenuation and spot parameters) as GLSL given to pyrender's renderer through its program
-cache. The main framebuffer set-up is replaced by a single-sample one (MSAA off) with an
-RGBA32F colour buffer (an RGBA8 one for ``unorm8`` cases) read back with ``glReadPixels``;
+cache: ``adapters/glsl/lighting.glsl``, the course lighting the ``moderngl`` target compiles
+too, filled by the same uniform packer (:func:`renderconf.adapters.gl.lighting_uniforms`),
+then ``pyrender.vert``/``pyrender.frag``. The main framebuffer set-up is replaced by a
+single-sample one (MSAA off, ``adapters/gl.py``) with an RGBA32F colour buffer (an RGBA8
+one for ``unorm8`` cases) read back with ``glReadPixels``;
 depth is read back as window-space depth, exactly what the depth buffer holds, for any
 projection (pyrender's own conversion assumes a perspective camera).
 
 ``pyrender-pbr`` — pyrender's own metallic-roughness shading, with the case's material and
 lights converted as a pyrender user would; its model differs from the reference's, so its
-frames say so (``meta["model"] = "pyrender-pbr"``) and its verdicts are informative.
+frames say so (``meta["model"] = "pyrender-pbr"``) and its verdicts are informative. Its
+output encoding and 8-bit quantisation are the shared output stage's
+(``adapters/output.py``), declared emulated.
+
+The two are two classes over one base (:class:`_PyrenderTarget`), each with its own
+:class:`PyrenderContext` (the GL context, framebuffers and program cache).
 
 How the case's data reaches pyrender (docs/targets/pyrender.md has the whole story):
 
@@ -39,27 +47,25 @@ import os
 import platform
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from renderconf import __version__
-from renderconf.adapters import NotSupported
+from renderconf.adapters import NotSupported, output
+from renderconf.adapters import gl as glcore
+from renderconf.adapters.gl import MAX_LIGHTS, MODELS, glsl_source, lighting_uniforms
 from renderconf.model.capabilities import Capabilities
-from renderconf.model.case import Case, Light
+from renderconf.model.case import Case, Light, Output
 from renderconf.model.frame import Frame
 from renderconf.model.scene import Draw, Scene, resolve
 
 Array = np.ndarray
 
-MAX_LIGHTS = 8
 #: gl_FragDepth step between consecutive primitives when the depth test is off (a 24-bit
 #: depth buffer keeps every step distinct; 2^22 − 1 primitives at most).
 ORDER_STEP_LOG2 = 22
 MAX_ORDERED_PRIMITIVES = 2**ORDER_STEP_LOG2 - 1
-MODELS = {"unlit": 0, "phong": 1, "blinn-phong": 2, "gl-fixed-function": 3, "lambert": 4}
-HDR_MODES = {"clamp": 0, "max-normalize": 1, "none": 2}
-ENCODINGS = {"linear": 0, "srgb": 1, "gamma": 2}
 PYRENDER_BLEND = ("src_alpha", "one_minus_src_alpha")
 
 # --------------------------------------------------------------------------------------
@@ -177,200 +183,8 @@ def import_pyrender() -> Any:
 
 
 # --------------------------------------------------------------------------------------
-# The course's shading in GLSL (pyrender's attribute layout)
+# The course's shading in GLSL: lighting.glsl (shared with moderngl) and pyrender.vert/.frag
 # --------------------------------------------------------------------------------------
-
-VERTEX_SHADER = """
-layout(location = 0) in vec3 position;
-layout(location = NORMAL_LOC) in vec3 normal;
-layout(location = TEXCOORD_0_LOC) in vec2 texcoord_0;  // (w, draw-order base)
-layout(location = TEXCOORD_1_LOC) in vec2 texcoord_1;  // (point size, light per fragment)
-layout(location = COLOR_0_LOC) in vec4 color_0;
-layout(location = INST_M_LOC) in mat4 inst_m;
-
-uniform mat4 M;  // the node's pose (identity here); inst_m is the draw's model matrix
-uniform mat4 V;
-uniform mat4 P;
-
-COLOR_INTERP out vec4 v_color;
-GEOM_INTERP out vec3 v_world;
-GEOM_INTERP out vec3 v_normal;
-flat out float v_order;
-flat out float v_per_fragment;
-
-void main() {
-    mat4 model = M * inst_m;
-    vec4 world_h = model * vec4(position, texcoord_0.x);
-    float w = world_h.w != 0.0 ? world_h.w : 1.0;
-    v_world = world_h.xyz / w;
-    v_normal = transpose(inverse(mat3(model))) * normal;  // the normal matrix (M^-1)^T
-    gl_Position = P * (V * world_h);
-    gl_PointSize = texcoord_1.x;
-    v_order = texcoord_0.y;
-    v_per_fragment = texcoord_1.y;
-    vec4 c = color_0;
-#if MODEL != 0 && PER_VERTEX
-    if (texcoord_1.y < 0.5) c = hdr(shade(v_world, v_normal, color_0));  // Gouraud
-#endif
-    v_color = c;
-}
-"""
-
-FRAGMENT_SHADER = """
-COLOR_INTERP in vec4 v_color;
-GEOM_INTERP in vec3 v_world;
-GEOM_INTERP in vec3 v_normal;
-flat in float v_order;
-flat in float v_per_fragment;
-
-out vec4 frag_color;
-
-void main() {
-    vec4 c = v_color;
-#if MODEL == 0
-    c = hdr(c);
-#elif PER_VERTEX
-    if (v_per_fragment > 0.5) c = hdr(shade(v_world, v_normal, v_color));
-#else
-    c = hdr(shade(v_world, v_normal, v_color));
-#endif
-    frag_color = encode(c);
-#if DEPTH_ORDER
-    // the depth test is off in the case: every fragment must pass pyrender's GL_LESS
-    gl_FragDepth = 1.0 - (v_order + float(gl_PrimitiveID) + 1.0) * exp2(-float(ORDER_STEP_LOG2));
-#endif
-}
-"""
-
-#: shade.py's equations, one to one (world space; 0^0 = 1; a zero vector normalises to 0).
-LIGHTING = """
-const float PI = 3.14159265358979323846;
-struct CourseLight {
-    int type;            // 0 directional, 1 point, 2 spot
-    vec3 direction;      // unit, where the light travels
-    vec3 position;
-    vec3 ambient;
-    vec3 diffuse;
-    vec3 specular;
-    vec3 attenuation;    // k_c, k_l, k_q
-    int spot_mitsuba;
-    float cos_cutoff;
-    float cutoff_deg;
-    float exponent;
-    float beam_width_deg;
-};
-uniform CourseLight u_lights[MAX_LIGHTS];
-uniform int u_n_lights;
-uniform vec4 u_ambient;
-uniform vec4 u_diffuse;
-uniform vec4 u_specular;
-uniform vec4 u_emission;
-uniform float u_shininess;
-uniform ivec4 u_color_material;  // ambient, diffuse, specular, emission follow the colour
-uniform vec3 u_scene_ambient;
-uniform vec3 u_eye;
-uniform vec3 u_viewer_direction;
-uniform int u_local_viewer;
-uniform float u_hdr_max;
-uniform float u_gamma;
-
-vec3 safe_normalize(vec3 v) {
-    float len = length(v);
-    return len > 0.0 ? v / len : vec3(0.0);
-}
-
-float spow(float x, float s) {  // max(x, 0)^s with 0^0 = 1
-    if (s == 0.0) return 1.0;
-    return x > 0.0 ? pow(x, s) : 0.0;
-}
-
-vec4 shade(vec3 p, vec3 normal_in, vec4 col) {
-    vec3 n = safe_normalize(normal_in);
-    vec3 v = u_local_viewer != 0 ? safe_normalize(u_eye - p) : u_viewer_direction;
-    vec4 A = u_color_material.x != 0 ? col : u_ambient;
-    vec4 D = u_color_material.y != 0 ? col : u_diffuse;
-    vec4 S = u_color_material.z != 0 ? col : u_specular;
-    vec4 E = u_color_material.w != 0 ? col : u_emission;
-#if MODEL == 4
-    vec3 rgb = u_scene_ambient * D.rgb;
-#elif MODEL == 3
-    vec3 rgb = E.rgb + u_scene_ambient * A.rgb;
-#else
-    vec3 rgb = u_scene_ambient * A.rgb;
-#endif
-    for (int i = 0; i < u_n_lights; ++i) {
-        vec3 l;
-        float att = 1.0;
-        if (u_lights[i].type == 0) {
-            l = -u_lights[i].direction;
-        } else {
-            vec3 to_light = u_lights[i].position - p;
-            float d = length(to_light);
-            l = safe_normalize(to_light);
-            vec3 k = u_lights[i].attenuation;
-            att = 1.0 / (k.x + k.y * d + k.z * d * d);
-        }
-        float spot = 1.0;
-        if (u_lights[i].type == 2) {
-            float c = dot(-l, u_lights[i].direction);
-            if (u_lights[i].spot_mitsuba != 0) {
-                float theta = degrees(acos(clamp(c, -1.0, 1.0)));
-                spot = clamp((u_lights[i].cutoff_deg - theta)
-                             / (u_lights[i].cutoff_deg - u_lights[i].beam_width_deg), 0.0, 1.0);
-            } else {
-                spot = c >= u_lights[i].cos_cutoff ? spow(c, u_lights[i].exponent) : 0.0;
-            }
-        }
-        float f = att * spot;
-        float nl = dot(n, l);
-        float diffuse = max(nl, 0.0);
-#if MODEL == 1
-        vec3 r = 2.0 * nl * n - l;
-        float spec = spow(dot(r, v), u_shininess);
-        rgb += u_lights[i].ambient * A.rgb + f * (u_lights[i].diffuse * D.rgb * diffuse
-                                                  + u_lights[i].specular * S.rgb * spec);
-#elif MODEL == 2
-        float spec = spow(dot(n, safe_normalize(l + v)), u_shininess);
-        rgb += u_lights[i].ambient * A.rgb + f * (u_lights[i].diffuse * D.rgb * diffuse
-                                                  + u_lights[i].specular * S.rgb * spec);
-#elif MODEL == 3
-        float spec = nl > 0.0 ? spow(dot(n, safe_normalize(l + v)), u_shininess) : 0.0;
-        rgb += f * (u_lights[i].ambient * A.rgb + u_lights[i].diffuse * D.rgb * diffuse
-                    + u_lights[i].specular * S.rgb * spec);
-#elif MODEL == 4
-        rgb += D.rgb / PI * u_lights[i].diffuse * f * diffuse;
-#endif
-    }
-    return vec4(rgb, D.a);
-}
-
-vec4 hdr(vec4 c) {
-#if HDR == 0
-    return clamp(c, 0.0, 1.0);
-#elif HDR == 1
-    if (u_hdr_max > 0.0) c.rgb = c.rgb / u_hdr_max;
-    return clamp(c, 0.0, 1.0);
-#else
-    return c;
-#endif
-}
-
-float srgb_encode(float v) {  // IEC 61966-2-1, mirrored for negative values
-    float a = abs(v);
-    float e = a <= 0.0031308 ? 12.92 * a : 1.055 * pow(a, 1.0 / 2.4) - 0.055;
-    return sign(v) * e;
-}
-
-vec4 encode(vec4 c) {
-#if ENCODING == 1
-    return vec4(srgb_encode(c.r), srgb_encode(c.g), srgb_encode(c.b), c.a);
-#elif ENCODING == 2
-    return vec4(sign(c.rgb) * pow(abs(c.rgb), vec3(1.0 / u_gamma)), c.a);
-#else
-    return c;
-#endif
-}
-"""
 
 #: attribute locations as pyrender numbers them for a primitive with normals, both texture
 #: coordinates and colours (every primitive here has all four)
@@ -380,75 +194,52 @@ LOCATIONS = {"NORMAL_LOC": 1, "TEXCOORD_0_LOC": 2, "TEXCOORD_1_LOC": 3, "COLOR_0
 
 @dataclass(frozen=True)
 class Variant:
-    """What a case's program is compiled for."""
+    """What a case's program is compiled for (HDR and encoding are uniforms)."""
 
     model: str
     per_vertex: bool
     interpolation: str
-    hdr: str
-    encoding: str
     depth_order: bool
 
     def source(self, stage: str) -> str:
+        """``#version``, the defines, adapters/glsl/lighting.glsl, then the stage's body."""
         geom = "noperspective" if self.interpolation == "noperspective" else "smooth"
-        defines = {"MODEL": MODELS[self.model], "PER_VERTEX": int(self.per_vertex),
-                   "HDR": HDR_MODES[self.hdr], "ENCODING": ENCODINGS[self.encoding],
-                   "DEPTH_ORDER": int(self.depth_order), "MAX_LIGHTS": MAX_LIGHTS,
-                   "ORDER_STEP_LOG2": ORDER_STEP_LOG2, **LOCATIONS}
+        defines: dict[str, Any] = {"PER_VERTEX": int(self.per_vertex),
+                                   "DEPTH_ORDER": int(self.depth_order),
+                                   "ORDER_STEP_LOG2": ORDER_STEP_LOG2, **LOCATIONS,
+                                   "COLOR_INTERP": self.interpolation, "GEOM_INTERP": geom}
+        if self.model in MODELS:
+            defines["MODEL"] = MODELS[self.model]
         head = "#version 330 core\n" + "".join(f"#define {k} {v}\n" for k, v in
                                                defines.items())
-        head += f"#define COLOR_INTERP {self.interpolation}\n#define GEOM_INTERP {geom}\n"
-        body = VERTEX_SHADER if stage == "vertex" else FRAGMENT_SHADER
-        return head + LIGHTING + body
+        body = glsl_source("pyrender.vert" if stage == "vertex" else "pyrender.frag")
+        return head + glsl_source("lighting.glsl") + "\n" + body
+
+
+def set_uniforms(prog: Any, values: dict[str, Any]) -> None:
+    """Write uniforms through pyrender's ``ShaderProgram.set_uniform`` (which skips the
+    ones the program lacks): arrays element by element (``name[i]``), vectors as float
+    arrays, matrices left to pyrender (it sets ``M``, ``V``, ``P`` itself)."""
+    def put(name: str, value: Any) -> None:
+        if isinstance(value, tuple):
+            value = np.asarray(value, dtype=np.float64)
+        prog.set_uniform(name, value)
+
+    prog._bind()
+    try:
+        for name, value in values.items():
+            if isinstance(value, list):
+                for i, item in enumerate(value):
+                    put(f"{name}[{i}]", item)
+            elif not isinstance(value, np.ndarray):
+                put(name, value)
+    finally:
+        prog._unbind()
 
 
 # --------------------------------------------------------------------------------------
 # CPU-side helpers (closed forms)
 # --------------------------------------------------------------------------------------
-
-def _encode(rgba: Array, encoding: str, gamma: float) -> Array:
-    """Linear → the output encoding on R, G, B (sRGB piecewise or a power law), mirrored
-    for negative values; alpha unchanged."""
-    out = np.array(rgba, dtype=np.float64)
-    v = out[..., :3]
-    a = np.abs(v)
-    if encoding == "srgb":
-        e = np.where(a <= 0.0031308, 12.92 * a, 1.055 * a ** (1 / 2.4) - 0.055)
-        out[..., :3] = np.sign(v) * e
-    elif encoding == "gamma":
-        out[..., :3] = np.sign(v) * a ** (1.0 / gamma)
-    return out
-
-
-def hdr_max(scene: Scene) -> float:
-    """The divisor of ``hdr = "max-normalize"``: the largest RGB channel the model's
-    equation reaches with every cosine, highlight, spot factor and attenuation at 1,
-    over all draws (colour-tracked material colours at their largest vertex colour)."""
-    sh = scene.shading
-    best = 0.0
-    tracks = {"ambient": ("ambient",), "diffuse": ("diffuse",), "specular": ("specular",),
-              "emission": ("emission",), "ambient_and_diffuse": ("ambient", "diffuse"),
-              "none": ()}[sh.color_material]
-    for d in scene.draws:
-        brightest = np.asarray(d.colors, dtype=np.float64)[:, :3].max(axis=0)
-        if sh.model == "unlit":
-            best = max(best, float(brightest.max()))
-            continue
-        m = {k: (brightest if k in tracks else np.asarray(getattr(d.material, k))[:3])
-             for k in ("ambient", "diffuse", "specular", "emission")}
-        a_cs = np.asarray(sh.scene_ambient)[:3]
-        if sh.model == "lambert":
-            total = a_cs * m["diffuse"] + m["diffuse"] / np.pi * sum(
-                (np.asarray(li.diffuse) for li in scene.lights), np.zeros(3))
-        else:
-            total = a_cs * m["ambient"] + sum(
-                (np.asarray(li.ambient) * m["ambient"] + np.asarray(li.diffuse) * m["diffuse"]
-                 + np.asarray(li.specular) * m["specular"] for li in scene.lights), np.zeros(3))
-            if sh.model == "gl-fixed-function":
-                total = total + m["emission"]
-        best = max(best, float(np.max(total)))
-    return best
-
 
 def window_to_eye_distance(depth: Array, projection: Array,
                            depth_range: tuple[float, float] = (0.0, 1.0)) -> Array:
@@ -483,8 +274,11 @@ def _near_far(projection: Array) -> tuple[float, float]:
     return 0.05, 100.0
 
 
-def _blend_mode(draw: Draw, encoding: str, pbr: bool) -> str:
-    """pyrender's alphaMode for the draw, or NotSupported with the reason."""
+def _blend_mode(draw: Draw, encoding: str, encodes_in_shader: bool) -> str:
+    """pyrender's alphaMode for the draw, or NotSupported with the reason. Blending in
+    encoded space works only where the target's shader writes encoded values
+    (``encodes_in_shader``); in linear light with an encoded output it would need an sRGB
+    framebuffer."""
     b = draw.state.blend
     if not b.enabled:
         return "OPAQUE"
@@ -493,13 +287,13 @@ def _blend_mode(draw: Draw, encoding: str, pbr: bool) -> str:
         raise NotSupported(
             f"draw {draw.index}: blending ({b.src}, {b.dst}; alpha {factors[2]}, {factors[3]};"
             f" {b.equation}) is not what pyrender can do: {_BLEND_WHY}")
-    if encoding != "linear" and (b.space == "linear" or pbr):
+    if encoding != "linear" and (b.space == "linear" or not encodes_in_shader):
         raise NotSupported(f"draw {draw.index}: blending in linear light with a "
                            f"{encoding} output needs an sRGB framebuffer; pyrender has none")
     return "BLEND"
 
 
-def _check_state(scene: Scene, pbr: bool) -> bool:
+def _check_state(scene: Scene, encodes_in_shader: bool) -> bool:
     """Refuse what pyrender cannot express beyond the capability names; return whether
     the depth test is on (it must be the same for every draw)."""
     case = scene.case
@@ -515,7 +309,7 @@ def _check_state(scene: Scene, pbr: bool) -> bool:
         if d.state.cull not in ("none", "back"):
             raise NotSupported(f"draw {d.index}: cull {d.state.cull!r}: pyrender culls back "
                                "faces of single-sided materials, or nothing")
-        _blend_mode(d, case.output.encoding, pbr)
+        _blend_mode(d, case.output.encoding, encodes_in_shader)
     if len(scene.lights) > MAX_LIGHTS and scene.shading.model != "unlit":
         raise NotSupported(f"{len(scene.lights)} lights: this target's shader has "
                            f"{MAX_LIGHTS} at most")
@@ -531,12 +325,14 @@ def _check_state(scene: Scene, pbr: bool) -> bool:
 
 
 # --------------------------------------------------------------------------------------
-# The adapter
+# The context both targets draw on
 # --------------------------------------------------------------------------------------
 
-class _GL:
+class PyrenderContext:
     """The process's pyrender objects: one OffscreenRenderer (one GL context), its
-    renderer with the framebuffer set-up replaced, and the program cache."""
+    renderer with the framebuffer set-up replaced (single-sample framebuffers of
+    :func:`renderconf.adapters.gl.make_framebuffers`, read back by
+    :func:`renderconf.adapters.gl.read_framebuffer`), and the course's program cache."""
 
     def __init__(self, width: int = 64, height: int = 64) -> None:
         pyrender = import_pyrender()
@@ -556,9 +352,9 @@ class _GL:
         self.renderer = renderer
         self.default_cache = renderer._program_cache
         self.course_cache = _CourseProgramCache(pyrender)
-        self.fbos: dict[tuple[int, int, int], tuple[int, int, int]] = {}
-        self.target: tuple[int, int, int] | None = None
-        self.target_internal = 0
+        self.fbos: dict[tuple[int, int, str], glcore.Framebuffers] = {}
+        self.target: glcore.Framebuffers | None = None
+        self.target_storage = "float"
         self.float_ok = self._probe_float()
         _install_framebuffer(self)
 
@@ -566,80 +362,83 @@ class _GL:
         raw = self.GL.glGetString(name)
         return raw.decode() if isinstance(raw, bytes) else str(raw)
 
-    def framebuffer(self, width: int, height: int, internal: int) -> tuple[int, int, int]:
-        """A single-sample framebuffer (colour ``internal``, DEPTH_COMPONENT24), cached."""
+    def framebuffer(self, width: int, height: int, storage: str) -> glcore.Framebuffers:
+        """A single-sample framebuffer (colour ``storage``, DEPTH_COMPONENT24), cached."""
         GL = self.GL
-        key = (width, height, internal)
+        key = (width, height, storage)
         if key not in self.fbos:
-            color, depth = GL.glGenRenderbuffers(2)
-            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, color)
-            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, internal, width, height)
-            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, depth)
-            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, width, height)
-            fbo = GL.glGenFramebuffers(1)
-            GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, fbo)
-            GL.glFramebufferRenderbuffer(GL.GL_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0,
-                                         GL.GL_RENDERBUFFER, color)
-            GL.glFramebufferRenderbuffer(GL.GL_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT,
-                                         GL.GL_RENDERBUFFER, depth)
-            status = GL.glCheckFramebufferStatus(GL.GL_FRAMEBUFFER)
+            self.fbos[key] = glcore.make_framebuffers(GL, width, height, storage,
+                                                      GL.GL_DEPTH_COMPONENT24,
+                                                      GL.GL_DEPTH_ATTACHMENT)
             GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, 0)
-            if status != GL.GL_FRAMEBUFFER_COMPLETE:
-                GL.glDeleteFramebuffers(1, [fbo])
-                GL.glDeleteRenderbuffers(2, [color, depth])
-                raise RuntimeError(f"framebuffer {width}×{height} format {internal:#x} "
-                                   f"incomplete: {status:#x}")
-            self.fbos[key] = (int(fbo), int(color), int(depth))
         return self.fbos[key]
 
     def _probe_float(self) -> bool:
         try:
-            self.framebuffer(4, 4, self.GL.GL_RGBA32F)
+            self.framebuffer(4, 4, "float")
         except Exception:
             return False
         return True
 
     def read(self, width: int, height: int) -> tuple[Array, Array]:
-        """Colour (RGBA float32) and window-space depth of the current framebuffer, row 0
-        at the top. An RGBA8 buffer is read as its bytes and divided by 255 here (the
-        frame's contract, correctly rounded): GL's own byte → float conversion on llvmpipe
-        is ``k·float32(1/255)``, one float32 ulp above ``k/255`` for some k."""
-        GL = self.GL
+        """Colour (RGBA float32) and window-space depth of the current target, row 0 at
+        the top (an RGBA8 buffer read as its bytes,
+        :func:`renderconf.adapters.gl.unorm8_to_float`)."""
         assert self.target is not None
-        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self.target[0])
-        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
-        depth = np.empty((height, width), dtype=np.float32)
-        if self.target_internal == GL.GL_RGBA8:
-            raw = np.empty((height, width, 4), dtype=np.uint8)
-            GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, raw)
-            color = (raw / 255.0).astype(np.float32)
-        else:
-            color = np.empty((height, width, 4), dtype=np.float32)
-            GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_FLOAT, color)
-        GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT, depth)
-        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, 0)
-        return color[::-1].copy(), depth[::-1].copy()
+        color, depth, _ = glcore.read_framebuffer(self.GL, self.target.fbos[0], width, height,
+                                                  self.target_storage, stencil=False)
+        self.GL.glBindFramebuffer(self.GL.GL_READ_FRAMEBUFFER, 0)
+        return color, depth
+
+    def bind_target(self, out: Output) -> bool:
+        """Make the case's framebuffer the renderer's; returns whether it is 8-bit."""
+        unorm8 = out.format == "unorm8" or not self.float_ok
+        self.offscreen._platform.make_current()
+        self.target_storage = "unorm8" if unorm8 else "float"
+        self.target = self.framebuffer(out.width, out.height, self.target_storage)
+        self.offscreen.viewport_width, self.offscreen.viewport_height = out.width, out.height
+        return unorm8
+
+    def draw(self, pr_scene: Any, flags: int, out: Output) -> tuple[Array, Array]:
+        """pyrender's render of ``pr_scene`` into the bound target: colour and depth."""
+        GL = self.GL
+        # pyrender clears with glClear but never sets the clear depth: set it here
+        GL.glClearDepth(out.clear_depth)
+        try:
+            if self.offscreen._platform.supports_framebuffers():
+                color, depth = self.offscreen.render(pr_scene, flags=flags)
+            else:  # OSMesa: pyrender would read its default framebuffer, 8-bit; ours it is
+                r = self.renderer
+                r.viewport_width, r.viewport_height = out.width, out.height
+                color, depth = r.render(pr_scene,
+                                        flags | int(self.pyrender.RenderFlags.OFFSCREEN))
+        finally:
+            self.offscreen._platform.make_current()
+            GL.glClearDepth(1.0)
+        err = GL.glGetError()
+        if err != GL.GL_NO_ERROR:
+            raise RuntimeError(f"OpenGL error {err:#x} after pyrender's render")
+        return color, depth
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self.offscreen._platform.make_current()
-            for fbo, color, depth in self.fbos.values():
-                self.GL.glDeleteFramebuffers(1, [fbo])
-                self.GL.glDeleteRenderbuffers(2, [color, depth])
+            for t in self.fbos.values():
+                t.delete(self.GL)
             self.fbos.clear()
             self.renderer._program_cache = self.default_cache
             self.course_cache.clear()
             self.offscreen.delete()
 
 
-def _install_framebuffer(gl: _GL) -> None:
+def _install_framebuffer(gl: PyrenderContext) -> None:
     """Replace the renderer's main framebuffer set-up (4× MSAA RGBA8 + a blit, 8-bit
     readback) by the current single-sample target and our own float readback."""
     r = gl.renderer
 
     def configure() -> None:
         assert gl.target is not None
-        r._main_fb = r._main_fb_ms = gl.target[0]
+        r._main_fb = r._main_fb_ms = gl.target.fbos[0]
         r._main_fb_dims = (r.viewport_width, r.viewport_height)
 
     def delete() -> None:  # the framebuffers are ours (gl.fbos), released in close()
@@ -715,24 +514,39 @@ class _MatrixCamera:
         return cls._cls(projection, n, f)
 
 
-class PyrenderAdapter:
-    """The ``pyrender`` target: pyrender with the course's shading as its shaders."""
+class _PyrenderTarget:
+    """What both pyrender targets share: the context (:class:`PyrenderContext`), created
+    on first use, the capability declaration from the class's tables, the render loop
+    (framebuffer, pyrender's render, readback) and the metadata. A subclass builds the
+    pyrender scene (:meth:`_scene`) and may finish the colours (:meth:`_finish`)."""
 
-    name = "pyrender"
-    pbr = False
+    name = ""
+    #: a short description for ``info``, and the model its frames are said to show
+    renderer_name = ""
+    model = ""
+    features: frozenset[str] = frozenset()
+    not_supported: ClassVar[dict[str, str]] = {}
+    #: whether the target's shader writes the output encoding itself (the course's does;
+    #: blending in encoded space needs it)
+    encodes_in_shader = True
+    judged_as: str | None = None
+    informative = False
+    #: steps of the output stage it runs in Python (:func:`renderconf.adapters.output.emulated`)
+    emulated: frozenset[str] = frozenset()
+    note: str | None = None
 
     def __init__(self) -> None:
-        self._gl: _GL | None = None
+        self._gl: PyrenderContext | None = None
         self._error: str | None = None
         self._caps: Capabilities | None = None
 
     # -- set-up -------------------------------------------------------------------------
-    def _ensure(self) -> _GL:
+    def _ensure(self) -> PyrenderContext:
         if self._gl is None:
             if self._error is not None:
                 raise RuntimeError(self._error)
             try:
-                self._gl = _GL()
+                self._gl = PyrenderContext()
             except Exception as exc:
                 plat = os.environ.get("PYOPENGL_PLATFORM", "?")
                 self._error = (f"pyrender could not render here (PYOPENGL_PLATFORM={plat}): "
@@ -743,23 +557,20 @@ class PyrenderAdapter:
         return self._gl
 
     @property
-    def capabilities(self) -> Capabilities:  # type: ignore[override]
+    def capabilities(self) -> Capabilities:
         if self._caps is None:
             float_ok = True
             with contextlib.suppress(Exception):
                 float_ok = self._ensure().float_ok
-            features = set(PBR_FEATURES if self.pbr else COURSE_FEATURES)
+            features = set(self.features)
+            reasons = dict(self.not_supported)
             if float_ok:
                 features.add("float-output")
-            reasons = dict(PBR_NOT_SUPPORTED if self.pbr else NOT_SUPPORTED)
-            if float_ok:
                 reasons.pop("float-output")
-            self._caps = Capabilities(features=frozenset(features), subpixel_bits=8,
-                                      tie_rule="left-bottom",
+            self._caps = Capabilities(features=frozenset(features),
                                       output="float32" if float_ok else "unorm8",
-                                      reasons=reasons,
-                                      judged_as="perceptual" if self.pbr else None,
-                                      informative=self.pbr)
+                                      reasons=reasons, judged_as=self.judged_as,
+                                      informative=self.informative, emulated=self.emulated)
         return self._caps
 
     def available(self) -> tuple[bool, str]:
@@ -789,8 +600,8 @@ class PyrenderAdapter:
         import OpenGL
 
         return {
-            "renderer": f"pyrender ({'metallic-roughness' if self.pbr else 'course GLSL'})",
-            "model": "pyrender-pbr" if self.pbr else "course",
+            "renderer": f"pyrender ({self.renderer_name})",
+            "model": self.model,
             "pyrender": self._pyrender_version(),
             "PyOpenGL": str(OpenGL.__version__),
             "platform": gl.platform,
@@ -813,79 +624,37 @@ class PyrenderAdapter:
         t0 = time.perf_counter()
         gl = self._ensure()
         scene = resolve(case)
-        depth_on = _check_state(scene, self.pbr)
-        if self.pbr:
-            pr_scene, flags = self._pbr_scene(gl, scene)
-        else:
-            pr_scene, flags = self._course_scene(gl, scene, depth_on)
+        depth_on = _check_state(scene, self.encodes_in_shader)
+        pr_scene, flags, encoding = self._scene(gl, scene, depth_on)
         out = case.output
-        unorm8 = out.format == "unorm8" or not gl.float_ok
-        internal = gl.GL.GL_RGBA8 if unorm8 else gl.GL.GL_RGBA32F
-        gl.offscreen._platform.make_current()
-        gl.target = gl.framebuffer(out.width, out.height, internal)
-        gl.target_internal = internal
-        gl.offscreen.viewport_width, gl.offscreen.viewport_height = out.width, out.height
-        # pyrender clears with glClear but never sets the clear depth: set it here
-        gl.GL.glClearDepth(out.clear_depth)
+        unorm8 = gl.bind_target(out)
         t1 = time.perf_counter()
-        try:
-            if gl.offscreen._platform.supports_framebuffers():
-                color, depth = gl.offscreen.render(pr_scene, flags=flags)
-            else:  # OSMesa: pyrender would read its default framebuffer, 8-bit; ours it is
-                r = gl.renderer
-                r.viewport_width, r.viewport_height = out.width, out.height
-                color, depth = r.render(pr_scene,
-                                        flags | int(gl.pyrender.RenderFlags.OFFSCREEN))
-        finally:
-            gl.offscreen._platform.make_current()
-            gl.GL.glClearDepth(1.0)
+        color, depth = gl.draw(pr_scene, flags, out)
         t2 = time.perf_counter()
-        err = gl.GL.glGetError()
-        if err != gl.GL.GL_NO_ERROR:
-            raise RuntimeError(f"OpenGL error {err:#x} after pyrender's render")
-        if self.pbr:
-            color = self._pbr_output(color, out.encoding, out.gamma, unorm8)
+        color, encoding = self._finish(color, out, encoding)
         meta = {
             "renderer": gl.strings["GL_RENDERER"], "GL_VENDOR": gl.strings["GL_VENDOR"],
             "GL_VERSION": gl.strings["GL_VERSION"], "platform": gl.platform,
-            "model": "pyrender-pbr" if self.pbr else "course",
-            "readback": "RGBA8" if unorm8 else "RGBA32F",
+            "model": self.model, "readback": "RGBA8" if unorm8 else "RGBA32F",
             "seconds_setup": t1 - t0, "seconds_draw": t2 - t1,
             "seconds": time.perf_counter() - t0,
         }
-        if self.pbr:
-            meta["note"] = ("pyrender's own metallic-roughness shading (GGX, Schlick, "
-                            "pow(1/2.2)); its model differs from the reference's: judge "
-                            "it perceptually, its verdicts are informative")
+        if self.note is not None:
+            meta["note"] = self.note
         keep_depth = depth_on or "depth" in case.case.checks
         return Frame(color=np.ascontiguousarray(color, dtype=np.float32),
-                     encoding=out.encoding, depth=depth if keep_depth else None, meta=meta)
+                     encoding=encoding, depth=depth if keep_depth else None, meta=meta)
 
-    def _course_scene(self, gl: _GL, scene: Scene, depth_on: bool) -> tuple[Any, int]:
-        pyrender = gl.pyrender
-        case = scene.case
-        sh = scene.shading
-        variant = Variant(model=sh.model, per_vertex=sh.frequency == "per-vertex",
-                          interpolation=sh.interpolation, hdr=sh.hdr,
-                          encoding=case.output.encoding, depth_order=not depth_on)
-        gl.offscreen._platform.make_current()
-        cache = gl.course_cache
-        gl.renderer._program_cache = cache
-        cache.current = variant
-        prog = cache.program(variant)
-        self._set_uniforms(prog, scene)
-        primitives = []
-        base = 0
-        for d in scene.draws:
-            n = len(d.positions)
-            normals = d.normals if d.normals is not None else np.zeros((n, 3))
-            per_fragment = 1.0 if d.primitive != "triangles" else 0.0
-            tex0 = np.stack([d.positions[:, 3], np.full(n, float(base))], axis=1)
-            tex1 = np.stack([np.full(n, d.state.point_size), np.full(n, per_fragment)], axis=1)
-            primitives.append(self._primitive(pyrender, d, normals, tex0, tex1, d.colors,
-                                              self._course_material(pyrender, d, case)))
-            base += len(d.indices)
-        return self._assemble(pyrender, scene, primitives), int(pyrender.RenderFlags.FLAT)
+    def _scene(self, gl: PyrenderContext, scene: Scene, depth_on: bool
+               ) -> tuple[Any, int, str]:
+        """The pyrender scene for the case, its render flags, and the encoding of the
+        colours pyrender will write (``gamma-2.2`` for pyrender's own shader's
+        ``pow(c, 1/2.2)``, which :meth:`_finish` undoes)."""
+        raise NotImplementedError
+
+    def _finish(self, color: Array, out: Output, encoding: str) -> tuple[Array, str]:
+        """The frame's colours from pyrender's and the encoding they hold: as read."""
+        return color, encoding
 
     @staticmethod
     def _primitive(pyrender: Any, d: Draw, normals: Array, tex0: Array | None,
@@ -901,16 +670,13 @@ class PyrenderAdapter:
             material=material, mode=mode, poses=d.model[None].copy())
 
     @staticmethod
-    def _course_material(pyrender: Any, d: Draw, case: Case) -> Any:
-        mode = _blend_mode(d, case.output.encoding, False)
-        return pyrender.MetallicRoughnessMaterial(alphaMode=mode,
-                                                  doubleSided=d.state.cull == "none")
-
-    @staticmethod
     def _assemble(pyrender: Any, scene: Scene, primitives: list[Any],
                   ambient: Array | None = None) -> Any:
+        """One ``Mesh`` of the primitives, the case's camera, the clear colour in the
+        output encoding as the background (pyrender clears with it)."""
         out = scene.case.output
-        bg = _encode(np.asarray(out.clear_color, dtype=np.float64), out.encoding, out.gamma)
+        bg = output.encode(np.asarray(out.clear_color, dtype=np.float64), out.encoding,
+                           out.gamma)
         kw: dict[str, Any] = {"bg_color": bg}
         if ambient is not None:
             kw["ambient_light"] = ambient
@@ -920,44 +686,71 @@ class PyrenderAdapter:
         pr_scene.add(camera, pose=np.linalg.inv(scene.view))
         return pr_scene
 
-    @staticmethod
-    def _set_uniforms(prog: Any, scene: Scene) -> None:
-        sh = scene.shading
-        prog._bind()
-        try:
-            def put(name: str, value: Any) -> None:
-                if isinstance(value, bool):
-                    value = int(value)
-                if isinstance(value, (list, tuple)):
-                    value = np.asarray(value, dtype=np.float64)
-                prog.set_uniform(name, value)
 
-            put("u_scene_ambient", np.asarray(sh.scene_ambient[:3], dtype=np.float64))
-            put("u_eye", np.asarray(scene.eye, dtype=np.float64))
-            put("u_viewer_direction", np.asarray(scene.viewer_direction, dtype=np.float64))
-            put("u_local_viewer", sh.viewer == "local")
-            put("u_hdr_max", float(hdr_max(scene)))
-            put("u_gamma", float(scene.case.output.gamma))
-            tracks = {"none": (0, 0, 0, 0), "ambient": (1, 0, 0, 0), "diffuse": (0, 1, 0, 0),
-                      "specular": (0, 0, 1, 0), "emission": (0, 0, 0, 1),
-                      "ambient_and_diffuse": (1, 1, 0, 0)}[sh.color_material]
-            put("u_color_material", np.asarray(tracks, dtype=np.int32))
-            if scene.draws:
-                m = scene.draws[0].material
-                for key in ("ambient", "diffuse", "specular", "emission"):
-                    put(f"u_{key}", np.asarray(getattr(m, key), dtype=np.float64))
-                put("u_shininess", float(m.shininess))
-            put("u_n_lights", len(scene.lights))
-            for i, light in enumerate(scene.lights):
-                for key, value in _light_uniforms(light).items():
-                    put(f"u_lights[{i}].{key}", value)
-        finally:
-            prog._unbind()
+class PyrenderAdapter(_PyrenderTarget):
+    """The ``pyrender`` target: pyrender with the course's shading as its shaders
+    (adapters/glsl/lighting.glsl, pyrender.vert, pyrender.frag)."""
 
-    # -- pyrender's own shading ---------------------------------------------------------
-    def _pbr_scene(self, gl: _GL, scene: Scene) -> tuple[Any, int]:
+    name = "pyrender"
+    renderer_name = "course GLSL"
+    model = "course"
+    features = COURSE_FEATURES
+    not_supported = NOT_SUPPORTED
+
+    def _scene(self, gl: PyrenderContext, scene: Scene, depth_on: bool
+               ) -> tuple[Any, int, str]:
         pyrender = gl.pyrender
-        case = scene.case
+        sh = scene.shading
+        variant = Variant(model=sh.model, per_vertex=sh.frequency == "per-vertex",
+                          interpolation=sh.interpolation, depth_order=not depth_on)
+        gl.offscreen._platform.make_current()
+        cache = gl.course_cache
+        gl.renderer._program_cache = cache
+        cache.current = variant
+        prog = cache.program(variant)
+        values = lighting_uniforms(scene, scene.draws[0]) if scene.draws else {}
+        set_uniforms(prog, values)
+        primitives = []
+        base = 0
+        for d in scene.draws:
+            n = len(d.positions)
+            normals = d.normals if d.normals is not None else np.zeros((n, 3))
+            per_fragment = 1.0 if d.primitive != "triangles" else 0.0
+            tex0 = np.stack([d.positions[:, 3], np.full(n, float(base))], axis=1)
+            tex1 = np.stack([np.full(n, d.state.point_size), np.full(n, per_fragment)], axis=1)
+            material = pyrender.MetallicRoughnessMaterial(
+                alphaMode=_blend_mode(d, scene.case.output.encoding, True),
+                doubleSided=d.state.cull == "none")
+            primitives.append(self._primitive(pyrender, d, normals, tex0, tex1, d.colors,
+                                              material))
+            base += len(d.indices)
+        # the fragment shader encodes into the output encoding (u_encoding), and the
+        # background is the clear colour encoded so (_assemble)
+        encoding = scene.case.output.encoding
+        return (self._assemble(pyrender, scene, primitives), int(pyrender.RenderFlags.FLAT),
+                encoding)
+
+
+class PyrenderPBRAdapter(_PyrenderTarget):
+    """The ``pyrender-pbr`` target: pyrender's own metallic-roughness shading, its output
+    (``pow(c, 1/2.2)``) decoded and put through the output stage (adapters/output.py)."""
+
+    name = "pyrender-pbr"
+    renderer_name = "metallic-roughness"
+    model = "pyrender-pbr"
+    features = PBR_FEATURES
+    not_supported = PBR_NOT_SUPPORTED
+    encodes_in_shader = False
+    judged_as = "perceptual"
+    informative = True
+    emulated = output.emulated("encode", "quantise")
+    note = ("pyrender's own metallic-roughness shading (GGX, Schlick, pow(1/2.2)); its "
+            "model differs from the reference's: judge it perceptually, its verdicts are "
+            "informative")
+
+    def _scene(self, gl: PyrenderContext, scene: Scene, depth_on: bool
+               ) -> tuple[Any, int, str]:
+        pyrender = gl.pyrender
         sh = scene.shading
         if any(np.any(d.positions[:, 3] != 1.0) for d in scene.draws):
             raise NotSupported("w ≠ 1: pyrender's own vertex shader has vec3 positions")
@@ -966,68 +759,39 @@ class PyrenderAdapter:
         for d in scene.draws:
             n = len(d.positions)
             normals = d.normals if d.normals is not None else np.zeros((n, 3))
-            m = d.material
-            # a pyrender user's conversion: diffuse → base colour, Phong exponent → GGX
-            # roughness sqrt(2/(s+2)), no metal, emission → emissive factor
-            roughness = float(np.sqrt(2.0 / (m.shininess + 2.0)))
-            mat = pyrender.MetallicRoughnessMaterial(
-                baseColorFactor=np.asarray(m.diffuse, dtype=np.float64), metallicFactor=0.0,
-                roughnessFactor=roughness,
-                emissiveFactor=(np.asarray(m.emission[:3], dtype=np.float64)
-                                if sh.model == "gl-fixed-function" else np.zeros(3)),
-                alphaMode=_blend_mode(d, case.output.encoding, True),
-                doubleSided=d.state.cull == "none")
             colors = d.colors if sh.color_material in ("diffuse", "ambient_and_diffuse") \
                 else None
-            primitives.append(self._primitive(pyrender, d, normals, None, None, colors, mat))
+            primitives.append(self._primitive(pyrender, d, normals, None, None, colors,
+                                              self._material(pyrender, scene, d)))
         ambient = np.asarray(sh.scene_ambient[:3], dtype=np.float64) + sum(
             (np.asarray(li.ambient, dtype=np.float64) for li in scene.lights), np.zeros(3))
         pr_scene = self._assemble(pyrender, scene, primitives, ambient=ambient)
         for light in scene.lights:
             node_light, pose = _pbr_light(pyrender, light, physical=sh.model == "lambert")
             pr_scene.add(node_light, pose=pose)
-        return pr_scene, int(pyrender.RenderFlags.NONE)
+        return pr_scene, int(pyrender.RenderFlags.NONE), "gamma-2.2"
 
     @staticmethod
-    def _pbr_output(color: Array, encoding: str, gamma: float, unorm8: bool) -> Array:
-        """pyrender's shader ends in ``pow(c, 1/2.2)``: decode that, encode as the case
-        says (quantised again to 8 bits for unorm8)."""
+    def _material(pyrender: Any, scene: Scene, d: Draw) -> Any:
+        """A pyrender user's conversion: diffuse → base colour, Phong exponent → GGX
+        roughness ``sqrt(2/(s+2))``, no metal, emission → emissive factor."""
+        m = d.material
+        roughness = float(np.sqrt(2.0 / (m.shininess + 2.0)))
+        return pyrender.MetallicRoughnessMaterial(
+            baseColorFactor=np.asarray(m.diffuse, dtype=np.float64), metallicFactor=0.0,
+            roughnessFactor=roughness,
+            emissiveFactor=(np.asarray(m.emission[:3], dtype=np.float64)
+                            if scene.shading.model == "gl-fixed-function" else np.zeros(3)),
+            alphaMode=_blend_mode(d, scene.case.output.encoding, False),
+            doubleSided=d.state.cull == "none")
+
+    def _finish(self, color: Array, out: Output, encoding: str) -> tuple[Array, str]:
+        """pyrender's shader ends in ``pow(c, 1/2.2)``: decode that (``c^2.2`` of the
+        clamped value), then encode and quantise as the case says
+        (:func:`renderconf.adapters.output.finish`)."""
         rgba = color.astype(np.float64)
         rgba[..., :3] = np.clip(rgba[..., :3], 0.0, 1.0) ** 2.2
-        enc = _encode(rgba, encoding, gamma)
-        if unorm8:
-            enc = np.floor(255.0 * np.clip(enc, 0.0, 1.0) + 0.5) / 255.0
-        return enc.astype(np.float32)
-
-
-class PyrenderPBRAdapter(PyrenderAdapter):
-    """The ``pyrender-pbr`` target: pyrender's own metallic-roughness shading."""
-
-    name = "pyrender-pbr"
-    pbr = True
-
-
-def _light_uniforms(light: Light) -> dict[str, Any]:
-    kind = {"directional": 0, "point": 1, "spot": 2}[light.type]
-    direction = np.zeros(3)
-    if light.direction is not None:
-        d = np.asarray(light.direction, dtype=np.float64)
-        norm = np.linalg.norm(d)
-        direction = d / norm if norm > 0 else d
-    return {
-        "type": kind, "direction": direction,
-        "position": np.asarray(light.position if light.position is not None else (0, 0, 0),
-                               dtype=np.float64),
-        "ambient": np.asarray(light.ambient, dtype=np.float64),
-        "diffuse": np.asarray(light.diffuse, dtype=np.float64),
-        "specular": np.asarray(light.specular, dtype=np.float64),
-        "attenuation": np.asarray(light.attenuation, dtype=np.float64),
-        "spot_mitsuba": int(light.spot_model == "mitsuba"),
-        "cos_cutoff": float(np.cos(np.radians(light.spot_cutoff_deg))),
-        "cutoff_deg": float(light.spot_cutoff_deg),
-        "exponent": float(light.spot_exponent),
-        "beam_width_deg": float(light.spot_beam_width_deg or 0.0),
-    }
+        return output.finish(rgba, out)
 
 
 def _pbr_light(pyrender: Any, light: Light, physical: bool) -> tuple[Any, Array]:

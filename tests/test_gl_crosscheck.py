@@ -27,12 +27,12 @@ from typing import Any
 import glharness as glh
 import numpy as np
 import pytest
+from oracle import expected_of, image_of
 
 from renderconf.model.case import Case, parse_case
 from renderconf.model.frame import MAY, MUST, ReferenceFrame
+from renderconf.model.precision import Precision
 from renderconf.model.scene import resolve
-from renderconf.reference_impl.pipeline import Settings, render
-from renderconf.reference_impl.raster import Precision
 
 pytestmark = pytest.mark.gl
 
@@ -199,7 +199,7 @@ def triangle_case(tris: Array, ws: Array | None = None) -> Case:
 def test_triangle_coverage_llvmpipe(llvmpipe: str) -> None:
     rng = np.random.default_rng(20240601)
     case = triangle_case(random_triangles(rng, 400))
-    ref = render(case)
+    ref = expected_of(case)
     image = glh.render(gl_scene(case))
     s = compare_counts(f"triangles vs {llvmpipe}", ref, image)
     assert s["diff_outside_may"] == 0
@@ -211,7 +211,7 @@ def test_triangle_coverage_varying_w_llvmpipe(llvmpipe: str) -> None:
     tris = random_triangles(rng, 300)
     ws = rng.choice([0.25, 0.5, 0.75, 1.5, 2.0, 3.0], size=tris.shape[:2])
     case = triangle_case(tris, ws)
-    ref = render(case)
+    ref = expected_of(case)
     s = compare_counts("triangles, w != 1, vs llvmpipe", ref, glh.render(gl_scene(case)))
     assert s["diff_outside_may"] == 0
 
@@ -240,7 +240,7 @@ def test_triangle_coverage_softpipe(softpipe_results: tuple[list[Case], list[Arr
     """softpipe does not snap to a subpixel grid: the reference's classes for an unsnapped
     target with an unknown tie rule."""
     cases, images, name = softpipe_results
-    ref = render(cases[0], target=Precision(subpixel_bits=None, tie_rule=None))
+    ref = expected_of(cases[0], target=Precision(subpixel_bits=None, tie_rule=None))
     s = compare_counts(f"triangles vs {name} (unsnapped target)", ref, images[0])
     assert s["diff_outside_may"] == 0
 
@@ -250,11 +250,11 @@ def test_triangle_coverage_softpipe_grid_vertices(
     """Vertices already on the 1/256 grid: snapping changes nothing, so every pixel but
     the exact ties (softpipe's tie rule is its own) must match the 8-bit classes."""
     cases, images, name = softpipe_results
-    ref = render(cases[1], target=Precision(subpixel_bits=8, tie_rule=None))
+    ref = expected_of(cases[1], target=Precision(subpixel_bits=8, tie_rule=None))
     s = compare_counts(f"grid triangles vs {name} (ties may)", ref, images[1])
     assert s["diff_outside_may"] == 0
     for rule in ("left-bottom", "right-bottom"):
-        r = render(cases[1], settings=Settings(tie_rule=rule), tolerances=False)
+        r = expected_of(cases[1], reference=Precision(tie_rule=rule), tolerances=False)
         n = int((r.color[..., 0] != images[1][..., 0]).sum())
         print(f"[softpipe tie rule] reference with tie rule {rule}: {n} pixels differ")
 
@@ -285,7 +285,7 @@ def test_near_plane_clipping_llvmpipe(llvmpipe: str) -> None:
     d = scene.draws[0]
     clip = d.positions @ (scene.projection @ scene.view).T
     assert (clip[:, 3] <= 0).any() and ((clip[:, 3] + clip[:, 2]) < 0).any()
-    ref = render(case)
+    ref = expected_of(case)
     s = compare_counts("near-plane clipping vs llvmpipe", ref, glh.render(gl_scene(case)))
     assert s["covered"] > 500
     assert s["diff_outside_may"] == 0
@@ -302,7 +302,7 @@ def test_near_plane_clipping_matrices_camera(llvmpipe: str) -> None:
     data = base.model_dump(mode="json", by_alias=True, exclude_none=True)
     data["camera"] = {"type": "matrices", "projection": proj}
     case = parse_case(data)
-    ref = render(case)
+    ref = expected_of(case)
     s = compare_counts("near-plane clipping (matrices) vs llvmpipe", ref,
                        glh.render(gl_scene(case)))
     assert s["diff_outside_may"] == 0
@@ -311,7 +311,7 @@ def test_near_plane_clipping_matrices_camera(llvmpipe: str) -> None:
 def test_near_plane_clipping_softpipe(softpipe_results: tuple[list[Case], list[Array], str]
                                       ) -> None:
     cases, images, name = softpipe_results
-    ref = render(cases[2], target=Precision(subpixel_bits=None, tie_rule=None))
+    ref = expected_of(cases[2], target=Precision(subpixel_bits=None, tie_rule=None))
     s = compare_counts(f"near-plane clipping vs {name} (unsnapped target)", ref, images[2])
     assert s["diff_outside_may"] == 0
 
@@ -349,7 +349,7 @@ def test_interpolation_llvmpipe(llvmpipe: str, mode: str) -> None:
     tris, ws, colors = interpolation_triangles(rng, on_grid=True)
     case = make_case([mesh(win_to_clip(tris.reshape(-1, 2), ws.ravel()), colors)],
                      additive=False, interpolation=mode)
-    ref = render(case)
+    ref = expected_of(case)
     image = glh.render(gl_scene(case))
     assert ref.coverage is not None
     must = ref.coverage == MUST
@@ -360,7 +360,7 @@ def test_interpolation_llvmpipe(llvmpipe: str, mode: str) -> None:
     assert err.max() <= 1e-5
     # perspective-correct and screen-linear really differ on these triangles
     other = "noperspective" if mode == "smooth" else "smooth"
-    alt = render(case.model_copy(update={"shading": case.shading.model_copy(
+    alt = expected_of(case.model_copy(update={"shading": case.shading.model_copy(
         update={"interpolation": other})}), tolerances=False)
     assert np.abs(alt.color - ref.color)[must].max() > 0.05
 
@@ -373,7 +373,7 @@ def test_interpolation_off_grid_within_tolerance(llvmpipe: str, mode: str) -> No
     tris, ws, colors = interpolation_triangles(rng, on_grid=False)
     case = make_case([mesh(win_to_clip(tris.reshape(-1, 2), ws.ravel()), colors)],
                      additive=False, interpolation=mode)
-    ref = render(case)
+    ref = expected_of(case)
     image = glh.render(gl_scene(case))
     assert ref.value_mask is not None and ref.lo is not None and ref.hi is not None
     mask = ref.value_mask & (ref.coverage == MUST)
@@ -389,7 +389,7 @@ def test_flat_provoking_vertex_llvmpipe(llvmpipe: str) -> None:
     tris, ws, colors = interpolation_triangles(rng, on_grid=False)
     case = make_case([mesh(win_to_clip(tris.reshape(-1, 2), ws.ravel()), colors)],
                      additive=False, interpolation="flat")
-    ref = render(case)
+    ref = expected_of(case)
     image = glh.render(gl_scene(case))
     assert ref.coverage is not None
     must = ref.coverage == MUST
@@ -445,7 +445,7 @@ def test_lines_llvmpipe(llvmpipe: str, kind: str) -> None:
                                  "random": 4}[kind])
     segs = random_lines(rng, kind)
     case = make_case([mesh(win_to_clip(segs.reshape(-1, 2)), primitive="lines")])
-    ref = render(case)
+    ref = expected_of(case)
     s = line_report(ref, glh.render(gl_scene(case)), f"lines {kind} vs llvmpipe")
     assert s["covered"] > 100
     assert s["diff_outside_may"] == 0
@@ -505,7 +505,7 @@ def test_lines_unambiguous_llvmpipe(llvmpipe: str, kind: str) -> None:
     failures = []
     for direction, s in (("forward", segs), ("reversed", segs[:, ::-1])):
         case = make_case([mesh(win_to_clip(s.reshape(-1, 2)), primitive="lines")])
-        ref = np.rint(render(case, tolerances=False).color[..., 0])
+        ref = np.rint(image_of(case).color[..., 0])
         image = np.rint(glh.render(gl_scene(case))[..., 0])
         rule = diamond_exit(s)
         n_ref, n_gl = int((ref != rule).sum()), int((image != rule).sum())
@@ -554,7 +554,7 @@ def points_case(rng: np.random.Generator, ties: bool) -> Case:
 def test_points_llvmpipe(llvmpipe: str, program_point_size: bool) -> None:
     """Points of size 1 to 5 (``glPointSize`` or ``gl_PointSize``) away from ties."""
     case = points_case(np.random.default_rng(21 + program_point_size), ties=False)
-    ref = render(case)
+    ref = expected_of(case)
     image = glh.render(gl_scene(case, program_point_size=program_point_size))
     how = "gl_PointSize" if program_point_size else "glPointSize"
     s = compare_counts(f"points 1-5 ({how}) vs llvmpipe", ref, image)
@@ -568,7 +568,7 @@ def test_points_on_ties_llvmpipe(llvmpipe: str) -> None:
     implementation (llvmpipe applies its triangle tie rule: left/bottom sides in), so the
     pixels on *both* sides must be ``may``."""
     case = points_case(np.random.default_rng(31), ties=True)
-    ref = render(case)
+    ref = expected_of(case)
     s = compare_counts("points 1-5 on ties vs llvmpipe", ref, glh.render(gl_scene(case)))
     assert s["covered"] > 200
     assert s["diff_outside_may"] == 0

@@ -1,5 +1,5 @@
 """Stage 4, fragment shading: every expected value is derived by hand from the equation
-(DESIGN §2.4, the course's Phong slides, GL 2.1 §2.14.1, Mitsuba 3's spot emitter)."""
+(docs/design.md §2.4, the course's Phong slides, GL 2.1 §2.14.1, Mitsuba 3's spot emitter)."""
 
 from __future__ import annotations
 

@@ -8,11 +8,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections.abc import Iterator
 
 import pytest
 from gl_variants import variants
-from gltargets import check_pass, library, start
+from gltargets import check_library_case, check_pass, library, library_fixtures
 
 from renderconf.running import runner
 
@@ -22,28 +21,12 @@ CASES = library()
 IDS = [c.id for c in CASES]
 
 
-@pytest.fixture(scope="module")
-def target() -> Iterator[runner.TargetProcess]:
-    yield from start("gl-fixed-function")
-
-
-@pytest.fixture(scope="module")
-def references() -> runner.ReferenceCache:
-    return runner.ReferenceCache()
-
-
-@pytest.fixture(scope="module")
-def results(target: runner.TargetProcess, references: runner.ReferenceCache
-            ) -> dict[str, runner.Result]:
-    return {c.id: runner.evaluate(c, target, references) for c in CASES}
+target, references, results = library_fixtures("gl-fixed-function")
 
 
 @pytest.mark.parametrize("case_id", IDS)
 def test_library_case(results: dict[str, runner.Result], case_id: str) -> None:
-    result = results[case_id]
-    if result.verdict == "not-supported":
-        pytest.skip(result.reason)
-    check_pass(result)
+    check_library_case(results[case_id])
 
 
 def test_not_supported_have_reasons(results: dict[str, runner.Result]) -> None:
@@ -69,7 +52,7 @@ def test_fixed_function_lighting_variants(target: runner.TargetProcess,
 def test_info_and_doctor(target: runner.TargetProcess) -> None:
     assert "Compatibility" in target.info["GL_VERSION"] or target.info["platform"] == "osmesa"
     assert target.capabilities is not None
-    assert target.capabilities.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
+    assert target.capabilities.precision.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
     out = subprocess.run([sys.executable, "-m", "renderconf", "doctor", "--json"],
                          capture_output=True, text=True, timeout=300, check=True).stdout
     row = {r["target"]: r for r in json.loads(out)}["gl-fixed-function"]

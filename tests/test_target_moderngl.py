@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 from gl_variants import variants
-from gltargets import check_pass, library, start
+from gltargets import check_library_case, check_pass, library, library_fixtures, start
 
 from renderconf.running import runner
 
@@ -24,28 +24,12 @@ CASES = library()
 IDS = [c.id for c in CASES]
 
 
-@pytest.fixture(scope="module")
-def target() -> Iterator[runner.TargetProcess]:
-    yield from start("moderngl")
-
-
-@pytest.fixture(scope="module")
-def references() -> runner.ReferenceCache:
-    return runner.ReferenceCache()
-
-
-@pytest.fixture(scope="module")
-def results(target: runner.TargetProcess, references: runner.ReferenceCache
-            ) -> dict[str, runner.Result]:
-    return {c.id: runner.evaluate(c, target, references) for c in CASES}
+target, references, results = library_fixtures("moderngl")
 
 
 @pytest.mark.parametrize("case_id", IDS)
 def test_library_case(results: dict[str, runner.Result], case_id: str) -> None:
-    result = results[case_id]
-    if result.verdict == "not-supported":
-        pytest.skip(result.reason)
-    check_pass(result)
+    check_library_case(results[case_id])
 
 
 def test_not_supported_have_reasons(results: dict[str, runner.Result]) -> None:
@@ -64,8 +48,8 @@ def test_fixed_function_model_variants(target: runner.TargetProcess,
 def test_capabilities_report_driver(target: runner.TargetProcess) -> None:
     caps = target.capabilities
     assert caps is not None
-    assert caps.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
-    assert caps.tie_rule == "left-bottom" and caps.output == "float32"
+    assert caps.precision.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
+    assert caps.precision.tie_rule == "left-bottom" and caps.output == "float32"
     for key in ("GL_VENDOR", "GL_RENDERER", "GL_VERSION", "GL_SHADING_LANGUAGE_VERSION",
                 "moderngl"):
         assert target.info[key]

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from casebuild import make_case
 
-from renderconf.model import camera
+from renderconf.model.camera import orthographic, perspective
 from renderconf.model.case import Case
 from renderconf.model.library import load_library
 from renderconf.running.runner import ReferenceCache, TargetProcess, evaluate
@@ -123,10 +123,10 @@ def test_depth_closed_form(camera: dict[str, Any], distance: float,
     assert outcome.frame is not None and outcome.frame.depth is not None
     n, f = camera["near"], camera["far"]
     if camera["type"] == "perspective":
-        P = camera.perspective(camera["fovy_deg"], 1.0, n, f)
+        P = perspective(camera["fovy_deg"], 1.0, n, f)
         z_ndc = (f + n) / (f - n) - 2.0 * f * n / ((f - n) * distance)
     else:
-        P = camera.orthographic(-1.0, 1.0, -1.0, 1.0, n, f)
+        P = orthographic(-1.0, 1.0, -1.0, 1.0, n, f)
         z_ndc = 2.0 * (distance - n) / (f - n) - 1.0
     expected = 0.5 * z_ndc + 0.5
     depth = outcome.frame.depth
@@ -139,8 +139,8 @@ def test_window_to_eye_distance_inverts_both_projections() -> None:
     from renderconf.adapters.pyrender_target import window_to_eye_distance
 
     d = np.array([0.6, 1.0, 5.0, 19.0])
-    for P in (camera.perspective(45.0, 1.5, 0.5, 20.0),
-              camera.orthographic(-2.0, 1.0, -1.0, 3.0, 0.5, 20.0)):
+    for P in (perspective(45.0, 1.5, 0.5, 20.0),
+              orthographic(-2.0, 1.0, -1.0, 3.0, 0.5, 20.0)):
         clip = P @ np.stack([np.zeros(4), np.zeros(4), -d, np.ones(4)])
         z_win = 0.5 * clip[2] / clip[3] + 0.5
         assert np.allclose(window_to_eye_distance(z_win, P), d)

@@ -2,11 +2,12 @@
 
 :func:`resolve` expands generators, fills defaults (white vertex colours, the GL default
 material), builds the camera matrices and merges each mesh's state; the reference pipeline,
-every adapter and the job file of DESIGN §6 all start from this one :class:`Scene`.
+every adapter and the job file of docs/design.md §6 all start from this one :class:`Scene`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,6 +66,66 @@ class Scene:
         +z axis, ``V⁻¹·(0, 0, 1, 0)``."""
         d = np.linalg.inv(self.view)[:3, 2]
         return d / np.linalg.norm(d)
+
+    @property
+    def hdr_max(self) -> float:
+        """The divisor of HDR ``max-normalize`` (the course's "aperture" correction): the
+        largest value the scene's lighting can reach, :func:`reachable_max` over its draws.
+        A property of the case, shared by the reference and every target."""
+        return max(reachable_max(d.material, self.lights, self.shading, d.colors)
+                   for d in self.draws)
+
+
+#: which material colours follow the vertex colour under each ``color_material`` mode
+#: (glColorMaterial, GL 2.1 §2.14.3)
+COLOR_MATERIAL_TRACKS: dict[str, tuple[str, ...]] = {
+    "none": (),
+    "ambient": ("ambient",),
+    "diffuse": ("diffuse",),
+    "specular": ("specular",),
+    "emission": ("emission",),
+    "ambient_and_diffuse": ("ambient", "diffuse"),
+}
+
+
+def reachable_max(material: Material, lights: Sequence[Light], shading: Shading,
+                  colors: Array | None = None) -> float:
+    """The largest value one draw can reach, for ``hdr = "max-normalize"`` (the course's
+    "HDR correction": divide by the potentially maximal value, the camera's "aperture").
+
+    It is the largest RGB channel of the model's equation with every cosine, every
+    highlight, every spot factor and every attenuation set to 1:
+
+    - ``phong``, ``blinn-phong``: ``a_cs·A + Σ_l (I_A·A + I_D·D + I_S·S)``;
+    - ``gl-fixed-function``: ``E + a_cs·A + Σ_l (I_A·A + I_D·D + I_S·S)``;
+    - ``lambert``: ``a_cs·D + D/π · Σ_l E_l``;
+    - ``unlit``: the largest RGB channel of ``colors`` (1 without them).
+
+    Under ``color_material`` the tracked material colours are, channel by channel, the
+    largest of ``colors`` (an upper bound over the fragments), or the material's own when
+    ``colors`` is not given.
+    """
+    def rgb(c: Any) -> Array:
+        return np.asarray(c, dtype=np.float64)[..., :3]
+
+    rows = None if colors is None else np.asarray(colors, dtype=np.float64)
+    if rows is not None and rows.shape[-1] == 3:
+        rows = np.concatenate([rows, np.ones((len(rows), 1))], axis=-1)
+    if shading.model == "unlit":
+        return 1.0 if rows is None else float(rows[:, :3].max())
+    tracked = () if rows is None else COLOR_MATERIAL_TRACKS[shading.color_material]
+    A, D, S, E = (rgb(rows.max(axis=0)) if rows is not None and name in tracked
+                  else rgb(getattr(material, name))
+                  for name in ("ambient", "diffuse", "specular", "emission"))
+    a_cs = rgb(shading.scene_ambient)
+    if shading.model == "lambert":
+        return float(np.max(a_cs * D + D / np.pi * sum((rgb(li.diffuse) for li in lights),
+                                                       np.zeros(3))))
+    total = a_cs * A + sum((rgb(li.ambient) * A + rgb(li.diffuse) * D
+                            + rgb(li.specular) * S for li in lights), np.zeros(3))
+    if shading.model == "gl-fixed-function":
+        total = total + E
+    return float(np.max(total))
 
 
 def camera_matrices(case: Case) -> tuple[Array, Array]:
@@ -205,7 +266,7 @@ JOB_FILE_FORMATS = {"float32": "pfm", "unorm8": "png"}
 
 def scene_to_job(scene: Scene, output_path: str | None = None,
                  file_format: str | None = None) -> dict[str, Any]:
-    """The fully resolved scene as plain JSON data (the job of DESIGN §6): explicit
+    """The fully resolved scene as plain JSON data (the job of docs/design.md §6): explicit
     matrices M, V, P (row-major) beside the camera parameters, every vertex attribute,
     materials, lights, state, and the output.
 
