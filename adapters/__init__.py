@@ -62,8 +62,8 @@ TARGETS: dict[str, str] = {
     "reference": "renderconf.adapters.reference:ReferenceAdapter",
     "pyrender": "renderconf.adapters.pyrender_target:PyrenderAdapter",
     "pyrender-pbr": "renderconf.adapters.pyrender_target:PyrenderPBRAdapter",
-    "mitsuba": "renderconf.adapters.mitsuba_target:MitsubaExact",
-    "mitsuba-path": "renderconf.adapters.mitsuba_target:MitsubaPath",
+    "mitsuba": "renderconf.adapters.mitsuba.exact:MitsubaExact",
+    "mitsuba-path": "renderconf.adapters.mitsuba.path:MitsubaPath",
     "moderngl": "renderconf.adapters.moderngl_target:ModernGLAdapter",
     "gl-fixed-function": "renderconf.adapters.gl_fixed_function:FixedFunctionAdapter",
 }

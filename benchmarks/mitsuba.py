@@ -20,7 +20,7 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
 from renderconf.adapters import NotSupported  # noqa: E402
-from renderconf.adapters.mitsuba_target import MitsubaExact  # noqa: E402
+from renderconf.adapters.mitsuba import MitsubaExact  # noqa: E402
 from renderconf.model.case import Case  # noqa: E402
 from renderconf.model.library import load_library  # noqa: E402
 
