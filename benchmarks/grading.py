@@ -87,7 +87,7 @@ def main() -> None:
             shutil.rmtree(p)
     what = make_submissions(subs, args.copies)
     cases = load_library()
-    rubric = grading.Rubric(not_supported="exclude")
+    rubric = grading.parse_rubric({"rubric": {"not_supported": "exclude"}})
     options = grading.GradeOptions(out=out, jobs=args.jobs, timeout_s=args.timeout)
     done: list[tuple[float, grading.SubmissionScore]] = []
     t0 = time.perf_counter()

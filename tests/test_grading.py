@@ -20,7 +20,9 @@ from click.testing import CliRunner
 
 from renderconf import grading
 from renderconf.cli import _Group, cli
+from renderconf.errors import UsageError
 from renderconf.grade_cli import grade_command
+from renderconf.grading import grade
 from renderconf.judge import policy
 from renderconf.model.case import CaseError, load_case
 from renderconf.model.library import find_entries
@@ -98,6 +100,33 @@ def test_rubric_errors_are_case_errors_with_file_key_expected(tmp_path: Path) ->
         grading.load_rubric(bad)
 
 
+def test_every_problem_of_a_rubric_is_said_at_once() -> None:
+    problems = dict(_problems("[stages]\nshadin = 2\ncolour = 1\nshading = {total = -1}\n"
+                              "[[cases]]\npoints = 2\n[[cases]]\nmatch = 'x'\n"
+                              "[precision]\ntie_rule = 'top'\n[gradescope]\nx = 1\n"))
+    assert set(problems) == {"stages.shadin", "stages.colour", "stages.shading.total",
+                             "cases[0].match", "cases[1].points", "precision.tie_rule",
+                             "gradescope.x"}
+    assert problems["stages.colour"].startswith("expected a stage: one of transform, ")
+    assert problems["stages.shading.total"] == "expected a number ≥ 0, got -1"
+    assert "left-bottom" in problems["precision.tie_rule"]
+
+
+def test_the_score_sheet_is_its_template_with_every_text_escaped() -> None:
+    sheet = ROOT / "reports" / "templates" / "score_sheet.html.j2"
+    assert "<h2>Judging</h2>" in sheet.read_text()
+    evil = "<script>alert(1)</script>"
+    case = grading.CaseScore(LAMBERT, evil, "shading", "fail", 0.0, 1.0, reason=evil,
+                             judged_as="strict", judged_by="the case file")
+    score = grading.SubmissionScore(evil, "command", 0.0, 1.0, [case], error=evil)
+    html = grading.score_sheet(score, grading.parse_rubric({"rubric": {"title": evil}}))
+    assert html.startswith("<!DOCTYPE html>") and "<h2>Judging</h2>" in html
+    assert "<script" not in html
+    # the page title (name and rubric title), the heading, the name, the error, the case's
+    # title and its reason
+    assert html.count("&lt;script&gt;alert(1)&lt;/script&gt;") == 7
+
+
 def test_rubric_patterns_that_name_no_case_are_refused() -> None:
     rubric = grading.parse_rubric({"cases": [{"match": "shade.phong.*", "points": 1},
                                              {"match": "shade.phnog.*", "points": 1}]}, "r")
@@ -158,7 +187,7 @@ def test_warn_ramp_against_hand_derived_numbers() -> None:
     assert _strict_limit("coverage.missed_must") == 0
     one_missed = [Check("coverage.missed_must", 1, 0, False, "strict", ""),
                   Check("coverage.missed_must", 1, 4, True, "weak", "")]
-    rubric = grading.Rubric(warn_floor=0.5)
+    rubric = grading.parse_rubric({"rubric": {"warn_floor": 0.5}})
     # t = (1 − 0)/(4 − 0) = 0.25 → credit = 1 − 0.5 × 0.25 = 0.875
     credit, note = rubric.credit(_warn(*one_missed))
     assert credit == pytest.approx(0.875)
@@ -172,7 +201,8 @@ def test_warn_ramp_against_hand_derived_numbers() -> None:
     flat = [Check("value.outside", 12, 0, False, "strict", ""),
             Check("value.outside", 0, 0, True, "weak", "")]
     assert rubric.credit(_warn(*flat))[0] == pytest.approx(0.5)
-    assert grading.Rubric(warn_floor=0.2).credit(_warn(*flat))[0] == pytest.approx(0.2)
+    low_floor = grading.parse_rubric({"rubric": {"warn_floor": 0.2}})
+    assert low_floor.credit(_warn(*flat))[0] == pytest.approx(0.2)
     # beyond the weak limit on the strict comparison's scale: clamped at t = 1
     far = [Check("coverage.missed_must", 9, 0, False, "strict", ""),
            Check("coverage.missed_must", 3, 4, True, "weak", "")]
@@ -186,8 +216,8 @@ def test_warn_ramp_against_hand_derived_numbers() -> None:
 def test_credit_per_verdict_and_warn_modes() -> None:
     warn = _warn(Check("value.outside", 3, 0, False, "strict", ""),
                  Check("value.outside", 0, 0, True, "weak", ""))
-    assert grading.Rubric(warn="full").credit(warn)[0] == 1.0
-    assert grading.Rubric(warn=0.3).credit(warn)[0] == 0.3
+    assert grading.parse_rubric({"rubric": {"warn": "full"}}).credit(warn)[0] == 1.0
+    assert grading.parse_rubric({"rubric": {"warn": 0.3}}).credit(warn)[0] == 0.3
     for verdict, credit in (("pass", 1.0), ("fail", 0.0), ("error", 0.0),
                             ("not-supported", 0.0)):
         r = Result("x.y", "t", "shading", "x", verdict)
@@ -202,7 +232,8 @@ def test_score_results_not_supported_zero_or_excluded() -> None:
     zero = grading.score_results(grading.Rubric(), cases, results)
     assert [(s.points, s.max_points, s.excluded) for s in zero] == [(0, 1, False),
                                                                     (1, 1, False)]
-    out = grading.score_results(grading.Rubric(not_supported="exclude"), cases, results)
+    exclude = grading.parse_rubric({"rubric": {"not_supported": "exclude"}})
+    out = grading.score_results(exclude, cases, results)
     assert [(s.points, s.max_points, s.excluded) for s in out] == [(0, 0, True),
                                                                    (1, 1, False)]
     # a case without a result is an error worth 0
@@ -258,7 +289,7 @@ def test_find_submissions_skips_files_and_underscore_folders(tmp_path: Path) -> 
         (tmp_path / name).mkdir()
     (tmp_path / "README").write_text("x")
     assert [p.name for p in grading.find_submissions(tmp_path)] == ["a", "b"]
-    with pytest.raises(grading.UsageError):
+    with pytest.raises(UsageError):
         grading.find_submissions(tmp_path / "a")
 
 
@@ -474,7 +505,7 @@ def test_a_grader_crash_on_one_submission_does_not_stop_the_others(
             raise RuntimeError("the grader broke")
         return real(sub, *args, **kwargs)
 
-    monkeypatch.setattr(grading, "grade_submission", flaky)
+    monkeypatch.setattr(grade, "grade_submission", flaky)
     rubric = grading.Rubric()
     cases = _cases([UNLIT])
     scores = grading.grade_all(grading.find_submissions(tmp_path / "subs"), cases, [],
@@ -498,16 +529,17 @@ def test_a_grader_crash_on_one_submission_does_not_stop_the_others(
 
 def test_runs_share_one_reference_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
                                         ) -> None:
-    from renderconf.reference_impl import pipeline
+    from renderconf import expectation
+    from renderconf.model.profiles import REFERENCE_PROFILES
 
     calls: list[str] = []
-    real = pipeline.render
+    real = expectation.expected_frame
 
-    def counting(case: Any, **kw: Any) -> Any:
+    def counting(case: Any, *args: Any, **kw: Any) -> Any:
         calls.append(case.id)
-        return real(case, **kw)
+        return real(case, *args, **kw)
 
-    monkeypatch.setattr(pipeline, "render", counting)
+    monkeypatch.setattr(expectation, "expected_frame", counting)
     cache = runner.ReferenceCache()
     cases = _cases([UNLIT])
     for i in range(2):
@@ -515,24 +547,24 @@ def test_runs_share_one_reference_cache(tmp_path: Path, monkeypatch: pytest.Monk
             targets=["reference"], out=tmp_path / f"r{i}", argv=["t"], references=cache))
         assert [r.verdict for r in run.results] == ["pass"]
     # one frame per profile the policy reads, rendered by the first run only
-    assert calls == [UNLIT] * len(runner.PROFILES)
-    assert len(cache) == len(runner.PROFILES)
+    assert calls == [UNLIT] * len(REFERENCE_PROFILES)
+    assert len(cache) == len(REFERENCE_PROFILES)
 
 
 def test_reference_cache_renders_a_frame_once_for_concurrent_callers(
         monkeypatch: pytest.MonkeyPatch) -> None:
+    from renderconf import expectation
     from renderconf.model.capabilities import Capabilities
-    from renderconf.reference_impl import pipeline
 
     calls: list[str] = []
-    real = pipeline.render
+    real = expectation.expected_frame
 
-    def slow(case: Any, **kw: Any) -> Any:
+    def slow(case: Any, *args: Any, **kw: Any) -> Any:
         calls.append(case.id)
-        time.sleep(0.2)
-        return real(case, **kw)
+        time.sleep(0.2)  # widens the window in which the other threads ask for the frame
+        return real(case, *args, **kw)
 
-    monkeypatch.setattr(pipeline, "render", slow)
+    monkeypatch.setattr(expectation, "expected_frame", slow)
     cache = runner.ReferenceCache()
     case = _cases([UNLIT])[0]
     frames: list[Any] = []
@@ -711,7 +743,7 @@ def _reference_rgb(case_id: str) -> np.ndarray:
     from renderconf.reference_impl.pipeline import render
 
     (case,) = _cases([case_id])
-    return np.asarray(render(case).color[..., :3], np.float64)
+    return np.asarray(render(case).frame.color[..., :3], np.float64)
 
 
 def _off(rgb: np.ndarray, by: float) -> np.ndarray:
@@ -764,7 +796,7 @@ def test_the_images_are_what_the_profiles_say(tmp_path: Path) -> None:
         rgba = np.concatenate([_off(rgb, by), np.ones((*rgb.shape[:2], 1))], axis=2)
         judged = case.model_copy(update={"tolerance": case.tolerance.model_copy(
             update={"profile": profile})})
-        return runner.judge_frame(judged, Frame(rgba.astype(np.float32)), caps, cache)[0]
+        return runner.judged(judged, Frame(rgba.astype(np.float32)), caps, cache).verdict
 
     assert case.tolerance.profile == "strict"
     assert [verdict(SLIGHTLY, p) for p in ("strict", "weak")] == ["warn", "pass"]

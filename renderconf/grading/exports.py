@@ -1,0 +1,195 @@
+"""What grading writes: each submission's ``score.json``, ``score.html`` and Gradescope
+``results.json``, and the class's ``gradebook.csv`` (docs/grading.md, "Outputs").
+
+The student's files name a hidden case only by id, title, stage, verdict and points: a
+reason or a log can carry what the student's program printed, and the program is given
+the whole case. The gradebook's cells are escaped for spreadsheets and terminals
+(docs/security.md).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from renderconf.model.case import STAGES
+from renderconf.running.results import VERDICTS, write_json
+
+from .rubric import Rubric
+from .scoring import SubmissionScore, round_points
+
+#: The folder of the hidden cases' reports, beside the submissions' folders.
+HIDDEN_FOLDER = "_hidden"
+GRADEBOOK = "gradebook.csv"
+#: What grading writes into a submission's output folder (removed first when regraded).
+SUBMISSION_OUTPUTS = ("score.json", "score.html", "results.json", "report", "build.log")
+SCORE_SHEET_TEMPLATE = "score_sheet.html.j2"
+
+
+def write_submission_outputs(score: SubmissionScore, folder: Path, rubric: Rubric) -> None:
+    """``score.json``, Gradescope's ``results.json`` and ``score.html`` into ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / "score.json", score.to_json())
+    write_json(folder / "results.json", gradescope(score, rubric))
+    (folder / "score.html").write_text(score_sheet(score, rubric), encoding="utf-8")
+
+
+# --- Gradescope ---------------------------------------------------------------------------
+
+def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
+    """Gradescope's autograder ``results.json``: one test per case (name, score, max_score,
+    status, output, visibility, tags); hidden cases say only their verdict and have the
+    rubric's ``hidden_visibility``."""
+    tests = []
+    for c in score.cases:
+        test: dict[str, Any] = {
+            "name": (f"[hidden] {c.case_id}: {c.title}" if c.hidden
+                     else f"{c.case_id}: {c.title}"),
+            "score": round_points(c.points), "max_score": round_points(c.max_points),
+            "visibility": rubric.gradescope.hidden_visibility if c.hidden else "visible",
+            "tags": [c.stage] + (["hidden"] if c.hidden else []),
+        }
+        if not c.excluded:
+            test["status"] = "passed" if c.points >= c.max_points else "failed"
+        if c.hidden:
+            test["output"] = f"verdict: {c.verdict} (a hidden case: no details)"
+        else:
+            lines = [f"verdict: {c.verdict}", c.credit, f"judged as {c.judged_as} "
+                     f"(set by {_source(c.judged_by)})"]
+            if c.reason and not c.failures:  # else the reason is the first failures
+                lines.append(f"reason: {c.reason}")
+            lines += [f"- {f}" for f in c.failures]
+            if c.page:
+                lines.append(f"details and images: {c.page}")
+            test["output"] = "\n".join(lines)
+        tests.append(test)
+    return {"score": round_points(score.score), "max_score": round_points(score.max_score),
+            "output": _gradescope_summary(score, rubric), "visibility": "visible",
+            "stdout_visibility": "hidden", "execution_time": round(score.seconds, 1),
+            "tests": tests}
+
+
+def _gradescope_summary(score: SubmissionScore, rubric: Rubric) -> str:
+    summary = [f"{rubric.title}: {round_points(score.score):g} / "
+               f"{round_points(score.max_score):g}", _counts_text(score)]
+    if score.error:
+        summary.append(f"Your submission could not be graded: {score.error}")
+    if score.grader_error:
+        summary.append("The grader failed on this submission; your instructor has been "
+                       "told (score 0 until it is regraded).")
+    return "\n".join(summary)
+
+
+def _counts_text(score: SubmissionScore) -> str:
+    """``3 pass, 1 warn``: the verdicts that occur, with their counts."""
+    return ", ".join(f"{n} {v}" for v, n in score.counts().items() if n)
+
+
+# --- the score sheet ----------------------------------------------------------------------
+
+def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
+    """``score.html`` from reports/templates/score_sheet.html.j2: self-contained (no
+    scripts, no external files), every text escaped."""
+    import jinja2
+
+    env = jinja2.Environment(loader=jinja2.PackageLoader("renderconf.reports", "templates"),
+                             autoescape=True, undefined=jinja2.StrictUndefined)
+    by_stage = [(s, [c for c in score.cases if c.stage == s]) for s in STAGES
+                if any(c.stage == s for c in score.cases)]
+    return env.get_template(SCORE_SHEET_TEMPLATE).render(
+        precision=_precision_text(score.judging), claimed=_claims_text(score.judging),
+        isolation=score.judging.get("isolation", ""),
+        source=_source, name=score.name, kind=score.kind, title=rubric.title,
+        score=f"{round_points(score.score):g}",
+        max_score=f"{round_points(score.max_score):g}", counts=_counts_text(score),
+        error=score.error, grader_error=bool(score.grader_error),
+        report=any(not c.hidden for c in score.cases), verdicts=VERDICTS,
+        stages=score.stages(), by_stage=by_stage, rubric_name=Path(rubric.file).name)
+
+
+def _source(judged_by: str) -> str:
+    """What set a case's profile, for people: the case file, or the rubric's key."""
+    return judged_by if judged_by == "the case file" or not judged_by \
+        else f"the rubric ({judged_by})"
+
+
+def _bits_text(bits: Any) -> str:
+    return "unsnapped floating point" if bits == "float" else f"{bits} subpixel bits"
+
+
+def _precision_text(judging: Mapping[str, Any]) -> str:
+    if "subpixel_bits" not in judging:
+        return ""
+    return f"{_bits_text(judging['subpixel_bits'])}, tie rule {judging['tie_rule']}"
+
+
+def _claims_text(judging: Mapping[str, Any]) -> str:
+    """What a command submission's submission.toml claimed, for its score sheet."""
+    claimed = judging.get("claimed")
+    if not claimed:
+        return ""
+    bits, tie, features = (claimed.get(k) for k in ("subpixel_bits", "tie_rule",
+                                                     "features"))
+    return "; ".join([
+        f"subpixel_bits = {bits!r}" if bits is not None else "no subpixel_bits",
+        f"tie_rule = {tie!r}" if tie is not None else "no tie_rule",
+        f"features: {', '.join(map(str, features))}" if features is not None
+        else "every feature (no features list)"])
+
+
+# --- the gradebook ------------------------------------------------------------------------
+
+def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[list[Any]]]:
+    """The gradebook's header and one row per submission: its score, percent, points per
+    stage, cases per verdict, its problem and the seconds it took."""
+    stages = [s for s in STAGES if any(c.stage == s for sc in scores for c in sc.cases)]
+    header = ["submission", "kind", "score", "max_score", "percent"]
+    for s in stages:
+        header += [s, f"{s} max"]
+    header += [*VERDICTS, "problem", "seconds"]
+    rows = []
+    for sc in scores:
+        st = sc.stages()
+        pct = 100.0 * sc.score / sc.max_score if sc.max_score > 0 else 0.0
+        row: list[Any] = [sc.name, sc.kind, f"{round_points(sc.score):g}",
+                          f"{round_points(sc.max_score):g}", f"{pct:.1f}"]
+        for s in stages:
+            row += [f"{st[s]['score']:g}", f"{st[s]['max_score']:g}"] if s in st else ["", ""]
+        counts = sc.counts()
+        row += [counts[v] for v in VERDICTS] + [_problem(sc), f"{sc.seconds:.1f}"]
+        rows.append(row)
+    return header, rows
+
+
+def _problem(sc: SubmissionScore) -> str:
+    """A submission's problems on one line: the grader's failure (the last line of its
+    trace; the trace itself is in the hidden folder) and the submission's own."""
+    error = "; ".join(filter(None, [
+        f"grader error: {sc.grader_error.strip().splitlines()[-1]} (see "
+        f"{HIDDEN_FOLDER}/{sc.name}/grader-error.txt)" if sc.grader_error else "",
+        sc.error]))
+    return " | ".join(line.strip() for line in error.splitlines() if line.strip())
+
+
+def write_gradebook(scores: Sequence[SubmissionScore], path: Path) -> None:
+    """``gradebook.csv``: :func:`gradebook_rows`, each cell :func:`gradebook_cell`."""
+    header, rows = gradebook_rows(scores)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows([[gradebook_cell(v) for v in row] for row in rows])
+
+
+def gradebook_cell(value: Any) -> Any:
+    """A gradebook cell as a spreadsheet and a terminal may show it: control characters
+    escaped, and text that a spreadsheet would run as a formula (``=``, ``+``, ``-``,
+    ``@`` first) quoted with a leading apostrophe. Numbers stay numbers."""
+    from renderconf.text import printable
+
+    if not isinstance(value, str):
+        return value
+    text = printable(value)
+    return "'" + text if text[:1] in ("=", "+", "-", "@", "\t", "\r") else text

@@ -1,0 +1,139 @@
+"""Scores: each case's points from its result, by the rubric (docs/grading.md, "Scoring").
+
+A case earns ``credit × points``: the credit of :meth:`Rubric.credit` (1 for pass, a part
+of the points for warn, 0 otherwise) and the points of :meth:`Rubric.points`. Under
+``not_supported = "exclude"`` a case the submission could not be given is left out of the
+total; a case it *declined* (a feature it does not claim, its own not-supported answer)
+keeps its points and earns none, so that declining is never worth more than trying
+(docs/security.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from renderconf.model.case import STAGES, Case
+from renderconf.running.results import VERDICTS, Result
+
+from .rubric import Rubric
+
+SCORE_SCHEMA = "renderconf.score/1"
+
+
+def round_points(x: float) -> float:
+    """Points as files show them: to 4 decimals."""
+    return round(float(x), 4)
+
+
+@dataclass
+class CaseScore:
+    case_id: str
+    title: str
+    stage: str
+    verdict: str
+    points: float  # earned
+    max_points: float  # 0 for an excluded case
+    hidden: bool = False
+    excluded: bool = False
+    credit: str = ""  # how the points were computed
+    reason: str = ""
+    failures: list[str] = field(default_factory=list)
+    page: str | None = None  # the case's page in report/, relative to the score sheet
+    judged_as: str = ""  # the tolerance profile the rubric judged it with
+    judged_by: str = ""  # what set that profile: "the case file" or the rubric's key
+
+    def public(self) -> dict[str, Any]:
+        """What the student's files may say: everything for a visible case; id, title,
+        stage, verdict and points for a hidden one."""
+        d = asdict(self)
+        if self.hidden:
+            for k in ("credit", "reason", "failures", "page", "judged_as", "judged_by"):
+                d.pop(k)
+        return d
+
+
+@dataclass
+class SubmissionScore:
+    name: str
+    kind: str
+    score: float
+    max_score: float
+    cases: list[CaseScore]
+    error: str = ""  # the submission's own problem (malformed, build failed)
+    grader_error: str = ""  # a crash of the grading itself (not the student's doing)
+    seconds: float = 0.0
+    #: how it was judged beyond each case's profile: for a command submission, the
+    #: precision the rubric judged it at and what its submission.toml claimed
+    judging: dict[str, Any] = field(default_factory=dict)
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(VERDICTS, 0)
+        for c in self.cases:
+            out[c.verdict] += 1
+        return out
+
+    def stages(self) -> dict[str, dict[str, Any]]:
+        """Per stage with cases: points earned, points possible, cases per verdict."""
+        out: dict[str, dict[str, Any]] = {}
+        for s in STAGES:
+            mine = [c for c in self.cases if c.stage == s]
+            if not mine:
+                continue
+            out[s] = {"score": round_points(sum(c.points for c in mine)),
+                      "max_score": round_points(sum(c.max_points for c in mine)),
+                      "counts": {v: sum(c.verdict == v for c in mine) for v in VERDICTS}}
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """``score.json`` (schema :data:`SCORE_SCHEMA`); each case as
+        :meth:`CaseScore.public` says it."""
+        return {"schema": SCORE_SCHEMA, "submission": self.name, "kind": self.kind,
+                "score": round_points(self.score), "max_score": round_points(self.max_score),
+                # the trace stays with the instructor (_hidden/NAME/grader-error.txt)
+                "error": self.error, "grader_error": bool(self.grader_error),
+                "seconds": round(self.seconds, 3), "counts": self.counts(),
+                "stages": self.stages(), "judging": self.judging,
+                "cases": [c.public() for c in self.cases]}
+
+
+def score_results(rubric: Rubric, cases: Sequence[Case], results: Mapping[str, Result],
+                  hidden: Iterable[str] = (), declined: Iterable[str] = ()
+                  ) -> list[CaseScore]:
+    """Each case's points from its result (a case without one is an error): the credit
+    of :meth:`Rubric.credit` times the points of :meth:`Rubric.points`, with the
+    not-supported cases excluded first when the rubric says so — but never those in
+    ``declined``, which the submission chose not to render
+    (:func:`renderconf.grading.submission.declined_cases`): they
+    keep their points and earn none."""
+    hidden = set(hidden)
+    declined = set(declined)
+    results = dict(results)
+    for c in cases:
+        if c.id not in results:
+            results[c.id] = Result(c.id, "", c.stage, c.case.title, "error",
+                                   reason="no result: the run ended before this case")
+    exclude = rubric.head.not_supported == "exclude"
+    excluded = {c.id for c in cases if results[c.id].verdict == "not-supported"
+                and c.id not in declined} if exclude else set()
+    points = rubric.points(cases, excluded)
+    out = []
+    for c in cases:
+        r = results[c.id]
+        if c.id in excluded:
+            credit, note = 0.0, ("not-supported: excluded from the total (rubric "
+                                 "not_supported = \"exclude\")")
+        elif c.id in declined and exclude:
+            credit, note = 0.0, ("not-supported: no points (the submission declined the "
+                                 "case: a feature it does not claim, or its own "
+                                 "not-supported answer; only what the job protocol cannot "
+                                 "carry is excluded)")
+        else:
+            credit, note = rubric.credit(r)
+        profile, source = rubric.profile(c)
+        out.append(CaseScore(c.id, c.case.title, c.stage, r.verdict, credit * points[c.id],
+                             points[c.id], hidden=c.id in hidden, excluded=c.id in excluded,
+                             credit=note, reason=r.reason, failures=list(r.failures),
+                             judged_as=profile, judged_by=source))
+    return out
