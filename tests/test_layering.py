@@ -20,6 +20,11 @@ ALLOWED: dict[str, set[str]] = {
     "renderconf.reference_impl": {"renderconf.model"},
     "renderconf.expectation": {"renderconf.model", "renderconf.reference_impl"},
     "renderconf.judge": {"renderconf.model"},
+    # known mistakes are variants of the reference, judged like any frame; the runner
+    # hands diagnosis a run's results and reads its findings back
+    "renderconf.diagnosis": {"renderconf.model", "renderconf.reference_impl",
+                             "renderconf.expectation", "renderconf.judge",
+                             "renderconf.running.results", "renderconf.imageio"},
     # an external program's renderer file and its sandbox are what the external adapter runs
     "renderconf.adapters": {"renderconf.model", "renderconf.imageio",
                             "renderconf.running.sandbox", "renderconf.running.renderers"},

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from renderconf.diagnosis.model import Finding
 from renderconf.expectation import expected_frame
 from renderconf.model.frame import MAY, MUST, MUST_NOT
 from renderconf.model.library import find_cases
@@ -517,7 +518,11 @@ def test_schema_matches_the_data_model() -> None:
     result = schema["$defs"]["result"]
     assert set(result["properties"]) == {f.name for f in fields(Result)}
     # fields added within version 1 are optional: files written before them stay valid
-    assert set(result["properties"]) - set(result["required"]) == {"emulated"}
+    assert set(result["properties"]) - set(result["required"]) == {"emulated", "diagnosis"}
+    assert set(schema["properties"]) - set(schema["required"]) == {"findings"}
+    finding = schema["$defs"]["finding"]
+    assert set(finding["required"]) == set(finding["properties"]) == {
+        f.name for f in fields(Finding)}
     check = schema["$defs"]["check"]
     assert set(check["required"]) == {f.name for f in fields(Check)} | {"margin"}
 

@@ -56,6 +56,10 @@ class Result:
     #: (Capabilities.emulated): the verdict judges the adapter there, and the result is
     #: not counted as the target's own conformance
     emulated: list[str] = field(default_factory=list)
+    #: the known mistake this failing or warning frame matches best (docs/diagnosis.md):
+    #: mistake id, title, fix, reads, kind, score, and the frame's verdict against the
+    #: reference rendered with it; None when diagnosis found none or did not run
+    diagnosis: dict[str, Any] | None = None
 
     @classmethod
     def judged(cls, verdict: Verdict, **fields: Any) -> Result:
@@ -87,16 +91,21 @@ class Run:
 
     meta: dict[str, Any]
     results: list[Result] = field(default_factory=list)
+    #: the likely causes of each target's failures, ranked per target
+    #: (:meth:`renderconf.diagnosis.model.Finding.as_dict`, docs/diagnosis.md)
+    findings: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {"schema": SCHEMA_ID, "run": self.meta,
-                "results": [r.to_json() for r in self.results]}
+                "results": [r.to_json() for r in self.results],
+                "findings": list(self.findings)}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Run:
         if d.get("schema") != SCHEMA_ID:
             raise ValueError(f"expected schema {SCHEMA_ID!r}, got {d.get('schema')!r}")
-        return cls(d["run"], [Result.from_json(r) for r in d["results"]])
+        return cls(d["run"], [Result.from_json(r) for r in d["results"]],
+                   list(d.get("findings", [])))
 
     def save(self, path: Path) -> None:
         """Write atomically (an interrupted run keeps the last complete version)."""
