@@ -1,5 +1,7 @@
 """Suite sensitivity: the reference passes every case, and every known-bad renderer
-(:mod:`mutants`) fails at least one case of its stage.
+(:mod:`mutants`, one per mistake of the catalogue) fails at least one case of its stage —
+or, for the few whose mistake shows only in another stage's cases (:data:`OTHER_STAGE`),
+of the library.
 
 A mutant counts as *caught* by a case when its verdict there is ``fail`` and at least one
 of the failing checks is one the reference itself passes on that case — so a case the
@@ -9,20 +11,23 @@ judge gets wrong for everyone never counts as evidence. Every judgement is made 
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pytest
-from mutants import MUTANTS, Mutant, TruncatingUnorm8
+from mutants import MUTANTS, FloatOutputIn_8Bit, Mutant, TruncatingUnorm8
 
 from renderconf.adapters import Adapter
 from renderconf.adapters.reference import ReferenceAdapter
+from renderconf.diagnosis import mistaken
+from renderconf.diagnosis.catalogue import CATALOGUE, by_id
 from renderconf.model.case import STAGES, Case
 from renderconf.model.frame import Frame
 from renderconf.model.library import load_library
-from renderconf.reference_impl import clip, color, raster, shade, transform
 from renderconf.running.runner import ReferenceCache, judged
 
 CASES: list[Case] = load_library()
@@ -33,8 +38,17 @@ BY_ID: dict[str, Case] = {c.id: c for c in CASES}
 #: Mutants whose mistake is, by design, within the weak policy: they must miss the strict
 #: policy (verdict ``warn``), since the weak one allows them. Truncating instead of rounding
 #: to 8 bits is at most one code off, and the weak profile's arithmetic error
-#: (2^-8·(1 + |v|)) spans more than one code, so truncation is reported but not failed.
-WEAK_BY_DESIGN: set[str] = {TruncatingUnorm8.name}
+#: (2^-8·(1 + |v|)) spans more than one code, so truncation is reported but not failed;
+#: storing float output in 8 bits moves each value by at most half a code, less still.
+WEAK_BY_DESIGN: set[str] = {TruncatingUnorm8.name, FloatOutputIn_8Bit.name}
+
+#: Mutants whose mistake shows, by its nature, only in cases of another stage, and why:
+#: they must fail some case of the library instead.
+#: - ``no-far-clipping``: what lies beyond the far plane gets window depth 1 (clamped to the
+#:   depth range), which fails the depth test ``less`` against a cleared depth of 1, so a
+#:   clipping case cannot see it; it shows where a primitive wholly beyond the far plane is
+#:   no longer culled (``cull.frustum.*``).
+OTHER_STAGE: set[str] = {"no-far-clipping"}
 
 
 @dataclass(frozen=True)
@@ -112,6 +126,16 @@ class Bench:
         return self._mutants[key]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def patches_allowed() -> Iterator[None]:
+    """This test process may apply mistakes' patches while this module runs (it renders
+    one thing at a time), and not afterwards."""
+    before = mistaken.patches_allowed()
+    mistaken.allow_patches()
+    yield
+    mistaken.allow_patches(before)
+
+
 @pytest.fixture(scope="module")
 def bench() -> Bench:
     return Bench()
@@ -141,8 +165,18 @@ def test_mutants_are_adapters_with_a_stage() -> None:
 
 
 def _patchable() -> list[object]:
-    return [clip.PLANES, color.quantize_unorm8, shade.specular_gl, transform.normal_matrix,
-            transform.model_view_projection, raster.rasterize_lines]
+    """Every reference attribute a mistake of the catalogue replaces, as it is now."""
+    import importlib
+
+    return [getattr(importlib.import_module(module), attr)
+            for m in CATALOGUE for module, attr, _ in m.patches]
+
+
+def test_mutants_are_the_catalogue() -> None:
+    assert [m.name for m in MUTANTS] == [m.id for m in CATALOGUE]
+    for cls in MUTANTS:
+        assert cls().mistake is by_id(cls.name)
+        assert (cls.stage, cls.description) == (by_id(cls.name).stage, by_id(cls.name).title)
 
 
 def test_patched_reference_functions_are_restored() -> None:
@@ -152,12 +186,12 @@ def test_patched_reference_functions_are_restored() -> None:
         cls().render(case)
     assert all(a is b for a, b in zip(_patchable(), saved, strict=True))
 
-    class Broken(TruncatingUnorm8):
-        def transform_case(self, case: Case) -> Case:
-            raise RuntimeError("mid-render")
+    def mid_render(case: Case) -> Case:
+        raise RuntimeError("mid-render")
 
+    broken = dataclasses.replace(by_id(TruncatingUnorm8.name), transform=mid_render)
     with pytest.raises(RuntimeError):
-        Broken().render(case)
+        mistaken.frame(broken, case)
     assert all(a is b for a, b in zip(_patchable(), saved, strict=True))
 
 
@@ -174,7 +208,7 @@ def test_reference_passes(bench: Bench, case_id: str) -> None:
 @pytest.mark.parametrize("mutant_cls", _mutant_params())
 def test_mutant_fails_a_case_of_its_stage(bench: Bench, mutant_cls: type[Mutant]) -> None:
     m = mutant_cls()
-    cases = [c for c in CASES if c.stage == m.stage]
+    cases = [c for c in CASES if c.stage == m.stage or m.name in OTHER_STAGE]
     outcomes = {c.id: bench.mutant(m, c) for c in cases}
     weak = m.name in WEAK_BY_DESIGN
     caught = [cid for cid, o in outcomes.items() if (o.warned if weak else o.caught)]
