@@ -391,10 +391,13 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
               metavar="VERT FRAG", default=None,
               help="Grade your own GLSL vertex and fragment shaders on the moderngl target "
                    "(interface: docs/shaders.md).")
+@click.option("--diagnose/--no-diagnose", default=True, show_default=True,
+              help="After the cases, name the known mistakes that the failing targets' "
+                   "frames match (docs/diagnosis.md).")
 @CONFIG_OPTION
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
         out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None,
-        config: Path | None) -> None:
+        diagnose: bool, config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
     Every selected case (all of them when none is named) runs on every target; each frame
@@ -444,13 +447,20 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     with runner.RunFolder(out) as folder:
         options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
                                     only_available=targets_spec is None,
-                                    target_options=target_options, folder=folder)
+                                    target_options=target_options, folder=folder,
+                                    diagnose=diagnose)
         with progress:
             task = progress.add_task("running", total=len(entries) * len(targets), last="")
 
             def step(result: Result) -> None:
                 progress.update(task, advance=1, last=printable(
                     f"{result.case_id} @ {result.target}: {result.verdict}", markup=True))
+
+            def diagnosing(done: int, total: int, what: str) -> None:
+                progress.update(task, description="diagnosing", completed=done,
+                                total=max(total, 1), last=printable(what, markup=True))
+
+            options.diagnosis_progress = diagnosing
 
             try:
                 the_run = runner.run([e.case for e in entries], options, progress=step)
@@ -502,8 +512,27 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
                              f"{r.reason}"))
     if len(bad) > 20:
         click.echo(f"... and {len(bad) - 20} more (see the report)")
+    _findings_summary(the_run)
     index = out / "index.html"
     click.echo(f"report: {index if index.exists() else out / 'results.json'}")
+
+
+def _findings_summary(the_run: Any, top: int = 3) -> None:
+    """The likely causes of each target's failures, the first ``top`` per target
+    (docs/diagnosis.md), and why diagnosis has none when it failed."""
+    if the_run.meta.get("diagnosis_error"):
+        click.echo(printable(f"diagnosis: {the_run.meta['diagnosis_error']}"), err=True)
+    console = Console()
+    for target in dict.fromkeys(f["target"] for f in the_run.findings):
+        mine = [f for f in the_run.findings if f["target"] == target][:top]
+        console.print(f"[bold]likely causes @ {printable(target, markup=True)}[/bold]")
+        for f in mine:
+            console.print(printable(
+                f"  {f['rank']}. {f['title']} — explains {len(f['explains'])} case"
+                f"{'s' if len(f['explains']) != 1 else ''}"
+                + (f", contradicts {len(f['contradicts'])}" if f["contradicts"] else "")
+                + f" (confidence {f['confidence']:.2f}; {f['mistake']})", markup=True),
+                highlight=False, soft_wrap=True)
 
 
 # --- compare -----------------------------------------------------------------------------

@@ -15,6 +15,10 @@ judged becomes that case's ``error`` result, and after the run every case × tar
 result. The folder it writes is claimed first (:class:`RunFolder`): a run writes only into
 a missing or empty folder or one a run wrote before (it holds :data:`MARKER`), and holds a
 lock on it for as long as it lasts, so a second run into the same folder is refused.
+
+When every case is done and saved, the run is diagnosed (:func:`diagnose_run`,
+docs/diagnosis.md): the known mistakes the failing targets' frames match are named, in
+worker processes of their own, and written into the results.
 """
 
 from __future__ import annotations
@@ -533,6 +537,11 @@ class RunOptions:
     #: ``out``, claimed already by the caller, who holds it for longer than the run (the
     #: command line writes the report into it afterwards); claimed by the run when None
     folder: RunFolder | None = None
+    #: after the cases, name the known mistakes the failing targets' frames match
+    #: (docs/diagnosis.md): findings in the run, a diagnosis in each failing result
+    diagnose: bool = True
+    #: called with (done, total, what) while diagnosing
+    diagnosis_progress: Callable[[int, int, str], None] | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -831,4 +840,69 @@ def _run(cases: list[Case], options: RunOptions,
         with lock:
             _finish(the_run, cases, options.targets, crashed)
             the_run.save(results_path)
+    if options.diagnose:
+        diagnose_run(the_run, cases, {t: p.capabilities for t, p in pools[0].items()},
+                     references, options)
     return the_run
+
+
+# --------------------------------------------------------------------------------------
+# Diagnosis, after the run
+# --------------------------------------------------------------------------------------
+
+def saved_frame(run_dir: Path, case: Case, result: Result) -> Frame | None:
+    """A result's frame as the run saved it (``target`` and ``target_depth``), in the
+    case's encoding; None when it has none."""
+    rel = result.arrays.get("target")
+    if rel is None:
+        return None
+    depth = result.arrays.get("target_depth")
+    return Frame(color=np.load(run_dir / rel), encoding=case.output.encoding,
+                 depth=np.load(run_dir / depth) if depth is not None else None)
+
+
+def diagnose_run(the_run: Run, cases: list[Case], caps: dict[str, Capabilities | None],
+                 references: ReferenceCache, options: RunOptions) -> None:
+    """Name the known mistakes the failing targets' frames match (docs/diagnosis.md), once
+    every case is done and saved: the findings into ``the_run.findings``, each failing or
+    warning result's best mistake into its ``diagnosis`` and the reference rendered with
+    it as its array ``mistaken_reference``; results.json saved again. Mistaken references
+    render in worker processes of their own, ``options.jobs`` of them. A crash in
+    diagnosis is recorded in the run's meta (``diagnosis_error``) and loses no result; a
+    Ctrl-C is recorded there too, and propagates."""
+    from renderconf.diagnosis import matching
+    from renderconf.diagnosis.worker import MistakePool
+
+    by_id = {c.id: c for c in cases}
+    t0 = time.perf_counter()
+    try:
+        with MistakePool(options.jobs) as pool:
+            found = matching.diagnose(
+                cases, the_run.results,
+                lambda r: saved_frame(options.out, by_id[r.case_id], r), caps.get,
+                references, pool, progress=options.diagnosis_progress)
+        _record_diagnosis(the_run, by_id, found, options.out)
+        the_run.meta["diagnosis"] = {"seconds": round(time.perf_counter() - t0, 3),
+                                     "findings": len(found.findings),
+                                     "not_tried": found.errors[:50]}
+    except KeyboardInterrupt:
+        the_run.meta["diagnosis_error"] = "interrupted: diagnosis stopped by Ctrl-C"
+        the_run.save(options.out / "results.json")
+        raise
+    except Exception as exc:  # the results stand; diagnosis says why it has nothing
+        the_run.meta["diagnosis_error"] = f"diagnosis failed: {type(exc).__name__}: {exc}"
+    the_run.save(options.out / "results.json")
+
+
+def _record_diagnosis(the_run: Run, by_id: dict[str, Case], found: Any, run_dir: Path
+                      ) -> None:
+    """The diagnosis ``found`` (:class:`renderconf.diagnosis.matching.Diagnosis`) into
+    the run: findings, each result's diagnosis and its mistaken reference array."""
+    for r in the_run.results:
+        key = (r.case_id, r.target)
+        r.diagnosis = found.per_result.get(key)
+        image = found.images.get(key)
+        if image is not None:
+            r.arrays.update(save_arrays(run_dir, by_id[r.case_id], r.target,
+                                        {"mistaken_reference": image}))
+    the_run.findings = [f.as_dict() for f in found.findings]

@@ -1,0 +1,162 @@
+"""Worker processes that render the reference with a known mistake (docs/diagnosis.md).
+
+A mistake made by patching reference functions (:attr:`Mistake.patches`) changes module
+attributes for as long as it is applied; in a process where the real reference renders
+for judging (the runner's threads share one reference cache) that would corrupt verdicts.
+So every mistaken reference is made here, in **spawned** processes of their own, whose
+initializer allows patches (:func:`renderconf.diagnosis.mistaken.allow_patches`); the
+calling process never applies one.
+
+:class:`MistakePool` hands out the expected frames of (mistake, case, precision) for the
+judge's reference profiles, each made once per pool: the cache is keyed by the case's id
+and a hash of its whole content, as the runner's reference cache is (docs/design.md,
+"Running"), and a request another thread made already waits for that one's answer.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import signal
+import threading
+from collections.abc import Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing import get_context, resource_tracker
+from typing import Any
+
+from renderconf.model.case import Case
+from renderconf.model.frame import Frame, ReferenceFrame
+from renderconf.model.precision import Precision
+from renderconf.model.profiles import REFERENCE_PROFILES
+
+#: What a pool renders: the catalogue ids of one mistake (a pair: two ids, made with
+#: :func:`~renderconf.diagnosis.mistaken.combined`), or ``()`` for the unchanged reference
+#: of the case given (a detector hands the case as its mistaken renderer reads it).
+Spec = tuple[str, ...]
+
+
+def _initialise() -> None:
+    """In each worker: leave Ctrl-C to the parent (it closes the pool itself; the process
+    was started with SIGINT blocked), and allow patches — in this process only."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    from renderconf.diagnosis import mistaken
+
+    mistaken.allow_patches()
+
+
+def _mistake(spec: Spec) -> Any:
+    from renderconf.diagnosis import catalogue, mistaken
+
+    parts = [catalogue.by_id(i) for i in spec]
+    if len(parts) == 1:
+        return parts[0]
+    if len(parts) == 2:
+        return mistaken.combined(parts[0], parts[1])
+    raise ValueError(f"a mistake is one catalogue id or a pair of them, got {spec!r}")
+
+
+def _expected(spec: Spec, case: Case, precision: Precision,
+              profiles: tuple[str, ...]) -> dict[str, ReferenceFrame]:
+    """In a worker: the expected frames of ``case`` rendered with the mistake ``spec``."""
+    if not spec:
+        from renderconf.expectation import expected_frame
+
+        return {p: expected_frame(case, precision, p) for p in profiles}
+    from renderconf.diagnosis import mistaken
+
+    mistake = _mistake(spec)
+    return {p: mistaken.expected(mistake, case, precision, p) for p in profiles}
+
+
+def _frame(spec: Spec, case: Case) -> Frame:
+    """In a worker: what a renderer with the mistake ``spec`` draws for ``case``."""
+    from renderconf.diagnosis import mistaken
+
+    return mistaken.frame(_mistake(spec), case)
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in this thread while a worker may be started: the spawned interpreter
+    inherits the mask, so a Ctrl-C while it imports waits for :func:`_initialise` to ignore
+    it. The resource tracker is started first (starting it unblocks SIGINT)."""
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def content_key(case: Case) -> str:
+    """The case's id and a hash of its whole content (two versions never share one)."""
+    return case.id + "\0" + hashlib.sha256(case.model_dump_json().encode()).hexdigest()
+
+
+class MistakePool:
+    """``jobs`` spawned processes (at least one, started on the first request) that render
+    mistaken references, and the cache of what they made. Thread-safe; use it as a context
+    manager, or :meth:`close` it. Closing (also on Ctrl-C) cancels what has not started
+    and waits for the rest."""
+
+    def __init__(self, jobs: int = 1) -> None:
+        self.jobs = max(1, int(jobs))
+        self._executor: ProcessPoolExecutor | None = None  # started on the first request
+        self._closed = False
+        self._lock = threading.Lock()
+        self._futures: dict[tuple[Any, ...], Future[Any]] = {}
+
+    def __enter__(self) -> MistakePool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _submit(self, key: tuple[Any, ...], fn: Any, *args: Any) -> Future[Any]:
+        with self._lock:
+            future = self._futures.get(key)
+            if future is None:
+                if self._closed:
+                    raise RuntimeError("the diagnosis pool is closed")
+                if self._executor is None:
+                    self._executor = ProcessPoolExecutor(
+                        max_workers=self.jobs, mp_context=get_context("spawn"),
+                        initializer=_initialise)
+                with _sigint_blocked():
+                    future = self._executor.submit(fn, *args)
+                self._futures[key] = future
+        return future
+
+    def expected_soon(self, spec: Spec, case: Case, precision: Precision
+                      ) -> Future[dict[str, ReferenceFrame]]:
+        """:meth:`expected`, started and not waited for (ask for many, then read them)."""
+        key = ("expected", tuple(spec), content_key(case), precision)
+        return self._submit(key, _expected, tuple(spec), case, precision, REFERENCE_PROFILES)
+
+    def expected(self, spec: Spec, case: Case, precision: Precision
+                 ) -> dict[str, ReferenceFrame]:
+        """Reference profile → the expected frame of ``case`` rendered with the mistake
+        ``spec``, for a target of ``precision`` (one per :data:`REFERENCE_PROFILES`, as
+        the judge reads them). A worker's exception is raised here."""
+        return self.expected_soon(spec, case, precision).result()
+
+    def frame_soon(self, spec: Spec, case: Case) -> Future[Frame]:
+        """:meth:`frame`, started and not waited for."""
+        return self._submit(("frame", tuple(spec), content_key(case)), _frame, tuple(spec),
+                            case)
+
+    def frame(self, spec: Spec, case: Case) -> Frame:
+        """The frame a renderer with the mistake ``spec`` draws for ``case``
+        (:func:`~renderconf.diagnosis.mistaken.frame`)."""
+        return self.frame_soon(spec, case).result()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._futures)
+
+    def close(self) -> None:
+        with self._lock:
+            executor, self._executor, self._closed = self._executor, None, True
+        if executor is not None:
+            executor.shutdown(wait=True, cancel_futures=True)
