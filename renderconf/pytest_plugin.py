@@ -7,7 +7,9 @@ its id the case id (``renderconf::raster.fill_rule.shared_diagonal``), marked wi
 stage (``-m rasterization``). A ``not-supported`` case is skipped with its reason; a ``fail``
 or ``error`` fails with the numbers and the path of the case's report page (on an
 *informative* target, such as pyrender's own PBR shading, it is an xfail instead); a
-``warn`` passes with a warning. It works with ``-k``, ``-x``, ``--junitxml`` and pytest-xdist (each
+``warn`` passes with a warning. Where diagnosis named the known mistake a failing frame
+matches (``Result.diagnosis``, docs/diagnosis.md), the message says it: what is wrong, what
+to change, where to read. It works with ``-k``, ``-x``, ``--junitxml`` and pytest-xdist (each
 worker keeps its own target process and writes its own report folder).
 
 The plugin is inert unless ``--renderconf-target`` is given.
@@ -27,6 +29,7 @@ from renderconf.model.case import STAGES, Case
 _KEY_TARGET = pytest.StashKey[Any]()
 _KEY_RUN = pytest.StashKey[Any]()
 _KEY_OPTIONS = pytest.StashKey[dict[str, Any]]()
+_KEY_POOL = pytest.StashKey[Any]()
 
 
 class RenderconfWarning(UserWarning):
@@ -68,6 +71,56 @@ class CaseFailure(Exception):
     """A fail or error verdict, with the lines to show."""
 
 
+def failure_message(result: Any, case_id: str, target: str, page: Path) -> str:
+    """The message of a failing case: the verdict and reason, the failures and failed
+    checks with their numbers, the log's tail, the likely cause when diagnosis named one
+    (what is wrong, what to change, where to read) and the case's report page."""
+    from renderconf.reports.causes import cause_lines
+
+    lines = [f"{result.verdict}: {case_id} on {target}: {result.reason}"]
+    lines += [f"  {f}" for f in result.failures if f not in result.reason]
+    lines += [f"  {c.name} = {c.value:g} (limit {c.limit:g}, {c.policy}: {c.reason})"
+              for c in result.checks if not c.passed]
+    if result.log:
+        lines.append("  log:\n" + result.log[-2000:])
+    lines += cause_lines(result.diagnosis, "  ")
+    lines.append(f"  report page: {page} (written when the session ends)")
+    return "\n".join(lines)
+
+
+def _diagnose(config: pytest.Config, case: Case, result: Any, target: Any, references: Any,
+              out: Path) -> None:
+    """The known mistake a failing or warning frame matches, as a run's diagnosis names it
+    (docs/diagnosis.md), here from this case alone: into ``result.diagnosis``, with the
+    reference rendered with it as the array ``mistaken_reference``. The mistaken
+    references render in one worker process of the session's own; a failure of diagnosis
+    leaves the result as it is (its verdict stands)."""
+    if result.verdict not in ("fail", "warn") or result.informative:
+        return
+    from renderconf.diagnosis import matching
+    from renderconf.diagnosis.worker import MistakePool
+    from renderconf.running import runner
+
+    pool = config.stash.get(_KEY_POOL, None)
+    if pool is None:
+        pool = config.stash[_KEY_POOL] = MistakePool(1)
+    try:
+        found = matching.diagnose([case], [result],
+                                  lambda r: runner.saved_frame(out, case, r),
+                                  {target.target: target.capabilities}.get, references, pool)
+    except Exception as exc:  # the verdict stands; the message says why no cause is named
+        result.diagnosis = None
+        warnings.warn(f"{case.id} on {target.target}: diagnosis failed: "
+                      f"{type(exc).__name__}: {exc}", RenderconfWarning, stacklevel=1)
+        return
+    key = (case.id, target.target)
+    result.diagnosis = found.per_result.get(key)
+    image = found.images.get(key)
+    if image is not None:
+        result.arrays.update(runner.save_arrays(out, case, target.target,
+                                                {"mistaken_reference": image}))
+
+
 class CaseItem(pytest.Item):
     def __init__(self, *, case: Case, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -93,6 +146,7 @@ class CaseItem(pytest.Item):
         the_run, references = config.stash[_KEY_RUN]
         out = _report_dir(config)
         result = runner.evaluate(self.case, target, references, out)
+        _diagnose(config, self.case, result, target, references, out)
         the_run.results.append(result)
         the_run.save(out / "results.json")
         page = out / "cases" / f"{runner.safe_name(self.case.id)}.html"
@@ -102,16 +156,12 @@ class CaseItem(pytest.Item):
             pytest.xfail(f"informative target {target.target}: {result.verdict}: "
                          f"{result.reason}")
         if result.verdict in ("fail", "error"):
-            lines = [f"{result.verdict}: {self.case.id} on {target.target}: {result.reason}"]
-            lines += [f"  {f}" for f in result.failures if f not in result.reason]
-            lines += [f"  {c.name} = {c.value:g} (limit {c.limit:g}, {c.policy}: {c.reason})"
-                      for c in result.checks if not c.passed]
-            if result.log:
-                lines.append("  log:\n" + result.log[-2000:])
-            lines.append(f"  report page: {page} (written when the session ends)")
-            raise CaseFailure("\n".join(lines))
+            raise CaseFailure(failure_message(result, self.case.id, target.target, page))
         if result.verdict == "warn":
-            warnings.warn(f"{self.case.id} on {target.target}: {result.reason}",
+            from renderconf.reports.causes import cause_line
+            cause = cause_line(result.diagnosis)
+            warnings.warn(f"{self.case.id} on {target.target}: {result.reason}"
+                          + (f"; likely cause: {cause}" if cause else ""),
                           RenderconfWarning, stacklevel=1)
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException],
@@ -169,6 +219,9 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     if target is None:
         return
     target.close()
+    pool = config.stash.get(_KEY_POOL, None)
+    if pool is not None:
+        pool.close()
     out = _report_dir(config)
     try:
         from renderconf import reports

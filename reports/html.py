@@ -4,11 +4,15 @@ Reads ``results.json`` and the NPY arrays each result lists (``Result.arrays``, 
 relative to the run folder) and writes, beside them:
 
 ``index.html``
-    The case × target matrix of verdicts, worst first, with a text filter (case id and
-    title), stage and verdict filters, the counts per verdict per target and the run's
-    metadata.
+    The counts per verdict per target; each target's likely causes (``Run.findings``,
+    most likely first: what is wrong, what to change, where to read, the cases each
+    explains, linked, those it contradicts, and how sure it is); the case × target matrix
+    of verdicts, worst first, with a text filter (case id and title), stage and verdict
+    filters; and the run's metadata.
 ``cases/<case>.html``
-    Per target: the reference and the target side by side, a flip view, the difference,
+    Per target: the known mistake its frame matches (``Result.diagnosis``) with the
+    reference rendered with that mistake beside the target's frame; the reference and the
+    target side by side, a flip view, the difference,
     ΔE, SSIM and FLIP maps, coverage classes and errors, zoom with crisp pixels, the values
     of both images under the cursor, the checks with limits and margins, the failures and
     the log.
@@ -35,7 +39,7 @@ from markupsafe import Markup
 
 from renderconf.running.results import VERDICT_ORDER, VERDICTS, Result, Run, safe_name, write_atomic
 
-from . import images
+from . import causes, images
 
 #: Up to this many pixels (256×256) the page embeds the float values of the reference,
 #: the target and the maps for the readout; above it the readout uses the PNG's 8-bit values.
@@ -169,6 +173,8 @@ class Section:
     width: int = 0
     height: int = 0
     flip: bool = False
+    #: the known mistake the frame matches (:func:`causes.diagnosis_view`), or None
+    cause: dict[str, Any] | None = None
 
 
 def _default_zoom(width: int, height: int) -> float:
@@ -235,7 +241,7 @@ def _section(run_dir: Path, r: Result) -> Section:
                "limit": fmt_num(c.limit), "margin": fmt_num(c.margin), "passed": c.passed,
                "reason": c.reason} for c in r.checks]
     section = Section(r, target_anchor(r.target), [], notes, checks, flatten(r.metrics),
-                      None)
+                      None, cause=causes.diagnosis_view(r.diagnosis))
     if size is None:
         return section
     H, W = size
@@ -246,6 +252,9 @@ def _section(run_dir: Path, r: Result) -> Section:
                      f"{W}×{H}: no flip, difference or values under the cursor for it")
     maps = _Maps(arrays, notes, H, W)
     section.panels.extend(_frame_panels(r, ref, tgt, maps))
+    mistaken = _mistaken_panel(arrays, section.cause, notes, maps)
+    if mistaken is not None:
+        section.panels.append(mistaken)
     section.flip = same
     diff = maps.fits("diff")
     if diff is None and same:
@@ -281,6 +290,21 @@ def _frame_panels(r: Result, ref: np.ndarray | None, tgt: np.ndarray | None, map
         panels.append(Panel("target", f"Target: {r.target}",
                             images.png_data_uri(images.frame_rgb8(tgt)), tw, th, alpha_note))
     return panels
+
+
+def _mistaken_panel(arrays: dict[str, np.ndarray | None], cause: dict[str, Any] | None,
+                    notes: list[str], maps: _Maps) -> Panel | None:
+    """The reference rendered with the mistake the frame matches (the role
+    ``mistaken_reference``, docs/diagnosis.md), to set beside the target's frame."""
+    if _image(arrays, "mistaken_reference", notes) is None:
+        return None
+    arr = maps.fits("mistaken_reference")
+    if arr is None:
+        return None
+    caption = (f"what a renderer that makes this mistake draws: {cause['title']}" if cause
+               else "what a renderer with the matched mistake draws")
+    return Panel("mistaken_reference", "Reference with this mistake",
+                 images.png_data_uri(images.frame_rgb8(arr)), maps.W, maps.H, caption)
 
 
 def _metric_panels(r: Result, maps: _Maps) -> list[Panel]:
@@ -489,6 +513,38 @@ def _target_counts(run: Run, target: str) -> dict[str, Any]:
             "emulated": emulated}
 
 
+def findings_anchor(target: str) -> str:
+    """The fragment id of a target's likely causes on the index."""
+    return "findings-" + safe_name(target)
+
+
+def _case_links(case_ids: Iterable[str], target: str, present: set[str], prefix: str = ""
+                ) -> list[dict[str, str | None]]:
+    """Case ids as links to their pages' sections of ``target`` (None for a case without
+    a page in this run)."""
+    return [{"id": c, "href": f"{prefix}cases/{case_filename(c)}#{target_anchor(target)}"
+             if c in present else None} for c in case_ids]
+
+
+def _target_findings(run: Run, targets: list[str], present: set[str]
+                     ) -> list[dict[str, Any]]:
+    """Each target's likely causes for the index, most likely first (targets with none
+    are left out). The fix and the reading are shown apart unless the explanation says
+    them already."""
+    out = []
+    for t in targets:
+        items = []
+        for f in causes.target_findings(run.findings, t):
+            items.append({**f, "explains_links": _case_links(f["explains"], t, present),
+                          "contradicts_links": _case_links(f["contradicts"], t, present),
+                          "show_fix": bool(f["fix"]) and f["fix"] not in f["explanation"],
+                          "show_reads": bool(f["reads"]) and f["reads"] not in
+                          f["explanation"]})
+        if items:
+            out.append({"target": t, "anchor": findings_anchor(t), "findings": items})
+    return out
+
+
 def write_index(run_dir: str | Path, run: Run) -> Path:
     """Write ``index.html`` of ``run`` into ``run_dir``; returns its path."""
     run_dir = Path(run_dir)
@@ -506,7 +562,8 @@ def write_index(run_dir: str | Path, run: Run) -> Path:
             r = by_target.get(t)
             cells.append(None if r is None else
                          {"target": t, "verdict": r.verdict, "reason": r.reason,
-                          "emulated": r.emulated, "href": f"{page}#{target_anchor(t)}"})
+                          "emulated": r.emulated, "href": f"{page}#{target_anchor(t)}",
+                          "cause": causes.cause_line(r.diagnosis)})
         rows.append({"case_id": case_id, "title": first.title, "stage": first.stage,
                      "href": page, "worst": worst, "cells": cells,
                      "verdicts": " ".join(sorted({r.verdict for r in by_target.values()}))})
@@ -516,6 +573,7 @@ def write_index(run_dir: str | Path, run: Run) -> Path:
     totals = {v: sum(c["counts"][v] for c in counts) for v in VERDICTS}
     html = _env().get_template("index.html.j2").render(
         rows=rows, targets=targets, counts=counts, totals=totals,
+        findings=_target_findings(run, targets, set(cases)),
         emulated=sum(c["emulated"] for c in counts),
         stages=sorted({r.stage for r in run.results}), meta=_ordered_meta(run.meta),
         css=_static("report.css"), script=_static("index.js"))
@@ -548,6 +606,8 @@ def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
         if isinstance(info.get("requires"), list) else [],
         sections=sections, worst=_worst(r.verdict for r in results),
         judged={r.target: judged_as(run, r.target) for r in results},
+        findings_href={r.target: f"../index.html#{findings_anchor(r.target)}"
+                       for r in results if causes.target_findings(run.findings, r.target)},
         css=_static("report.css"), script=_static("case.js"), ramp_css=images.ramp_css(),
         float_pixels=FLOAT_PIXELS)
     return _write(run_dir / "cases" / case_filename(case_id), html)

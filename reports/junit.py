@@ -6,6 +6,13 @@ failures, one a line), ``error`` → ``<error>`` (message = the reason, text = t
 the log), ``not-supported`` → ``<skipped>`` (message = the reason), ``warn`` → a passing test
 whose ``<system-out>`` says it warned and why, ``pass`` → a passing test. Each test case
 carries its title and verdict as ``<properties>``.
+
+Where diagnosis named the known mistake a failing or warning frame matches
+(``Result.diagnosis``, docs/diagnosis.md), the test case also carries ``likely_cause`` (the
+mistake's id), ``likely_cause_title``, ``likely_cause_fix`` and ``likely_cause_reads``, and
+the message of its ``<failure>`` or ``<error>`` ends with ``likely cause: <title> — <fix>``.
+A target with findings (``Run.findings``) has a suite-level property ``likely_causes``
+naming its most likely ones.
 """
 
 from __future__ import annotations
@@ -15,6 +22,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from renderconf.running.results import Result, Run, write_atomic
+
+from . import causes
 
 # Characters XML 1.0 cannot hold at all (even escaped): most C0 controls, surrogates,
 # U+FFFE/U+FFFF. A target's log (ANSI colours, stray NULs) can contain them.
@@ -37,13 +46,22 @@ def _testcase(suite: ET.Element, r: Result) -> str:
     props = ET.SubElement(case, "properties")
     ET.SubElement(props, "property", name="title", value=xml_text(r.title))
     ET.SubElement(props, "property", name="verdict", value=r.verdict)
+    cause = causes.diagnosis_view(r.diagnosis) if r.verdict in ("fail", "error", "warn") \
+        else None
+    message = r.reason
+    if cause is not None:
+        for name, key in (("likely_cause", "mistake"), ("likely_cause_title", "title"),
+                          ("likely_cause_fix", "fix"), ("likely_cause_reads", "reads")):
+            ET.SubElement(props, "property", name=name, value=xml_text(cause[key]))
+        line = f"likely cause: {causes.cause_line(r.diagnosis)}"
+        message = f"{r.reason}; {line}" if r.reason else line
     failures = "\n".join(r.failures)
     if r.verdict == "fail":
-        el = ET.SubElement(case, "failure", message=xml_text(r.reason), type="fail")
+        el = ET.SubElement(case, "failure", message=xml_text(message), type="fail")
         el.text = xml_text(failures)
         return "failure"
     if r.verdict == "error":
-        el = ET.SubElement(case, "error", message=xml_text(r.reason), type="error")
+        el = ET.SubElement(case, "error", message=xml_text(message), type="error")
         parts = [p for p in (failures, r.log) if p]
         el.text = xml_text("\n\n".join(parts))
         return "error"
@@ -52,7 +70,8 @@ def _testcase(suite: ET.Element, r: Result) -> str:
         return "skipped"
     if r.verdict == "warn":
         out = ET.SubElement(case, "system-out")
-        lines = [f"warn: {r.reason}" if r.reason else "warn", *r.failures]
+        lines = [f"warn: {r.reason}" if r.reason else "warn", *r.failures,
+                 *causes.cause_lines(r.diagnosis)]
         out.text = xml_text("\n".join(lines))
     return "pass"
 
@@ -67,6 +86,10 @@ def junit_tree(run: Run) -> ET.ElementTree:
     total_time = 0.0
     for target, results in by_target.items():
         suite = ET.SubElement(root, "testsuite", name=xml_text(target))
+        top = causes.summary(causes.target_findings(run.findings, target))
+        if top:  # suite properties come before the test cases (the JUnit schema)
+            ET.SubElement(ET.SubElement(suite, "properties"), "property",
+                          name="likely_causes", value=xml_text(top))
         counts = {"failure": 0, "error": 0, "skipped": 0, "pass": 0}
         for r in sorted(results, key=lambda r: (r.stage, r.case_id)):
             counts[_testcase(suite, r)] += 1

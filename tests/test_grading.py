@@ -22,12 +22,12 @@ from renderconf import grading
 from renderconf.cli import _Group, cli
 from renderconf.errors import UsageError
 from renderconf.grade_cli import grade_command
-from renderconf.grading import grade
+from renderconf.grading import exports, grade, scoring
 from renderconf.judge import policy
 from renderconf.model.case import CaseError, load_case
 from renderconf.model.library import find_entries
 from renderconf.running import runner, sandbox
-from renderconf.running.results import Check, Result
+from renderconf.running.results import Check, Result, Run
 
 ROOT = Path(__file__).resolve().parents[1]
 SHADERS = ROOT / "examples" / "shaders"
@@ -985,3 +985,125 @@ def test_the_report_shows_a_renderer_files_judged_as(renderer_dir: Path,
     page = (out / "cases" / f"{XYZ}.html").read_text()
     assert page.count(said) == 1  # in the section of mine, not of the reference
     assert page.index(said) > page.index('id="t-mine"')
+
+
+# --------------------------------------------------------------------------------------
+# Likely causes (the run's findings) in the score files
+# --------------------------------------------------------------------------------------
+
+CORNER = {"target": "submission", "mistake": "pixel-corner-sampling",
+          "title": "Samples each pixel at its corner, not its centre",
+          "explanation": "Edges are half a pixel off.",
+          "fix": "Test coverage at (x + 0.5, y + 0.5)",
+          "reads": "Course: Standard Graphics Pipeline — Rasterization",
+          "explains": ["c.one", "c.two", "c.hidden"], "contradicts": ["c.ok"],
+          "confidence": 0.9, "rank": 1, "kind": "catalogue", "parts": []}
+EVIL = {**CORNER, "mistake": "evil", "title": "=HYPERLINK(\"x\") <script>alert(1)</script>",
+        "explains": ["c.two"], "contradicts": [], "confidence": 0.2, "rank": 2}
+DIAGNOSIS = {"mistake": "pixel-corner-sampling", "title": CORNER["title"],
+             "fix": CORNER["fix"], "reads": CORNER["reads"], "kind": "catalogue",
+             "score": 0.9, "verdict": "pass"}
+
+
+def _scored_with_causes() -> grading.SubmissionScore:
+    """c.one fails (0 of 4), c.two warns (1.5 of 2), c.ok passes, c.hidden fails hidden;
+    the corner finding explains c.one, c.two and the hidden case: it costs 4 + 0.5."""
+    cases = [grading.CaseScore("c.one", "One", "rasterization", "fail", 0.0, 4.0,
+                               likely_cause=DIAGNOSIS),
+             grading.CaseScore("c.two", "Two", "rasterization", "warn", 1.5, 2.0,
+                               likely_cause=DIAGNOSIS),
+             grading.CaseScore("c.ok", "Ok", "rasterization", "pass", 1.0, 1.0),
+             grading.CaseScore("c.hidden", "Hidden", "rasterization", "fail", 0.0, 3.0,
+                               hidden=True, likely_cause=DIAGNOSIS)]
+    findings = scoring.likely_causes([EVIL, CORNER, {"target": "other", **{
+        k: v for k, v in CORNER.items() if k != "target"}}, "junk"], "submission", cases)
+    return grading.SubmissionScore("alice", "command", 2.5, 10.0, cases, findings=findings)
+
+
+def test_each_likely_cause_costs_the_points_lost_on_the_cases_it_explains() -> None:
+    score = _scored_with_causes()
+    assert [f["mistake"] for f in score.findings] == ["pixel-corner-sampling", "evil"]
+    corner, evil = score.findings
+    assert corner["points"] == 4.5 and evil["points"] == 0.5  # (4 − 0) + (2 − 1.5); 0.5
+    assert corner["explains"] == ["c.one", "c.two"]  # the hidden case is not named
+    assert corner["contradicts"] == ["c.ok"] and "target" not in corner
+    data = score.to_json()
+    assert data["findings"] == score.findings
+    one, hidden = _case(data, "c.one"), _case(data, "c.hidden")
+    assert one["likely_cause"]["title"] == CORNER["title"]
+    assert "likely_cause" not in hidden
+
+
+def test_the_score_sheet_has_a_likely_causes_section_and_says_each_cases_cause() -> None:
+    score = _scored_with_causes()
+    html = grading.score_sheet(score, grading.Rubric())
+    section = html[html.index('id="likely-causes"'):html.index("<h2>Stages</h2>")]
+    assert CORNER["title"] in section and "\u22124.5 points" in section
+    assert "Edges are half a pixel off." in section and "high (90%)" in section
+    assert "c.one, c.two" in section and "c.hidden" not in section
+    assert "But 1 case you pass would fail with this mistake: c.ok." in section
+    assert "<script" not in html and "&lt;script&gt;alert(1)&lt;/script&gt;" in section
+    rows = html[html.index('id="stage-rasterization"'):]
+    assert rows.count(f"Likely cause: <b>{CORNER['title']}</b>") == 2  # not the hidden one
+    # without findings the sheet is as it was
+    plain = grading.score_sheet(grading.SubmissionScore("bob", "command", 1, 1, []),
+                                grading.Rubric())
+    assert "likely-causes" not in plain and "Likely cause" not in plain
+
+
+def test_the_gradebook_and_gradescope_carry_the_likely_causes(tmp_path: Path) -> None:
+    score = _scored_with_causes()
+    path = tmp_path / "gradebook.csv"
+    grading.write_gradebook([score, grading.SubmissionScore("bob", "command", 1, 1, [])],
+                            path)
+    with open(path, newline="") as f:
+        rows = {r["submission"]: r for r in csv.DictReader(f)}
+    assert rows["alice"]["likely causes"] == (
+        f"{CORNER['title']} (\u22124.5); {EVIL['title']} (\u22120.5)")
+    assert rows["bob"]["likely causes"] == ""
+    first = grading.SubmissionScore("eve", "command", 0, 1, [], findings=[
+        {**score.findings[1], "points": 1.0}])
+    header, cells = exports.gradebook_rows([first])
+    cell = cells[0][header.index("likely causes")]
+    assert exports.gradebook_cell(cell).startswith("'=HYPERLINK")  # no formula
+    gs = grading.gradescope(score, grading.Rubric())
+    assert gs["extra_data"]["findings"] == score.findings
+    assert "1. Samples each pixel at its corner, not its centre (\u22124.5 points; explains " \
+           "2 cases)" in gs["output"]
+    one = next(t for t in gs["tests"] if t["name"].startswith("c.one"))
+    assert f"likely cause: {CORNER['title']}" in one["output"]
+    assert f"what to change: {CORNER['fix']}" in one["output"]
+    hidden = next(t for t in gs["tests"] if "c.hidden" in t["name"])
+    assert "likely cause" not in hidden["output"]
+
+
+def test_grading_reads_the_findings_of_the_submissions_run(tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    """grade_submission takes the findings from its run's results.json (one written
+    before diagnosis has none)."""
+    case = _cases([LAMBERT])[0]
+
+    def fake_run(sub: Any, cases: Any, folder: Path, *args: Any) -> dict[str, Result]:
+        if not cases:
+            return {}
+        r = Result(LAMBERT, "submission", "shading", "x", "fail", reason="value",
+                   diagnosis=DIAGNOSIS)
+        Run({}, [r], [{**CORNER, "explains": [LAMBERT]}]).save(folder / "results.json")
+        return {LAMBERT: r}
+
+    folder = tmp_path / "alice"
+    folder.mkdir()
+    (folder / "report").mkdir()
+    monkeypatch.setattr(grade, "_run_cases", fake_run)
+    sub = grading.Submission("alice", folder, kind="shaders", target="submission")
+    score = grade.grade_submission(sub, [case], [], grading.Rubric(),
+                                   grading.GradeOptions(out=tmp_path / "out"))
+    assert [(f["mistake"], f["points"]) for f in score.findings] == [
+        ("pixel-corner-sampling", 1.0)]
+    saved = json.loads((tmp_path / "out" / "alice" / "score.json").read_text())
+    assert saved["findings"][0]["title"] == CORNER["title"]
+    assert saved["cases"][0]["likely_cause"]["fix"] == CORNER["fix"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"schema": "renderconf.results/1", "run": {}, "results": []}))
+    assert grade.run_findings(old) == [] and grade.run_findings(tmp_path / "none") == []

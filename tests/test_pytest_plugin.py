@@ -95,6 +95,25 @@ def test_a_wrong_target_fails_with_the_numbers_and_the_report_page_and_x_stops(
         assert (pytester.path / page).is_file()
 
 
+def test_a_failure_names_the_likely_cause(pytester: pytest.Pytester) -> None:
+    """A target whose image is shifted: diagnosis names the shift, with what to change and
+    where to read, and the report keeps it with the reference rendered with it."""
+    result = run(pytester, "badtargets:Shift", "raster.fill_rule.*", "-x")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines([
+        f"fail: {FILL[0]} on badtargets:Shift: coverage: *",
+        "  coverage.missed_must = * (limit 0, strict: *",
+        "  likely cause: Your image is shifted by *",
+        "    what to change: *pixel at its centre*",
+        "    where to read: Course: *Rasterization*",
+        "  report page: *",
+    ])
+    saved = Run.load(pytester.path / ".renderconf-report" / "results.json")
+    (r,) = saved.results
+    assert r.diagnosis is not None and r.diagnosis["title"].startswith("Your image is shifted")
+    assert (pytester.path / ".renderconf-report" / r.arrays["mistaken_reference"]).is_file()
+
+
 def test_not_supported_skips_with_the_reason_also_in_junitxml(pytester: pytest.Pytester
                                                              ) -> None:
     xml = pytester.path / "junit.xml"

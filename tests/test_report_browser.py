@@ -18,6 +18,9 @@ from typing import Any
 import pytest
 from test_reports import (
     BIG_CASE,
+    CAUSE_CASES,
+    CAUSE_FIX,
+    CAUSE_TITLE,
     KNOWN_CASE,
     KNOWN_RGBA,
     KNOWN_TARGET_RGBA,
@@ -242,3 +245,52 @@ def test_large_image_values_come_from_the_png(context: Any, report: tuple[Path, 
     assert text.split()[0::2] == ["94/255", "9/255", "64/255"], text
     assert "8-bit values" in sec.locator(".ro-note").inner_text()
     assert o.problems == []
+
+
+def test_index_shows_the_findings_above_the_matrix(context: Any, report: tuple[Path, Run]
+                                                    ) -> None:
+    run_dir, _ = report
+    o = _open(context, run_dir / "index.html")
+    page = o.page
+    block = page.locator("#findings-mutant")
+    assert block.is_visible()
+    first = block.locator("li.finding").first
+    assert first.locator(".finding-title").inner_text() == CAUSE_TITLE
+    assert first.locator(".finding-title").is_visible()
+    assert CAUSE_FIX in first.inner_text() and "confidence high (90%)" in first.inner_text()
+    assert "<i>unencoded</i>" in block.locator("li.finding").nth(1).inner_text()
+    assert block.locator("li.finding i").count() == 0  # markup shown as text
+    above, matrix = block.bounding_box(), page.locator("#matrix").bounding_box()
+    assert above is not None and matrix is not None
+    assert above["y"] + above["height"] <= matrix["y"]  # above the matrix
+    # an explained case's link opens its page at the mutant's section
+    first.locator("p.explains a", has_text=CAUSE_CASES[0]).click()
+    page.wait_for_url(f"**/cases/{case_filename(CAUSE_CASES[0])}#t-mutant")
+    assert page.locator("section#t-mutant .likely-cause").is_visible()
+    assert o.problems == [] and o.dialogs == []
+
+
+def test_case_page_shows_the_mistaken_reference_beside_the_target(
+        context: Any, report: tuple[Path, Run]) -> None:
+    run_dir, _ = report
+    o = _open(context, run_dir / "cases" / case_filename(KNOWN_CASE))
+    sec = o.page.locator("section#t-mutant")
+    cause = sec.locator(".likely-cause")
+    assert cause.is_visible()
+    assert cause.locator(".matches").inner_text() == f"Matches: {CAUSE_TITLE}"
+    assert CAUSE_FIX in cause.inner_text()
+    mistaken = sec.locator('.panels img[data-key="mistaken_reference"]')
+    target = sec.locator('.panels img[data-key="target"]')
+    mistaken.scroll_into_view_if_needed()
+    assert mistaken.is_visible()
+    assert mistaken.evaluate("e => e.complete && e.naturalWidth") == 16
+    assert mistaken.get_attribute("src") != target.get_attribute("src")
+    figure = mistaken.locator("xpath=ancestor::figure[1]")
+    assert "Reference with this mistake" in figure.inner_text()
+    # the panel right after the target's, on the same row
+    before = figure.locator("xpath=preceding-sibling::figure[1]//img").get_attribute("data-key")
+    assert before == "target"
+    a, b = target.bounding_box(), mistaken.bounding_box()
+    assert a is not None and b is not None and abs(a["y"] - b["y"]) < 1 and b["x"] > a["x"]
+    assert o.page.locator("section#t-copy .likely-cause").count() == 0
+    assert o.problems == [] and o.dialogs == []

@@ -12,6 +12,7 @@ import base64
 import copy
 import json
 import re
+import shutil
 import xml.etree.ElementTree as ET
 from dataclasses import fields
 from html import escape as html_escape
@@ -19,6 +20,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
+import markupsafe
 import numpy as np
 import pytest
 
@@ -52,6 +54,50 @@ TARGETS = ("copy", "mutant", "nosupport")
 BIG_CASE = "report.size.large_image"
 LOG = ("Traceback (most recent call last):\n  <module> & friends\n"
        "\x1b[31mSegmentation fault\x1b[0m\x00")
+#: The likely cause planted on the mutant (a one-column shift is what it does), the cases
+#: its frames match it on, and a second, less likely finding whose text is markup.
+CAUSE_TITLE = "Samples each pixel at its corner, not its centre"
+CAUSE_FIX = "Test coverage at (x + 0.5, y + 0.5), the pixel's centre"
+CAUSE_READS = "Course: Standard Graphics Pipeline — Rasterization; OpenGL 4.6 §14.6"
+CAUSE_CASES = (KNOWN_CASE, XSS_CASE)
+CONTRADICTED = "color.srgb.half_grey"
+SECOND_TITLE = "Writes linear values <i>unencoded</i> & swaps red and blue"
+ABSENT_CASE = "cases.not.in.this.run"
+FINDINGS = [
+    Finding("mutant", "pixel-corner-sampling", CAUSE_TITLE,
+            "Edges are half a pixel off, so pixels along them are drawn or missed. "
+            "What to change: the sample point. Where to read: the rasterization slides.",
+            CAUSE_FIX, CAUSE_READS, list(CAUSE_CASES), [CONTRADICTED], 0.9, rank=1),
+    Finding("mutant", "no-srgb-encoding+swapped-channels", SECOND_TITLE,
+            "Colours are too dark and red is where blue should be.",
+            "Encode with the sRGB curve and write RGBA in order", "OpenGL 4.6 §17.3.7",
+            ["shade.phong.highlight_sphere", ABSENT_CASE], [], 0.3, rank=2, kind="pair",
+            parts=["no-srgb-encoding", "swapped-channels"]),
+]
+
+
+def cause_of(result: Result) -> dict[str, Any]:
+    """The diagnosis the runner gives a frame that matches the planted cause."""
+    return {"mistake": "pixel-corner-sampling", "title": CAUSE_TITLE, "fix": CAUSE_FIX,
+            "reads": CAUSE_READS, "kind": "catalogue", "score": 0.95, "verdict": "pass"}
+
+
+def shifted(ref: np.ndarray) -> np.ndarray:
+    """The reference rendered with the planted cause: one column to the right."""
+    out = ref.copy()
+    out[:, 1:] = ref[:, :-1]
+    return out
+
+
+def _plant_the_cause(run_dir: Path, results: list[Result]) -> None:
+    """The mutant's results of :data:`CAUSE_CASES` match the planted cause: each gets its
+    diagnosis and the reference rendered with it (the array role mistaken_reference)."""
+    for r in results:
+        if r.target == "mutant" and r.case_id in CAUSE_CASES:
+            ref = np.load(run_dir / r.arrays["reference"])
+            r.arrays.update(_save(run_dir, r.case_id, r.target,
+                                  {"mistaken_reference": shifted(ref)}))
+            r.diagnosis = cause_of(r)
 
 
 def _maps(ref: np.ndarray, tgt: np.ndarray, coverage: np.ndarray, lo: np.ndarray,
@@ -173,6 +219,7 @@ def build_run_folder(run_dir: Path) -> Run:
                            ref, ref.copy(), frame))
     results.append(_result(XSS_CASE, "mutant", "rasterization", XSS_TITLE, why, run_dir,
                            ref, bad, frame))
+    _plant_the_cause(run_dir, results)
     results.append(Result(XSS_CASE, "nosupport", "rasterization", XSS_TITLE, "error",
                           reason="the target crashed (exit code -11) <b>!</b>",
                           failures=["no output"], log=LOG,
@@ -200,7 +247,7 @@ def build_run_folder(run_dir: Path) -> Run:
             "versions": {"renderconf": "0.1.0", "numpy": np.__version__},
             "renderers": {"copy": "the reference, copied", "mutant": "a perturbed reference",
                           "nosupport": "a renderer without blending"}}
-    run = Run(meta, results)
+    run = Run(meta, results, [f.as_dict() for f in FINDINGS])
     run.save(run_dir / "results.json")
     return run
 
@@ -290,7 +337,7 @@ def test_case_text_is_escaped_everywhere(report: tuple[Path, Run]) -> None:
         html = path.read_text(encoding="utf-8")
         assert "<script>alert" not in html and "<script>x()" not in html, path
         assert "<b>bold</b>" not in html and "<em>must</em>" not in html
-        assert "<b>!</b>" not in html
+        assert "<b>!</b>" not in html and "<i>unencoded</i>" not in html
         assert len(re.findall(r"<script\b", html)) == (1 if path.name == "index.html"
                                                        else 1 + html.count('class="section-data"'))
     page = _parse(run_dir / "cases" / case_filename(XSS_CASE))
@@ -307,7 +354,8 @@ def test_pages_are_self_contained(report: tuple[Path, Run]) -> None:
         page = _parse(path)
         for ref in page.srcs:
             assert not ref.startswith("<"), (path, ref)
-            assert re.match(r"^(data:image/png;base64,|#|cases/|\.\./index\.html$)", ref), ref
+            assert re.match(r"^(data:image/png;base64,|#|cases/|\.\./index\.html(#[\w.-]+)?$)",
+                            ref), ref
         html = path.read_text(encoding="utf-8")
         assert "http://" not in html and "https://" not in html
         assert "@import" not in html and "url(" not in html
@@ -483,7 +531,9 @@ def test_junit(report: tuple[Path, Run], tmp_path: Path) -> None:
             assert outcome == expected.get(r.verdict, [])
             if r.verdict == "fail":
                 f = tc.find("failure")
-                assert f is not None and f.get("message") == r.reason
+                cause = (f"; likely cause: {CAUSE_TITLE} — {CAUSE_FIX}" if r.diagnosis
+                         else "")
+                assert f is not None and f.get("message") == r.reason + cause
                 assert (f.text or "") == "\n".join(r.failures)
             if r.verdict == "not-supported":
                 s = tc.find("skipped")
@@ -498,6 +548,144 @@ def test_junit(report: tuple[Path, Run], tmp_path: Path) -> None:
                and tc.find("error") is not None)
     text = err.find("error").text or ""  # type: ignore[union-attr]
     assert "\\x1b[31mSegmentation fault" in text and "\\x00" in text
+
+
+def test_junit_carries_the_likely_cause(report: tuple[Path, Run], tmp_path: Path) -> None:
+    _, run = report
+    root = ET.parse(write_junit(run, tmp_path / "junit.xml")).getroot()
+    suites = {s.get("name"): s for s in root.findall("testsuite")}
+    # the suite names its most likely causes, before its test cases
+    mutant = suites["mutant"]
+    assert mutant[0].tag == "properties"
+    (top,) = mutant[0].findall("property")
+    assert top.get("name") == "likely_causes"
+    assert top.get("value") == (f"1. {CAUSE_TITLE} (explains 2 cases, confidence high (90%)); "
+                                f"2. {SECOND_TITLE} (explains 2 cases, confidence low (30%))")
+    for name in ("copy", "nosupport"):  # no findings: no suite properties
+        assert suites[name].find("properties") is None
+    for tc in mutant.findall("testcase"):
+        props = {p.get("name"): p.get("value") for p in tc.iter("property")}
+        failure = tc.find("failure")
+        if tc.get("name") in CAUSE_CASES:
+            assert props["likely_cause"] == "pixel-corner-sampling"
+            assert props["likely_cause_title"] == CAUSE_TITLE
+            assert props["likely_cause_fix"] == CAUSE_FIX
+            assert props["likely_cause_reads"] == CAUSE_READS
+            assert failure is not None
+            assert (failure.get("message") or "").endswith(
+                f"; likely cause: {CAUSE_TITLE} — {CAUSE_FIX}")
+        else:
+            assert not any(k.startswith("likely_cause") for k in props)
+            if failure is not None:
+                assert "likely cause" not in (failure.get("message") or "")
+
+
+# --- likely causes -------------------------------------------------------------------------
+
+
+def _esc(text: str) -> str:
+    """``text`` as the pages' autoescaping writes it."""
+    return str(markupsafe.escape(text))
+
+
+def _between(html: str, start: str, end: str) -> str:
+    i = html.index(start)
+    return html[i:html.index(end, i)]
+
+
+def test_index_shows_each_targets_findings_above_the_matrix(report: tuple[Path, Run]) -> None:
+    run_dir, _ = report
+    html = (run_dir / "index.html").read_text(encoding="utf-8")
+    assert html.index('id="findings-mutant"') < html.index('id="matrix"')
+    assert 'id="findings-copy"' not in html and 'id="findings-nosupport"' not in html
+    block = _between(html, 'id="findings-mutant"', 'id="matrix"')
+    first, second = block.split('<li class="finding"')[1:]
+    assert 'data-rank="1"' in first and _esc(CAUSE_TITLE) in first
+    assert "Edges are half a pixel off" in first and "confidence high (90%)" in first
+    # what to change and where to read, since the explanation does not say them itself
+    assert _esc(CAUSE_FIX) in first and _esc(CAUSE_READS) in first
+    assert "Explains 2 cases" in first
+    for case_id in CAUSE_CASES:  # each explained case links to the mutant's section
+        assert f'href="cases/{case_filename(case_id)}#{target_anchor("mutant")}"' in first
+    assert "But 1 case that this mistake would break passes" in first
+    assert f'href="cases/{case_filename(CONTRADICTED)}#t-mutant"' in first
+    # the pair: its parts, its markup as text, and a case the run does not hold unlinked
+    assert "Two mistakes at once: no-srgb-encoding and swapped-channels" in second
+    assert _esc(SECOND_TITLE) in second
+    assert f"<code>{ABSENT_CASE}</code>" in second and f"{ABSENT_CASE}.html" not in second
+    assert "confidence low (30%)" in second
+    # a cell whose frame matches names it in its tooltip
+    assert f"likely cause: {_esc(CAUSE_TITLE)}" in html
+
+
+def test_case_page_shows_the_matched_mistake_beside_the_target(report: tuple[Path, Run]
+                                                                ) -> None:
+    run_dir, _ = report
+    html = (run_dir / "cases" / case_filename(KNOWN_CASE)).read_text(encoding="utf-8")
+    mutant = _between(html, 'id="t-mutant"', "</section>")
+    assert f"Matches: {_esc(CAUSE_TITLE)}" in mutant
+    assert _esc(CAUSE_FIX) in mutant and _esc(CAUSE_READS) in mutant
+    assert 'href="../index.html#findings-mutant"' in mutant
+    keys = re.findall(r'<div class="panels">.*', mutant, re.S)[0]
+    order = re.findall(r'data-key="([a-z_]+)"', keys)
+    assert order[:3] == ["reference", "target", "mistaken_reference"]  # beside the target
+    assert "Reference with this mistake" in mutant
+    ref = np.load(run_dir / f"arrays/{KNOWN_CASE}/mutant/reference.npy")
+    assert images.png_data_uri(images.frame_rgb8(shifted(ref))) in mutant
+    copy_section = _between(html, 'id="t-copy"', "</section>")
+    assert "Matches:" not in copy_section and "mistaken_reference" not in copy_section
+
+
+def test_results_without_findings_render_as_before(report: tuple[Path, Run], tmp_path: Path
+                                                   ) -> None:
+    """A results.json written before diagnosis (no findings, no diagnosis) renders, with
+    nothing about likely causes anywhere."""
+    run_dir, _ = report
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    document = json.loads((old / "results.json").read_text(encoding="utf-8"))
+    document.pop("findings")
+    for r in document["results"]:
+        r.pop("diagnosis")
+        r["arrays"].pop("mistaken_reference", None)
+    (old / "results.json").write_text(json.dumps(document), encoding="utf-8")
+    for page in [old / "index.html", *(old / "cases").glob("*.html")]:
+        page.unlink()
+    write_report(old)
+    for page in [old / "index.html", *(old / "cases").glob("*.html")]:
+        html = page.read_text(encoding="utf-8")
+        assert ">Likely causes<" not in html and "likely cause:" not in html
+        assert 'id="findings' not in html and 'class="likely-cause' not in html
+        assert "Matches:" not in html and "mistaken_reference" not in html
+    the_run = Run.load(old / "results.json")
+    xml = write_junit(the_run, old / "junit.xml").read_text(encoding="utf-8")
+    assert "likely_cause" not in xml
+
+
+def test_malformed_findings_are_left_out_not_raised(tmp_path: Path) -> None:
+    ref = np.zeros((4, 4, 4), np.float32)
+    arrays = _save(tmp_path, "a.b", "t", {"reference": ref, "target": ref,
+                                          "mistaken_reference": np.zeros((2, 2, 4),
+                                                                         np.float32)})
+    findings: list[Any] = [
+        "not a finding", {"title": "no mistake id"},
+        {"target": "t", "mistake": "y-flip", "confidence": "sure", "rank": "first",
+         "explains": "a.b"},
+    ]
+    run = Run({}, [Result("a.b", "t", "transform", "T", "fail", reason="r", arrays=arrays,
+                          diagnosis={"title": "no id"})], findings)
+    write_report(tmp_path, run)
+    index = (tmp_path / "index.html").read_text(encoding="utf-8")
+    block = _between(index, 'id="findings-t"', 'id="matrix"')
+    # the one usable entry, its id standing in for its title; nothing of the others
+    assert block.count('<li class="finding"') == 1 and "y-flip" in block
+    assert "confidence low (0%)" in block and "Explains 0 cases" in block
+    assert "no mistake id" not in index
+    page = (tmp_path / "cases" / "a.b.html").read_text(encoding="utf-8")
+    assert "Matches:" not in page
+    assert "mistaken_reference: shape (2, 2, 4) does not match the image (4×4)" in page
+    xml = write_junit(run, tmp_path / "junit.xml").read_text(encoding="utf-8")
+    assert "likely_cause\"" not in xml and "1. y-flip (explains 0 cases" in xml
 
 
 # --- JSON Schema -------------------------------------------------------------------------

@@ -5,6 +5,11 @@ The student's files name a hidden case only by id, title, stage, verdict and poi
 reason or a log can carry what the student's program printed, and the program is given
 the whole case. The gradebook's cells are escaped for spreadsheets and terminals
 (docs/security.md).
+
+Each file carries the submission's likely causes (its run's findings, docs/diagnosis.md)
+with the points each costs: score.json as ``findings``, Gradescope's results.json in its
+summary and its ``extra_data``, the score sheet as a section of its own, the gradebook as
+its "likely causes" column; a visible case says the mistake its frame matches.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from renderconf.model.case import STAGES
+from renderconf.reports.causes import TOP, cause_lines, confidence_text
 from renderconf.running.results import VERDICTS, write_json
 
 from .rubric import Rubric
@@ -61,6 +67,8 @@ def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
             if c.reason and not c.failures:  # else the reason is the first failures
                 lines.append(f"reason: {c.reason}")
             lines += [f"- {f}" for f in c.failures]
+            if c.likely_cause:
+                lines += cause_lines(c.likely_cause)
             if c.page:
                 lines.append(f"details and images: {c.page}")
             test["output"] = "\n".join(lines)
@@ -68,7 +76,7 @@ def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
     return {"score": round_points(score.score), "max_score": round_points(score.max_score),
             "output": _gradescope_summary(score, rubric), "visibility": "visible",
             "stdout_visibility": "hidden", "execution_time": round(score.seconds, 1),
-            "tests": tests}
+            "extra_data": {"findings": list(score.findings)}, "tests": tests}
 
 
 def _gradescope_summary(score: SubmissionScore, rubric: Rubric) -> str:
@@ -79,7 +87,29 @@ def _gradescope_summary(score: SubmissionScore, rubric: Rubric) -> str:
     if score.grader_error:
         summary.append("The grader failed on this submission; your instructor has been "
                        "told (score 0 until it is regraded).")
+    if score.findings:
+        summary.append("Likely causes (most likely first; fix the first and run again):")
+        for f in score.findings:
+            summary.append(f"{f['rank']}. {f['title']} ({_cost(f['points'])}; explains "
+                           f"{len(f['explains'])} case{'s' if len(f['explains']) != 1 else ''})")
+            summary += [f"   {line}" for line in _what_to_do(f)]
     return "\n".join(summary)
+
+
+def _cost(points: float) -> str:
+    """The points a likely cause costs, for people: ``−12.5 points``."""
+    return f"{_signed(points)} points" if points > 0 else "no points lost"
+
+
+def _what_to_do(finding: Mapping[str, Any]) -> list[str]:
+    """A finding's explanation, and its fix and reading where the explanation does not
+    say them already."""
+    text = finding["explanation"]
+    lines = [text] if text else []
+    for label, key in (("what to change", "fix"), ("where to read", "reads")):
+        if finding[key] and finding[key] not in text:
+            lines.append(f"{label}: {finding[key]}")
+    return lines
 
 
 def _counts_text(score: SubmissionScore) -> str:
@@ -106,6 +136,10 @@ def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
         max_score=f"{round_points(score.max_score):g}", counts=_counts_text(score),
         error=score.error, grader_error=bool(score.grader_error),
         report=any(not c.hidden for c in score.cases), verdicts=VERDICTS,
+        findings=[{**f, "cost": _cost(f["points"]), "what": _what_to_do(f),
+                   "confidence_text": confidence_text(f["confidence"]),
+                   "pages": {c.case_id: c.page for c in score.cases
+                             if c.case_id in f["explains"]}} for f in score.findings],
         stages=score.stages(), by_stage=by_stage, rubric_name=Path(rubric.file).name)
 
 
@@ -148,7 +182,7 @@ def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[l
     header = ["submission", "kind", "score", "max_score", "percent"]
     for s in stages:
         header += [s, f"{s} max"]
-    header += [*VERDICTS, "problem", "seconds"]
+    header += [*VERDICTS, "likely causes", "problem", "seconds"]
     rows = []
     for sc in scores:
         st = sc.stages()
@@ -158,9 +192,20 @@ def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[l
         for s in stages:
             row += [f"{st[s]['score']:g}", f"{st[s]['max_score']:g}"] if s in st else ["", ""]
         counts = sc.counts()
-        row += [counts[v] for v in VERDICTS] + [_problem(sc), f"{sc.seconds:.1f}"]
+        row += [counts[v] for v in VERDICTS] + [_causes_cell(sc), _problem(sc),
+                                                 f"{sc.seconds:.1f}"]
         rows.append(row)
     return header, rows
+
+
+def _causes_cell(sc: SubmissionScore, top: int = TOP) -> str:
+    """A submission's most likely causes on one line, each with the points it costs:
+    ``Samples pixels at their corners (−12.5); …``."""
+    return "; ".join(f"{f['title']} ({_signed(f['points'])})" for f in sc.findings[:top])
+
+
+def _signed(points: float) -> str:
+    return f"\u2212{round_points(points):g}" if points > 0 else "0"
 
 
 def _problem(sc: SubmissionScore) -> str:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import json
 import shutil
 import threading
 import time
@@ -37,7 +38,7 @@ from .exports import (
     write_submission_outputs,
 )
 from .rubric import Rubric
-from .scoring import SubmissionScore, score_results
+from .scoring import SubmissionScore, likely_causes, score_results
 from .submission import SUBMISSION_FILE, Submission, declined_cases, load_submission
 
 #: progress(submission name, the result of one case)
@@ -94,9 +95,23 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
             s.page = page.as_posix()
     result = SubmissionScore(sub.name, sub.kind, sum(s.points for s in scores),
                              sum(s.max_points for s in scores), scores, error=failure,
-                             seconds=time.perf_counter() - t0, judging=judging)
+                             seconds=time.perf_counter() - t0, judging=judging,
+                             findings=likely_causes(
+                                 run_findings(student / "report" / "results.json"),
+                                 sub.target, scores))
     write_submission_outputs(result, student, rubric)
     return result
+
+
+def run_findings(path: Path) -> list[Any]:
+    """The ``findings`` of the run whose results.json is ``path`` (docs/diagnosis.md); []
+    when it has none (a file written before diagnosis, a run that never started)."""
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    findings = document.get("findings") if isinstance(document, dict) else None
+    return findings if isinstance(findings, list) else []
 
 
 def _prepare(sub: Submission, stack: contextlib.ExitStack, rubric: Rubric,

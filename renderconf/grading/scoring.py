@@ -6,6 +6,10 @@ of the points for warn, 0 otherwise) and the points of :meth:`Rubric.points`. Un
 total; a case it *declined* (a feature it does not claim, its own not-supported answer)
 keeps its points and earns none, so that declining is never worth more than trying
 (docs/security.md).
+
+The likely causes of a submission's failures are its run's findings (docs/diagnosis.md),
+each with the points it costs: the points lost on the cases it explains
+(:func:`likely_causes`); each case says the mistake its frame matches.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from renderconf.model.case import STAGES, Case
+from renderconf.reports.causes import diagnosis_view, target_findings
 from renderconf.running.results import VERDICTS, Result
 
 from .rubric import Rubric
@@ -43,13 +48,17 @@ class CaseScore:
     page: str | None = None  # the case's page in report/, relative to the score sheet
     judged_as: str = ""  # the tolerance profile the rubric judged it with
     judged_by: str = ""  # what set that profile: "the case file" or the rubric's key
+    #: the known mistake the case's frame matches (mistake, title, fix, reads, …:
+    #: :func:`renderconf.reports.causes.diagnosis_view`), or None
+    likely_cause: dict[str, Any] | None = None
 
     def public(self) -> dict[str, Any]:
         """What the student's files may say: everything for a visible case; id, title,
         stage, verdict and points for a hidden one."""
         d = asdict(self)
         if self.hidden:
-            for k in ("credit", "reason", "failures", "page", "judged_as", "judged_by"):
+            for k in ("credit", "reason", "failures", "page", "judged_as", "judged_by",
+                      "likely_cause"):
                 d.pop(k)
         return d
 
@@ -67,6 +76,8 @@ class SubmissionScore:
     #: how it was judged beyond each case's profile: for a command submission, the
     #: precision the rubric judged it at and what its submission.toml claimed
     judging: dict[str, Any] = field(default_factory=dict)
+    #: the likely causes of its failures, most likely first (:func:`likely_causes`)
+    findings: list[dict[str, Any]] = field(default_factory=list)
 
     def counts(self) -> dict[str, int]:
         out = dict.fromkeys(VERDICTS, 0)
@@ -95,6 +106,7 @@ class SubmissionScore:
                 "error": self.error, "grader_error": bool(self.grader_error),
                 "seconds": round(self.seconds, 3), "counts": self.counts(),
                 "stages": self.stages(), "judging": self.judging,
+                "findings": list(self.findings),
                 "cases": [c.public() for c in self.cases]}
 
 
@@ -135,5 +147,31 @@ def score_results(rubric: Rubric, cases: Sequence[Case], results: Mapping[str, R
         out.append(CaseScore(c.id, c.case.title, c.stage, r.verdict, credit * points[c.id],
                              points[c.id], hidden=c.id in hidden, excluded=c.id in excluded,
                              credit=note, reason=r.reason, failures=list(r.failures),
-                             judged_as=profile, judged_by=source))
+                             judged_as=profile, judged_by=source,
+                             likely_cause=diagnosis_view(r.diagnosis)
+                             if r.verdict in ("fail", "warn", "error") else None))
+    return out
+
+
+#: What a score file keeps of a finding (docs/diagnosis.md), besides its points.
+FINDING_KEYS = ("mistake", "title", "explanation", "fix", "reads", "explains",
+                "contradicts", "confidence", "rank", "kind", "parts")
+
+
+def likely_causes(findings: Iterable[Any], target: str, cases: Sequence[CaseScore]
+                  ) -> list[dict[str, Any]]:
+    """The findings of ``target`` (a run's ``findings``), most likely first, each with
+    ``points``: what it costs, the points lost on the scored cases it explains (a case
+    explained by two findings counts for both). Cases it names that are not scored here
+    (hidden ones run apart) are left out of ``explains``, so that a student's file names
+    only the cases it shows."""
+    by_id = {c.case_id: c for c in cases if not c.hidden}
+    out = []
+    for f in target_findings(findings, target):
+        explains = [c for c in f["explains"] if c in by_id]
+        lost = sum(by_id[c].max_points - by_id[c].points for c in explains
+                   if not by_id[c].excluded)
+        out.append({**{k: f[k] for k in FINDING_KEYS}, "explains": explains,
+                    "contradicts": [c for c in f["contradicts"] if c in by_id],
+                    "points": round_points(lost)})
     return out
