@@ -38,7 +38,8 @@ CONFIG = EXAMPLE / "renderer.toml"
 #: variant → the compile-time switch that makes it wrong (examples/renderers/Makefile)
 SWITCHES = {"minirast": None, "minirast-affine": "NO_PERSPECTIVE",
             "minirast-nogamma": "NO_GAMMA", "minirast-noclip": "NO_CLIP",
-            "minirast-ties": "ALL_TIES_IN"}
+            "minirast-ties": "ALL_TIES_IN", "minirast-corners": "PIXEL_CORNERS",
+            "minirast-yflip": "ROWS_BOTTOM_UP", "minirast-blinn": "BLINN_FOR_PHONG"}
 #: variant → (the stage it breaks, cases of that stage it must fail)
 BROKEN = {
     "minirast-affine": ("interpolation", ["interp.smooth.tilted_gradient",
@@ -48,6 +49,12 @@ BROKEN = {
     "minirast-noclip": ("clipping", ["clip.near.floor_behind_camera"]),
     "minirast-ties": ("rasterization", ["raster.fill_rule.shared_diagonal",
                                         "raster.pixel_centre.vertices_on_centres"]),
+    "minirast-corners": ("rasterization", ["raster.pixel_centre.vertices_on_centres",
+                                           "raster.small.subpixel_triangles"]),
+    "minirast-yflip": ("transform", ["transform.viewport.offset",
+                                     "transform.orthographic.offcentre_box"]),
+    "minirast-blinn": ("shading", ["shade.phong.highlight_sphere",
+                                   "shade.phong.red_plastic_sphere"]),
 }
 #: Cases the correct renderer must cover at least (its claims may grow, never shrink
 #: below these): the unlit rasterization and interpolation cases the protocol can express,

@@ -1,6 +1,7 @@
 # The example renderer and its deliberately wrong variants, all from minirast.c.
 #
-#   make           build/minirast, build/minirast-affine, -nogamma, -noclip, -ties
+#   make           build/minirast, build/minirast-affine, -nogamma, -noclip, -ties,
+#                  -corners, -yflip, -blinn
 #   make clean     remove build/
 #
 # Needs a C11 compiler, cJSON (Debian: libcjson-dev) and libpng (libpng-dev).
@@ -12,7 +13,8 @@ LDLIBS := -lcjson -lpng -lm
 
 BUILD := build
 # variant name → the compile-time switch that makes it wrong
-VARIANTS := affine:NO_PERSPECTIVE nogamma:NO_GAMMA noclip:NO_CLIP ties:ALL_TIES_IN
+VARIANTS := affine:NO_PERSPECTIVE nogamma:NO_GAMMA noclip:NO_CLIP ties:ALL_TIES_IN \
+            corners:PIXEL_CORNERS yflip:ROWS_BOTTOM_UP blinn:BLINN_FOR_PHONG
 PROGRAMS := $(BUILD)/minirast $(foreach v,$(VARIANTS),$(BUILD)/minirast-$(word 1,$(subst :, ,$(v))))
 
 .PHONY: all clean

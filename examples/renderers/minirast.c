@@ -24,6 +24,9 @@
  *   -DNO_GAMMA        linear values stored whatever encoding the case asks for
  *   -DNO_CLIP         no clipping: a primitive with a vertex at w ≤ 0 is dropped whole
  *   -DALL_TIES_IN     every pixel centre exactly on an edge is drawn (no tie rule)
+ *   -DPIXEL_CORNERS   each pixel sampled at its corner (i, j), not its centre (i + ½, j + ½)
+ *   -DROWS_BOTTOM_UP  the image written in window order, bottom row first (never turned)
+ *   -DBLINN_FOR_PHONG Blinn's (nᵀh)₊^s computed where the course's Phong (rᵀv)₊^s is asked
  */
 #include <math.h>
 #include <stdint.h>
@@ -172,9 +175,16 @@ static void phong(const Ctx *cx, const Material *m, const double *p, const doubl
             double c = dot3(ml, axis);
             factor *= c >= cos(L->cutoff_deg * M_PI / 180.0) ? pow(fmax(c, 0.0), L->exponent) : 0.0;
         }
-        double nl = dot3(n, l), r[3];
+        double nl = dot3(n, l);
+#ifdef BLINN_FOR_PHONG
+        double h[3] = {l[0] + v[0], l[1] + v[1], l[2] + v[2]}; /* h = normalize(l + v) */
+        normalize3(h);
+        double spec = pow(fmax(dot3(n, h), 0.0), m->shininess);
+#else
+        double r[3];
         for (int i = 0; i < 3; i++) r[i] = 2.0 * nl * n[i] - l[i];
         double spec = pow(fmax(dot3(r, v), 0.0), m->shininess);
+#endif
         for (int i = 0; i < 3; i++)
             out[i] += L->amb[i] * m->A[i] +
                       factor * (L->dif[i] * m->D[i] * fmax(nl, 0.0) + L->spec[i] * m->S[i] * spec);
@@ -279,9 +289,16 @@ static void write_fragment(Ctx *cx, const DrawState *ds, int x, int y, double z,
 /* ---------- 3. rasterization -------------------------------------------------------------- */
 
 /* Snap a window coordinate to the 2^-8 grid, to nearest (ties to even), in units of
- * 2^-9 pixel: X = 2·rint(x·2^8). Pixel centre i + ½ is then (2i + 1)·2^8. */
+ * 2^-9 pixel: X = 2·rint(x·2^8). Pixel centre i + ½ is then (2i + 1)·2^8. SAMPLE is
+ * where in its pixel a pixel is sampled, in pixels: its centre, ½. */
 static int64_t snap(double x) { return 2 * (int64_t)rint(x * (1 << SUBPIXEL_BITS)); }
+#ifdef PIXEL_CORNERS
+#define SAMPLE 0.0
+static int64_t centre(int i) { return (int64_t)(2 * i) << SUBPIXEL_BITS; } /* the corner */
+#else
+#define SAMPLE 0.5
 static int64_t centre(int i) { return (int64_t)(2 * i + 1) << SUBPIXEL_BITS; }
+#endif
 
 /* The edge function of a → b at p: E = (b_x − a_x)(p_y − a_y) − (b_y − a_y)(p_x − a_x),
  * twice the signed area of (a, b, p); > 0 when p lies to the left of a → b. */
@@ -362,8 +379,9 @@ static void triangle(Ctx *cx, const DrawState *ds, const Vert v[3], const Vert *
         hi[c] = f[0][c] > f[1][c] ? f[0][c] : f[1][c];
         hi[c] = f[2][c] > hi[c] ? f[2][c] : hi[c];
     }
-    /* centres (2i+1)·2^8 inside [lo, hi]: i from ⌈(lo − 2^8)/2^9⌉ to ⌊(hi − 2^8)/2^9⌋ */
-    int64_t half = 1 << SUBPIXEL_BITS, i0, i1, j0, j1;
+    /* centres (2i+1)·2^8 = centre(i) inside [lo, hi]: i from ⌈(lo − centre(0))/2^9⌉ to
+     * ⌊(hi − centre(0))/2^9⌋ */
+    int64_t half = centre(0), i0, i1, j0, j1;
     i0 = (int64_t)ceil((double)(lo[0] - half) / UNIT);
     i1 = (int64_t)floor((double)(hi[0] - half) / UNIT);
     j0 = (int64_t)ceil((double)(lo[1] - half) / UNIT);
@@ -411,7 +429,7 @@ static void line(Ctx *cx, const DrawState *ds, const Vert v[2], const Vert *prov
     int j1 = (int)fmin(ceil(fmax(a[1], b[1]) + 2), cx->H - 1);
     for (int j = j0; j <= j1; j++)
         for (int i = i0; i <= i1; i++) {
-            double px = i + 0.5, py = j + 0.5, dist = INFINITY;
+            double px = i + SAMPLE, py = j + SAMPLE, dist = INFINITY;
             /* the L1 distance to the segment is convex and piecewise linear in t: its
              * minimum is at t = 0, t = 1, or where one of its two terms vanishes */
             double ts[4] = {0, 1, dx != 0 ? (px - a[0]) / dx : 0, dy != 0 ? (py - a[1]) / dy : 0};
@@ -870,6 +888,16 @@ int main(int argc, char **argv) {
     cJSON_ArrayForEach(d, get(job, "draws")) draw(&cx, d, P, V);
 
     const char *path = get(out, "path")->valuestring;
+#ifdef ROWS_BOTTOM_UP
+    /* the writers turn window rows (row 0 at the bottom) into file rows (top first);
+     * turned here beforehand, the file comes out bottom row first */
+    for (int y = 0; y < cx.H / 2; y++)
+        for (size_t x = 0; x < (size_t)cx.W * 4; x++) {
+            double *a = cx.color + (size_t)y * cx.W * 4 + x;
+            double *b = cx.color + (size_t)(cx.H - 1 - y) * cx.W * 4 + x, t = *a;
+            *a = *b, *b = t;
+        }
+#endif
     if (png) write_png(&cx, path);
     else if (exr) write_exr(&cx, path);
     else write_pfm(&cx, path);

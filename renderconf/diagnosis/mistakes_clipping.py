@@ -42,6 +42,14 @@ def lines_dropped_when_crossing(vertices: Array) -> clip.Clipped:
     return clip.Clipped(out.vertices[keep], out.source[keep], out.generated[keep])
 
 
+def _in_front_only(vertices: Array) -> clip.Clipped:
+    """The mistaken clipper: no clipping at all; a primitive with any vertex at
+    ``w ≤ 0`` (on or behind the eye) is dropped whole, every other is kept as it is."""
+    keep = np.flatnonzero(np.all(vertices[..., 3] > clip.W_EPSILON, axis=1))
+    kept = vertices[keep]
+    return clip.Clipped(kept, keep, np.zeros(kept.shape[:2], dtype=bool))
+
+
 MISTAKES: tuple[Mistake, ...] = (
     Mistake(
         id="no-near-clipping", stage="clipping",
@@ -52,6 +60,18 @@ MISTAKES: tuple[Mistake, ...] = (
         fix="Clip every primitive against z ≥ −w in clip space, interpolating all "
             "attributes at the new vertices, before dividing by w.",
         reads=CLIPPING, patches=((CLIP, "PLANES", PLANES_WITHOUT_NEAR),)),
+    Mistake(
+        id="behind-camera-dropped", stage="clipping",
+        title="Drops every triangle or line with a vertex behind the camera instead of "
+              "clipping it",
+        looks_like="A floor or a long line that passes the camera vanishes altogether as "
+                   "soon as one of its vertices is behind the eye; what is in front of the "
+                   "camera is missing too.",
+        fix="Do not throw such primitives away: clip them against the near plane "
+            "(z ≥ −w) in clip space, keep the part in front of the eye and interpolate its "
+            "attributes at the new vertices.",
+        reads=CLIPPING, patches=((CLIP, "clip_triangles", _in_front_only),
+                                 (CLIP, "clip_lines", _in_front_only))),
     Mistake(
         id="no-far-clipping", stage="clipping",
         title="Does not clip against the far plane",
