@@ -85,7 +85,7 @@ run: setup
 
 test: setup
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/pytest -n 2
+	$(VENV)/bin/pytest -n 2 --dist loadgroup
 
 bench: setup
 	$(VENV)/bin/python benchmarks/reference.py

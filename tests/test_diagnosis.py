@@ -33,6 +33,10 @@ from renderconf.reference_impl.pipeline import render
 from renderconf.running import runner
 from renderconf.running.results import Result, Run
 
+#: One worker runs the whole module (make test: pytest --dist loadgroup), so that its
+#: module-scoped renders are made once, not once per worker.
+pytestmark = pytest.mark.xdist_group("diagnosis")
+
 CAPS = ReferenceAdapter.capabilities
 BY_ID: dict[str, Case] = {c.id: c for c in load_library()}
 #: A few cases of each planted mistake's stage, and a few of others.

@@ -30,6 +30,10 @@ from renderconf.model.frame import Frame
 from renderconf.model.library import load_library
 from renderconf.running.runner import ReferenceCache, judged
 
+#: One worker runs the whole module (make test: pytest --dist loadgroup), so that its
+#: module-scoped renders are made once, not once per worker.
+pytestmark = pytest.mark.xdist_group("sensitivity")
+
 CASES: list[Case] = load_library()
 BY_ID: dict[str, Case] = {c.id: c for c in CASES}
 
@@ -217,22 +221,3 @@ def test_mutant_fails_a_case_of_its_stage(bench: Bench, mutant_cls: type[Mutant]
     assert caught, (f"mutant {m.name} ({m.description}) "
                     f"{'is not warned on' if weak else 'passes'} every {m.stage} case:\n"
                     f"{table}")
-
-
-def test_mutants_across_the_library(bench: Bench) -> None:
-    """Every mutant changes at least one image of the library; how many cases each fails
-    (printed, ``pytest -s`` shows the table)."""
-    rows, identities = [], []
-    for cls in MUTANTS:
-        m = cls()
-        outcomes = {c.id: bench.mutant(m, c) for c in CASES}
-        changed = sum(o.changed for o in outcomes.values())
-        caught = sorted(cid for cid, o in outcomes.items() if o.caught)
-        in_stage = [cid for cid in caught if BY_ID[cid].stage == m.stage]
-        rows.append(f"{m.name:34s} {m.stage:13s} changed {changed:3d}  fails {len(caught):3d}"
-                    f"/{len(CASES)}  in stage: {', '.join(in_stage) or '-'}")
-        if not changed:
-            identities.append(m.name)
-    print("\nmutant                             stage         images  cases failed")
-    print("\n".join(rows))
-    assert not identities, f"mutants that change no image of the library: {identities}"

@@ -8,7 +8,6 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,11 +17,12 @@ from oracle import expected_of
 
 from renderconf import cli as cli_module
 from renderconf.cli import cli
+from renderconf.diagnosis.model import Finding
 from renderconf.model.case import ID_MAX_LENGTH, CaseError, load_case
 from renderconf.model.library import LibraryError, load_library
 from renderconf.reference_impl import transform
 from renderconf.running.renderers import load_config
-from renderconf.running.results import Result
+from renderconf.running.results import Result, Run
 from renderconf.text import json_text, printable
 
 #: test_loader's valid case, with colours to break
@@ -346,8 +346,12 @@ def test_the_run_summary_escapes_reasons_and_target_names(
     result = Result(case_id="test.strict.base", target="evil[red]", stage="rasterization",
                     title="t", verdict="error", reason=reason)
 
-    cli_module._run_summary(SimpleNamespace(results=[result]), ["evil[red]"], tmp_path)
+    finding = Finding(target="evil[red]", mistake="y-flip", title="flips \x1b[2J[bold]up[/]",
+                      explanation="", fix="", reads="", explains=["test.strict.base"],
+                      contradicts=[], confidence=1.0)
+    cli_module._run_summary(Run({}, [result], [finding.as_dict()]), ["evil[red]"], tmp_path)
     out = capsys.readouterr().out
     assert "\x1b" not in out and "\x9b" not in out
     assert r"crashed: \x1b[1A\x1b[2Kpass \x9b1A [bold]done[/]" in out
     assert "evil[red]" in out
+    assert r"flips \x1b[2J[bold]up[/]" in out
