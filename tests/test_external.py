@@ -34,6 +34,7 @@ from conftest import SYSTEM_PYTHON
 from renderconf import adapters
 from renderconf.model.case import Case, CaseError
 from renderconf.model.library import load_library
+from renderconf.model.precision import Precision
 from renderconf.model.scene import resolve, scene_to_job
 from renderconf.running import runner
 from renderconf.running.renderers import load_config, parse_renderer
@@ -473,6 +474,17 @@ def test_a_pfm_renderer_does_not_claim_alpha_by_default_and_may_not_claim_it() -
     assert "alpha-output" in exr.capabilities.features
     with pytest.raises(CaseError, match="alpha-output needs float_format = 'exr'"):
         parse_renderer({"command": "x", "capabilities": {"features": ["alpha-output"]}})
+
+
+def test_a_renderer_file_may_claim_no_tie_rule_and_no_snapping() -> None:
+    """``tie_rule = "unknown"`` and ``subpixel_bits = "float"`` are the precision of a
+    rasterizer that declares neither (docs/external.md)."""
+    caps = {"subpixel_bits": "float", "tie_rule": "unknown"}
+    target = adapters.create("u", {"command": command("clear"), "capabilities": caps})
+    assert target.capabilities.precision == Precision(None, None)
+    snapped = adapters.create("s", {"command": command("clear"),
+                                    "capabilities": {"subpixel_bits": 4}})
+    assert snapped.capabilities.precision == Precision(4, "left-bottom")
 
 
 def test_a_worker_killed_at_the_runners_timeout_leaves_no_temporary_files(

@@ -65,6 +65,10 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
+#: What a renderer file says for a rasterizer whose tie rule it does not know.
+UNKNOWN_TIE_RULE = "unknown"
+
+
 class Claims(_Strict):
     """What a renderer says it can express and how it rasterizes."""
 
@@ -74,6 +78,8 @@ class Claims(_Strict):
     #: its fixed-point subpixel precision, or "float" (no snapping: a ray tracer)
     subpixel_bits: Annotated[int, Field(ge=0, le=MAX_SUBPIXEL_BITS)] | Literal["float"] = \
         DEFAULT_SUBPIXEL_BITS
+    #: the rule for pixel centres exactly on an edge (renderconf/model/precision.py), or
+    #: "unknown": every such centre may then go either way (docs/precision.md)
     tie_rule: str = DEFAULT_TIE_RULE
     #: a tolerance profile every case is judged with (e.g. "perceptual")
     judged_as: CaseProfile | None = None
@@ -91,15 +97,18 @@ class Claims(_Strict):
     @field_validator("tie_rule")
     @classmethod
     def _tie(cls, v: str) -> str:
-        if v not in TIE_RULES:
-            raise ValueError(f"expected one of {', '.join(TIE_RULES)}, got {v!r}")
+        if v not in TIE_RULES and v != UNKNOWN_TIE_RULE:
+            raise ValueError(f"expected one of {', '.join(TIE_RULES)} or "
+                             f"{UNKNOWN_TIE_RULE!r}, got {v!r}")
         return v
 
     @property
     def precision(self) -> Precision:
-        """What it claims about its rasterizer (``"float"``: unsnapped)."""
+        """What it claims about its rasterizer (``"float"``: unsnapped; ``"unknown"``: no
+        tie rule)."""
         bits = self.subpixel_bits
-        return Precision(None if bits == "float" else bits, self.tie_rule)
+        tie = None if self.tie_rule == UNKNOWN_TIE_RULE else self.tie_rule
+        return Precision(None if bits == "float" else bits, tie)
 
 
 _DEFAULT_LIMITS = sandbox.Limits()
