@@ -34,15 +34,13 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from renderconf.adapters.reference import ReferenceAdapter
 from renderconf.diagnosis import matching
 from renderconf.diagnosis.catalogue import CATALOGUE
 from renderconf.diagnosis.worker import MistakePool
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
-from renderconf.model.frame import Frame
+from renderconf.model.frame import Frame, identical
 from renderconf.model.library import find_cases, load_library
 from renderconf.running.results import Result
 from renderconf.running.runner import ReferenceCache, judged
@@ -88,18 +86,6 @@ class Confusion:
                 "confused": [list(c) for c in self.confused()]}
 
 
-def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
-    if a is None or b is None:
-        return a is None and b is None
-    return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
-
-
-def same_frame(a: Frame, b: Frame) -> bool:
-    """Whether two frames hold the same arrays (colour, depth, stencil) bit for bit."""
-    return (_same(np.asarray(a.color), np.asarray(b.color)) and _same(a.depth, b.depth)
-            and _same(a.stencil, b.stencil))
-
-
 def judge_result(case: Case, target: str, frame: Frame, references: ReferenceCache
                  ) -> Result:
     """The result of a planted target's ``frame`` of ``case``, judged as the runner judges
@@ -136,7 +122,7 @@ class Planter:
                 continue
             frame = soon[case.id].result()
             ref_frame, ref_result = self.reference(case)
-            if same_frame(frame, ref_frame):
+            if identical(frame, ref_frame):
                 result = dataclasses.replace(ref_result, target=mistake_id)
             else:
                 result = judge_result(case, mistake_id, frame, self.references)

@@ -20,7 +20,7 @@ from renderconf.diagnosis.catalogue import CATALOGUE, UnknownMistake, by_id, ids
 from renderconf.diagnosis.model import STAGES, Mistake
 from renderconf.judge import judge
 from renderconf.model.case import Case
-from renderconf.model.frame import Frame
+from renderconf.model.frame import Frame, identical
 from renderconf.model.library import load_library
 from renderconf.model.precision import GL
 from renderconf.model.profiles import REFERENCE_PROFILES
@@ -56,12 +56,6 @@ class References:
 @pytest.fixture(scope="module")
 def references() -> References:
     return References()
-
-
-def _differs(a: Frame, b: Frame) -> bool:
-    return not (np.array_equal(a.color, b.color, equal_nan=True)
-                and np.array_equal(a.depth, b.depth, equal_nan=True)
-                and np.array_equal(a.stencil, b.stencil))
 
 
 # --------------------------------------------------------------------------------------
@@ -126,7 +120,7 @@ def test_by_id() -> None:
 def test_changes_a_case_of_the_library(mistake: Mistake, references: References) -> None:
     ordered = sorted(CASES, key=lambda c: c.stage != mistake.stage)  # its own stage first
     for case in ordered:
-        if _differs(mistaken.frame(mistake, case), references(case)):
+        if not identical(mistaken.frame(mistake, case), references(case)):
             return
     pytest.fail(f"{mistake.id} changes no image of the library")
 
@@ -244,8 +238,8 @@ def test_combined_makes_both(references: References) -> None:
         by_hand = render(by_id("no-srgb-encoding").transform(darks)).frame  # type: ignore[misc]
     np.testing.assert_array_equal(made.color, by_hand.color)
     for single in ("no-srgb-encoding", "truncating-unorm8"):
-        assert _differs(made, mistaken.frame(by_id(single), darks)), single
-    assert _differs(made, references(darks))
+        assert not identical(made, mistaken.frame(by_id(single), darks)), single
+    assert not identical(made, references(darks))
 
 
 def test_combined_refuses_what_cannot_be_made_together() -> None:

@@ -24,7 +24,8 @@ ALLOWED: dict[str, set[str]] = {
     # hands diagnosis a run's results and reads its findings back
     "renderconf.diagnosis": {"renderconf.model", "renderconf.reference_impl",
                              "renderconf.expectation", "renderconf.judge",
-                             "renderconf.running.results", "renderconf.imageio"},
+                             "renderconf.running.results", "renderconf.running.processes",
+                             "renderconf.imageio"},
     # an external program's renderer file and its sandbox are what the external adapter runs
     "renderconf.adapters": {"renderconf.model", "renderconf.imageio",
                             "renderconf.running.sandbox", "renderconf.running.renderers"},

@@ -17,7 +17,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import pytest
 from mutants import MUTANTS, FloatOutputIn_8Bit, Mutant, TruncatingUnorm8
 
@@ -26,7 +25,7 @@ from renderconf.adapters.reference import ReferenceAdapter
 from renderconf.diagnosis import mistaken
 from renderconf.diagnosis.catalogue import CATALOGUE, by_id
 from renderconf.model.case import STAGES, Case
-from renderconf.model.frame import Frame
+from renderconf.model.frame import Frame, identical
 from renderconf.model.library import load_library
 from renderconf.running.runner import ReferenceCache, judged
 
@@ -80,16 +79,6 @@ class Outcome:
         return text + (f" — {self.reason[:160]}" if self.reason else "")
 
 
-def _same(a: Frame, b: Frame) -> bool:
-    def eq(x: np.ndarray | None, y: np.ndarray | None) -> bool:
-        if x is None or y is None:
-            return x is None and y is None
-        return x.shape == y.shape and bool(np.array_equal(x, y, equal_nan=True))
-
-    return (a.encoding == b.encoding and eq(a.color, b.color) and eq(a.depth, b.depth)
-            and eq(a.stencil, b.stencil))
-
-
 class Bench:
     """Renders and judgements, each made once: the reference target and every mutant."""
 
@@ -121,7 +110,7 @@ class Bench:
         if key not in self._mutants:
             frame = mutant.render(case)
             ref = self.reference(case)
-            if _same(frame, self.frame(case)):
+            if identical(frame, self.frame(case)):
                 outcome = Outcome(ref.verdict, ref.reason, ref.failing, changed=False)
             else:
                 verdict, reason, failing = self._judge(case, frame)

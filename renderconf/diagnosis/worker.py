@@ -15,19 +15,16 @@ and a hash of its whole content, as the runner's reference cache is (docs/design
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import signal
 import threading
-from collections.abc import Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
-from multiprocessing import get_context, resource_tracker
+from multiprocessing import get_context
 from typing import Any
 
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
 from renderconf.model.precision import Precision
 from renderconf.model.profiles import REFERENCE_PROFILES
+from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
 
 #: What a pool renders: the catalogue ids of one mistake (a pair: two ids, made with
 #: :func:`~renderconf.diagnosis.mistaken.combined`), or ``()`` for the unchanged reference
@@ -38,8 +35,7 @@ Spec = tuple[str, ...]
 def _initialise() -> None:
     """In each worker: leave Ctrl-C to the parent (it closes the pool itself; the process
     was started with SIGINT blocked), and allow patches — in this process only."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    leave_sigint_to_parent()
     from renderconf.diagnosis import mistaken
 
     mistaken.allow_patches()
@@ -76,24 +72,6 @@ def _frame(spec: Spec, case: Case) -> Frame:
     return mistaken.frame(_mistake(spec), case)
 
 
-@contextlib.contextmanager
-def _sigint_blocked() -> Iterator[None]:
-    """SIGINT blocked in this thread while a worker may be started: the spawned interpreter
-    inherits the mask, so a Ctrl-C while it imports waits for :func:`_initialise` to ignore
-    it. The resource tracker is started first (starting it unblocks SIGINT)."""
-    resource_tracker.ensure_running()
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-def content_key(case: Case) -> str:
-    """The case's id and a hash of its whole content (two versions never share one)."""
-    return case.id + "\0" + hashlib.sha256(case.model_dump_json().encode()).hexdigest()
-
-
 class MistakePool:
     """``jobs`` spawned processes (at least one, started on the first request) that render
     mistaken references, and the cache of what they made. Thread-safe; use it as a context
@@ -123,7 +101,7 @@ class MistakePool:
                     self._executor = ProcessPoolExecutor(
                         max_workers=self.jobs, mp_context=get_context("spawn"),
                         initializer=_initialise)
-                with _sigint_blocked():
+                with sigint_blocked():
                     future = self._executor.submit(fn, *args)
                 self._futures[key] = future
         return future
@@ -131,7 +109,7 @@ class MistakePool:
     def expected_soon(self, spec: Spec, case: Case, precision: Precision
                       ) -> Future[dict[str, ReferenceFrame]]:
         """:meth:`expected`, started and not waited for (ask for many, then read them)."""
-        key = ("expected", tuple(spec), content_key(case), precision)
+        key = ("expected", tuple(spec), case.content_key, precision)
         return self._submit(key, _expected, tuple(spec), case, precision, REFERENCE_PROFILES)
 
     def expected(self, spec: Spec, case: Case, precision: Precision
@@ -143,7 +121,7 @@ class MistakePool:
 
     def frame_soon(self, spec: Spec, case: Case) -> Future[Frame]:
         """:meth:`frame`, started and not waited for."""
-        return self._submit(("frame", tuple(spec), content_key(case)), _frame, tuple(spec),
+        return self._submit(("frame", tuple(spec), case.content_key), _frame, tuple(spec),
                             case)
 
     def frame(self, spec: Spec, case: Case) -> Frame:

@@ -15,6 +15,7 @@ Conventions fixed here and used everywhere:
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 import tomllib
@@ -540,6 +541,12 @@ class Case(_Strict):
     @property
     def id(self) -> str:
         return self.case.id
+
+    @property
+    def content_key(self) -> str:
+        """The id and a hash of the whole content: what caches of rendered frames are keyed
+        by, so that two versions of a case never share one."""
+        return self.id + "\0" + hashlib.sha256(self.model_dump_json().encode()).hexdigest()
 
     @property
     def stage(self) -> str:

@@ -67,3 +67,18 @@ class Expectation:
     allowance: np.ndarray
     edge: np.ndarray
     s: int
+
+
+def _identical_arrays(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
+
+
+def identical(a: Frame, b: Frame) -> bool:
+    """Whether two frames are the same bit for bit: encoding, colour, depth and stencil
+    (NaN equal to NaN)."""
+    return a.encoding == b.encoding and all(
+        _identical_arrays(x, y) for x, y in ((a.color, b.color), (a.depth, b.depth),
+                                             (a.stencil, b.stencil)))

@@ -26,13 +26,11 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import fcntl
-import hashlib
 import json
 import multiprocessing as mp
 import os
 import platform
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -54,6 +52,7 @@ from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Expectation, Frame, ReferenceFrame
 from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
+from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
 from renderconf.running.results import (
     FILE_MODE,
     SCHEMA_ID,
@@ -87,10 +86,9 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
     ``scratch``, which the parent removes even when it has to kill the worker.
 
     A Ctrl-C is the parent's to handle (it stops its workers itself): the process was
-    started with SIGINT blocked (:func:`_start_without_sigint`), and ignoring it here drops
-    one that came while the interpreter was still starting."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    started with SIGINT blocked (:func:`~renderconf.running.processes.sigint_blocked`), and
+    ignoring it here drops one that came while the interpreter was still starting."""
+    leave_sigint_to_parent()
     os.environ["TMPDIR"] = scratch
     tempfile.tempdir = None
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -125,25 +123,6 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
         except Exception as exc:  # one case's failure is that case's error
             conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
     adapter.close()
-
-
-def _start_without_sigint(proc: Any) -> None:
-    """Start the process ``proc`` with SIGINT blocked. The spawned interpreter inherits the
-    signal mask through ``exec``, so a Ctrl-C sent to the whole process group while it is
-    still importing (before :func:`_worker_main` can ignore it) waits there instead of
-    ending it with a KeyboardInterrupt traceback. Only the calling thread's mask changes,
-    and only while the process starts; a SIGINT meant for this process is delivered after.
-
-    Starting a process first starts multiprocessing's resource tracker if it is not
-    running, and that unblocks SIGINT when done: so it is started before the mask is set."""
-    from multiprocessing import resource_tracker
-
-    resource_tracker.ensure_running()
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        proc.start()
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _new_log(path: Path) -> None:
@@ -207,7 +186,8 @@ class TargetProcess:
             self._proc = ctx.Process(target=_worker_main,
                                      args=(self.target, self.options, child, str(self._log),
                                            self._scratch), daemon=True)
-            _start_without_sigint(self._proc)
+            with sigint_blocked():
+                self._proc.start()
         finally:
             child.close()
         return parent
@@ -347,11 +327,6 @@ class ReferenceCache:
                 self._pending.pop(key, None)
         return value
 
-    @staticmethod
-    def _content(case: Case) -> str:
-        """The case's id and a hash of its whole content (two versions never share one)."""
-        return case.id + "\0" + hashlib.sha256(case.model_dump_json().encode()).hexdigest()
-
     def get(self, case: Case, caps: Capabilities, profile: str) -> ReferenceFrame:
         """The reference's frame of ``case`` with the intervals of ``profile`` and the
         coverage classes of the target's precision ``caps.precision``."""
@@ -359,7 +334,7 @@ class ReferenceCache:
 
         def make() -> ReferenceFrame:
             return expected_frame(case, caps.precision, profile)
-        return self._cached((self._content(case), caps.precision, profile), make)
+        return self._cached((case.content_key, caps.precision, profile), make)
 
     def expected(self, case: Case, caps: Capabilities) -> dict[str, ReferenceFrame]:
         """Reference profile → the reference frame, for each profile the judge reads."""
@@ -370,7 +345,7 @@ class ReferenceCache:
         (:func:`renderconf.expectation.statistical.expectation`)."""
         from renderconf.expectation import statistical
 
-        return self._cached((self._content(case), STATISTICAL),
+        return self._cached((case.content_key, STATISTICAL),
                             lambda: statistical.expectation(case))
 
     def __len__(self) -> int:
