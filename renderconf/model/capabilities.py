@@ -55,6 +55,10 @@ def requirements(case: Case) -> set[str]:
     if sh.color_material != "none" and sh.model != "unlit":
         need.add("color-material")
     if sh.model != "unlit":
+        if sh.two_sided:
+            need.add("two-sided-lighting")
+        if not sh.normalize:
+            need.add("unnormalized-normals")
         if len(case.light) > 1:
             need.add("multiple-lights")
         for light in case.light:
@@ -77,6 +81,8 @@ def _mesh_needs(mesh: Mesh, out: Output) -> set[str]:
     """What one draw call needs: its primitive and the fixed-function state it sets."""
     need: set[str] = set()
     st = mesh.state
+    if mesh.color_space == "cie-xyz":
+        need.add("xyz-colors")
     if mesh.primitive == "lines":
         need.add("lines")
         if round(st.line_width) > 1:

@@ -348,6 +348,11 @@ class Mesh(_Strict):
     indices: list[list[Annotated[int, Field(ge=0)]]] | None = None
     model: Mat4 = IDENTITY
     material: str | None = None
+    #: the GL_BACK material under two-sided lighting (GL 2.1 §2.14.1); default: ``material``
+    back_material: str | None = None
+    #: what ``colors`` (or a generator's ``color``) are given in: linear sRGB, or CIE 1931
+    #: XYZ tristimulus values (D65-relative, white Y = 1), which a renderer converts
+    color_space: Literal["linear-srgb", "cie-xyz"] = "linear-srgb"
     generator: Generator | None = None
     state: State = State()
 
@@ -489,6 +494,12 @@ class Shading(_Strict):
     color_material: Literal[
         "none", "ambient", "diffuse", "specular", "emission", "ambient_and_diffuse"
     ] = "none"
+    #: GL_LIGHT_MODEL_TWO_SIDE (GL 2.1 §2.14.1): a back-facing polygon is lit with the
+    #: reversed normal and the back material; false, it is lit like the front
+    two_sided: bool = False
+    #: GL_NORMALIZE: normals are renormalized after the normal matrix (and, per fragment,
+    #: after interpolation); false, they are used with the length they have
+    normalize: bool = True
 
     @field_validator("scene_ambient")
     @classmethod
@@ -554,12 +565,18 @@ class Case(_Strict):
 
     @model_validator(mode="after")
     def _references(self) -> Case:
-        for i, mesh in enumerate(self.mesh):
-            if mesh.material is not None and mesh.material not in self.materials:
-                known = ", ".join(sorted(self.materials)) or "none defined"
-                raise ValueError(f"mesh[{i}].material: expected a name in [materials] "
-                                 f"({known}), got {mesh.material!r}")
         lit = self.shading.model != "unlit"
+        for i, mesh in enumerate(self.mesh):
+            for key in ("material", "back_material"):
+                name = getattr(mesh, key)
+                if name is not None and name not in self.materials:
+                    known = ", ".join(sorted(self.materials)) or "none defined"
+                    raise ValueError(f"mesh[{i}].{key}: expected a name in [materials] "
+                                     f"({known}), got {name!r}")
+            if mesh.back_material is not None and not (lit and self.shading.two_sided):
+                raise ValueError(f"mesh[{i}].back_material: a back material is used only "
+                                 "under two-sided lighting: expected [shading] two_sided = "
+                                 "true and a lit model")
         if lit and isinstance(self.camera, ClipCamera):
             raise ValueError(f"shading.model: '{self.shading.model}' lights in world space "
                              "and needs a camera of type perspective, orthographic or matrices")

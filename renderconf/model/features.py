@@ -46,4 +46,8 @@ FEATURES: dict[str, str] = {
     "orthographic-camera": "an orthographic camera",
     "color-mask": "colour write masks",
     "color-material": "material colours taken from the vertex colours (glColorMaterial)",
+    "two-sided-lighting": "two-sided lighting (GL_LIGHT_MODEL_TWO_SIDE): back faces lit with "
+                          "the reversed normal and their own material",
+    "unnormalized-normals": "normals used with the length they have (no GL_NORMALIZE)",
+    "xyz-colors": "vertex colours given as CIE XYZ, converted to linear sRGB",
 }

@@ -46,6 +46,17 @@ class Draw:
     model: Array  # 4×4
     material: Material
     state: State
+    #: the material of back-facing polygons under two-sided lighting (``material`` when the
+    #: mesh names none)
+    back_material: Material | None = None
+    #: what ``colors`` are in: ``linear-srgb``, or ``cie-xyz`` (RGB = CIE XYZ, alpha as is),
+    #: converted by the renderer (docs/cases.md, ``color_space``)
+    color_space: str = "linear-srgb"
+
+    @property
+    def back(self) -> Material:
+        """The material lighting the back of this draw's polygons under two-sided lighting."""
+        return self.material if self.back_material is None else self.back_material
 
 
 @dataclass(frozen=True)
@@ -231,6 +242,8 @@ def resolve_mesh(index: int, mesh: Mesh, case: Case) -> Draw:
         model=np.array(mesh.model, dtype=np.float64),
         material=material,
         state=mesh.state,
+        back_material=case.materials[mesh.back_material] if mesh.back_material else None,
+        color_space=mesh.color_space,
     )
 
 
@@ -299,6 +312,8 @@ def scene_to_job(scene: Scene, output_path: str | None = None,
                 "normals": _listify(d.normals),
                 "indices": _listify(d.indices),
                 "material": d.material.model_dump(mode="json"),
+                "back_material": d.back.model_dump(mode="json"),
+                "color_space": d.color_space,
                 "state": d.state.model_dump(mode="json", by_alias=True),
             }
             for d in scene.draws
