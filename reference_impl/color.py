@@ -227,3 +227,23 @@ def luminance(rgb: Array) -> Array:
     row of :data:`LINEAR_SRGB_TO_XYZ`; BT.709). ``(..., 3|4)`` → ``(...)``; alpha ignored."""
     rgb = np.asarray(rgb, dtype=np.float64)[..., :3]
     return rgb @ LINEAR_SRGB_TO_XYZ[1]
+
+
+def vertex_colors_linear(rgba: Array, color_space: str) -> Array:
+    """A draw's vertex colours ``(N, 4)`` in linear sRGB, from the space its mesh gives them
+    in (docs/cases.md, ``color_space``):
+
+    - ``"linear-srgb"``: as they are;
+    - ``"cie-xyz"``: the RGB channels hold CIE XYZ (D65, white Y = 1) and become
+      ``RGB = M⁻¹·XYZ`` (:func:`xyz_to_linear_srgb`); alpha as is.
+
+    Converted at the vertices: the map is linear, so it commutes with the interpolation
+    between them (and with glColorMaterial's use of the colour)."""
+    rgba = np.asarray(rgba, dtype=np.float64)
+    if color_space == "linear-srgb":
+        return rgba.copy()
+    if color_space == "cie-xyz":
+        out = rgba.copy()
+        out[..., :3] = xyz_to_linear_srgb(rgba[..., :3])
+        return out
+    raise ValueError(f"unknown color_space {color_space!r} (expected linear-srgb or cie-xyz)")

@@ -3,10 +3,13 @@
 For every draw (mesh), in order:
 
 1. vertex transform (:mod:`.transform`) — world position ``M·x``, world normal
-   ``(M⁻¹)ᵀ·n``, clip position ``P·V·M·x``; per-vertex lighting happens here;
+   ``(M⁻¹)ᵀ·n`` (renormalized under GL_NORMALIZE), clip position ``P·V·M·x``, vertex
+   colours in linear sRGB (:mod:`.color`); per-vertex lighting happens here (under
+   two-sided lighting both the front and the back colour);
 2. culling and clipping (:mod:`.clip`), then perspective division and the viewport;
 3. rasterization (:mod:`.raster`) on the snapped window coordinates, back-face culling on
-   their exact signed area;
+   their exact signed area, whose sign also says which colour (or, per fragment, which
+   normal and material) a polygon takes under two-sided lighting;
 4. attribute interpolation and fragment shading (:mod:`.shade`);
 5. visibility tests and blending (:mod:`.visibility`) into buffers that store what the
    output says (:mod:`.color`).
@@ -32,7 +35,7 @@ from renderconf.model.case import Case
 from renderconf.model.frame import Frame
 from renderconf.model.precision import GL, Precision
 from renderconf.model.scene import Draw, Scene, resolve
-from renderconf.reference_impl import clip, raster, shade, transform
+from renderconf.reference_impl import clip, color, raster, shade, transform
 from renderconf.reference_impl.visibility import DrawState, Framebuffer, write_fragments
 
 Array = np.ndarray
@@ -43,6 +46,11 @@ COLOR = slice(4, 8)
 WORLD = slice(8, 11)
 NORMAL = slice(11, 14)
 N_ATTR = 14
+#: Per-vertex (Gouraud) lighting keeps only CLIP and COLOR past the vertices; under
+#: two-sided lighting the back colour follows (GL 2.1 §2.14.1: both are computed at the
+#: vertices, the polygon's facing picks one).
+GOURAUD_ATTR = 8
+BACK_COLOR = slice(8, 12)
 
 
 @dataclass(frozen=True)
@@ -95,26 +103,38 @@ class Rendering:
 
 
 def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
-    """Per-vertex attributes: clip position, colour, world position and normal. With
-    per-vertex (Gouraud) lighting the colour is already the lit, HDR-corrected colour."""
+    """Per-vertex attributes: clip position, colour (converted to linear sRGB,
+    :func:`color.vertex_colors_linear`), world position and normal (``(M⁻¹)ᵀ·n``,
+    renormalized under GL_NORMALIZE, :func:`transform.transform_normals`). With per-vertex
+    (Gouraud) lighting only the clip position and the lit, HDR-corrected colour remain
+    (:data:`GOURAUD_ATTR`), and under two-sided lighting the back colour (:data:`BACK_COLOR`)."""
     world_h = draw.positions @ draw.model.T
     w = np.where(world_h[:, 3:4] != 0, world_h[:, 3:4], 1.0)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         world = world_h[:, :3] / w  # points at infinity stay infinite
-    normals = (draw.normals @ transform.normal_matrix(draw.model).T
+    sh = scene.shading
+    normals = (transform.transform_normals(draw.normals, draw.model, sh.normalize)
                if draw.normals is not None else np.zeros((len(world), 3)))
+    colors = color.vertex_colors_linear(draw.colors, draw.color_space)
     mvp = transform.model_view_projection(scene.projection, scene.view, draw.model)
     attrs = np.empty((len(world), N_ATTR))
     attrs[:, CLIP] = transform.to_clip(draw.positions, mvp)
-    attrs[:, COLOR] = draw.colors
+    attrs[:, COLOR] = colors
     attrs[:, WORLD] = world
     attrs[:, NORMAL] = normals
-    sh = scene.shading
-    if sh.model != "unlit" and sh.frequency == "per-vertex" and draw.primitive == "triangles":
-        lit = shade.shade(sh.model, world, normals, draw.colors, draw.material, scene.lights,
-                          sh, scene.eye, scene.viewer_direction)
-        attrs[:, COLOR] = shade.apply_hdr(lit, sh.hdr, hdr_max)
-    return attrs
+    if _lit_per_fragment(scene, draw):
+        return attrs
+    out = attrs[:, :GOURAUD_ATTR]
+    if sh.model == "unlit":
+        return out
+    out[:, COLOR] = shade.apply_hdr(
+        shade.shade(sh.model, world, normals, colors, draw.material, scene.lights, sh,
+                    scene.eye, scene.viewer_direction), sh.hdr, hdr_max)
+    if not sh.two_sided:
+        return out
+    back = shade.shade_back(sh.model, world, normals, colors, draw.back, scene.lights, sh,
+                            scene.eye, scene.viewer_direction)
+    return np.concatenate([out, shade.apply_hdr(back, sh.hdr, hdr_max)], axis=1)
 
 
 def _hdr_max(scene: Scene) -> float:
@@ -129,14 +149,23 @@ def _lit_per_fragment(scene: Scene, draw: Draw) -> bool:
                                     or draw.primitive != "triangles")
 
 
-def _fragment_stage(scene: Scene, draw: Draw, values: Array, hdr_max: float) -> Array:
+def _fragment_stage(scene: Scene, draw: Draw, values: Array, hdr_max: float,
+                    back_facing: Array | None = None) -> Array:
     """Fragment colour (linear RGBA, HDR-corrected) from the interpolated varyings: colour,
-    and for per-fragment lighting world position and normal (:data:`VARYINGS`)."""
+    and for per-fragment lighting world position and normal (:data:`VARYINGS`). Under
+    two-sided lighting a fragment of a back-facing triangle (``back_facing``, F bool; None
+    for lines and points, which face front) is lit with ``−n`` and the back material
+    (:func:`shade.shade_faces`)."""
     sh = scene.shading
     rgba = values[:, 0:4]
     if _lit_per_fragment(scene, draw):
-        rgba = shade.shade(sh.model, values[:, 4:7], values[:, 7:10], rgba, draw.material,
-                           scene.lights, sh, scene.eye, scene.viewer_direction)
+        rest = (scene.lights, sh, scene.eye, scene.viewer_direction)
+        if sh.two_sided and back_facing is not None:
+            rgba = shade.shade_faces(sh.model, values[:, 4:7], values[:, 7:10], rgba,
+                                     (draw.material, draw.back), back_facing, *rest)
+        else:
+            rgba = shade.shade(sh.model, values[:, 4:7], values[:, 7:10], rgba,
+                               draw.material, *rest)
         return shade.apply_hdr(rgba, sh.hdr, hdr_max)
     if sh.model == "unlit":
         return shade.apply_hdr(rgba, sh.hdr, hdr_max)
@@ -215,7 +244,8 @@ def depth_gradients(clip_verts: Array, viewport: tuple[int, int, int, int],
 class _Primitives:
     """A draw after clipping and culling: P×k×A vertex values, P×k×3 window positions,
     the provoking vertex's values, and the rasterized fragment chunks; for triangles also
-    the depth plane's window-space gradient (P×2) and where it exists (P)."""
+    the depth plane's window-space gradient (P×2) and where it exists (P), and which
+    triangles are back-facing (P)."""
 
     verts: Array
     win: Array
@@ -223,6 +253,7 @@ class _Primitives:
     chunks: Iterator[_Chunk]
     depth_grad: Array | None = None
     depth_ok: Array | None = None
+    back_facing: Array | None = None
     varyings: Array = field(init=False)  # k×P×A: what the fragment stage interpolates
     inv_w: Array = field(init=False)  # P×k: 1/w_clip of each vertex
 
@@ -244,6 +275,7 @@ class _Clipped:
     generated: Array
     grad: Array | None
     grad_ok: Array | None
+    back_facing: Array | None = None  # P bool, for triangles; lines and points face front
 
     def keep(self, sel: Array) -> None:
         """Keep only the primitives ``sel``."""
@@ -252,6 +284,19 @@ class _Clipped:
         if self.grad is not None and self.grad_ok is not None:
             self.grad, self.grad_ok = self.grad[sel], self.grad_ok[sel]
 
+    def face(self, back_facing: Array) -> None:
+        """Record each polygon's facing; where the vertices carry a front and a back colour
+        (per-vertex two-sided lighting, GL 2.1 §2.14.1), a back-facing polygon takes its
+        vertices' back colours — the provoking vertex's too — and the back colours go."""
+        self.back_facing = back_facing
+        if self.verts.shape[2] != BACK_COLOR.stop:  # no back colours at the vertices
+            return
+        b = back_facing
+        self.verts[b, :, COLOR] = self.verts[b, :, BACK_COLOR]
+        self.flat[b, COLOR] = self.flat[b, BACK_COLOR]
+        self.verts = self.verts[..., :GOURAUD_ATTR]
+        self.flat = self.flat[..., :GOURAUD_ATTR]
+
 
 def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
                 hdr_max: float) -> _Clipped:
@@ -259,8 +304,6 @@ def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
     division and the viewport."""
     st = draw.state
     attrs = _vertex_stage(scene, draw, hdr_max)
-    if not _lit_per_fragment(scene, draw):
-        attrs = attrs[:, :8]  # world position and normal are not needed past the vertices
     prims = attrs[draw.indices]  # K×k×A
     del attrs
     visible = clip.frustum_cull(prims[..., CLIP])
@@ -293,8 +336,9 @@ def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
 def _triangles(c: _Clipped, draw: Draw, width: int, height: int, precision: Precision
                ) -> tuple[Iterator[_Chunk], Array]:
     """Stage 3 for triangles: snapping, back-face culling on the exact signed area
-    (:func:`clip.signed_area2`; zero-area triangles go too) and the edge-function loop.
-    Returns the fragment chunks and the snapped vertices of the triangles kept."""
+    (:func:`clip.signed_area2`; zero-area triangles go too), each polygon's facing for
+    two-sided lighting from the same area (GL 2.1 §2.14.1, §3.5.1) and the edge-function
+    loop. Returns the fragment chunks and the snapped vertices of the triangles kept."""
     bits, st = precision.subpixel_bits, draw.state
     assert bits is not None and precision.tie_rule is not None
     fixed = raster.snap(c.win[..., :2], bits)
@@ -304,6 +348,7 @@ def _triangles(c: _Clipped, draw: Draw, width: int, height: int, precision: Prec
         sel = np.flatnonzero(keep)
         c.keep(sel)
         fixed, area2 = fixed[sel], area2[sel]
+    c.face(~clip.front_facing(area2, st.front_face))
     setup = raster.setup_triangles(fixed, area2, bits)
 
     def chunks() -> Iterator[_Chunk]:
@@ -360,7 +405,8 @@ def _geometry(scene: Scene, draw: Draw, precision: Precision, hdr_max: float
         chunks, fixed = _points(c, draw, W, H, precision)
     seen = Primitives(draw.primitive, c.win[..., :2], fixed, c.generated, st.line_width,
                       st.point_size, viewport)
-    return _Primitives(c.verts, c.win, c.flat, chunks, c.grad, c.grad_ok), seen
+    return _Primitives(c.verts, c.win, c.flat, chunks, c.grad, c.grad_ok,
+                       c.back_facing), seen
 
 
 def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
@@ -375,6 +421,7 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
     inv_w = prims.inv_w[prim]
     flat_color = prims.flat[prim][:, COLOR]
+    back = None if prims.back_facing is None else prims.back_facing[prim]
     lo, hi = sorted(draw.state.depth_range)
     depth = _Depth(prims, chunk)
     rgba = np.empty((len(variants), len(prim), 4))
@@ -382,7 +429,7 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     for i, v in enumerate(variants):
         w = chunk.weights + chunk.dw_dx * v.dx + chunk.dw_dy * v.dy
         varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
-        rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max)
+        rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max, back)
         if v.color is not None:
             rgba[i] = v.color(rgba[i])
         z[i] = np.clip(depth.at(w, v.dx, v.dy), lo, hi)

@@ -9,7 +9,8 @@ matrix is rigid, the angles and distances — and so the result — are the same
 
 Vectors, all ``(N, 3)`` and unit length unless said otherwise:
 
-- ``n`` the surface normal (normalised here, as the course's shader does);
+- ``n`` the surface normal (normalised here, as the course's shader does, unless the case
+  turns GL_NORMALIZE off: then it keeps its length and every cosine with it scales by it);
 - ``l`` towards the light: ``−normalize(direction)`` for a directional light (a light's
   ``direction`` is where its light *travels*, see :mod:`renderconf.model.case`),
   ``normalize(position − p)`` for a point or spot light, at distance ``d = |position − p|``;
@@ -36,6 +37,10 @@ with d_cm"). ``0⁰ = 1`` throughout (NumPy's ``0.0 ** 0.0``): with shininess 0 
 is the full ``I_S·S`` wherever it is not switched off — under GL wherever ``nᵀl > 0``, under
 the course's Phong and Blinn-Phong everywhere, even behind the surface, because those have no
 special case for ``nᵀl ≤ 0`` (the course's shader has none).
+
+Two-sided lighting (GL_LIGHT_MODEL_TWO_SIDE, GL 2.1 §2.14.1): a back-facing polygon is lit
+with ``−n`` and the back material (:func:`shade_back`, :func:`shade_faces`); without it every
+polygon is lit with ``n`` and the front material, whichever side is seen.
 
 The result is *before* HDR handling: values above 1 are kept; :func:`apply_hdr` then clamps
 or normalises (by :func:`hdr_max`).
@@ -311,7 +316,9 @@ def shade(model: str, positions: Array, normals: Array | None, colors: Array,
     """Shade N surface points; ``(N, 4)`` float64 linear RGBA, *before* HDR handling.
 
     ``positions`` ``(N, 3)`` world positions; ``normals`` ``(N, 3)`` world normals (any
-    length; normalised here; may be None only for ``unlit``); ``colors`` ``(N, 4)`` the
+    length; normalised here under GL_NORMALIZE, ``shading.normalize``, else used with their
+    length, so that every ``nᵀ·`` scales with ``|n|``; may be None only for ``unlit``);
+    ``colors`` ``(N, 4)`` the
     interpolated vertex colours; ``eye`` the camera position; ``viewer_direction`` the unit
     vector towards the viewer for ``shading.viewer == "infinite"``.
 
@@ -326,7 +333,9 @@ def shade(model: str, positions: Array, normals: Array | None, colors: Array,
     if normals is None:
         raise ValueError(f"shading model {model!r} needs normals")
     p = np.asarray(positions, dtype=np.float64)[:, :3]
-    n = normalize(np.asarray(normals, dtype=np.float64))
+    n = np.asarray(normals, dtype=np.float64)
+    if shading.normalize:
+        n = normalize(n)
     v = view_vectors(p, eye, viewer_direction, shading.viewer)
     m = material_colors(material, shading.color_material, colors)
     a_cs = np.asarray(shading.scene_ambient, dtype=np.float64)
@@ -342,6 +351,49 @@ def shade(model: str, positions: Array, normals: Array | None, colors: Array,
         raise ValueError(f"unknown shading model {model!r}")
     rgb = np.broadcast_to(rgb, (len(p), 3))
     return np.concatenate([rgb, m.diffuse[:, 3:4]], axis=1)
+
+
+# --- two-sided lighting ---------------------------------------------------------------------
+
+
+def shade_back(model: str, positions: Array, normals: Array, colors: Array,
+               back_material: Material, lights: Sequence[Light], shading: Shading,
+               eye: Array, viewer_direction: Array) -> Array:
+    """The back colour of two-sided lighting (GL_LIGHT_MODEL_TWO_SIDE, GL 2.1 §2.14.1: "the
+    back color is computed with the back material and with n replaced by −n"):
+
+    ``c_back = shade(p, −n, back material)``
+
+    — the model's equation on the reversed normal, so a light on the back side of the
+    surface lights it and one on the front side gives ambient (and emission) only.
+    ``color_material`` tracks the back material too (glColorMaterial's default face,
+    GL_FRONT_AND_BACK, GL 2.1 §2.14.3)."""
+    reversed_n = -np.asarray(normals, dtype=np.float64)
+    return shade(model, positions, reversed_n, colors, back_material, lights, shading, eye,
+                 viewer_direction)
+
+
+def shade_faces(model: str, positions: Array, normals: Array, colors: Array,
+                materials: tuple[Material, Material], back_facing: Array,
+                lights: Sequence[Light], shading: Shading, eye: Array,
+                viewer_direction: Array) -> Array:
+    """Per-fragment two-sided lighting, ``(N, 4)``: each point of a front-facing polygon
+    takes :func:`shade` with ``n`` and the front material, each point of a back-facing one
+    (``back_facing``, the polygon's facing as GL 2.1 §2.14.1 / §3.5.1 decide it: the sign
+    of its window-space area and the front face) :func:`shade_back` with ``−n`` and the
+    back material. ``materials`` is ``(front, back)``."""
+    front, back = materials
+    colors = _as_rgba_rows(colors)
+    out = np.empty((len(colors), 4))
+    b = np.asarray(back_facing, dtype=bool)
+    f = ~b
+    rest = (lights, shading, eye, viewer_direction)
+    p, n = np.asarray(positions, dtype=np.float64), np.asarray(normals, dtype=np.float64)
+    if f.any():
+        out[f] = shade(model, p[f], n[f], colors[f], front, *rest)
+    if b.any():
+        out[b] = shade_back(model, p[b], n[b], colors[b], back, *rest)
+    return out
 
 
 # --- HDR -----------------------------------------------------------------------------------

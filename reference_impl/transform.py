@@ -15,12 +15,26 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderconf.reference_impl.shade import normalize
+
 Array = np.ndarray
 
 
 def normal_matrix(model: Array) -> Array:
     """The matrix that carries normals: ``N = (M₃ₓ₃⁻¹)ᵀ`` (normals are covectors)."""
     return np.linalg.inv(model[:3, :3]).T
+
+
+def transform_normals(normals: Array, model: Array, renormalize: bool = True) -> Array:
+    """World normals of N×3 object normals (GL 2.1 §2.11.3, "Normal Transformation"):
+
+    ``n' = N·n`` with ``N = (M₃ₓ₃⁻¹)ᵀ`` (:func:`normal_matrix`), then, with GL_NORMALIZE
+    (``renormalize``), ``n' / |n'|`` (a zero normal stays zero). Without it the normal keeps
+    the length the matrix gives it: a unit normal under ``M = s·I`` comes out of length
+    ``1/s``. (GL uses the model-view matrix; with a rigid view matrix the lengths and angles
+    are the world space ones, docs/design.md §2.4.)"""
+    n = np.asarray(normals, dtype=np.float64) @ normal_matrix(model).T
+    return normalize(n) if renormalize else n
 
 
 def model_view_projection(projection: Array, view: Array, model: Array) -> Array:

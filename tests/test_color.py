@@ -237,3 +237,52 @@ def test_course_cie_rgb_sends_each_primary_to_an_axis():
     # and the equal-energy white E (X = Y = Z) has equal R, G, B
     e = color.xyz_to_cie_rgb(np.array([1.0, 1.0, 1.0]))
     np.testing.assert_allclose(e, e.mean(), rtol=1e-3)
+
+
+# --- vertex colours given as CIE XYZ -------------------------------------------------------
+
+#: IEC 61966-2-1's linear sRGB → XYZ matrix as the standard prints it (4 decimals): its
+#: columns are the XYZ of the unit red, green and blue primaries.
+IEC_RGB_TO_XYZ = np.array([[0.4124, 0.3576, 0.1805],
+                           [0.2126, 0.7152, 0.0722],
+                           [0.0193, 0.1192, 0.9505]])
+
+
+def test_xyz_vertex_colours_d65_white_is_rgb_white():
+    # D65 at Y = 1, xy = (0.3127, 0.3290): X = x/y = 0.950456, Z = (1 − x − y)/y = 1.089058.
+    # (0.95047, 1, 1.08883), the CIE's tabulated white, differs from it by ≤ 2.3e-4 in Z, so
+    # RGB = M⁻¹·XYZ is (1, 1, 1) to within |M⁻¹|·2.3e-4 ≈ 2.5e-4; alpha as it is
+    out = color.vertex_colors_linear(np.array([[0.95047, 1.0, 1.08883, 0.25]]), "cie-xyz")
+    np.testing.assert_allclose(out, [[1.0, 1.0, 1.0, 0.25]], atol=3e-4)
+    exact = color.vertex_colors_linear(np.array([[0.3127 / 0.329, 1.0, 0.3583 / 0.329, 1.0]]),
+                                       "cie-xyz")
+    np.testing.assert_allclose(exact, [[1.0, 1.0, 1.0, 1.0]], atol=1e-12)
+
+
+def test_xyz_vertex_colours_of_the_primaries_are_pure_rgb():
+    # the columns of IEC 61966-2-1's matrix (rounded to 4 decimals: |M⁻¹|·5e-5·3 < 1e-3)
+    rgba = np.concatenate([IEC_RGB_TO_XYZ.T, np.full((3, 1), 0.5)], axis=1)
+    out = color.vertex_colors_linear(rgba, "cie-xyz")
+    np.testing.assert_allclose(out[:, :3], np.eye(3), atol=1e-3)
+    np.testing.assert_array_equal(out[:, 3], 0.5)
+
+
+def test_xyz_vertex_colours_against_colour_science():
+    # colour-science's XYZ_to_RGB into sRGB, the D65 white, no chromatic adaptation, no
+    # transfer function, with the matrix derived from the primaries (as the reference does)
+    srgb = colour.RGB_COLOURSPACES["sRGB"].copy()
+    srgb.use_derived_transformation_matrices(True)
+    xyz = np.random.default_rng(7).uniform(0.0, 1.2, (200, 4))
+    expected = colour.XYZ_to_RGB(xyz[:, :3], srgb, illuminant=srgb.whitepoint,
+                                 chromatic_adaptation_transform=None,
+                                 apply_cctf_encoding=False)
+    out = color.vertex_colors_linear(xyz, "cie-xyz")
+    np.testing.assert_allclose(out[:, :3], expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out[:, 3], xyz[:, 3])
+
+
+def test_linear_srgb_vertex_colours_are_kept_and_unknown_spaces_refused():
+    rgba = np.array([[0.2, 0.4, 0.6, 0.8]])
+    np.testing.assert_array_equal(color.vertex_colors_linear(rgba, "linear-srgb"), rgba)
+    with pytest.raises(ValueError, match=r"color_space 'lab'.*linear-srgb or cie-xyz"):
+        color.vertex_colors_linear(rgba, "lab")

@@ -15,6 +15,8 @@ from renderconf.reference_impl.shade import (
     hdr_max,
     light_vectors,
     shade,
+    shade_back,
+    shade_faces,
     spot_factor,
 )
 
@@ -386,3 +388,57 @@ def test_apply_hdr():
     # a black scene (max 0) is not divided
     np.testing.assert_array_equal(apply_hdr(np.zeros((1, 4)), "max-normalize", 0.0),
                                   np.zeros((1, 4)))
+
+
+# --- two-sided lighting and GL_NORMALIZE ---------------------------------------------------
+
+FRONT = Material(ambient=(0.5, 0.5, 0.5), diffuse=(0.8, 0.6, 0.4), specular=BLACK)
+BACK = Material(ambient=(0.1, 0.2, 0.3), diffuse=(0.2, 0.4, 0.9), specular=(0.1, 0.0, 0.05),
+                shininess=8.0)
+A_CS = (0.2, 0.2, 0.2, 1.0)
+
+
+def _gl(normals, light_from, material=FRONT, **shading):
+    """gl-fixed-function at the origin, the infinite viewer on +z, one white sun."""
+    sh = Shading(model="gl-fixed-function", scene_ambient=A_CS, **shading)
+    return sh, (np.zeros((len(normals), 3)), np.asarray(normals, float), np.ones((len(normals), 4)),
+                material, [sun(light_from)], sh, np.array([0.0, 0.0, 10.0]),
+                np.array(Z))
+
+
+def test_back_colour_is_lit_with_the_reversed_normal_and_the_back_material():
+    # n = (0, 0, −1), the light and the viewer on +z: l = v = h = (0, 0, 1).
+    # GL 2.1 §2.14.1, back colour: n → −n = (0, 0, 1), so (−n)ᵀl = 1 and (−n)ᵀh = 1:
+    # c = a_cs·A_b + I_D·D_b + I_S·S_b·1^8 = 0.2·(0.1, 0.2, 0.3) + (0.2, 0.4, 0.9) + (0.1, 0, 0.05)
+    #   = (0.32, 0.44, 1.01); alpha = the back diffuse alpha 1
+    sh, (p, n, c, _, lights, _, eye, vd) = _gl([(0.0, 0.0, -1.0)], Z)
+    out = shade_back("gl-fixed-function", p, n, c, BACK, lights, sh, eye, vd)
+    np.testing.assert_allclose(out, [[0.32, 0.44, 1.01, 1.0]], rtol=1e-14)
+    # the front colour with n itself: nᵀl = −1, no diffuse and (f = 0) no specular:
+    # c = a_cs·A_f = 0.2·0.5 = 0.1
+    front = shade("gl-fixed-function", p, n, c, FRONT, lights, sh, eye, vd)
+    np.testing.assert_allclose(front, [[0.1, 0.1, 0.1, 1.0]], rtol=1e-14)
+
+
+def test_shade_faces_picks_each_points_side():
+    # two points, same normal (0, 0, 1), light from +z: the front one gets
+    # a_cs·A_f + D_f = (0.9, 0.7, 0.5); the back one −n·l = −1: a_cs·A_b = (0.02, 0.04, 0.06)
+    sh, (p, n, c, _, lights, _, eye, vd) = _gl([Z, Z], Z)
+    out = shade_faces("gl-fixed-function", p, n, c, (FRONT, BACK), np.array([False, True]),
+                      lights, sh, eye, vd)
+    np.testing.assert_allclose(out[:, :3], [[0.9, 0.7, 0.5], [0.02, 0.04, 0.06]], rtol=1e-14)
+
+
+def test_normalize_off_uses_the_normals_length():
+    # GL_NORMALIZE off: n = (0, 0, ½) is used as it is, nᵀl = ½ with l = (0, 0, 1):
+    # c = a_cs·A + ½·D = 0.1 + ½·(0.8, 0.6, 0.4) = (0.5, 0.4, 0.3); on: 0.1 + D
+    for normalize, expected in ((False, [0.5, 0.4, 0.3]), (True, [0.9, 0.7, 0.5])):
+        sh, args = _gl([(0.0, 0.0, 0.5)], Z, normalize=normalize)
+        np.testing.assert_allclose(shade("gl-fixed-function", *args)[0, :3], expected,
+                                   rtol=1e-14)
+    # the course's Phong, specular only, s = 1, n = (0, 0, 2), l = v = (0, 0, 1):
+    # r = 2(nᵀl)n − l = 2·2·(0, 0, 2) − (0, 0, 1) = (0, 0, 7), (rᵀv)^1 = 7
+    sh = Shading(model="phong", normalize=False)
+    out = shade("phong", np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]]), np.ones((1, 4)),
+                SPECULAR_ONLY, [sun(Z)], sh, np.zeros(3), np.array(Z))
+    assert out[0, 0] == pytest.approx(7.0, rel=1e-14)

@@ -6,10 +6,6 @@ Course: "Let there be Light"; OpenGL 2.1 §2.14.1."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
-from typing import Any
-
 import numpy as np
 
 from renderconf.diagnosis.case_edits import explicit, map_lights, map_meshes, with_shading
@@ -27,8 +23,6 @@ SPOT = (f"{LIGHT} — Spotlights (GL_SPOT_CUTOFF, GL_SPOT_EXPONENT). Spec: GL 2.
 FREQUENCY = f"{LIGHT} — Per-vertex vs per-fragment lighting."
 HDR = f"{LIGHT} — HDR correction."
 
-_shade = shade.shade
-_normalize = shade.normalize
 
 
 # --- case transforms -----------------------------------------------------------------------
@@ -186,29 +180,26 @@ def spot_gl_radians(cos_angle: Array, cutoff_deg: float, exponent: float) -> Arr
     return np.where(inside, np.maximum(cos_angle, 0.0) ** exponent, 0.0)
 
 
-@contextmanager
-def _normal_kept(normals: Array) -> Iterator[None]:
-    """:func:`shade.normalize` leaving the array ``normals`` as it is (the shader's
-    ``normalize(n)`` forgotten), every other vector normalised as before."""
-    def normalize(v: Array) -> Array:
-        return v if v is normals else _normalize(v)
-
-    shade.normalize = normalize
-    try:
-        yield
-    finally:
-        shade.normalize = _normalize
+def never_normalised(case: Case) -> Case:
+    """The normal used as it arrives — after the normal matrix scaled, after interpolation
+    shorter than 1 between vertices whose normals differ: GL_NORMALIZE off."""
+    return with_shading(case, normalize=False)
 
 
-def shade_unnormalised(model: str, positions: Array, normals: Array | None, *rest: Any
-                       ) -> Array:
-    """:func:`shade.shade` lighting with the normal as it arrives — after interpolation
-    shorter than 1 between vertices whose normals differ — never normalised."""
-    if normals is None:
-        return _shade(model, positions, normals, *rest)
-    given = np.asarray(normals, dtype=np.float64)
-    with _normal_kept(given):
-        return _shade(model, positions, given, *rest)
+def always_normalised(case: Case) -> Case:
+    """GL_NORMALIZE off ignored: the normals renormalized all the same."""
+    return case if case.shading.normalize else with_shading(case, normalize=True)
+
+
+def _front_material_only(mesh: Mesh) -> Mesh:
+    return mesh.model_copy(update={"back_material": None})
+
+
+def two_sided_ignored(case: Case) -> Case:
+    """GL_LIGHT_MODEL_TWO_SIDE ignored: every polygon lit with n and the front material."""
+    if not case.shading.two_sided:
+        return case
+    return map_meshes(with_shading(case, two_sided=False), _front_material_only)
 
 
 MISTAKES: tuple[Mistake, ...] = (
@@ -285,7 +276,26 @@ MISTAKES: tuple[Mistake, ...] = (
         fix="Normalise the normal in the fragment shader, after interpolation (and after "
             "the normal matrix): interpolated unit vectors are shorter than 1.",
         reads=f"{LIGHT} — Phong model (normal = normalize(gl_NormalMatrix · gl_Normal)).",
-        patches=((SHADE, "shade", shade_unnormalised),)),
+        transform=never_normalised),
+    Mistake(
+        id="normalize-off-ignored", stage="shading",
+        title="Normalises the normals where the case turns GL_NORMALIZE off",
+        looks_like="Only cases with unnormalised normals are wrong: normals given longer or "
+                   "shorter than 1, or scaled by the model matrix, light as if unit.",
+        fix="Without GL_NORMALIZE use the normal as the normal matrix leaves it: a normal "
+            "of length ½ halves nᵀl.",
+        reads="Spec: GL 2.1 §2.11.3 (GL_NORMALIZE), §2.14.1.",
+        transform=always_normalised, needs=frozenset({"unnormalized-normals"})),
+    Mistake(
+        id="two-sided-lighting-ignored", stage="shading",
+        title="Lights back faces with n and the front material under two-sided lighting",
+        looks_like="Polygons seen from behind are lit as their front would be: dark where "
+                   "the light is on the viewer's side, lit where it is behind, in the front "
+                   "material's colours.",
+        fix="With GL_LIGHT_MODEL_TWO_SIDE a back-facing polygon (window-space area and "
+            "front face, as for culling) is lit with −n and the back material.",
+        reads="Spec: GL 2.1 §2.14.1 (two-sided lighting, colour selection).",
+        transform=two_sided_ignored, needs=frozenset({"two-sided-lighting"})),
     Mistake(
         id="kl-kq-swapped", stage="shading",
         title="Swaps the linear and quadratic attenuation terms",
