@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.model.case import Case, Light, State
+from renderconf.model.case import Case, Light, Material, State
+from renderconf.model.encoding import xyz_to_linear_srgb
 from renderconf.model.scene import Draw, Scene
 
 Array = np.ndarray
@@ -247,6 +248,15 @@ def apply_state(gl: Any, state: State, width: int, height: int) -> None:
     gl.glLineWidth(float(state.line_width))
 
 
+def vertex_colors(draw: Draw) -> Array:
+    """The draw's vertex colours as linear sRGB RGBA, what every GL target uploads: as
+    given, or converted from CIE XYZ (``color_space = "cie-xyz"``, docs/cases.md) on the
+    CPU with :func:`~renderconf.model.encoding.xyz_to_linear_srgb` (alpha as is)."""
+    if draw.color_space == "cie-xyz":
+        return xyz_to_linear_srgb(draw.colors)
+    return np.asarray(draw.colors, dtype=np.float64)
+
+
 def check_error(gl: Any, case: Case) -> None:
     """RuntimeError naming the case when GL recorded an error since the last check."""
     err = gl.glGetError()
@@ -312,19 +322,33 @@ def light_uniforms(lights: Sequence[Light]) -> dict[str, Any]:
             **{k: [e[k] for e in entries] for k in _NO_LIGHT}}
 
 
+def material_uniforms(material: Material, prefix: str = "u_", suffix: str = "_m"
+                      ) -> dict[str, Any]:
+    """A material's uniforms: ``u_ambient_m`` … ``u_shininess`` for the front material
+    (the defaults), ``u_back_ambient`` … ``u_back_shininess`` for the back one
+    (``prefix="u_back_", suffix=""``)."""
+    m = material
+    return {f"{prefix}ambient{suffix}": tuple(m.ambient),
+            f"{prefix}diffuse{suffix}": tuple(m.diffuse),
+            f"{prefix}specular{suffix}": tuple(m.specular),
+            f"{prefix}emission{suffix}": tuple(m.emission),
+            f"{prefix}shininess": float(m.shininess)}
+
+
 def lighting_uniforms(scene: Scene, draw: Draw) -> dict[str, Any]:
-    """Every uniform lighting.glsl reads for one draw but the transforms: viewer, material,
-    colour tracking, scene ambient, lights (none when unlit), the HDR mode and divisor
+    """Every uniform lighting.glsl reads for one draw but the transforms: viewer, front
+    and back material, two-sided lighting (GL 2.1 §2.14.1 ``GL_LIGHT_MODEL_TWO_SIDE``),
+    renormalisation of normals (``GL_NORMALIZE``), colour tracking, scene ambient, lights
+    (none when unlit), the HDR mode and divisor
     (:attr:`~renderconf.model.scene.Scene.hdr_max`), the output encoding."""
     sh = scene.shading
-    m = draw.material
     out = scene.case.output
     return {
         "u_eye": tuple(scene.eye), "u_viewer_direction": tuple(scene.viewer_direction),
         "u_viewer_local": int(sh.viewer == "local"),
-        "u_ambient_m": tuple(m.ambient), "u_diffuse_m": tuple(m.diffuse),
-        "u_specular_m": tuple(m.specular), "u_emission_m": tuple(m.emission),
-        "u_shininess": float(m.shininess),
+        **material_uniforms(draw.material),
+        **material_uniforms(draw.back, prefix="u_back_", suffix=""),
+        "u_two_sided": int(sh.two_sided), "u_normalize": int(sh.normalize),
         "u_color_material": COLOR_MATERIAL[sh.color_material],
         "u_scene_ambient": tuple(sh.scene_ambient[:3]),
         "u_hdr_mode": HDR[sh.hdr],

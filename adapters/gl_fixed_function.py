@@ -3,18 +3,23 @@
 A compatibility-profile context — EGL with ``EGL_OPENGL_API`` (Mesa or NVIDIA), or OSMesa when
 ``PYOPENGL_PLATFORM=osmesa`` is set — kept for the whole run. Each case is drawn with client
 vertex arrays and the calls the course shows: ``glLightfv`` (position, ambient, diffuse,
-specular, spot direction, cutoff, exponent, attenuation), ``glMaterialfv``/``glMaterialf``,
-``glColorMaterial``, ``glShadeModel``, ``glLightModelfv(GL_LIGHT_MODEL_AMBIENT)``,
-``glLightModeli(GL_LIGHT_MODEL_LOCAL_VIEWER)``, ``glFrontFace``/``glCullFace``,
+specular, spot direction, cutoff, exponent, attenuation), ``glMaterialfv``/``glMaterialf``
+on ``GL_FRONT`` and ``GL_BACK``, ``glColorMaterial(GL_FRONT_AND_BACK, …)``, ``glShadeModel``,
+``glLightModelfv(GL_LIGHT_MODEL_AMBIENT)``, ``glLightModeli(GL_LIGHT_MODEL_LOCAL_VIEWER)``,
+``glLightModeli(GL_LIGHT_MODEL_TWO_SIDE)``, ``glFrontFace``/``glCullFace``,
 ``glDepthFunc``, ``glBlendFunc``, ``glStencilFunc``/``glStencilOp``, ``glViewport``,
 ``glDepthRange`` — into a framebuffer object (RGBA32F for float output, RGBA8 or
 SRGB8_ALPHA8 for 8-bit) read back with ``glReadPixels(GL_FLOAT)``.
 
 Light positions and spot directions are given in world space with the *view* matrix on the
 modelview stack (GL transforms them by the modelview at the time of the call, §2.14.1), and
-the vertices are drawn with ``V·M`` on it; ``GL_NORMALIZE`` renormalises the eye-space
-normals. Lighting then happens in eye space, which equals the reference's world space when
-the view is rigid (a non-rigid view of a lit case is not supported).
+the vertices are drawn with ``V·M`` on it; ``GL_NORMALIZE`` (on unless the case says
+``normalize = false``) renormalises the eye-space normals. Lighting then happens in eye
+space, which equals the reference's world space — normal lengths included — when the view is
+rigid (a non-rigid view of a lit case is not supported). Two-sided lighting: GL computes a
+front and a back colour at each vertex (``−n``, the ``GL_BACK`` material) and rasterizes the
+one of the polygon's facing (GL 2.1 §2.14.1). CIE XYZ vertex colours are converted to linear
+sRGB before upload (:func:`renderconf.adapters.gl.vertex_colors`).
 
 What fixed-function GL cannot express is not supported, with the reason: the course's Phong,
 Blinn-Phong and Lambert models, per-fragment lighting (old-style GL lights only the
@@ -52,8 +57,6 @@ UNSUPPORTED: dict[str, str] = {
     "noperspective-interpolation": "glShadeModel offers only smooth (perspective-correct) "
                                    "and flat",
     "spot-light-mitsuba": "GL spotlights have a cutoff and an exponent, no beam width",
-    "wide-lines": "lines wider than 1 pixel are not checked against the reference's "
-                  "wide-line model",
     "gamma-encoding": "no shader to apply a power-law gamma, and GL has no gamma framebuffer",
 }
 
@@ -247,8 +250,9 @@ class FixedFunctionAdapter:
         if len(scene.lights) > max_lights:
             raise NotSupported(f"{len(scene.lights)} lights; GL_MAX_LIGHTS is {max_lights}")
         for d in scene.draws:
-            if d.material.shininess > 128:
-                raise NotSupported(f"shininess {d.material.shininess:g} > 128: GL_SHININESS "
+            shininess = max(d.material.shininess, d.back.shininess)
+            if shininess > 128:
+                raise NotSupported(f"shininess {shininess:g} > 128: GL_SHININESS "
                                    "must lie in [0, 128] (GL 2.1 §2.14.2)")
             if d.primitive == "lines":
                 raise NotSupported("lit lines: the reference lights lines per fragment, GL's "
@@ -259,8 +263,11 @@ class FixedFunctionAdapter:
                                    "GL_SPOT_EXPONENT must lie in [0, 128] (GL 2.1 §2.14.2)")
         rot = scene.view[:3, :3]
         if not np.allclose(rot @ rot.T, np.identity(3), atol=1e-9):
-            raise NotSupported("a non-rigid view matrix: GL lights in eye space, the reference "
-                               "in world space, and they differ then")
+            why = ("the normals' lengths (GL_NORMALIZE off) as well as " if not sh.normalize
+                   else "")
+            raise NotSupported(f"a non-rigid view matrix: GL lights in eye space, the "
+                               f"reference in world space, and {why}distances and angles "
+                               "differ then")
 
     def _target(self, width: int, height: int, storage: str, case: Case
                 ) -> glcore.Framebuffers:
@@ -329,12 +336,16 @@ class FixedFunctionAdapter:
             top = scene.hdr_max
             scale = 1.0 / top if top > 0 else 1.0
         gl.glEnable(gl.GL_LIGHTING)
-        gl.glEnable(gl.GL_NORMALIZE)
+        # GL_NORMALIZE renormalises the eye-space normals; off, they keep the length the
+        # normal matrix gives them, the world-space length for a rigid view (_check)
+        (gl.glEnable if sh.normalize else gl.glDisable)(gl.GL_NORMALIZE)
+        gl.glDisable(gl.GL_RESCALE_NORMAL)
         ambient = [c * scale for c in sh.scene_ambient[:3]] + [1.0]
         gl.glLightModelfv(gl.GL_LIGHT_MODEL_AMBIENT, ambient)
         gl.glLightModeli(gl.GL_LIGHT_MODEL_LOCAL_VIEWER,
                          gl.GL_TRUE if sh.viewer == "local" else gl.GL_FALSE)
-        gl.glLightModeli(gl.GL_LIGHT_MODEL_TWO_SIDE, gl.GL_FALSE)
+        gl.glLightModeli(gl.GL_LIGHT_MODEL_TWO_SIDE,
+                         gl.GL_TRUE if sh.two_sided else gl.GL_FALSE)
         gl.glLightModeli(gl.GL_LIGHT_MODEL_COLOR_CONTROL, gl.GL_SINGLE_COLOR)
         max_lights = int(gl.glGetIntegerv(gl.GL_MAX_LIGHTS))
         for i in range(max_lights):
@@ -368,16 +379,19 @@ class FixedFunctionAdapter:
         self._light_scale = scale
 
     def _material(self, scene: Scene, draw: Draw) -> None:
+        """The draw's front material on ``GL_FRONT`` and its back material on ``GL_BACK``
+        (the same unless the mesh names one; GL uses the back one only under two-sided
+        lighting, GL 2.1 §2.14.1); colour tracking of both (``GL_FRONT_AND_BACK``)."""
         gl = self._gl
-        m = draw.material
         sh = scene.shading
-        face = gl.GL_FRONT_AND_BACK
         gl.glDisable(gl.GL_COLOR_MATERIAL)
-        emission = [c * self._light_scale for c in m.emission[:3]] + [m.emission[3]]
-        for pname, rgba in ((gl.GL_AMBIENT, m.ambient), (gl.GL_DIFFUSE, m.diffuse),
-                            (gl.GL_SPECULAR, m.specular), (gl.GL_EMISSION, emission)):
-            gl.glMaterialfv(face, pname, list(rgba))
-        gl.glMaterialf(face, gl.GL_SHININESS, m.shininess)
+        for face, m in ((gl.GL_FRONT, draw.material), (gl.GL_BACK, draw.back)):
+            emission = [c * self._light_scale for c in m.emission[:3]] + [m.emission[3]]
+            for pname, rgba in ((gl.GL_AMBIENT, m.ambient), (gl.GL_DIFFUSE, m.diffuse),
+                                (gl.GL_SPECULAR, m.specular), (gl.GL_EMISSION, emission)):
+                gl.glMaterialfv(face, pname, list(rgba))
+            gl.glMaterialf(face, gl.GL_SHININESS, m.shininess)
+        face = gl.GL_FRONT_AND_BACK
         if sh.color_material != "none":
             if sh.color_material == "emission" and self._light_scale != 1.0:
                 from renderconf.adapters import NotSupported
@@ -397,7 +411,7 @@ class FixedFunctionAdapter:
             self._material(scene, draw)
         self._state(scene, draw)
         positions = np.ascontiguousarray(draw.positions, dtype=np.float32)
-        colors = np.ascontiguousarray(draw.colors, dtype=np.float32)
+        colors = np.ascontiguousarray(glcore.vertex_colors(draw), dtype=np.float32)
         gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
         gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, 0)
         gl.glEnableClientState(gl.GL_VERTEX_ARRAY)

@@ -13,7 +13,11 @@ reference (``reference_impl/shade.py``) per vertex (vertex shader) or per fragme
 (fragment shader), lights as uniform arrays
 (:func:`renderconf.adapters.gl.lighting_uniforms`), the HDR divisor of ``max-normalize``
 the scene's :attr:`~renderconf.model.scene.Scene.hdr_max` (a constant of the case, not
-shading). With ``shaders=[vert, frag]`` a student's own pair replaces it (docs/shaders.md).
+shading). Two-sided lighting picks the side by ``gl_FrontFacing`` (per vertex: both colours
+computed at the vertex, one picked per fragment); ``u_normalize`` switches GL_NORMALIZE;
+CIE XYZ vertex colours are converted to linear sRGB before upload
+(:func:`renderconf.adapters.gl.vertex_colors`). With ``shaders=[vert, frag]`` a student's own
+pair replaces it (docs/shaders.md).
 
 Storage, chosen per case so that the result is exact (docs/targets/moderngl.md):
 
@@ -92,6 +96,23 @@ def set_uniforms(program: Any, values: dict[str, Any]) -> None:
         if isinstance(value, list) and length < len(value):
             value = value[:length]  # an array the compiler shortened
         uniform.value = value
+
+
+#: the uniform a student's pair must read for a case that needs what it switches
+STUDENT_SWITCHES = (("two_sided", True, "u_two_sided"), ("normalize", False, "u_normalize"))
+
+
+def _check_student(program: Any, shading: Any) -> None:
+    """NotSupported when the case needs two-sided lighting or unnormalised normals and the
+    student's program does not read the uniform that says so (``u_two_sided``,
+    ``u_normalize``; docs/shaders.md): a pair written before them shades every polygon
+    one-sided with unit normals, and is graded on the cases that need nothing more."""
+    from renderconf.adapters import NotSupported
+
+    for key, needs, uniform in STUDENT_SWITCHES:
+        if getattr(shading, key) == needs and uniform not in program:
+            raise NotSupported(f"[shading] {key} = {str(needs).lower()}: the student's "
+                               f"shaders do not read {uniform} (docs/shaders.md)")
 
 
 @dataclass(frozen=True)
@@ -175,9 +196,8 @@ class ModernGLAdapter:
 
     @property
     def capabilities(self) -> Capabilities:
-        features = set(FEATURES) - {"wide-lines"}
-        reasons = {"wide-lines": "a core-profile context: lines wider than 1 are deprecated "
-                                 "and not checked against the reference's wide-line model"}
+        features = set(FEATURES)
+        reasons: dict[str, str] = {}
         if self.shaders is not None:
             others = set(MODELS) - set(self.student_models)
             features -= others | {"unlit"}
@@ -375,6 +395,7 @@ class ModernGLAdapter:
         tri = draw.primitive == "triangles"
         if self.shaders is not None:
             prog = self._student()
+            _check_student(prog, sh)
         else:
             key = _ProgramKey(MODELS.get(sh.model, 0),
                               lit and sh.frequency == "per-vertex" and tri,
@@ -387,7 +408,7 @@ class ModernGLAdapter:
         n = len(draw.positions)
         normals = draw.normals if draw.normals is not None else np.zeros((n, 3))
         attributes = {"in_position": (draw.positions, "4f"), "in_normal": (normals, "3f"),
-                      "in_color": (draw.colors, "4f")}
+                      "in_color": (glcore.vertex_colors(draw), "4f")}
         buffers = []
         content = []
         for name, (data, fmt) in attributes.items():

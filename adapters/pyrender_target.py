@@ -78,12 +78,12 @@ _COMMON = frozenset({
     "cull-face", "lines", "points", "explicit-matrices", "perspective-camera",
     "orthographic-camera", "directional-light", "point-light", "spot-light-gl",
     "spot-light-mitsuba", "attenuation-klq", "multiple-lights", "per-fragment-lighting",
-    "phong", "blinn-phong", "gl-fixed-function", "lambert",
+    "phong", "blinn-phong", "gl-fixed-function", "lambert", "xyz-colors",
 })
 COURSE_FEATURES = _COMMON | {
     "clip-space-input", "alpha-blend", "blend-encoded-space", "flat-interpolation",
     "noperspective-interpolation", "per-vertex-lighting", "hdr-max-normalize",
-    "color-material",
+    "color-material", "two-sided-lighting", "unnormalized-normals",
 }
 PBR_FEATURES = (_COMMON | {"clip-space-input", "alpha-blend"}) - {"unlit"}
 
@@ -114,6 +114,10 @@ PBR_NOT_SUPPORTED: dict[str, str] = {
     "color-material": "pyrender multiplies vertex colours into every term; no glColorMaterial",
     "unlit": "the pyrender-pbr profile is pyrender's lit shading; unlit cases run on the "
              "pyrender target",
+    "two-sided-lighting": "pyrender's own shader lights every fragment with the "
+                          "interpolated normal and one material (no gl_FrontFacing, no back "
+                          "material)",
+    "unnormalized-normals": "pyrender's own shader always normalizes the normal",
 }
 
 
@@ -317,7 +321,7 @@ def _check_state(scene: Scene, encodes_in_shader: bool) -> bool:
         raise NotSupported("too many primitives to order with gl_FragDepth (the depth test "
                            "is off, pyrender's is on)")
     if scene.shading.model != "unlit":
-        mats = {d.material for d in scene.draws}
+        mats = {(d.material, d.back) for d in scene.draws}
         if len(mats) > 1:
             raise NotSupported("lit draws with different materials: pyrender binds only its "
                                "own material factors per primitive")
@@ -721,8 +725,8 @@ class PyrenderAdapter(_PyrenderTarget):
             material = pyrender.MetallicRoughnessMaterial(
                 alphaMode=_blend_mode(d, scene.case.output.encoding, True),
                 doubleSided=d.state.cull == "none")
-            primitives.append(self._primitive(pyrender, d, normals, tex0, tex1, d.colors,
-                                              material))
+            primitives.append(self._primitive(pyrender, d, normals, tex0, tex1,
+                                              glcore.vertex_colors(d), material))
             base += len(d.indices)
         # the fragment shader encodes into the output encoding (u_encoding), and the
         # background is the clear colour encoded so (_assemble)
@@ -759,8 +763,8 @@ class PyrenderPBRAdapter(_PyrenderTarget):
         for d in scene.draws:
             n = len(d.positions)
             normals = d.normals if d.normals is not None else np.zeros((n, 3))
-            colors = d.colors if sh.color_material in ("diffuse", "ambient_and_diffuse") \
-                else None
+            colors = (glcore.vertex_colors(d)
+                      if sh.color_material in ("diffuse", "ambient_and_diffuse") else None)
             primitives.append(self._primitive(pyrender, d, normals, None, None, colors,
                                               self._material(pyrender, scene, d)))
         ambient = np.asarray(sh.scene_ambient[:3], dtype=np.float64) + sum(

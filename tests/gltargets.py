@@ -7,6 +7,8 @@ import os
 from collections.abc import Iterator
 from typing import Any
 
+import gl_sided_scenes as scenes
+import numpy as np
 import pytest
 
 from renderconf.model.case import Case
@@ -67,3 +69,96 @@ def check_library_case(result: Result) -> None:
     if result.verdict == "not-supported":
         pytest.skip(result.reason)
     check_pass(result)
+
+
+def render_ok(target: runner.TargetProcess, case: Case) -> Any:
+    """The target's frame of ``case`` as linear float RGBA (H×W×4); fails on anything but
+    a frame."""
+    outcome = target.render(case)
+    assert outcome.status == "ok" and outcome.frame is not None, (
+        f"{case.id}: {outcome.status}: {outcome.message}\n{outcome.log[-3000:]}")
+    assert outcome.frame.encoding == "linear"
+    return np.asarray(outcome.frame.color, dtype=np.float64)
+
+
+def check_uniform(target: runner.TargetProcess, case: Case, expected: Any,
+                  atol: float = 1e-5) -> None:
+    """Every pixel of the target's frame is ``expected`` (RGBA) within ``atol``: the
+    closed form of a scene that covers the frame with one colour."""
+    image = render_ok(target, case)
+    err = np.abs(image - np.asarray(expected, dtype=np.float64)).max(axis=(0, 1))
+    assert (err <= atol).all(), (f"{case.id}: max |frame − closed form| per channel {err}; "
+                                 f"expected {np.round(expected, 6)}, centre pixel "
+                                 f"{np.round(image[image.shape[0] // 2, image.shape[1] // 2], 6)}")
+
+
+def check_xyz_blocks(target: runner.TargetProcess, case: Case, atol: float = 1e-5) -> None:
+    """Each 16×16 block of the XYZ scene (tests/gl_sided_scenes.py) holds its linear sRGB
+    colour within ``atol``."""
+    image = render_ok(target, case)
+    for k, want in enumerate(scenes.XYZ_TARGETS):
+        r0, c0 = (1 - k // 3) * scenes.SIZE, (k % 3) * scenes.SIZE
+        block = image[r0:r0 + scenes.SIZE, c0:c0 + scenes.SIZE]
+        err = float(np.abs(block - np.asarray(want)).max())
+        assert err <= atol, f"{case.id}: block {k} (linear sRGB {want}): max error {err:.3g}"
+
+
+def sided_params(frequencies: tuple[str, ...], front_faces: tuple[str, ...] = ("ccw", "cw")
+                 ) -> list[Any]:
+    """pytest parameters (case, closed form) of the two-sided scenes for a target: one- and
+    two-sided lighting, the light on the quad's front or behind it, its back or its front
+    seen, each front-face winding and lighting frequency given."""
+    out = []
+    for two_sided in (False, True):
+        for light in scenes.LIGHTS:
+            for facing in ("back", "front"):
+                expected = scenes.sided_expected(two_sided, light, facing)
+                for front_face in front_faces:
+                    for frequency in frequencies:
+                        case = scenes.sided_case(two_sided, light, facing=facing,
+                                                 front_face=front_face, frequency=frequency)
+                        out.append(pytest.param(case, expected, id=case.id))
+    return out
+
+
+def normals_params(frequencies: tuple[str, ...],
+                   models: tuple[str, ...] = ("gl-fixed-function",)) -> list[Any]:
+    """pytest parameters (case, closed form) of normals of length 0.5 with GL_NORMALIZE off
+    (the terms scale) and on (they must come out unit)."""
+    return [pytest.param(case, scenes.normals_expected(normalize), id=case.id)
+            for normalize in (False, True) for frequency in frequencies for model in models
+            for case in [scenes.normals_case(normalize, frequency=frequency, model=model)]]
+
+
+def feature_tests(frequencies: tuple[str, ...], normal_models: tuple[str, ...],
+                  front_faces: tuple[str, ...] = ("ccw", "cw")) -> tuple[Any, Any, Any]:
+    """The tests of two-sided lighting, GL_NORMALIZE and XYZ colours for a GL target's
+    module, which binds them to ``test_*`` names and provides the fixtures ``target`` and
+    ``references``: each scene of tests/gl_sided_scenes.py equals its closed form and
+    passes against the reference."""
+
+    @pytest.mark.parametrize("case,expected", sided_params(frequencies, front_faces))
+    def two_sided(target: runner.TargetProcess, references: runner.ReferenceCache,
+                  case: Case, expected: Any) -> None:
+        """A back-facing quad is lit with −n and the back material only under two-sided
+        lighting (GL 2.1 §2.14.1), whichever winding is front."""
+        check_uniform(target, case, expected)
+        check_pass(runner.evaluate(case, target, references))
+
+    @pytest.mark.parametrize("case,expected", normals_params(frequencies, normal_models))
+    def normalize(target: runner.TargetProcess, references: runner.ReferenceCache,
+                  case: Case, expected: Any) -> None:
+        """Normals of length 0.5: GL_NORMALIZE off halves nᵀl and nᵀh; on, they are unit."""
+        check_uniform(target, case, expected)
+        check_pass(runner.evaluate(case, target, references))
+
+    @pytest.mark.parametrize("model", ["unlit", "gl-fixed-function"])
+    def xyz_colors(target: runner.TargetProcess, references: runner.ReferenceCache,
+                   model: str) -> None:
+        """CIE XYZ vertex colours of white, the primaries, a grey and a translucent colour
+        come out as those linear sRGB colours (unlit, and tracked as the diffuse colour)."""
+        case = scenes.xyz_case(model)
+        check_xyz_blocks(target, case)
+        check_pass(runner.evaluate(case, target, references))
+
+    return two_sided, normalize, xyz_colors

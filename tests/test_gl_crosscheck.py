@@ -572,3 +572,97 @@ def test_points_on_ties_llvmpipe(llvmpipe: str) -> None:
     s = compare_counts("points 1-5 on ties vs llvmpipe", ref, glh.render(gl_scene(case)))
     assert s["covered"] > 200
     assert s["diff_outside_may"] == 0
+
+
+# --------------------------------------------------------------------------------------
+# Two-sided lighting, unnormalised normals, XYZ colours: the reference vs Mesa's
+# fixed-function lighting (the gl-fixed-function target in its worker process)
+# --------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def fixed_function() -> Any:
+    from renderconf.running import runner
+
+    proc = runner.TargetProcess("gl-fixed-function", timeout_s=120)
+    if not proc.ensure():
+        proc.close()
+        pytest.skip(f"gl-fixed-function unavailable: {proc.why}")
+    yield proc, runner.ReferenceCache()
+    proc.close()
+
+
+def lit_tiles_case(rng: np.random.Generator, two_sided: bool, normalize: bool) -> Case:
+    """Sixteen tilted triangles, one per tile of a 4×4 grid over an orthographic view,
+    random windings (so both sides are seen), random per-vertex normals of lengths 0.3 to
+    1.8, a front and a distinct back material with highlights, a point light with
+    attenuation and a directional one, GL 2.1 lighting per vertex, HDR none."""
+    positions, normals, indices = [], [], []
+    for i in range(4):
+        for j in range(4):
+            o = np.array([-1.0 + 0.5 * i, -1.0 + 0.5 * j])
+            tri = o + rng.uniform(0.03, 0.47, (3, 2))
+            z = rng.uniform(-0.4, 0.4, (3, 1))
+            positions += np.concatenate([tri, z], axis=1).tolist()
+            d = rng.normal(size=(3, 3))
+            d *= (rng.uniform(0.3, 1.8, 3) / np.linalg.norm(d, axis=1))[:, None]
+            normals += d.tolist()
+            k = len(indices) * 3
+            indices.append([k, k + 1, k + 2] if rng.integers(0, 2) else [k, k + 2, k + 1])
+    mesh: dict[str, Any] = {"positions": f32(positions).tolist(),
+                            "normals": f32(normals).tolist(), "indices": indices,
+                            "material": "front"}
+    materials = {"front": {"ambient": [0.2, 0.1, 0.1], "diffuse": [0.7, 0.5, 0.3],
+                           "specular": [0.6, 0.6, 0.6], "shininess": 12.0},
+                 "back": {"ambient": [0.05, 0.2, 0.1], "diffuse": [0.2, 0.4, 0.8, 0.7],
+                          "specular": [0.3, 0.5, 0.2], "shininess": 30.0,
+                          "emission": [0.02, 0.0, 0.05]}}
+    if two_sided:
+        mesh["back_material"] = "back"
+    return parse_case({
+        "case": {"id": "crosscheck.gl.lit_tiles", "title": "two-sided lit tiles",
+                 "stage": "shading", "why": "Random lit scene compared with Mesa.",
+                 "checks": ["color"]},
+        "output": {"width": W, "height": H, "clear_color": [0.0, 0.0, 0.0, 0.0]},
+        "camera": {"type": "orthographic", "left": -1.0, "right": 1.0, "bottom": -1.0,
+                   "top": 1.0, "near": 1.0, "far": 5.0, "eye": [0.3, -0.2, 3.0]},
+        "shading": {"model": "gl-fixed-function", "frequency": "per-vertex", "hdr": "none",
+                    "two_sided": two_sided, "normalize": normalize},
+        "materials": materials,
+        "light": [{"type": "point", "position": [0.5, 0.8, 1.5], "attenuation": [1.0, 0.2, 0.1],
+                   "diffuse": [0.9, 0.9, 0.8], "specular": [0.8, 0.8, 0.8]},
+                  {"type": "directional", "direction": [-0.3, 0.2, 0.9],
+                   "diffuse": [0.4, 0.5, 0.6], "specular": [0.3, 0.3, 0.3]}],
+        "mesh": [mesh]})
+
+
+@pytest.mark.parametrize("two_sided,normalize", [(True, True), (True, False), (False, False)])
+def test_lighting_sides_and_normal_lengths_mesa(fixed_function: Any, two_sided: bool,
+                                                normalize: bool) -> None:
+    """Mesa's GL_LIGHT_MODEL_TWO_SIDE, GL_BACK material and GL_NORMALIZE against the
+    reference on random tiles: a strict pass, every checked pixel in its interval."""
+    from renderconf.running import runner
+
+    proc, references = fixed_function
+    case = lit_tiles_case(np.random.default_rng(61 + 2 * two_sided + normalize), two_sided,
+                          normalize)
+    result = runner.evaluate(case, proc, references)
+    print(f"\n[lit tiles, two_sided={two_sided}, normalize={normalize}] {result.verdict}: "
+          f"{result.reason}")
+    assert result.verdict == "pass", result.reason + "\n" + "\n".join(result.failures)
+
+
+def test_xyz_vertex_colours_mesa(fixed_function: Any) -> None:
+    """Random CIE XYZ vertex colours, smoothly interpolated: Mesa (colours converted with
+    colour-science before upload) against the reference's own conversion."""
+    from renderconf.running import runner
+
+    proc, references = fixed_function
+    rng = np.random.default_rng(71)
+    tris, ws, _ = interpolation_triangles(rng, on_grid=True)
+    colors = np.concatenate([rng.uniform(0.0, 1.0, (len(tris) * 3, 3)),
+                             rng.uniform(0.2, 1.0, (len(tris) * 3, 1))], axis=1)
+    m = mesh(win_to_clip(tris.reshape(-1, 2), ws.ravel()), colors)
+    m["color_space"] = "cie-xyz"
+    case = make_case([m], additive=False)
+    result = runner.evaluate(case, proc, references)
+    assert result.verdict == "pass", result.reason + "\n" + "\n".join(result.failures)

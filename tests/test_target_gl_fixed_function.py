@@ -9,10 +9,18 @@ import json
 import subprocess
 import sys
 
+import gl_sided_scenes as scenes
 import pytest
 from gl_variants import variants
-from gltargets import check_library_case, check_pass, library, library_fixtures
+from gltargets import (
+    check_library_case,
+    check_pass,
+    feature_tests,
+    library,
+    library_fixtures,
+)
 
+from renderconf.model.case import parse_case
 from renderconf.running import runner
 
 pytestmark = pytest.mark.gl
@@ -47,6 +55,24 @@ def test_not_supported_have_reasons(results: dict[str, runner.Result]) -> None:
 def test_fixed_function_lighting_variants(target: runner.TargetProcess,
                                           references: runner.ReferenceCache, case) -> None:
     check_pass(runner.evaluate(case, target, references))
+
+
+test_two_sided_lighting, test_normalize, test_xyz_colors = feature_tests(
+    ("per-vertex",), ("gl-fixed-function",))
+
+
+
+def test_unnormalized_normals_need_a_rigid_view(target: runner.TargetProcess) -> None:
+    """A scaled view changes eye-space normal lengths: refused, with the reason."""
+    data = scenes.normals_case(False).model_dump(mode="json", by_alias=True,
+                                                 exclude_defaults=True)
+    data["camera"] = {"type": "matrices", "view": [[2.0, 0, 0, 0], [0, 2.0, 0, 0],
+                                                   [0, 0, 2.0, -3.0], [0, 0, 0, 1.0]],
+                      "projection": [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, -0.5, -2.0],
+                                     [0, 0, 0, 1.0]]}
+    outcome = target.render(parse_case(data))
+    assert outcome.status == "not-supported"
+    assert "non-rigid" in outcome.message and "GL_NORMALIZE" in outcome.message
 
 
 def test_info_and_doctor(target: runner.TargetProcess) -> None:

@@ -10,9 +10,17 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import gl_sided_scenes as scenes
 import pytest
 from gl_variants import variants
-from gltargets import check_library_case, check_pass, library, library_fixtures, start
+from gltargets import (
+    check_library_case,
+    check_pass,
+    feature_tests,
+    library,
+    library_fixtures,
+    start,
+)
 
 from renderconf.running import runner
 
@@ -55,6 +63,24 @@ def test_capabilities_report_driver(target: runner.TargetProcess) -> None:
         assert target.info[key]
 
 
+test_two_sided_lighting, test_normalize, test_xyz_colors = feature_tests(
+    ("per-vertex", "per-fragment"), ("gl-fixed-function", "blinn-phong"))
+
+
+
+def test_student_shaders_without_the_new_uniforms(references: runner.ReferenceCache) -> None:
+    """A pair written before u_two_sided and u_normalize: two-sided and unnormalised cases
+    are not-supported with the reason; a one-sided Phong case still passes."""
+    two_sided = scenes.sided_case(True, "behind", frequency="per-fragment", model="phong")
+    one_sided = scenes.sided_case(False, "behind", frequency="per-fragment", model="phong")
+    unnormalized = scenes.normals_case(False, frequency="per-fragment", model="phong")
+    for proc in _student("phong_per_fragment.vert", "phong_per_fragment.frag"):
+        for case, uniform in ((two_sided, "u_two_sided"), (unnormalized, "u_normalize")):
+            result = runner.evaluate(case, proc, references)
+            assert result.verdict == "not-supported" and uniform in result.reason, result
+        check_pass(runner.evaluate(one_sided, proc, references))
+
+
 def _student(vert: str, frag: str) -> Iterator[runner.TargetProcess]:
     yield from start("moderngl", {"shaders": [str(SHADERS / vert), str(SHADERS / frag)]})
 
@@ -65,8 +91,12 @@ def _student(vert: str, frag: str) -> Iterator[runner.TargetProcess]:
 ])
 def test_student_shaders_pass_the_phong_cases(pair: tuple[str, str], frequency: str,
                                               references: runner.ReferenceCache) -> None:
+    """The example pairs pass every Phong case of their frequency they read the uniforms
+    for (they do not read u_two_sided or u_normalize: those cases are not-supported, see
+    test_student_shaders_without_the_new_uniforms)."""
     phong = [c for c in CASES if c.shading.model == "phong"
-             and c.shading.frequency == frequency]
+             and c.shading.frequency == frequency
+             and not c.shading.two_sided and c.shading.normalize]
     assert phong
     for proc in _student(*pair):
         for case in phong:

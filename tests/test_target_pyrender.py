@@ -14,9 +14,11 @@ import os
 from collections.abc import Iterator
 from typing import Any
 
+import gl_sided_scenes as scenes
 import numpy as np
 import pytest
 from casebuild import make_case
+from gltargets import feature_tests
 
 from renderconf.model.camera import orthographic, perspective
 from renderconf.model.case import Case
@@ -173,3 +175,33 @@ def test_pbr_declines_unlit_cases(pbr_target: TargetProcess,
     case = next(c for c in LIBRARY if c.id == "interp.smooth.pixel_centre_sampling")
     result = evaluate(case, pbr_target, references)
     assert result.verdict == "not-supported" and "unlit" in result.reason
+
+
+@pytest.fixture(scope="module")
+def target(pyrender_target: TargetProcess) -> TargetProcess:
+    """The ``pyrender`` target under the name :func:`gltargets.feature_tests` uses."""
+    return pyrender_target
+
+
+# pyrender has no glFrontFace: counter-clockwise front faces only
+test_two_sided_lighting, test_normalize, test_xyz_colors = feature_tests(
+    ("per-vertex", "per-fragment"), ("gl-fixed-function", "blinn-phong"), ("ccw",))
+
+
+def test_front_face_cw_is_declined(pyrender_target: TargetProcess,
+                                   references: ReferenceCache) -> None:
+    case = scenes.sided_case(True, "behind", front_face="cw")
+    result = evaluate(case, pyrender_target, references)
+    assert result.verdict == "not-supported" and "glFrontFace" in result.reason
+
+
+@pytest.mark.parametrize("case,word", [
+    (scenes.sided_case(True, "behind", frequency="per-fragment", model="blinn-phong"),
+     "back material"),
+    (scenes.normals_case(False, frequency="per-fragment", model="blinn-phong"), "normalizes"),
+], ids=["two-sided", "unnormalized"])
+def test_pbr_declines_what_its_shader_cannot_express(case: Case, word: str,
+                                                     pbr_target: TargetProcess,
+                                                     references: ReferenceCache) -> None:
+    result = evaluate(case, pbr_target, references)
+    assert result.verdict == "not-supported" and word in result.reason, result.reason

@@ -6,7 +6,8 @@ in vec4 in_color;      // linear RGBA
 
 uniform float u_point_size;
 
-COLOR_Q out vec4 v_color;
+COLOR_Q out vec4 v_color;       // per vertex: the front colour
+COLOR_Q out vec4 v_back_color;  // per vertex: the back colour (two-sided lighting)
 ATTR_Q out vec3 v_world;
 ATTR_Q out vec3 v_normal;
 
@@ -16,10 +17,17 @@ void main() {
     vec4 wp = u_model * in_position;
     vec3 world = wp.xyz / (wp.w != 0.0 ? wp.w : 1.0);
     vec3 normal = u_normal_matrix * in_normal;
+#if defined(MODEL)
+    if (u_normalize != 0) normal = safe_normalize(normal);  // GL_NORMALIZE: at the vertex too
+#endif
 #if LIT_VERTEX
-    v_color = apply_hdr(shade(world, normal, in_color));  // Gouraud: HDR at the vertices
+    // Gouraud: both colours at the vertices, HDR there too; the fragment shader picks one
+    // by the polygon's facing (GL 2.1 §2.14.1)
+    v_color = apply_hdr(shade_side(world, normal, in_color, true));
+    v_back_color = apply_hdr(shade_side(world, normal, in_color, false));
 #else
     v_color = in_color;
+    v_back_color = in_color;
 #endif
     v_world = world;
     v_normal = normal;

@@ -21,6 +21,17 @@ uniform vec4 u_diffuse_m;
 uniform vec4 u_specular_m;
 uniform vec4 u_emission_m;
 uniform float u_shininess;
+// The back material (GL_BACK), used for back-facing polygons when u_two_sided is 1
+uniform vec4 u_back_ambient;
+uniform vec4 u_back_diffuse;
+uniform vec4 u_back_specular;
+uniform vec4 u_back_emission;
+uniform float u_back_shininess;
+// GL_LIGHT_MODEL_TWO_SIDE (GL 2.1 §2.14.1): 1, a back-facing polygon is lit with -n and
+// the back material; 0, every polygon with n and the front material
+uniform int u_two_sided;
+// GL_NORMALIZE: 1, normals are renormalised before lighting; 0, used with their length
+uniform int u_normalize;
 // 0 none, 1 ambient, 2 diffuse, 3 specular, 4 emission, 5 ambient_and_diffuse
 uniform int u_color_material;
 uniform vec3 u_scene_ambient;     // a_cs
@@ -94,11 +105,27 @@ vec3 decode_rgb(vec3 c) {
 }
 
 #ifdef MODEL
-// MODEL: 1 phong, 2 blinn-phong, 3 gl-fixed-function, 4 lambert
-vec4 shade(vec3 p, vec3 normal, vec4 color) {
-    vec3 n = safe_normalize(normal);
+struct Material {
+    vec4 ambient, diffuse, specular, emission;
+    float shininess;
+};
+
+Material front_material() {
+    return Material(u_ambient_m, u_diffuse_m, u_specular_m, u_emission_m, u_shininess);
+}
+
+Material back_material() {
+    return Material(u_back_ambient, u_back_diffuse, u_back_specular, u_back_emission,
+                    u_back_shininess);
+}
+
+// MODEL: 1 phong, 2 blinn-phong, 3 gl-fixed-function, 4 lambert. The normal is
+// renormalised when u_normalize is 1 (GL_NORMALIZE), else used with its length.
+vec4 shade_material(vec3 p, vec3 normal, vec4 color, Material m) {
+    vec3 n = u_normalize != 0 ? safe_normalize(normal) : normal;
     vec3 v = u_viewer_local != 0 ? safe_normalize(u_eye - p) : u_viewer_direction;
-    vec4 A = u_ambient_m, D = u_diffuse_m, S = u_specular_m, E = u_emission_m;
+    vec4 A = m.ambient, D = m.diffuse, S = m.specular, E = m.emission;
+    float shininess = m.shininess;
     if (u_color_material == 1 || u_color_material == 5) A = color;
     if (u_color_material == 2 || u_color_material == 5) D = color;
     if (u_color_material == 3) S = color;
@@ -140,20 +167,34 @@ vec4 shade(vec3 p, vec3 normal, vec4 color) {
         rgb += D.rgb / PI * u_diffuse_l[i] * f * diffuse;
 #elif MODEL == 3
         vec3 h = safe_normalize(l + v);
-        float spec = nl > 0.0 ? spow(max(dot(n, h), 0.0), u_shininess) : 0.0;
+        float spec = nl > 0.0 ? spow(max(dot(n, h), 0.0), shininess) : 0.0;
         rgb += f * (u_ambient_l[i] * A.rgb + u_diffuse_l[i] * D.rgb * diffuse
                     + u_specular_l[i] * S.rgb * spec);
 #else
 #if MODEL == 2
-        float spec = spow(max(dot(n, safe_normalize(l + v)), 0.0), u_shininess);
+        float spec = spow(max(dot(n, safe_normalize(l + v)), 0.0), shininess);
 #else
         vec3 r = 2.0 * nl * n - l;
-        float spec = spow(max(dot(r, v), 0.0), u_shininess);
+        float spec = spow(max(dot(r, v), 0.0), shininess);
 #endif
         rgb += u_ambient_l[i] * A.rgb + f * (u_diffuse_l[i] * D.rgb * diffuse
                                              + u_specular_l[i] * S.rgb * spec);
 #endif
     }
     return vec4(rgb, D.a);
+}
+
+// The front side: normal n, the front material (every polygon under one-sided lighting,
+// and every point and line).
+vec4 shade(vec3 p, vec3 normal, vec4 color) {
+    return shade_material(p, normal, color, front_material());
+}
+
+// One side of a polygon (GL 2.1 §2.14.1): with u_two_sided, a back-facing one
+// (front_facing false) is lit with the reversed normal -n and the back material;
+// otherwise as the front.
+vec4 shade_side(vec3 p, vec3 normal, vec4 color, bool front_facing) {
+    if (front_facing || u_two_sided == 0) return shade(p, normal, color);
+    return shade_material(p, -normal, color, back_material());
 }
 #endif

@@ -11,13 +11,13 @@ uniform mat4 u_projection;
 uniform mat3 u_normal_matrix;
 
 smooth out vec3 position;   // world space
-smooth out vec3 normal;     // world space, not normalised
+smooth out vec3 normal;     // world space, unit at the vertices (GL_NORMALIZE)
 smooth out vec4 color;
 
 void main(void) {
     vec4 world = u_model * in_position;
     position = world.xyz / world.w;
-    normal = u_normal_matrix * in_normal;
+    normal = normalize(u_normal_matrix * in_normal);
     color = in_color;
     gl_Position = u_projection * u_view * world;
 }

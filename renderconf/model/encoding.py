@@ -88,6 +88,20 @@ def decode(rgba: Array | Sequence[float], encoding: str, gamma: float = 2.2) -> 
     return _on_rgb(rgba, encoding, srgb_decode, gamma_decode, gamma)
 
 
+def xyz_to_linear_srgb(rgba: Array | Sequence[float]) -> Array:
+    """CIE 1931 XYZ (D65-relative, white ``Y = 1``) in the first three channels → linear
+    sRGB, ``RGB = M⁻¹·XYZ``; a fourth channel (alpha) unchanged. ``M`` is colour-science's
+    normalised primary matrix of the sRGB primaries and D65 white (SMPTE RP 177-1993), so
+    that the white point, ``xy = (0.3127, 0.3290)`` at ``Y = 1`` (``XYZ ≈ (0.9505, 1,
+    1.0891)``), gives ``RGB = (1, 1, 1)``."""
+    colour = colour_science()
+    srgb = colour.RGB_COLOURSPACES["sRGB"]
+    m = colour.models.normalised_primary_matrix(srgb.primaries, srgb.whitepoint)
+    out = np.array(rgba, dtype=np.float64)
+    out[..., :3] = out[..., :3] @ np.linalg.inv(m).T
+    return out
+
+
 def unorm8(v: Array | Sequence[float]) -> Array:
     """Encoded value → 8-bit code, ``floor(255·clamp(v, 0, 1) + ½)`` (OpenGL 4.6 §2.3.5,
     floating point to normalized fixed point); NaN becomes 0."""
