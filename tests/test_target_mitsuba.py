@@ -46,7 +46,17 @@ KNOWN_WARN = {"interp.smooth.tilted_gradient"}
 #: Cases whose features Mitsuba has but whose content it cannot express, refused when
 #: rendered (the course's constant ambient term; a GL off-centre frustum…).
 REFUSED = {"shade.ambient.clamped_diffuse", "shade.phong.multiple_lights",
-           "shade.phong.red_plastic_sphere"}
+           "shade.phong.red_plastic_sphere", "cull.back.projection_flip",
+           # clip-space vertices at w ≤ 0: no finite triangle in any world
+           "clip.behind.all_w_negative", "clip.near.clip_space_crossing",
+           "clip.near.clipped_depth",
+           # pixel centres exactly on edges shared by differently coloured triangles
+           "raster.tie.diagonal_lower_first", "raster.tie.diagonal_upper_first",
+           "raster.tie.fan_forward", "raster.tie.fan_reverse",
+           "raster.tie.horizontal_bottom_first", "raster.tie.horizontal_top_first",
+           "raster.tie.vertical_left_first", "raster.tie.vertical_right_first",
+           # a Lambert surface seen from behind its normal, lit on its front
+           "shade.one_sided.back_face_lambert"}
 
 
 @pytest.fixture(scope="module")
@@ -289,24 +299,28 @@ def test_a_path_traced_image_of_another_scene_fails_the_statistical_test(
                                      "shade.phong.highlight_sphere",
                                      "shade.blinn_phong.highlight_sphere",
                                      "shade.phong.highlight_perspective_local"])
-def test_a_tessellated_sphere_differs_only_at_its_shadow_terminator(
-        path_target: MitsubaPath, references: ReferenceCache, case_id: str) -> None:
-    """What docs/targets/mitsuba.md says of the spheres: the path integrator's shadow rays
-    let the facets shadow each other, so at the terminator — where the interpolated normal
-    still sees the light and the reference's smooth sphere is faintly lit — Mitsuba's pixel
-    is black or darker. Those few pixels, and nothing else, are rejected."""
+def test_a_sphere_that_shadows_itself_at_its_terminator_is_refused_by_the_path_target(
+        path_target: MitsubaPath, case_id: str) -> None:
+    """What docs/targets/mitsuba.md says of the spheres: shadow rays let the facets shadow
+    each other, so at the terminator — where the interpolated normal still sees the light
+    and the reference's smooth sphere is faintly lit — a ray-traced pixel is black or darker.
+    The exact target leaves a convex draw out of its own shadow rays; the path integrator
+    cannot, so it refuses the case. The evidence: Mitsuba's own exact evaluation with the
+    self-shadowing differs from the one without at a few faintly lit pixels only, and is
+    darker there."""
+    from renderconf.adapters import NotSupported
+    from renderconf.adapters.mitsuba.evaluator import ExactScene
+
     case = _library_case(case_id)
-    frame = path_target.render(case)
-    result = judged(case, frame, path_target.capabilities, references)
-    stats = result.metrics["statistical"]
-    assert result.verdict == "fail" and 0 < stats["rejected"] <= 8
-    assert frame.samples is not None
-    mean = frame.samples.mean(axis=0)
-    expected = expectation(case).mean
-    for x, y in stats["examples"]:
-        assert 0.0 < expected[y, x].max() < 0.02, (x, y)  # faintly lit: the terminator
-        assert np.all(mean[y, x] <= expected[y, x]) and mean[y, x].max() < 0.6 * \
-            expected[y, x].max(), (x, y)  # shadowed, wholly or in part
+    with pytest.raises(NotSupported, match=r"shadows itself at [0-9]+ pixels near its "
+                                           r"terminator"):
+        path_target.render(case)
+    free = ExactScene(case).render()[0][..., :3]
+    shadowed = ExactScene(case, self_shadowing=True).render()[0][..., :3]
+    differ = np.abs(free - shadowed).max(axis=-1) > 2.0**-16
+    assert 0 < differ.sum() <= 8
+    assert np.all(shadowed[differ] <= free[differ] + 1e-9)  # shadowed, wholly or in part
+    assert np.all(free[differ].max(axis=-1) < 0.02)  # faintly lit: the terminator
 
 
 def _tris(*triangles: list[list[float]]) -> np.ndarray:
@@ -351,3 +365,164 @@ def test_a_run_on_the_path_target_reports_the_statistical_test(tmp_path: Path) -
     assert [c["name"] for c in result["checks"]] == ["statistical.rejected"]
     page = (out / "cases" / "shade.lambert.ambient_environment.html").read_text()
     assert "Statistical test" in page and "critical" in page
+
+
+# -- clip-space cases, un-projected --------------------------------------------------------
+
+def _clip_case(positions: list[list[float]], *, checks: tuple[str, ...] = (
+        "coverage", "color", "depth")) -> Case:
+    return parse_case({
+        "case": {"id": "test.mitsuba.clip", "title": "t", "stage": "clipping", "why": "w",
+                 "checks": list(checks)},
+        "output": {"width": 24, "height": 16},
+        "camera": {"type": "clip"},
+        "mesh": [{"positions": positions, "colors": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                  "state": {"depth": {"test": True}}}],
+    })
+
+
+def _through_gl_camera(points: list[list[float]]) -> list[list[float]]:
+    """Clip coordinates P·V·p of world points under gluPerspective(50°, 1.5, 0.5, 6) and
+    gluLookAt((0.3, 0.4, 3), 0, +y), written out here (independent of the adapter)."""
+    from renderconf.model.camera import look_at, perspective
+
+    m = perspective(50.0, 1.5, 0.5, 6.0) @ look_at(np.array([0.3, 0.4, 3.0]), np.zeros(3),
+                                                   np.array([0.0, 1.0, 0.0]))
+    hom = np.concatenate([np.array(points, float), np.ones((len(points), 1))], axis=1)
+    return (hom @ m.T).tolist()
+
+
+def test_a_clip_space_triangle_crossing_near_and_far_passes(
+        target: TargetProcess, references: ReferenceCache) -> None:
+    """Vertices from in front of the near plane to beyond the far plane, w from 0.8 to 7.5:
+    Mitsuba's camera, clipping along its z axis at the un-projection's near and far, shows
+    GL's clipped, perspective-correctly coloured triangle and its window depth."""
+    case = _clip_case(_through_gl_camera([[-0.6, -0.3, 2.8], [0.8, -0.2, -4.5],
+                                          [0.0, 0.9, -1.0]]))
+    ndc_z = [p[2] / p[3] for p in case.mesh[0].positions]
+    assert min(ndc_z) < -1 < 1 < max(ndc_z)
+    result = evaluate(case, target, references)
+    assert result.verdict == "pass", result.reason
+
+
+def test_a_clip_space_vertex_at_w_zero_or_below_is_refused(adapter) -> None:
+    from renderconf.adapters import NotSupported
+
+    for w in (0.0, -1.0):
+        case = _clip_case([[0, 0, 0, 1], [0.5, 0, 0, 1], [0, 0.5, 0, w]])
+        assert MitsubaExact.capabilities.why_not(case) is None  # claimed by feature
+        with pytest.raises(NotSupported, match=r"clip w = .* ≤ 0.*no finite triangle"):
+            adapter.render(case)
+
+
+def test_rays_end_at_the_far_plane(adapter) -> None:
+    """A plane beyond the far plane (z = −12 with the eye at z = 5 and far = 10) is not
+    drawn; at z = −4 it is: the rays carry the camera's far clip as their length."""
+    data = {**LAMBERT_PLANE, "shading": {"model": "unlit"}, "light": [], "materials": {},
+            "camera": {"type": "perspective", "fovy_deg": 60, "near": 1, "far": 10,
+                       "eye": [0, 0, 5], "target": [0, 0, 0], "up": [0, 1, 0]}}
+    for z, drawn in ((-12, False), (-4, True)):
+        data["mesh"] = [{"generator": {"type": "grid", "size": [40, 40]},
+                         "model": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, z], [0, 0, 0, 1]]}]
+        covered = adapter.render(parse_case(data)).color[..., :3] > 0
+        assert np.all(covered) if drawn else not np.any(covered)
+
+
+def test_ties_on_shared_edges_are_refused_with_the_reason(adapter) -> None:
+    from renderconf.adapters import NotSupported
+
+    case = _library_case("raster.tie.fan_forward")
+    with pytest.raises(NotSupported, match="tie rule"):
+        adapter.render(case)
+
+
+# -- sides ---------------------------------------------------------------------------------
+
+def _lambert_quad(*, two_sided: bool, normal_z: float = -1.0, ccw: bool = False) -> Case:
+    """A quad in z = 0 seen from +z (orthographic), wound clockwise as seen (a back face)
+    unless ``ccw``, its normals ``(0, 0, normal_z)``, lit along −z with E = 2."""
+    corners = [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]
+    indices = [[0, 1, 2], [0, 2, 3]] if ccw else [[0, 2, 1], [0, 3, 2]]
+    data = {**LAMBERT_PLANE,
+            "shading": {"model": "lambert", "scene_ambient": [0, 0, 0], "hdr": "none",
+                        "two_sided": two_sided},
+            "materials": {"m": {"diffuse": [0.5, 0.25, 1.0]},
+                          "b": {"diffuse": [0.2, 0.6, 0.4]}},
+            "light": [{"type": "directional", "direction": [0.0, 0.0, -1.0],
+                       "diffuse": [2.0, 2.0, 2.0]}],
+            "mesh": [{"material": "m", "positions": corners, "indices": indices,
+                      "normals": [[0, 0, normal_z]] * 4}]}
+    if two_sided:
+        data["mesh"][0]["back_material"] = "b"
+    return parse_case(data)
+
+
+def test_a_lambert_surface_seen_from_behind_its_normal_is_refused(adapter) -> None:
+    """The camera (at +z) sees the quad from behind its normal n = −z. Lit from −z (the
+    light travels +z), GL's one-sided lighting gives ρ·E·(nᵀl)₊/π > 0 with n, where
+    Mitsuba's diffuse BSDF gives 0 towards a viewer behind n: refused. Lit from +z, both
+    give 0 (nᵀl < 0)."""
+    from renderconf.adapters import NotSupported
+
+    lit_behind = _lambert_quad(two_sided=False, normal_z=-1.0)
+    lit_behind = lit_behind.model_copy(update={"light": [lit_behind.light[0].model_copy(
+        update={"direction": (0.0, 0.0, 1.0)})]})
+    with pytest.raises(NotSupported, match="seen from behind its normal"):
+        adapter.render(lit_behind)
+    frame = adapter.render(_lambert_quad(two_sided=False, normal_z=-1.0))
+    assert np.all(frame.color[2:6, 2:6, :3] == 0)
+
+
+def test_two_sided_lighting_lights_the_back_with_its_material(adapter) -> None:
+    """GL 2.1 §2.14.1: the back face (clockwise as seen) is lit with −n = +z and the back
+    material: ρ_back·E·cos θ/π = (0.2, 0.6, 0.4)·2/π; its front, ρ·E/π with the front's."""
+    assert MitsubaExact.capabilities.why_not(_lambert_quad(two_sided=True)) is None
+    back = adapter.render(_lambert_quad(two_sided=True, normal_z=-1.0))
+    np.testing.assert_allclose(back.color[3, 3, :3], np.array([0.2, 0.6, 0.4]) * 2 / np.pi,
+                               rtol=1e-5)
+    front = adapter.render(_lambert_quad(two_sided=True, normal_z=1.0, ccw=True))
+    np.testing.assert_allclose(front.color[3, 3, :3], np.array([0.5, 0.25, 1.0]) * 2 / np.pi,
+                               rtol=1e-5)
+
+
+def test_two_sided_lighting_with_normals_against_the_winding_is_refused(adapter) -> None:
+    """A front face (CCW as seen) whose normals point away from the camera: GL lights it
+    with n and the front material, Mitsuba's twosided (side by the normal) with −n and the
+    back material."""
+    from renderconf.adapters import NotSupported
+
+    with pytest.raises(NotSupported, match="winding"):
+        adapter.render(_lambert_quad(two_sided=True, normal_z=-1.0, ccw=True))
+
+
+# -- colours and normals -------------------------------------------------------------------
+
+def test_xyz_vertex_colours_are_converted_to_linear_srgb(adapter) -> None:
+    """The XYZ of the sRGB red primary at full intensity, IEC 61966-2-1's first column
+    (0.4124, 0.2126, 0.0193), comes out as linear sRGB (1, 0, 0) to the standard's
+    4-digit rounding."""
+    data = {**LAMBERT_PLANE, "shading": {"model": "unlit"}, "light": [], "materials": {}}
+    data["mesh"] = [{"positions": [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]],
+                     "indices": [[0, 1, 2], [0, 2, 3]], "color_space": "cie-xyz",
+                     "colors": [[0.4124, 0.2126, 0.0193]] * 4}]
+    case = parse_case(data)
+    assert MitsubaExact.capabilities.why_not(case) is None
+    np.testing.assert_allclose(adapter.render(case).color[4, 4, :3], [1, 0, 0], atol=2e-4)
+
+
+def test_unnormalized_normals_are_not_supported() -> None:
+    data = {**LAMBERT_PLANE, "shading": {**LAMBERT_PLANE["shading"], "normalize": False}}
+    why = MitsubaExact.capabilities.why_not(parse_case(data))
+    assert why and "unit normals" in why
+
+
+def test_the_path_target_refuses_a_depth_buffer_cleared_below_one() -> None:
+    """GL's depth test against clear_depth = 0.6 hides the farther quad; the path
+    integrator has no depth buffer, so it would show it."""
+    from renderconf.adapters import NotSupported
+
+    path = MitsubaPath(spp=16)
+    ok, why = path.available()
+    assert ok, why
+    with pytest.raises(NotSupported, match=r"cleared to 0\.6"):
+        path.render(_library_case("transform.perspective.depth_hyperbolic"))

@@ -10,7 +10,9 @@ Two targets, one module per concept (docs/targets/mitsuba.md):
   the course's Phong as a BSDF); :mod:`.support` and :mod:`.refusals` say what a physical
   renderer cannot express — per-vertex lighting, GL attenuation other than the
   inverse-square law, GL spot exponents, stencil, blending, lines, points, clip-space
-  input… — which is ``not-supported`` with the reason; nothing is approximated.
+  vertices at w ≤ 0, GL's tie rule, a side lit otherwise than GL lights it… — which is
+  ``not-supported`` with the reason; nothing is approximated. Clip-space cases are
+  un-projected into a world under a camera first (:mod:`renderconf.model.unprojection`).
 - :mod:`.output_stage` — HDR, compositing over the clear colour, the encoding (sRGB by
   Mitsuba's ``Bitmap.convert``), quantisation.
 - :mod:`.exact` — target ``mitsuba``: one ray through each pixel centre

@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from renderconf.adapters.mitsuba.support import rgb
+from renderconf.model.scene import Draw
 
 #: The plugin name ``course_phong`` is registered under.
 COURSE_PHONG = "course_phong"
@@ -26,6 +27,18 @@ def bsdf_dict(model: str, material: Any) -> dict[str, Any]:
     return {"type": COURSE_PHONG, "diffuse_rgb": D,
             "specular_rgb": rgb(material.specular).tolist(),
             "shininess": float(material.shininess), "blinn": model == "blinn-phong"}
+
+
+def draw_bsdf_dict(model: str, draw: Draw, two_sided: bool) -> dict[str, Any]:
+    """The BSDF of a draw: its material's (:func:`bsdf_dict`), or under two-sided lighting
+    Mitsuba's ``twosided`` of the front and the back material. ``twosided`` takes its two
+    nested BSDFs in order (front, then back) and, seen from behind the shading normal,
+    evaluates the second with the frame flipped: lit with −n, as GL 2.1 §2.14.1 lights a
+    back face."""
+    front = bsdf_dict(model, draw.material)
+    if not two_sided:
+        return front
+    return {"type": "twosided", "front": front, "back": bsdf_dict(model, draw.back)}
 
 
 def course_phong_value(mi: Any, dr: Any, bsdf: Any, wi: Any, wo: Any) -> Any:

@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from renderconf.adapters import NotSupported
-from renderconf.adapters.mitsuba.support import UNSUPPORTED
 from renderconf.adapters.mitsuba.variant import loaded
-from renderconf.model.case import ClipCamera
+from renderconf.model.case import Case, ClipCamera
 from renderconf.model.scene import Scene
+from renderconf.model.unprojection import UnprojectionError, unproject
 
 Array = np.ndarray
 
@@ -43,12 +43,36 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= REL * max(1.0, abs(a), abs(b))
 
 
+def world_case(case: Case) -> Case:
+    """The case a camera can see: a clip-space case un-projected into a world under the
+    projection P0 that keeps GL's coverage, clipping, depth and interpolation
+    (:func:`renderconf.model.unprojection.unproject`), every other case as it is. Where no
+    world exists (a vertex at w ≤ 0, vertices that fit no camera) it is not supported, with
+    the reason."""
+    if not isinstance(case.camera, ClipCamera):
+        return case
+    try:
+        return unproject(case)
+    except UnprojectionError as exc:
+        raise NotSupported(f"clip-space input: {exc}") from None
+
+
+def farthest_depth(scene: Scene) -> float:
+    """The largest eye-space depth −z_e of any vertex of the scene (V·M·x, divided by w)."""
+    depth = 0.0
+    for draw in scene.draws:
+        eye = draw.positions @ (scene.view @ draw.model).T
+        depth = max(depth, float(np.max(-eye[:, 2] / eye[:, 3])))
+    return depth
+
+
 def camera_spec(scene: Scene) -> CameraSpec:
     """Recognise P as a GL perspective (centred frustum, square pixels) or orthographic
     projection and V as a rigid transform; anything else is not expressible. The camera's
-    ``to_world`` is V⁻¹·diag(−1, 1, −1, 1)."""
+    ``to_world`` is V⁻¹·diag(−1, 1, −1, 1). A clip-space case must be un-projected first
+    (:func:`world_case`)."""
     if isinstance(scene.case.camera, ClipCamera):
-        raise NotSupported(UNSUPPORTED["clip-space-input"])
+        raise NotSupported("clip-space input: un-project the case first (world_case)")
     P, V = scene.projection, scene.view
     R = V[:3, :3]
     if not (np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
@@ -60,7 +84,8 @@ def camera_spec(scene: Scene) -> CameraSpec:
         raise NotSupported("the projection matrix is neither a centred perspective nor an "
                            "axis-aligned orthographic projection")
     if np.allclose(P[3], [0, 0, -1, 0], atol=ZERO):
-        return _perspective(P, cam_to_world, scene.width / scene.height)
+        return _perspective(P, cam_to_world, scene.width / scene.height,
+                            farthest_depth(scene))
     if np.allclose(P[3], [0, 0, 0, 1], atol=ZERO) and abs(P[0, 2]) < ZERO \
             and abs(P[1, 2]) < ZERO:
         return _orthographic(P, cam_to_world, scene.width / scene.height)
@@ -68,9 +93,15 @@ def camera_spec(scene: Scene) -> CameraSpec:
                        "projection")
 
 
-def _perspective(P: Array, cam_to_world: Array, aspect: float) -> CameraSpec:
+def _perspective(P: Array, cam_to_world: Array, aspect: float, reach: float) -> CameraSpec:
     """A GL frustum P = [[a,0,c,0],[0,b,d,0],[0,0,A,B],[0,0,−1,0]] with c = d = 0 and
-    b/a = W/H: fovy = 2·atan(1/b), near = B/(A − 1), far = B/(A + 1)."""
+    b/a = W/H: fovy = 2·atan(1/b), near = B/(A − 1), far = B/(A + 1).
+
+    Mitsuba clips along the camera's z axis, as GL's z planes do: its rays start on the
+    plane z = near and end on z = far (the ray's length is far/d_z − near/d_z). With
+    −1 ≤ A < 1 the plane z_ndc = 1 is at or beyond infinity (z_ndc = −A + B/d tends to
+    −A ≤ 1): nothing in front of the near plane is clipped by far, so the far clip is put
+    beyond ``reach``, the farthest vertex (no point of a triangle is farther)."""
     a, b, c, d, A, B = P[0, 0], P[1, 1], P[0, 2], P[1, 2], P[2, 2], P[2, 3]
     if max(abs(c), abs(d), abs(P[0, 3]), abs(P[1, 3])) > ZERO:
         raise NotSupported("an off-centre perspective frustum (Mitsuba's camera is "
@@ -80,9 +111,10 @@ def _perspective(P: Array, cam_to_world: Array, aspect: float) -> CameraSpec:
     if not _close(b / a, aspect):
         raise NotSupported(f"the projection's aspect {b / a:.6g} differs from the "
                            f"output's {aspect:.6g}: Mitsuba's pixels are square")
-    if _close(A, 1.0) or _close(A, -1.0):
-        raise NotSupported("a perspective projection with an infinite far plane")
-    near, far = B / (A - 1.0), B / (A + 1.0)
+    if _close(A, 1.0):
+        raise NotSupported("a perspective projection whose near plane is at infinity")
+    near = B / (A - 1.0)
+    far = B / (A + 1.0) if A < -1.0 and not _close(A, -1.0) else 2.0 * max(reach, near) + 1.0
     if not 0 < near < far:
         raise NotSupported("a perspective projection whose near and far are not "
                            "0 < near < far")

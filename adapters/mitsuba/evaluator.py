@@ -12,8 +12,8 @@ import numpy as np
 
 from renderconf.adapters import NotSupported
 from renderconf.adapters.mitsuba.arrays import floats, mask, to_numpy, vec3
-from renderconf.adapters.mitsuba.bsdf import bsdf_dict
-from renderconf.adapters.mitsuba.camera import camera_spec, sensor_dict
+from renderconf.adapters.mitsuba.bsdf import draw_bsdf_dict
+from renderconf.adapters.mitsuba.camera import camera_spec, sensor_dict, world_case
 from renderconf.adapters.mitsuba.geometry import (
     convex,
     geometry,
@@ -22,7 +22,12 @@ from renderconf.adapters.mitsuba.geometry import (
     single_layer,
 )
 from renderconf.adapters.mitsuba.lights import ambient_environment, emitter_dict, light_specs
-from renderconf.adapters.mitsuba.refusals import check_case
+from renderconf.adapters.mitsuba.refusals import (
+    check_case,
+    check_sides,
+    check_ties,
+    gl_front_facing,
+)
 from renderconf.adapters.mitsuba.variant import is_scalar, loaded
 from renderconf.model.case import Case
 from renderconf.model.scene import resolve
@@ -33,17 +38,29 @@ Array = np.ndarray
 MAX_LAYERS = 16
 
 
+def bounded_ray(o: Any, d: Any, maxt: Any) -> Any:
+    """The ray from ``o`` along ``d`` ending at ``maxt`` (the camera's far clip).
+    ``mi.Ray3f(o, d, x)`` would read ``x`` as the ray's time and leave it unbounded, so the
+    bound is set by the copy constructor ``Ray3f(ray, maxt)``."""
+    mi, _ = loaded()
+    return mi.Ray3f(mi.Ray3f(o, d), maxt)
+
+
 class ExactScene:
     """One case's Mitsuba scene for exact evaluation: every draw merged into one mesh (the
     face index says which draw was hit), lights, environment, a BSDF per draw."""
 
-    def __init__(self, case: Case) -> None:
+    def __init__(self, case: Case, self_shadowing: bool = False) -> None:
         mi, _ = loaded()
-        scene = resolve(case)
+        #: whether a convex draw's shadow rays test the draw itself too (the path
+        #: integrator's shadows; :meth:`_occluders`)
+        self.self_shadowing = self_shadowing
+        scene = resolve(world_case(case))
         self.case, self.scene = case, scene
         self.cam = camera_spec(scene)
         check_case(scene, self.cam)
         self.geo = geometry(scene)
+        check_ties(scene, self.geo)
         self.model = scene.shading.model
         self.lit = self.model != "unlit"
         self.depth_test = scene.draws[0].state.depth.test
@@ -60,8 +77,10 @@ class ExactScene:
         self.sensor = self.mi_scene.sensors()[0]
         self.emitters = [e for e in self.mi_scene.emitters() if not e.is_environment()]
         self.environment = self.mi_scene.environment()
-        self.bsdfs = [mi.load_dict(bsdf_dict(self.model, d.material)) for d in scene.draws] \
-            if self.lit else []
+        two_sided = scene.shading.two_sided
+        self.bsdfs = [mi.load_dict(draw_bsdf_dict(self.model, d, two_sided))
+                      for d in scene.draws] if self.lit else []
+        self.front = gl_front_facing(scene, self.geo)
         self.alpha = np.array([d.material.diffuse[3] for d in scene.draws])
 
     def _scene_dict(self) -> dict[str, Any]:
@@ -79,11 +98,13 @@ class ExactScene:
 
     def _occluders(self) -> list[Any]:
         """Per draw k, the scene its shadow rays test: the other draws, and draw k itself
-        unless it is convex (None: nothing can shadow it)."""
+        unless it is convex and :attr:`self_shadowing` is off (None: nothing can shadow
+        it)."""
         mi, _ = loaded()
         scene, result = self.scene, []
         for k in range(len(scene.draws)):
-            others = [j for j in range(len(scene.draws)) if j != k or not convex(scene, j)]
+            others = [j for j in range(len(scene.draws))
+                      if j != k or self.self_shadowing or not convex(scene, j)]
             if not others:
                 result.append(None)
                 continue
@@ -122,12 +143,12 @@ class ExactScene:
         if is_scalar():
             dist, prim = np.full(n, np.inf), np.full(n, -1, np.int64)
             for k in range(n):
-                si = self.mi_scene.ray_intersect(mi.Ray3f(mi.Point3f(*o[k]), mi.Vector3f(*d[k]),
-                                                          float(t[k])))
+                si = self.mi_scene.ray_intersect(bounded_ray(mi.Point3f(*o[k]),
+                                                             mi.Vector3f(*d[k]), float(t[k])))
                 if si.is_valid():
                     dist[k], prim[k] = si.t, si.prim_index
             return dist, prim
-        ray = mi.Ray3f(vec3(o, mi.Point3f), vec3(d, mi.Vector3f), floats(t))
+        ray = bounded_ray(vec3(o, mi.Point3f), vec3(d, mi.Vector3f), floats(t))
         si = self.mi_scene.ray_intersect(ray)
         valid = to_numpy(si.is_valid(), n).astype(bool)
         dist = np.where(valid, to_numpy(si.t, n), np.inf)
@@ -199,8 +220,8 @@ class ExactScene:
         whatever each ray hits first; the caller reads misses from the distance, inf)."""
         mi, dr = loaded()
         n = len(o)
-        ray = mi.Ray3f(vec3(o, mi.Point3f), vec3(d, mi.Vector3f),
-                       floats(t) if not is_scalar() else float(t[0]))
+        ray = bounded_ray(vec3(o, mi.Point3f), vec3(d, mi.Vector3f),
+                          floats(t) if not is_scalar() else float(t[0]))
         si = self.mi_scene.ray_intersect(ray)
         valid = si.is_valid()
         dr.eval(si, valid)
@@ -213,20 +234,29 @@ class ExactScene:
             alpha = to_numpy(self.mesh.eval_attribute_1("vertex_alpha", si), n)
             return rgb.reshape(n, 3), alpha.reshape(n), dist.reshape(n)
         draw = np.where(face >= 0, self.geo.face_draw[np.maximum(face, 0)], -1)
-        total = self._direct(si, draw) + self._environment_light(si, ray, draw)
+        direct, lit_above = self._direct(si, draw)
+        total = direct + self._environment_light(si, ray, draw)
         rgb = to_numpy(total, n, 3)
+        seen = face >= 0
+        viewer_above = to_numpy(mi.Frame3f.cos_theta(si.wi), n) > 0
+        check_sides(self.scene, self.front[face[seen]], viewer_above[seen],
+                    to_numpy(lit_above, n)[seen] > 0)
         return rgb, self.alpha[np.maximum(draw, 0)].astype(np.float64), dist.reshape(n)
 
-    def _direct(self, si: Any, draw: Array) -> Any:
+    def _direct(self, si: Any, draw: Array) -> tuple[Any, Any]:
         """Σ over the delta lights of bsdf.eval(l)·weight, each ray shaded by the BSDF of
-        the draw it hit and shadowed by that draw's occluders."""
+        the draw it hit and shadowed by that draw's occluders; and whether some light
+        reaches the side of the shading normal (unshadowed or not)."""
         mi, dr = loaded()
         ctx = mi.BSDFContext()
         total = mi.Color3f(0.0)
+        above = mi.Bool(False)
         for emitter in self.emitters:
             ds, weight = emitter.sample_direction(si, mi.Point2f(0.5, 0.5))
             shadow = si.spawn_ray_to(ds.p)
             wo = si.to_local(ds.d)
+            above = above | ((mi.Frame3f.cos_theta(wo) > 0)
+                             & (weight[0] + weight[1] + weight[2] > 0))
             value = mi.Color3f(0.0)
             for k, bsdf in enumerate(self.bsdfs):
                 if not np.any(draw == k):
@@ -237,7 +267,7 @@ class ExactScene:
                     active = active & ~occluders.ray_test(shadow, active)
                 value = dr.select(active, bsdf.eval(ctx, si, wo, active), value)
             total = total + value * weight
-        return total
+        return total, above
 
     def _environment_light(self, si: Any, ray: Any, draw: Array) -> Any:
         """The constant environment's light, reflectance·L_env: ∫ f·cos·L dω over the
@@ -277,6 +307,13 @@ class ExactScene:
             rgb, alpha, dist = (np.concatenate([p[i] for p in parts]) for i in range(3))
             return o, d, hit, rgb, alpha, dist
         return (o, d, hit, *self._shade_batch(o[hit], d[hit], t[hit], face[hit]))
+
+    def check_visible_sides(self) -> None:
+        """Trace and shade the visible surfaces for their refusals only
+        (:func:`~renderconf.adapters.mitsuba.refusals.check_sides`): a side that GL lights
+        otherwise than Mitsuba's BSDF does is refused before another target renders it."""
+        if self.lit:
+            self._shade_visible()
 
     def render(self) -> tuple[Array, Array, Array]:
         """(H×W×4 linear RGBA before HDR, zero where nothing is hit; H×W window depth, the

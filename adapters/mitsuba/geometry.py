@@ -16,6 +16,7 @@ from renderconf.adapters import NotSupported
 from renderconf.adapters.mitsuba.support import UNSUPPORTED
 from renderconf.adapters.mitsuba.variant import loaded
 from renderconf.model.case import Grid, UVSphere
+from renderconf.model.encoding import xyz_to_linear_srgb
 from renderconf.model.scene import Draw, Scene
 
 Array = np.ndarray
@@ -52,6 +53,15 @@ def world_space(draw: Draw) -> tuple[Array, Array]:
     return p, np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
+def linear_colors(draw: Draw) -> Array:
+    """The draw's vertex colours in linear sRGB: CIE XYZ colours (``color_space =
+    "cie-xyz"``) converted by ``RGB = M⁻¹·XYZ`` (colour-science's sRGB matrix), alpha as
+    is; Mitsuba's RGB variants take linear sRGB."""
+    if draw.color_space == "cie-xyz":
+        return xyz_to_linear_srgb(draw.colors)
+    return draw.colors
+
+
 def face_normals(tri: Array) -> Array:
     """The winding normals (b − a) × (c − a) of triangles (F×3×3), unnormalised."""
     return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -65,7 +75,7 @@ def geometry(scene: Scene) -> Geometry:
         p, n = world_space(draw)
         pos.append(p)
         nrm.append(n)
-        col.append(draw.colors)
+        col.append(linear_colors(draw))
         fac.append(draw.indices + vbase[-1])
         vbase.append(vbase[-1] + len(p))
         fbase.append(fbase[-1] + len(draw.indices))

@@ -15,9 +15,20 @@ from typing import Any
 import numpy as np
 
 from renderconf.adapters import NotSupported
-from renderconf.adapters.mitsuba.bsdf import bsdf_dict
-from renderconf.adapters.mitsuba.camera import CameraSpec, camera_spec, sensor_dict
-from renderconf.adapters.mitsuba.geometry import faces_towards, make_mesh, resolve_draw
+from renderconf.adapters.mitsuba.bsdf import draw_bsdf_dict
+from renderconf.adapters.mitsuba.camera import (
+    CameraSpec,
+    camera_spec,
+    sensor_dict,
+    world_case,
+)
+from renderconf.adapters.mitsuba.evaluator import ExactScene
+from renderconf.adapters.mitsuba.geometry import (
+    convex,
+    faces_towards,
+    make_mesh,
+    resolve_draw,
+)
 from renderconf.adapters.mitsuba.lights import ambient_environment, emitter_dict, light_specs
 from renderconf.adapters.mitsuba.output_stage import EMULATED, clamp_hdr, finish
 from renderconf.adapters.mitsuba.refusals import check_case
@@ -37,7 +48,7 @@ Array = np.ndarray
 def _refuse(scene: Scene, lit: bool) -> None:
     """What the path integrator cannot show as GL draws it: a lit mesh without normals,
     culling (it sees both sides), several draws without the depth test (it shows the
-    nearest surface, not the last drawn)."""
+    nearest surface, not the last drawn), a depth buffer cleared below 1 (it has none)."""
     if lit and any(d.normals is None for d in scene.draws):
         raise NotSupported("a lit mesh has no normals")
     if any(d.state.cull != "none" for d in scene.draws):
@@ -45,6 +56,11 @@ def _refuse(scene: Scene, lit: bool) -> None:
     if len(scene.draws) > 1 and not scene.draws[0].state.depth.test:
         raise NotSupported("several draws without the depth test: the path integrator "
                            "shows the nearest surface, not the last drawn")
+    clear_depth = scene.case.output.clear_depth
+    if scene.draws[0].state.depth.test and clear_depth < 1.0:
+        raise NotSupported(f"the depth buffer is cleared to {clear_depth:g}, so the depth "
+                           "test hides what lies beyond: the path integrator has no depth "
+                           "buffer and shows every surface up to the far plane")
 
 
 def _draw_mesh(scene: Scene, cam: CameraSpec, k: int, lit: bool) -> Any:
@@ -55,7 +71,8 @@ def _draw_mesh(scene: Scene, cam: CameraSpec, k: int, lit: bool) -> Any:
     sub = resolve_draw(scene, k)
     props = mi.Properties()
     if lit:
-        props["bsdf"] = mi.load_dict(bsdf_dict(scene.shading.model, scene.draws[k].material))
+        props["bsdf"] = mi.load_dict(draw_bsdf_dict(scene.shading.model, scene.draws[k],
+                                                    scene.shading.two_sided))
         faces = sub.faces
     else:
         props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {
@@ -66,6 +83,34 @@ def _draw_mesh(scene: Scene, cam: CameraSpec, k: int, lit: bool) -> Any:
         faces = faces_towards(sub, eye, scene.viewer_direction)
     return make_mesh(f"draw{k}", sub.positions, sub.normals if lit else None, faces,
                      sub.colors, props)
+
+
+#: the smallest difference :func:`_refuse_self_shadowing` counts (the arithmetic floor of
+#: the statistical test's allowance, renderconf/expectation/statistical.py)
+SELF_SHADOW_FLOOR = 2.0**-16
+
+
+def _refuse_self_shadowing(case: Case, exact: ExactScene) -> None:
+    """Refuse a case where a curved surface's tessellation shadows itself.
+
+    Near the terminator of a tessellated sphere the interpolated normal still faces the
+    light (nᵀl > 0) while the facet itself faces away, and the course's highlight is not
+    gated by nᵀl at all: the course's model lights those points, but a shadow ray from a
+    facet facing away from the light enters the surface and is blocked. The exact target
+    leaves a convex surface out of its own shadow rays; the path integrator cannot. The
+    test: the exact evaluation with a convex draw's self-shadowing (``self_shadowing``)
+    against the one without, pixel by pixel."""
+    if not any(convex(exact.scene, k) for k in range(len(exact.scene.draws))):
+        return
+    free = exact.render()[0][..., :3]
+    shadowed = ExactScene(case, self_shadowing=True).render()[0][..., :3]
+    differ = np.abs(free - shadowed).max(axis=-1) > SELF_SHADOW_FLOOR
+    if differ.any():
+        raise NotSupported(
+            f"the tessellated surface shadows itself at {int(differ.sum())} pixels near its "
+            "terminator, where the smooth surface it stands for is lit (the course's model "
+            "has no self-shadowing); the path integrator's shadow rays cannot leave out the "
+            "surface they start on")
 
 
 class MitsubaPath(MitsubaTarget):
@@ -124,11 +169,16 @@ class MitsubaPath(MitsubaTarget):
         self._ensure()
         mi, _ = loaded()
         t0 = time.perf_counter()
-        scene = resolve(case)
+        scene = resolve(world_case(case))
         cam = camera_spec(scene)
         check_case(scene, cam)
         lit = scene.shading.model != "unlit"
         _refuse(scene, lit)
+        # the exact target's refusals of ties and sides hold for the path integrator too
+        exact = ExactScene(case)
+        exact.check_visible_sides()
+        if lit:
+            _refuse_self_shadowing(case, exact)
         batches = self._renders(mi.load_dict(self._scene_dict(scene, cam, lit)))
         clear = np.asarray(case.output.clear_color, dtype=np.float64)
         # the film's alpha is the covered fraction of each pixel: composite over the clear

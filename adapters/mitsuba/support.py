@@ -11,7 +11,6 @@ from renderconf.model.capabilities import FEATURES
 
 #: Features a physical ray tracer cannot express, with the reason (shown in verdicts).
 UNSUPPORTED: dict[str, str] = {
-    "clip-space-input": "a ray tracer needs a camera; vertices given in clip space have none",
     "per-vertex-lighting": "Gouraud shading lights the vertices and interpolates colours; "
                            "light transport is evaluated where a ray hits",
     "gl-fixed-function": "the GL 2.1 lighting equation (emission, attenuated per-light "
@@ -39,6 +38,8 @@ UNSUPPORTED: dict[str, str] = {
     "depth-range": "depth is read back in [0, 1] only",
     "viewport-offset": "the film is the whole output",
     "color-mask": "a ray tracer writes every channel",
+    "unnormalized-normals": "a physical renderer lights with unit normals: the length of an "
+                            "unnormalised normal (GL_NORMALIZE off) has no counterpart",
     "color-material": "material colours are the material's; glColorMaterial has no "
                       "counterpart",
 }
