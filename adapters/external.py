@@ -1,18 +1,22 @@
 """Any program, in any language, as a target: the job protocol of docs/external.md.
 
 For each case the adapter writes the fully resolved scene as ``job.json`` (schema
-``renderconf/schema/job-1.json``) into a fresh directory, runs the program there under
+``renderconf/schema/job-N.json`` for the renderer's ``protocol`` N, 1 or 2) into a fresh
+directory, runs the program there under
 :mod:`renderconf.running.sandbox` (limits, a scrubbed environment, no network, the run's outputs
 and hidden cases out of sight), and reads back the image it wrote:
 
 * exit status 0 and ``output.path`` written — the frame (PFM or EXR for float cases, PNG
-  for 8-bit ones), checked for size, channels and range before the judge sees it;
+  for 8-bit ones), checked for size, channels and range before the judge sees it; with
+  protocol 2 and ``depth-readback`` claimed, also the depth buffer ``output.depth`` names
+  (a one-channel PFM, or the ``Z`` channel of the EXR), checked for size, finiteness and
+  range [0, 1];
 * exit status 77 — ``not-supported``, with the reason the program printed
   (``not-supported: REASON`` on stderr);
 * anything else — an ``error``: ``timeout``, ``crash`` (with the stderr tail), ``no
   output``, ``bad output``.
 
-The program is never trusted: the adapter only reads the one file it asked for.
+The program is never trusted: the adapter only reads the files it asked for.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import numpy as np
 
 from renderconf.adapters import NotSupported, RenderError
 from renderconf.errors import ImageError
-from renderconf.imageio import ImageMissing, read_untrusted
+from renderconf.imageio import ImageMissing, read_untrusted, read_untrusted_depth
 from renderconf.model.capabilities import FEATURES, Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame
@@ -41,7 +45,7 @@ from renderconf.running.sandbox import SAFE_PATH, Completed, Limits, isolation
 #: The exit status that says "this job needs something I cannot do".
 NOT_SUPPORTED_STATUS = 77
 #: Features a program cannot deliver through protocol version 1 (it returns colour only).
-NOT_IN_PROTOCOL = {"depth-readback": "the job protocol returns colour only, no depth"}
+NOT_IN_PROTOCOL = {"depth-readback": "job protocol 1 returns colour only, no depth"}
 #: How far below 0 a colour value may be (float rounding in a subtraction) before the
 #: output counts as out of range.
 RANGE_SLACK = 2.0**-20
@@ -61,12 +65,12 @@ class ExternalAdapter:
                  capabilities: Mapping[str, Any] | None = None,
                  limits: Mapping[str, Any] | None = None,
                  env: Mapping[str, str] | None = None,
-                 float_format: str = "pfm",
+                 float_format: str = "pfm", protocol: int = 1,
                  hide: Sequence[str | Path] = (), confine: bool = False) -> None:
         spec = parse_renderer({"command": command,
                                "capabilities": dict(capabilities or {}),
                                "limits": dict(limits or {}), "env": dict(env or {}),
-                               "float_format": float_format},
+                               "float_format": float_format, "protocol": protocol},
                               key=name, base_dir=base_dir)
         self.name = name
         self.command = command
@@ -78,15 +82,20 @@ class ExternalAdapter:
         #: only its folder and the system's are visible to it (a graded submission: paths
         #: its command names elsewhere are not bound)
         self.confine = confine
+        #: the job protocol's version it speaks (docs/external.md)
+        self.protocol: int = spec["protocol"]
         claims = spec["capabilities"]
         features = set(claims["features"])
+        beyond = NOT_IN_PROTOCOL if self.protocol == 1 else {}
+        #: it writes the depth buffer (protocol 2 only: the description refuses it before)
+        self.reads_depth = "depth-readback" in features
         self.capabilities = Capabilities(
-            features=frozenset(features - set(NOT_IN_PROTOCOL)),
+            features=frozenset(features - set(beyond)),
             precision=Claims.model_validate(claims).precision, output="float32",
             judged_as=claims["judged_as"], informative=claims["informative"],
-            reasons={**NOT_IN_PROTOCOL,
+            reasons={**beyond,
                      **{f: "the renderer does not claim it" for f in FEATURES
-                        if f not in features and f not in NOT_IN_PROTOCOL}})
+                        if f not in features and f not in beyond}})
         self._argv = self._resolve(shlex.split(command))
 
     # -- the command ---------------------------------------------------------------------
@@ -181,16 +190,18 @@ class ExternalAdapter:
         with sandbox.job_dir(self.limits) as workdir:
             output = workdir / f"output.{file_format}"
             job = workdir / "job.json"
-            job.write_text(json.dumps(scene_to_job(resolve(case), output.name, file_format)),
-                           encoding="utf-8")
+            data = scene_to_job(resolve(case), output.name, file_format, self.protocol)
+            job.write_text(json.dumps(data), encoding="utf-8")
             done = sandbox.run(self._argv_for(job, output), workdir, self.limits,
                                hide=self.hide, env=self.env, readable=self._own_files())
             self._check_exit(done)
             try:
                 color = self._read(output, file_format, case)
+                depth = self._read_depth(workdir, data["output"]["depth"], case) \
+                    if self.reads_depth else None
             except RenderError as exc:  # what it printed may say why its image is wrong
                 raise RenderError(str(exc), _log(done)) from None
-        return Frame(color=color, encoding=case.output.encoding,
+        return Frame(color=color, depth=depth, encoding=case.output.encoding,
                      meta={"program_seconds": f"{done.seconds:.3f}"})
 
     def close(self) -> None:
@@ -231,10 +242,12 @@ class ExternalAdapter:
         """The image the program wrote, read without trusting it: not through a link, a
         regular file of at most ``output_mb``, its header of the case's size and 3 or 4
         channels before anything is decoded (renderconf.imageio.read_untrusted)."""
+        # protocol 2 may carry depth as a Z channel beside R, G, B, A
+        channels = (3, 4, 5) if file_format == "exr" and self.protocol >= 2 else (3, 4)
         try:
             color = read_untrusted(output, width=case.output.width, height=case.output.height,
                                    max_bytes=self.limits.output_mb * 1024 * 1024,
-                                   file_format=file_format)
+                                   file_format=file_format, channels=channels)
         except ImageMissing:
             raise RenderError(f"no output: the program exited 0 without writing "
                               f"{output.name} ({file_format.upper()})") from None
@@ -249,6 +262,32 @@ class ExternalAdapter:
                               f"values; first {float(color[y, x, c]):.6g} at pixel "
                               f"(x={x}, y={y}), channel {'RGBA'[c]})")
         return color
+
+    def _read_depth(self, workdir: Path, depth: Mapping[str, str], case: Case) -> np.ndarray:
+        """The depth buffer the program wrote where the job's ``output.depth`` says (a
+        one-channel PFM, or the Z channel of the EXR), read as :meth:`_read` reads the
+        image; every value finite and within [0, 1] (window depth as stored, docs/external.md
+        §7), or the case is an error naming the file."""
+        path = workdir / depth["path"]
+        fmt = depth["file_format"]
+        what = f"{depth['path']} ({'Z channel' if fmt == 'exr-z' else 'depth PFM'})"
+        try:
+            z = read_untrusted_depth(path, width=case.output.width,
+                                     height=case.output.height,
+                                     max_bytes=self.limits.output_mb * 1024 * 1024,
+                                     file_format=fmt)
+        except ImageMissing:
+            raise RenderError(f"bad output: the program claims depth-readback but wrote no "
+                              f"depth file {what}") from None
+        except ImageError as exc:
+            raise RenderError(f"bad output: depth {what}: {exc.what}") from None
+        bad = ~(np.isfinite(z) & (z >= 0.0) & (z <= 1.0))
+        if bad.any():
+            y, x = (int(v) for v in np.argwhere(bad)[0])
+            raise RenderError(f"bad output: depth {what}: {int(bad.sum())} values not "
+                              f"finite or outside [0, 1]; first {float(z[y, x]):.6g} at pixel "
+                              f"(x={x}, y={y})")
+        return z
 
 
 def _log(done: Completed) -> str:

@@ -26,6 +26,10 @@ Problems with a file (an unknown extension, a missing or unreadable file, a file
 what its extension says, a truncated or corrupt one) raise
 :class:`renderconf.errors.ImageError`, whose message starts with the path.
 
+Depth buffers an untrusted program wrote are read by :func:`read_untrusted_depth`: a
+one-channel PFM (``Pf``) or the ``Z`` channel of an OpenEXR file, as an H×W float32 array,
+row 0 at the top.
+
 Reading never trusts a file's header to be small: :func:`parse_header` reads the size and
 channels a file declares without decoding anything, and the image is decoded only once they
 are accepted, by a memory budget in :func:`read_image` (files a user names) or by the exact
@@ -310,16 +314,54 @@ def read_untrusted(path: str | Path, *, width: int, height: int, max_bytes: int,
     if file_format not in FORMATS:
         raise ValueError(f"unknown image format {file_format!r}; expected one of {FORMATS}")
     path = Path(path)
-    data = _read_file(path, follow=False, max_bytes=max_bytes)
-    header = parse_header(data, file_format, path)
-    if (header.width, header.height) != (width, height):
-        raise ImageError(path, f"wrong size: expected {width}×{height} (width×height), "
-                               f"got {header.width}×{header.height}")
+    data, header = _untrusted_header(path, width, height, max_bytes, file_format)
     if header.channels not in channels:
         allowed = " or ".join(str(c) for c in sorted(channels))
         plural = "channel" if header.channels == 1 else "channels"
         raise ImageError(path, f"has {header.channels} {plural}, expected {allowed}")
     return _decode(data, header, path)
+
+
+def _untrusted_header(path: Path, width: int, height: int, max_bytes: int,
+                      file_format: str) -> tuple[bytes, ImageHeader]:
+    """The bytes of an untrusted file (:func:`read_untrusted`) and its header, which must
+    say ``width``×``height``."""
+    data = _read_file(path, follow=False, max_bytes=max_bytes)
+    header = parse_header(data, file_format, path)
+    if (header.width, header.height) != (width, height):
+        raise ImageError(path, f"wrong size: expected {width}×{height} (width×height), "
+                               f"got {header.width}×{header.height}")
+    return data, header
+
+
+DEPTH_FORMATS: tuple[str, ...] = ("pfm", "exr-z")
+"""The formats of a depth file: a one-channel PFM (``Pf``), or the ``Z`` channel of an
+OpenEXR file."""
+
+
+def read_untrusted_depth(path: str | Path, *, width: int, height: int, max_bytes: int,
+                         file_format: str) -> np.ndarray:
+    """Read a depth buffer that an untrusted program wrote, as an H×W float32 array, row
+    0 at the top, opened and checked as :func:`read_untrusted` does. ``pfm``: a greyscale
+    PFM (``Pf``), rows stored bottom-up as the format says; ``exr-z``: the ``Z`` channel
+    (any pixel type) of an OpenEXR file. Values are returned as stored: the caller checks
+    their range."""
+    if file_format not in DEPTH_FORMATS:
+        raise ValueError(f"unknown depth format {file_format!r}; expected one of "
+                         f"{DEPTH_FORMATS}")
+    path = Path(path)
+    image_fmt = "exr" if file_format == "exr-z" else "pfm"
+    data, header = _untrusted_header(path, width, height, max_bytes, image_fmt)
+    if image_fmt == "pfm":
+        if header.channels != 1:
+            raise ImageError(path, f"has {header.channels} channels, expected a one-channel "
+                                   "depth PFM ('Pf')")
+        return _decode_pfm(data, header, path)[..., 0]
+    planes = _exr_channels(data, header, path)
+    if "Z" not in planes:
+        names = ", ".join(sorted(planes)) or "none"
+        raise ImageError(path, f"expected a Z (depth) channel, found {names}")
+    return np.ascontiguousarray(planes["Z"], dtype=np.float32)
 
 
 def parse_header(data: bytes, file_format: str, path: str | Path) -> ImageHeader:
@@ -763,16 +805,22 @@ def _check_exr_chunks(data: bytes, layout: _ExrLayout, path: str | Path) -> None
         raise ImageError(path, "truncated OpenEXR file (a chunk's data run past its end)")
 
 
-def _decode_exr(data: bytes, header: ImageHeader, path: str | Path) -> np.ndarray:
+def _exr_channels(data: bytes, header: ImageHeader, path: str | Path
+                  ) -> dict[str, np.ndarray]:
+    """Every channel of an OpenEXR file (name → H×W plane), its chunks checked first."""
     _check_exr_chunks(data, header.layout, path)
     try:
         exr = _openexr()
     except ImportError as exc:
         raise ImageError(path, str(exc)) from None
     try:
-        channels = _exr_planes(exr, data)
+        return _exr_planes(exr, data)
     except (RuntimeError, ValueError, TypeError, OSError) as exc:
         raise ImageError(path, f"cannot read the EXR file ({exc})") from None
+
+
+def _decode_exr(data: bytes, header: ImageHeader, path: str | Path) -> np.ndarray:
+    channels = _exr_channels(data, header, path)
     if all(c in channels for c in "RGB"):
         planes = [channels["R"], channels["G"], channels["B"]]
     elif "Y" in channels:

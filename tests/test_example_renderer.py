@@ -1,10 +1,11 @@
 """The example renderer, examples/renderers/minirast.c, as a real external program.
 
 The correct ``minirast`` must pass (strict policy) every library case its renderer.toml
-claims — 59 of the 85 cases today: 44 of the 60 unlit cases, all stages (the other 16 need
-depth readback, which the protocol does not return, alpha blending or other blend
-equations, or the stencil test), and all 15 course-Phong cases (directional, point and GL
-spot lights, k_c/k_l/k_q, per vertex and per fragment, HDR clamp and max-normalize). Each
+claims — unlit cases of all stages (not those that need alpha blending or other blend
+equations, or the stencil test), the course-Phong cases (directional, point and GL spot
+lights, k_c/k_l/k_q, per vertex and per fragment, HDR clamp and max-normalize), and, as it
+speaks job protocol 2 and returns its depth buffer, the cases that check depth, judged on
+their depth too. Each
 deliberately wrong variant must fail a case of the stage it breaks while the correct one
 passes it, and a job the program refuses (exit status 77) must come back as
 ``not-supported`` with the reason the program printed.
@@ -149,8 +150,9 @@ def test_renderer_file_lists_the_programs_with_one_set_of_claims(
     assert sorted(config) == sorted(SWITCHES)
     claims = config["minirast"]["capabilities"]
     assert claims["subpixel_bits"] == 8 and claims["tie_rule"] == "left-bottom"
-    assert "depth-readback" not in claims["features"]  # the protocol has no depth
+    assert "depth-readback" in claims["features"]  # job protocol 2 returns depth
     for name, options in config.items():
+        assert options["protocol"] == 2, name
         assert options["command"] == f"build/{name} {{job}}"
         assert options["base_dir"] == str(EXAMPLE)
         assert options["capabilities"] == claims, name  # the variants claim the same
@@ -180,13 +182,40 @@ def test_correct_renderer_passes_every_case_it_claims(
 
 def test_correct_renderer_refuses_only_what_it_does_not_claim(
         correct_results: dict[str, Result], config: dict[str, dict[str, Any]]) -> None:
-    claimed = set(config["minirast"]["capabilities"]["features"]) - {"depth-readback"}
+    claimed = set(config["minirast"]["capabilities"]["features"])
     cases = {c.id: c for c in load_library()}
     for case_id, result in correct_results.items():
         lacking = requirements(cases[case_id]) - claimed
         assert (result.verdict == "not-supported") == bool(lacking), case_id
         if lacking:
             assert all(f in result.reason for f in lacking), result.reason
+
+
+def test_the_depth_cases_pass_with_depth_checked(
+        correct_results: dict[str, Result]) -> None:
+    """Every library case that checks depth and that minirast claims passes, judged on the
+    depth buffer it wrote (the EXR's Z channel): an independent C implementation against
+    the reference's depth intervals."""
+    depth_cases = [c for c in load_library() if "depth" in c.case.checks]
+    run = [correct_results[c.id] for c in depth_cases
+           if correct_results[c.id].verdict != "not-supported"]
+    assert len(run) >= 12
+    for r in run:
+        assert r.verdict == "pass", f"{r.case_id}: {r.reason}"
+        assert any(c.name == "depth.outside" for c in r.checks), r.case_id
+        assert "depth" in r.metrics["case"]["checked"], r.case_id
+
+
+def test_depth_comes_back_beside_an_8_bit_image(programs: Path,
+                                               config: dict[str, dict[str, Any]],
+                                               tmp_path: Path) -> None:
+    """A depth case made 8-bit: the colour is a PNG, so the depth comes as depth.pfm."""
+    cases = [c.model_copy(update={"output": c.output.model_copy(update={"format": "unorm8"})})
+             for c in find_cases(["vis.depth.func_greater", "transform.depth_range.custom"])]
+    results = _run(cases, "minirast", config["minirast"], tmp_path)
+    for r in results:
+        assert r.verdict == "pass", f"{r.case_id}: {r.reason}"
+        assert any(c.name == "depth.outside" for c in r.checks), r.case_id
 
 
 def test_pfm_output_is_judged_the_same(programs: Path, config: dict[str, dict[str, Any]],

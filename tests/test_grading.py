@@ -56,6 +56,11 @@ def _cases(ids: list[str]) -> list[Any]:
     return [e.case for e in find_entries(ids)]
 
 
+def _case_files(ids: list[str]) -> list[tuple[str, str]]:
+    """(id, the text of its file) for library cases."""
+    return [(e.case.id, Path(e.source).read_text(encoding="utf-8")) for e in find_entries(ids)]
+
+
 # --------------------------------------------------------------------------------------
 # Rubric parsing
 # --------------------------------------------------------------------------------------
@@ -630,8 +635,8 @@ def test_a_built_command_submission_is_graded(tmp_path: Path) -> None:
     import tomllib
 
     example = ROOT / "examples" / "renderers"
-    claims = tomllib.loads((example / "renderer.toml").read_text()
-                           )["renderers"]["minirast"]["capabilities"]
+    described = tomllib.loads((example / "renderer.toml").read_text())["renderers"]["minirast"]
+    claims = described["capabilities"]
     folder = tmp_path / "subs" / "mini"
     folder.mkdir(parents=True)
     for name in ("minirast.c", "Makefile"):
@@ -639,7 +644,8 @@ def test_a_built_command_submission_is_graded(tmp_path: Path) -> None:
     features = ", ".join(json.dumps(f) for f in claims["features"])
     (folder / "submission.toml").write_text(
         'build = "make build/minirast"\ncommand = "build/minirast {job}"\n'
-        f'float_format = "exr"\n[capabilities]\nfeatures = [{features}]\n')
+        f'float_format = "exr"\nprotocol = {described["protocol"]}\n'
+        f'[capabilities]\nfeatures = [{features}]\n')
     cases = _cases([UNLIT, "shade.phong.highlight_sphere"])
     [score] = grading.grade_all([folder], cases, [], grading.Rubric(),
                                 grading.GradeOptions(out=tmp_path / "out", timeout_s=300))
@@ -874,25 +880,47 @@ def test_cases_a_command_submission_declines_earn_nothing_under_exclude(
         renderer_dir: Path, tmp_path: Path) -> None:
     exact = {XYZ: _reference_rgb(XYZ)}
     subs = renderer_dir / "subs"
-    # no image for HALF_GREY: its program answers not-supported (exit 77)
+    # no image for HALF_GREY (nor DEPTH): its program answers not-supported (exit 77)
     _image_submission(subs / "declines", exact)
     # claims no sRGB encoding, so HALF_GREY is not supported by its claims
     _image_submission(subs / "unclaimed", exact, '[capabilities]\nfeatures = '
-                      '["clip-space-input", "float-output", "unlit", "depth-test"]\n')
+                      '["clip-space-input", "float-output", "unlit", "depth-test", '
+                      '"xyz-colors"]\n')
     scores = _grade_cli(subs, '[rubric]\nnot_supported = "exclude"\n',
                         [XYZ, HALF_GREY, DEPTH], tmp_path / "out")
     for name in ("declines", "unclaimed"):
         s = scores[name]
         assert _case(s, XYZ)["verdict"] == "pass"
-        grey = _case(s, HALF_GREY)
-        assert grey["verdict"] == "not-supported"
-        assert (grey["points"], grey["max_points"], grey["excluded"]) == (0, 1, False)
-        assert "declined" in grey["credit"]
-        # depth readback is beyond the job protocol: excluded, whatever it claims
-        depth = _case(s, DEPTH)
-        assert (depth["verdict"], depth["excluded"], depth["max_points"]) == \
-            ("not-supported", True, 0)
-        assert (s["score"], s["max_score"]) == (1, 2), name
+        # a colour-and-depth case runs without its depth check (protocol 1): the program
+        # that answers not-supported declines it, like HALF_GREY
+        for case_id in (HALF_GREY, DEPTH):
+            c = _case(s, case_id)
+            assert c["verdict"] == "not-supported"
+            assert (c["points"], c["max_points"], c["excluded"]) == (0, 1, False), case_id
+            assert "declined" in c["credit"]
+        assert (s["score"], s["max_score"]) == (1, 3), name
+
+
+def test_a_case_that_checks_depth_alone_is_beyond_protocol_1_only() -> None:
+    """Declined or beyond the protocol: a not-supported case that checks depth alone cannot
+    reach a protocol-1 program (it returns colour only), so it is not the submission's
+    choice; under protocol 2 it is."""
+    import tomllib
+
+    from renderconf.grading.submission import Submission, declined_cases
+    from renderconf.model.case import parse_case
+    from renderconf.running.results import Result
+
+    (_, text), = _case_files([DEPTH])
+    data = tomllib.loads(text)
+    data["case"]["id"], data["case"]["checks"] = "interp.depth.only", ["depth"]
+    cases = [parse_case(data), *_cases([DEPTH])]
+    results = {c.id: Result(case_id=c.id, target="t", stage=c.stage, title="",
+                            verdict="not-supported", reason="declined") for c in cases}
+    for protocol, declined in ((1, {DEPTH}), (2, {DEPTH, "interp.depth.only"})):
+        sub = Submission(name="s", folder=Path("."), kind="command",
+                         options={"protocol": protocol})
+        assert declined_cases(sub, cases, results) == declined, protocol
 
 
 def test_submission_files_are_strict(tmp_path: Path) -> None:

@@ -6,8 +6,10 @@
  * reads a job (renderconf/scene.py: scene_to_job), draws it as the reference pipeline
  * does (docs/reference.md) and writes job.output.path in job.output.file_format: "pfm"
  * ("PF", RGB float32, little-endian, rows bottom-up) or "exr" (OpenEXR, RGBA float32) for
- * float32 cases, "png" (8-bit RGBA, rows top-down) for unorm8 cases. A job it cannot draw
- * gets one line "not-supported: REASON" on stderr and exit status 77.
+ * float32 cases, "png" (8-bit RGBA, rows top-down) for unorm8 cases. A version-2 job also
+ * gets the depth buffer where job.output.depth says: the Z channel of the EXR ("exr-z"),
+ * or a one-channel PFM ("Pf", float32, little-endian, rows bottom-up). A job it cannot
+ * draw gets one line "not-supported: REASON" on stderr and exit status 77.
  *
  * The pipeline, in the course's order:
  *   1. vertex transform   clip = P·V·M·x; world = M·x; normal = (M⁻¹)ᵀ·n
@@ -263,11 +265,13 @@ static int compare(int func, double a, double b) {
     }
 }
 
-/* One fragment into pixel (x, y): depth test z FUNC z_buffer (and the write), then blending
- * src·F_src + dst·F_dst with F ∈ {0, 1} in linear light (the destination decoded first, as
- * an sRGB framebuffer does; unorm8 clamps the source first), then encode and store. */
+/* One fragment into pixel (x, y): z converted to the depth buffer's format (32-bit float),
+ * the depth test z FUNC z_buffer (and the write), then blending src·F_src + dst·F_dst with
+ * F ∈ {0, 1} in linear light (the destination decoded first, as an sRGB framebuffer does;
+ * unorm8 clamps the source first), then encode and store. */
 static void write_fragment(Ctx *cx, const DrawState *ds, int x, int y, double z, double src[4]) {
     size_t p = (size_t)y * cx->W + x;
+    z = (double)(float)z; /* the test compares stored values (GL 4.6 §17.3.4) */
     if (ds->depth_test) {
         if (!compare(ds->depth_func, z, cx->depth[p])) return;
         if (ds->depth_write) cx->depth[p] = z;
@@ -709,6 +713,7 @@ static void draw(Ctx *cx, const cJSON *d, const double P[16], const double V[16]
             v[WORLD + r] = world[r] / (world[3] != 0 ? world[3] : 1.0);
             v[NORMAL + r] = N[3 * r] * nrm[0] + N[3 * r + 1] * nrm[1] + N[3 * r + 2] * nrm[2];
         }
+        normalize3(v + NORMAL); /* GL_NORMALIZE: unit at the vertex, again per fragment */
         if (cx->phong && cx->per_vertex && ds.primitive == 3) { /* Gouraud: light here */
             double lit[4];
             phong(cx, &ds.mat, v + WORLD, v + NORMAL, lit);
@@ -765,6 +770,16 @@ static void write_pfm(const Ctx *cx, const char *path) {
     fclose(f);
 }
 
+/* The depth buffer as a one-channel PFM: "Pf\n<W> <H>\n-1.0\n", then float32
+ * little-endian, the bottom row first: window depth as the buffer stores it. */
+static void write_depth_pfm(const Ctx *cx, const char *path) {
+    FILE *f = fopen(path, "wb");
+    if (!f) fail("cannot write the depth file");
+    fprintf(f, "Pf\n%d %d\n-1.0\n", cx->W, cx->H);
+    for (size_t p = 0; p < (size_t)cx->W * cx->H; p++) putf(f, cx->depth[p]);
+    fclose(f);
+}
+
 /* One OpenEXR header attribute: name, type, size, value. */
 static void attr(FILE *f, const char *name, const char *type, uint32_t size) {
     fwrite(name, 1, strlen(name) + 1, f);
@@ -773,17 +788,19 @@ static void attr(FILE *f, const char *name, const char *type, uint32_t size) {
 }
 
 /* OpenEXR, the simplest kind: one part, scanlines, no compression, float32 channels A, B,
- * G, R (alphabetical, as the format wants). After the header, a table of each scanline's
- * file offset; each scanline is its y (0 at the top), its byte count and the channels'
- * values one after the other. */
-static void write_exr(const Ctx *cx, const char *path) {
+ * G, R and, with_z, Z (the depth buffer) — alphabetical, as the format wants. After the
+ * header, a table of each scanline's file offset; each scanline is its y (0 at the top),
+ * its byte count and the channels' values one after the other. */
+static void write_exr(const Ctx *cx, const char *path, int with_z) {
     FILE *f = fopen(path, "wb");
     if (!f) fail("cannot write the output file");
     const unsigned char magic[4] = {0x76, 0x2f, 0x31, 0x01};
+    const char *names = with_z ? "ABGRZ" : "ABGR";
+    uint32_t nch = (uint32_t)strlen(names);
     fwrite(magic, 1, 4, f);
     put32(f, 2); /* version 2, single-part scanline */
-    attr(f, "channels", "chlist", 4 * 18 + 1);
-    for (const char *c = "ABGR"; *c; c++) {
+    attr(f, "channels", "chlist", nch * 18 + 1);
+    for (const char *c = names; *c; c++) {
         fputc(*c, f), fputc(0, f);
         put32(f, 2); /* FLOAT */
         put32(f, 0); /* pLinear and three reserved bytes */
@@ -800,13 +817,17 @@ static void write_exr(const Ctx *cx, const char *path) {
     attr(f, "screenWindowCenter", "v2f", 8), putf(f, 0.0), putf(f, 0.0);
     attr(f, "screenWindowWidth", "float", 4), putf(f, 1.0);
     fputc(0, f);
-    uint64_t start = (uint64_t)ftell(f) + 8 * (uint64_t)cx->H, line = 8 + 16 * (uint64_t)cx->W;
+    uint64_t start = (uint64_t)ftell(f) + 8 * (uint64_t)cx->H;
+    uint64_t line = 8 + 4 * (uint64_t)nch * (uint64_t)cx->W;
     for (int y = 0; y < cx->H; y++) put64(f, start + (uint64_t)y * line);
     for (int y = 0; y < cx->H; y++) {
         const double *row = cx->color + (size_t)(cx->H - 1 - y) * cx->W * 4;
+        const double *zrow = cx->depth + (size_t)(cx->H - 1 - y) * cx->W;
         put32(f, (uint32_t)y), put32(f, (uint32_t)(line - 8));
         for (int c = 3; c >= 0; c--) /* A, B, G, R */
             for (int x = 0; x < cx->W; x++) putf(f, row[4 * x + c]);
+        if (with_z)
+            for (int x = 0; x < cx->W; x++) putf(f, zrow[x]);
     }
     fclose(f);
 }
@@ -834,6 +855,17 @@ static void write_png(const Ctx *cx, const char *path) {
     fclose(f);
 }
 
+#ifdef ROWS_BOTTOM_UP
+/* Swap rows y and H − 1 − y of a buffer of H rows of n values each. */
+static void flip_rows(double *buf, int n, int H) {
+    for (int y = 0; y < H / 2; y++)
+        for (size_t x = 0; x < (size_t)n; x++) {
+            double *a = buf + (size_t)y * n + x, *b = buf + (size_t)(H - 1 - y) * n + x, t = *a;
+            *a = *b, *b = t;
+        }
+}
+#endif
+
 int main(int argc, char **argv) {
     if (argc != 2) { fprintf(stderr, "usage: %s job.json\n", argv[0]); return 2; }
     FILE *f = fopen(argv[1], "rb");
@@ -848,7 +880,8 @@ int main(int argc, char **argv) {
     cJSON *job = cJSON_Parse(text);
     free(text);
     if (!job) fail("the job is not valid JSON");
-    if (num(job, "version") != 1) not_supported("job versions other than 1");
+    int version = (int)num(job, "version");
+    if (version != 1 && version != 2) not_supported("job versions other than 1 and 2");
 
     Ctx cx;
     memset(&cx, 0, sizeof cx);
@@ -863,7 +896,7 @@ int main(int argc, char **argv) {
         not_supported("file formats other than pfm, exr and png");
     const cJSON *depth_format = cJSON_GetObjectItemCaseSensitive(out, "depth_format");
     if (depth_format && !is(out, "depth_format", "float32"))
-        not_supported("fixed-point depth buffers (its depth is a double, tested unrounded)");
+        not_supported("fixed-point depth buffers (its depth buffer is 32-bit float)");
     read_shading(&cx, job);
 
     size_t n = (size_t)cx.W * cx.H;
@@ -874,7 +907,7 @@ int main(int argc, char **argv) {
     for (size_t p = 0; p < n; p++) {
         for (int c = 0; c < 4; c++)
             cx.color[4 * p + c] = store1(&cx, c == 3 ? clear[c] : encode1(&cx, clear[c]));
-        cx.depth[p] = num(out, "clear_depth");
+        cx.depth[p] = (double)(float)num(out, "clear_depth"); /* as stored */
     }
     const cJSON *cam = get(job, "camera"), *d;
     mat4(get(cam, "projection"), P);
@@ -890,17 +923,19 @@ int main(int argc, char **argv) {
     const char *path = get(out, "path")->valuestring;
 #ifdef ROWS_BOTTOM_UP
     /* the writers turn window rows (row 0 at the bottom) into file rows (top first);
-     * turned here beforehand, the file comes out bottom row first */
-    for (int y = 0; y < cx.H / 2; y++)
-        for (size_t x = 0; x < (size_t)cx.W * 4; x++) {
-            double *a = cx.color + (size_t)y * cx.W * 4 + x;
-            double *b = cx.color + (size_t)(cx.H - 1 - y) * cx.W * 4 + x, t = *a;
-            *a = *b, *b = t;
-        }
+     * turned here beforehand, the files come out bottom row first */
+    flip_rows(cx.color, cx.W * 4, cx.H);
+    flip_rows(cx.depth, cx.W, cx.H);
 #endif
+    /* version 2: the depth buffer where output.depth says (the EXR's Z, or its own PFM) */
+    const cJSON *depth_out = version == 2 ? get(out, "depth") : NULL;
+    int z_in_exr = depth_out && is(depth_out, "file_format", "exr-z");
+    if (depth_out && !z_in_exr && !is(depth_out, "file_format", "pfm"))
+        not_supported("depth file formats other than pfm and exr-z");
     if (png) write_png(&cx, path);
-    else if (exr) write_exr(&cx, path);
+    else if (exr) write_exr(&cx, path, z_in_exr);
     else write_pfm(&cx, path);
+    if (depth_out && !z_in_exr) write_depth_pfm(&cx, get(depth_out, "path")->valuestring);
     cJSON_Delete(job);
     free(cx.color);
     free(cx.depth);

@@ -183,16 +183,20 @@ def declined_cases(sub: Submission, cases: Sequence[Case], results: Mapping[str,
                    ) -> set[str]:
     """The not-supported cases a command submission chose not to render: it does not claim
     a feature they need, or its program answered not-supported. Only a case that needs
-    what the job protocol cannot carry (renderconf.adapters.external.NOT_IN_PROTOCOL) is
-    beyond it. A shader submission chooses nothing: its target decides what it supports."""
+    what its job protocol cannot carry (renderconf.adapters.external.NOT_IN_PROTOCOL for
+    protocol 1: a case that checks depth alone; one that checks depth and more runs without
+    the depth check) is beyond it. A shader submission chooses nothing: its target decides
+    what it supports."""
     if sub.kind != "command":
         return set()
     from renderconf.adapters.external import NOT_IN_PROTOCOL
-    from renderconf.model.capabilities import requirements
+    from renderconf.model.capabilities import FEATURES, Capabilities
 
+    beyond = set(NOT_IN_PROTOCOL) if sub.options.get("protocol", 1) < 2 else set()
+    carried = Capabilities(features=frozenset(set(FEATURES) - beyond))
     return {c.id for c in cases if c.id in results
             and results[c.id].verdict == "not-supported"
-            and not requirements(c) & set(NOT_IN_PROTOCOL)}
+            and not carried.missing(c)}
 
 
 def find_submissions(folder: Path) -> list[Path]:

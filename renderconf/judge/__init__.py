@@ -40,7 +40,9 @@ def judge(case: Case, frame: Frame, caps: Capabilities,
     judged (:func:`~renderconf.judge.validation.validate_frame`), else the frame compared
     with the reference frame of each of :data:`REFERENCE_PROFILES` in ``expected``
     (profile → frame, for the target's precision ``caps.precision``) and the policy of its
-    profile (:func:`judged_profile`) applied. A target judged ``statistical`` whose frame
+    profile (:func:`judged_profile`) applied to the checks the target makes
+    (``caps.checks_made``; a check it cannot make is named in the reason, e.g. "depth not
+    checked: the target does not read back depth"). A target judged ``statistical`` whose frame
     carries independent renders needs ``statistical_expectation``
     (:func:`needs_expectation`)."""
     problem = validate_frame(frame, case)
@@ -56,9 +58,12 @@ def judge(case: Case, frame: Frame, caps: Capabilities,
         assert frame.samples is not None
         strict.metrics["statistical"], strict.maps["statistical_t"] = statistical.test(
             frame.samples, statistical_expectation)
-    verdict, checks, failures = policy.decide(case, comparisons, profile)
+    verdict, checks, failures = policy.decide(case, comparisons, profile,
+                                              caps.checks_made(case))
     reason = "; ".join(failures[:3]) if failures else ""
     if verdict == "warn" and not reason:
         failing = [c.name for c in checks if not c.passed and c.policy == "strict"]
         reason = "within the weak policy only: " + ", ".join(failing)
+    notes = [f"{check} not checked: {why}" for check, why in caps.unchecked(case).items()]
+    reason = "; ".join([reason, *notes] if reason else notes)
     return Verdict(verdict, reason, checks, failures, strict.metrics, strict.maps)

@@ -26,6 +26,7 @@ the statistical threshold applies to the ``statistical`` profile.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -141,8 +142,9 @@ def _get(metrics: dict[str, Any], path: str) -> Any:
     return node
 
 
-def _applies(t: Threshold, case: Case, profile: str) -> bool:
-    checks = case.case.checks
+def _applies(t: Threshold, case: Case, profile: str, checks: Collection[str]) -> bool:
+    """Whether threshold ``t`` is judged: its check is among ``checks`` (the case's
+    checks the target makes), or the profile calls for it."""
     if t.when == "perceptual":
         return "perceptual" in checks or profile == "perceptual"
     if t.when == STATISTICAL:
@@ -165,15 +167,18 @@ def _pixels(case: Case) -> int:
 
 
 def evaluate_tier(case: Case, tier: str, comparisons: dict[str, Comparison],
-                  profile: str | None = None) -> tuple[list[Check], list[str]]:
+                  profile: str | None = None, checks_made: Collection[str] | None = None,
+                  ) -> tuple[list[Check], list[str]]:
     """The checks of one tier for a case judged with ``profile`` (None: the case's own),
-    and a sentence for each that failed."""
+    and a sentence for each that failed. ``checks_made``: the case's checks the target is
+    judged on (None: all of the case's ``checks``; docs/design.md §4.2)."""
     profile = profile or case.tolerance.profile
+    made = case.case.checks if checks_made is None else checks_made
     checks: list[Check] = []
     sentences: list[str] = []
     metrics = _comparison_for(tier, comparisons).metrics
     for t in THRESHOLDS[tier]:
-        if not _applies(t, case, profile):
+        if not _applies(t, case, profile, made):
             continue
         raw = _get(metrics, t.metric)
         if raw is None:
@@ -195,20 +200,20 @@ def evaluate_tier(case: Case, tier: str, comparisons: dict[str, Comparison],
     return checks, sentences
 
 
-def decide(case: Case, comparisons: dict[str, Comparison], profile: str | None = None
-           ) -> tuple[str, list[Check], list[str]]:
+def decide(case: Case, comparisons: dict[str, Comparison], profile: str | None = None,
+           checks_made: Collection[str] | None = None) -> tuple[str, list[Check], list[str]]:
     """The verdict (``pass`` | ``warn`` | ``fail``) of a case judged with ``profile`` (None:
     the case's own), every check of every tier of that profile, and the failures:
     sentences naming pixels and numbers — for ``warn`` what misses the first tier; for
     ``fail`` what misses the last, then whatever else misses the first. ``comparisons``
     holds the comparison with each reference profile its tiers read (reference profile →
-    comparison)."""
+    comparison); ``checks_made`` as in :func:`evaluate_tier`."""
     profile = profile or case.tolerance.profile
     tiers = PROFILE_TIERS[profile]
     all_checks: list[Check] = []
     per_tier: list[tuple[bool, list[str], list[tuple[str, str]]]] = []
     for tier in tiers:
-        checks, sentences = evaluate_tier(case, tier, comparisons, profile)
+        checks, sentences = evaluate_tier(case, tier, comparisons, profile, checks_made)
         all_checks.extend(checks)
         named = list(zip([c.name for c in checks if not c.passed], sentences, strict=True))
         per_tier.append((all(c.passed for c in checks), sentences, named))

@@ -24,11 +24,27 @@ from renderconf.model.features import FEATURES
 from renderconf.model.precision import GL, Precision
 from renderconf.model.profiles import JudgedProfile
 
-__all__ = ["FEATURES", "Capabilities", "requirements"]
+__all__ = ["CHECK_FEATURES", "FEATURES", "Capabilities", "content_requirements",
+           "requirements"]
+
+#: Case checks that need a feature of the target (check → feature): reading back depth.
+#: A target without the feature still runs a case that checks something else too, judged
+#: without that check (docs/design.md §4.2).
+CHECK_FEATURES: dict[str, str] = {"depth": "depth-readback"}
+#: Why a check is not made on a target that lacks its feature (feature → words).
+UNCHECKED_REASONS: dict[str, str] = {
+    "depth-readback": "the target does not read back depth"}
 
 def requirements(case: Case) -> set[str]:
     """The capabilities the case's content needs, plus those its ``requires`` names."""
-    need = set(case.case.requires)
+    return content_requirements(case) | set(case.case.requires)
+
+
+def content_requirements(case: Case) -> set[str]:
+    """The capabilities the case's content and checks need, without its ``requires``: its
+    output, camera, shading, draw calls and state, ``depth-readback`` for a ``depth``
+    check, and ``alpha-output`` where the output's alpha can differ from 1."""
+    need: set[str] = set()
     out = case.output
     need.add("float-output" if out.format == "float32" else "unorm8-output")
     if out.encoding == "srgb":
@@ -57,6 +73,9 @@ def requirements(case: Case) -> set[str]:
     if sh.model != "unlit":
         if sh.two_sided:
             need.add("two-sided-lighting")
+            # the winding then also chooses the side lit (GL 2.1 §2.14.1), culling or not
+            if any(m.state.front_face == "cw" for m in case.mesh):
+                need.add("front-face-cw")
         if not sh.normalize:
             need.add("unnormalized-normals")
         if len(case.light) > 1:
@@ -172,9 +191,27 @@ class Capabilities:
     #: renderer, and is not counted as the target's own conformance
     emulated: frozenset[str] = frozenset()
 
+    def unchecked(self, case: Case) -> dict[str, str]:
+        """The case's checks this target cannot make, each with why (check → reason):
+        those of :data:`CHECK_FEATURES` whose feature it lacks, as long as the case checks
+        something else too. A case whose every check is one the target cannot make is not
+        skipped but not-supported (:meth:`missing`)."""
+        lacking = {check: CHECK_FEATURES[check] for check in case.case.checks
+                   if check in CHECK_FEATURES and CHECK_FEATURES[check] not in self.features}
+        if len(lacking) == len(case.case.checks):
+            return {}
+        return {check: UNCHECKED_REASONS[feature] for check, feature in lacking.items()}
+
+    def checks_made(self, case: Case) -> tuple[str, ...]:
+        """The case's ``checks`` this target is judged on: all but :meth:`unchecked`."""
+        skipped = self.unchecked(case)
+        return tuple(c for c in case.case.checks if c not in skipped)
+
     def missing(self, case: Case) -> list[str]:
-        """The case's requirements this target lacks, sorted."""
-        return sorted(requirements(case) - self.features)
+        """The case's requirements this target lacks, sorted; the feature of a check it
+        cannot make (:meth:`unchecked`) is not among them: the case runs without it."""
+        skipped = {CHECK_FEATURES[c] for c in self.unchecked(case)}
+        return sorted(requirements(case) - self.features - skipped)
 
     def emulated_for(self, case: Case) -> list[str]:
         """The case's requirements this target's adapter emulates (:attr:`emulated`),

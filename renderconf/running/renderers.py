@@ -4,6 +4,7 @@ A renderer table says how to run the program and what it claims::
 
     [renderers.minirast]
     command = "build/minirast {job}"     # relative paths: against this file's folder
+    protocol = 2                         # the job protocol's version (default 1)
     [renderers.minirast.capabilities]
     features = ["unorm8-output", "perspective-camera", "phong", "per-fragment-lighting"]
     subpixel_bits = 8                    # or "float" for an unsnapped renderer
@@ -56,6 +57,10 @@ DEFAULT_CONFIG = Path("renderconf.toml")
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: what an environment variable's name may be (POSIX's portable names)
 ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+#: the versions of the job protocol a renderer may speak (its ``protocol``)
+PROTOCOLS = (1, 2)
+#: the first version whose job says where to write the depth buffer
+DEPTH_PROTOCOL = 2
 
 
 class _Strict(BaseModel):
@@ -135,6 +140,9 @@ class RendererSpec(_Strict):
     env: dict[str, str] = {}
     #: the file format of float cases: PFM (RGB) or OpenEXR (RGB or RGBA)
     float_format: Literal["pfm", "exr"] = "pfm"
+    #: the version of the job protocol it speaks (docs/external.md): 1 returns colour, 2
+    #: colour and, where it claims depth-readback, the depth buffer
+    protocol: int = 1
 
     @field_validator("command")
     @classmethod
@@ -143,6 +151,14 @@ class RendererSpec(_Strict):
             raise ValueError("expected a command line")
         if "\0" in v:
             raise ValueError("expected a command line without NUL characters")
+        return v
+
+    @field_validator("protocol")
+    @classmethod
+    def _protocol(cls, v: int) -> int:
+        if v not in PROTOCOLS:
+            raise ValueError(f"expected {' or '.join(map(str, PROTOCOLS))} (the version of "
+                             f"the job protocol), got {v!r}")
         return v
 
     @field_validator("env")
@@ -161,14 +177,20 @@ class RendererSpec(_Strict):
         if self.float_format == "pfm" and "alpha-output" in (self.capabilities.features or ()):
             raise ValueError("capabilities.features: alpha-output needs float_format = 'exr' "
                              "(PFM has no alpha channel)")
+        if self.protocol < DEPTH_PROTOCOL and "depth-readback" in (
+                self.capabilities.features or ()):
+            raise ValueError(f"capabilities.features: depth-readback needs protocol = "
+                             f"{DEPTH_PROTOCOL} (protocol {self.protocol} returns colour "
+                             "only)")
         return self
 
     def claimed(self) -> set[str]:
         """The features it claims; by default all but those its float format cannot
-        carry (alpha, in PFM)."""
+        carry (alpha, in PFM) and those its protocol cannot (depth, before protocol 2)."""
         if self.capabilities.features is not None:
             return set(self.capabilities.features)
-        return set(FEATURES) - ({"alpha-output"} if self.float_format == "pfm" else set())
+        return set(FEATURES) - ({"alpha-output"} if self.float_format == "pfm" else set()) \
+            - ({"depth-readback"} if self.protocol < DEPTH_PROTOCOL else set())
 
 
 def parse_renderer(table: Mapping[str, Any], *, file: str | Path | None = None,

@@ -419,6 +419,9 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
         return Result(**base, verdict="not-supported", reason=missing,
                       target_info=target.info)
     base["emulated"] = caps.emulated_for(case)
+    # the checks it is judged on: a check it cannot make (depth, without depth readback)
+    # is left out of the verdict, which names it (docs/design.md §4.2)
+    base["metrics"]["case"]["checked"] = list(caps.checks_made(case))
     outcome = target.render(case)
     seconds = {"target": outcome.seconds}
     if outcome.status != "ok":
