@@ -27,13 +27,16 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     Strict,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 
 from renderconf.model.features import FEATURES
+from renderconf.model.meshfile import MeshData, read_mesh
 from renderconf.model.profiles import CaseProfile
 
 Stage = Literal["transform", "culling", "clipping", "rasterization", "interpolation",
@@ -271,7 +274,32 @@ class RandomTriangles(_Strict):
     seed: Annotated[int, Field(ge=0)] = 0  # PCG64 takes no negative seed
 
 
-Generator = Annotated[UVSphere | Grid | RandomTriangles, Field(discriminator="type")]
+class MeshFile(_Strict):
+    """A triangle mesh read from an OBJ, PLY or glTF file (renderconf/model/meshfile.py):
+    ``path`` relative to the case file's folder; every vertex gets ``color``. The file is
+    read while the case is validated (the folder comes in the validation context), and its
+    arrays are kept with the model, read-only, as :attr:`data`."""
+
+    type: Literal["file"]
+    path: Annotated[str, Field(min_length=1)]
+    color: Colour = (1.0, 1.0, 1.0, 1.0)
+    _data: MeshData | None = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _read(self, info: ValidationInfo) -> MeshFile:
+        folder = (info.context or {}).get("folder")
+        self._data = read_mesh(self.path, folder)
+        return self
+
+    @property
+    def data(self) -> MeshData:
+        """The file's positions, normals, triangles and SHA-256."""
+        assert self._data is not None  # set by the validator
+        return self._data
+
+
+Generator = Annotated[UVSphere | Grid | RandomTriangles | MeshFile,
+                      Field(discriminator="type")]
 
 
 class DepthState(_Strict):
@@ -362,8 +390,10 @@ class Mesh(_Strict):
 
     @property
     def has_normals(self) -> bool:
-        """Whether the draw carries normals: given, or made by a sphere or grid generator."""
-        return self.normals is not None or isinstance(self.generator, UVSphere | Grid)
+        """Whether the draw carries normals: given, made by a sphere or grid generator, or
+        read from a model file (the file's, or trimesh's)."""
+        return self.normals is not None or isinstance(self.generator,
+                                                      UVSphere | Grid | MeshFile)
 
     @model_validator(mode="after")
     def _normal_matrix(self) -> Mesh:
@@ -556,8 +586,12 @@ class Case(_Strict):
     @property
     def content_key(self) -> str:
         """The id and a hash of the whole content: what caches of rendered frames are keyed
-        by, so that two versions of a case never share one."""
-        return self.id + "\0" + hashlib.sha256(self.model_dump_json().encode()).hexdigest()
+        by, so that two versions of a case never share one. The content is the case's JSON
+        and the SHA-256 of each model file it reads (a changed model is a changed case)."""
+        files = "".join("\0" + m.generator.data.sha256 for m in self.mesh
+                        if isinstance(m.generator, MeshFile))
+        content = self.model_dump_json() + files
+        return self.id + "\0" + hashlib.sha256(content.encode()).hexdigest()
 
     @property
     def stage(self) -> str:
@@ -616,7 +650,7 @@ def _key(loc: tuple[int | str, ...]) -> str:
                 continue  # a table's key (not its value) refused
             if item in ("ClipCamera", "PerspectiveCamera", "OrthographicCamera",
                         "MatricesCamera", "clip", "perspective", "orthographic", "matrices",
-                        "uv_sphere", "grid", "random_triangles"):
+                        "uv_sphere", "grid", "random_triangles", "file"):
                 continue
             parts.append(("." if parts else "") + str(item))
     return "".join(parts)
@@ -648,8 +682,10 @@ _KEY_PREFIX = re.compile(r"^(?P<key>[a-z_]+(\[\d+\])?(\.[a-z_]+(\[\d+\])?)*): (?
 
 def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
     """Validate a case given as a mapping (the parsed TOML), with mesh states merged over
-    the case's ``[state]``."""
+    the case's ``[state]``. A model file's relative path (``generator = {type = "file"}``)
+    is relative to ``file``'s folder, and refused when ``file`` is None."""
     data = dict(data)
+    folder = None if file is None else Path(file).parent
     base_state = data.get("state", {})
     if isinstance(base_state, Mapping) and isinstance(data.get("mesh"), list):
         data["mesh"] = [
@@ -658,7 +694,7 @@ def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
             for m in data["mesh"]
         ]
     try:
-        return Case.model_validate(data)
+        return Case.model_validate(data, context={"folder": folder})
     except ValidationError as exc:
         raise CaseError(file, validation_problems(exc)) from None
 

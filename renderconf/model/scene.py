@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from renderconf.model import camera
+from renderconf.model import camera, encoding
 from renderconf.model.case import (
     Case,
     ClipCamera,
@@ -22,6 +22,7 @@ from renderconf.model.case import (
     Material,
     MatricesCamera,
     Mesh,
+    MeshFile,
     OrthographicCamera,
     PerspectiveCamera,
     RandomTriangles,
@@ -81,10 +82,22 @@ class Scene:
     @property
     def hdr_max(self) -> float:
         """The divisor of HDR ``max-normalize`` (the course's "aperture" correction): the
-        largest value the scene's lighting can reach, :func:`reachable_max` over its draws.
-        A property of the case, shared by the reference and every target."""
-        return max(reachable_max(d.material, self.lights, self.shading, d.colors)
-                   for d in self.draws)
+        largest value the scene's lighting can reach, :func:`reachable_max` over its draws
+        — under two-sided lighting over their front and back materials — with the vertex
+        colours in linear sRGB (:func:`linear_colors`). A property of the case, shared by
+        the reference and every target."""
+        two_sided = self.shading.two_sided
+        return max(reachable_max(m, self.lights, self.shading, linear_colors(d))
+                   for d in self.draws
+                   for m in ((d.material, d.back) if two_sided else (d.material,)))
+
+
+def linear_colors(draw: Draw) -> Array:
+    """A draw's vertex colours in linear sRGB: as given, or for ``color_space = "cie-xyz"``
+    ``RGB = M⁻¹·XYZ`` (:func:`renderconf.model.encoding.xyz_to_linear_srgb`), alpha as is."""
+    if draw.color_space == "cie-xyz":
+        return encoding.xyz_to_linear_srgb(draw.colors)
+    return draw.colors
 
 
 #: which material colours follow the vertex colour under each ``color_material`` mode
@@ -209,6 +222,14 @@ def random_triangles(gen: RandomTriangles) -> tuple[Array, Array, Array]:
     return positions, colors, np.arange(gen.count * 3, dtype=np.int64).reshape(-1, 3)
 
 
+def mesh_file(gen: MeshFile) -> tuple[Array, Array, Array]:
+    """Positions, normals and triangle indices of a model file, as read when the case was
+    loaded (renderconf/model/meshfile.py): the file's vertices in its order, its normals
+    (or trimesh's angle-weighted vertex normals), its triangles with its winding."""
+    data = gen.data
+    return data.positions.copy(), data.normals.copy(), data.indices.copy()
+
+
 def resolve_mesh(index: int, mesh: Mesh, case: Case) -> Draw:
     material = case.materials[mesh.material] if mesh.material else Material()
     normals: Array | None
@@ -217,7 +238,9 @@ def resolve_mesh(index: int, mesh: Mesh, case: Case) -> Draw:
         positions, colors, indices = random_triangles(gen)
         normals = None
     elif gen is not None:
-        positions, normals, indices = uv_sphere(gen) if isinstance(gen, UVSphere) else grid(gen)
+        make = uv_sphere if isinstance(gen, UVSphere) else \
+            mesh_file if isinstance(gen, MeshFile) else grid
+        positions, normals, indices = make(gen)  # type: ignore[operator]
         rgba = tuple(gen.color) + ((1.0,) if len(gen.color) == 3 else ())
         colors = np.tile(np.asarray(rgba, dtype=np.float64), (len(positions), 1))
     else:
@@ -270,30 +293,52 @@ def _listify(value: Any) -> Any:
     return value
 
 
-#: The version of the job format (docs/external.md; schema renderconf/schema/job-1.json).
+#: The version of the job format a job has unless asked otherwise (docs/external.md;
+#: schema renderconf/schema/job-1.json).
 JOB_VERSION = 1
+#: Every version of the job format (schemas renderconf/schema/job-N.json): 2 adds
+#: ``output.depth``, where the program may write its depth buffer.
+JOB_VERSIONS = (1, 2)
 
 #: The image file a program writes, by output format: float32 → PFM, unorm8 → PNG.
 JOB_FILE_FORMATS = {"float32": "pfm", "unorm8": "png"}
+#: The depth file of a version-2 job whose colour is not an EXR file: one-channel PFM.
+JOB_DEPTH_FILE = "depth.pfm"
+
+
+def job_depth_output(output_path: str, file_format: str) -> dict[str, str]:
+    """Where a version-2 job's program writes its depth buffer (``output.depth``): the
+    ``Z`` channel of the colour file when that is OpenEXR (``exr-z``), else a one-channel
+    PFM of its own, :data:`JOB_DEPTH_FILE` (``pfm``)."""
+    if file_format == "exr":
+        return {"path": output_path, "file_format": "exr-z"}
+    return {"path": JOB_DEPTH_FILE, "file_format": "pfm"}
 
 
 def scene_to_job(scene: Scene, output_path: str | None = None,
-                 file_format: str | None = None) -> dict[str, Any]:
+                 file_format: str | None = None, version: int = JOB_VERSION
+                 ) -> dict[str, Any]:
     """The fully resolved scene as plain JSON data (the job of docs/design.md §6): explicit
     matrices M, V, P (row-major) beside the camera parameters, every vertex attribute,
     materials, lights, state, and the output.
 
-    ``version`` is :data:`JOB_VERSION`; ``output.path`` and ``output.file_format`` say which
-    file the program must write (by default ``output.pfm`` for float32, ``output.png`` for
-    unorm8, relative to the program's working directory)."""
+    ``version`` is one of :data:`JOB_VERSIONS`; ``output.path`` and ``output.file_format``
+    say which file the program must write (by default ``output.pfm`` for float32,
+    ``output.png`` for unorm8, relative to the program's working directory); version 2
+    adds ``output.depth`` (:func:`job_depth_output`)."""
+    if version not in JOB_VERSIONS:
+        raise ValueError(f"unknown job version {version!r}; expected one of {JOB_VERSIONS}")
     case = scene.case
     file_format = file_format or JOB_FILE_FORMATS[case.output.format]
+    path = output_path or f"output.{file_format}"
+    output: dict[str, Any] = {**case.output.model_dump(mode="json"), "path": path,
+                              "file_format": file_format}
+    if version >= 2:
+        output["depth"] = job_depth_output(path, file_format)
     return {
-        "version": JOB_VERSION,
+        "version": version,
         "case": case.case.model_dump(mode="json"),
-        "output": {**case.output.model_dump(mode="json"),
-                   "path": output_path or f"output.{file_format}",
-                   "file_format": file_format},
+        "output": output,
         "camera": {
             "parameters": case.camera.model_dump(mode="json"),
             "projection": _listify(scene.projection),
