@@ -47,6 +47,8 @@ KNOWN_WARN = {"interp.smooth.tilted_gradient"}
 #: rendered (the course's constant ambient term; a GL off-centre frustum…).
 REFUSED = {"shade.ambient.clamped_diffuse", "shade.phong.multiple_lights",
            "shade.phong.red_plastic_sphere", "cull.back.projection_flip",
+           "shade.color_material.ambient_and_diffuse_phong",
+           "shade.color_material.diffuse_phong",
            # clip-space vertices at w ≤ 0: no finite triangle in any world
            "clip.behind.all_w_negative", "clip.near.clip_space_crossing",
            "clip.near.clipped_depth",
@@ -403,6 +405,41 @@ def test_a_clip_space_triangle_crossing_near_and_far_passes(
     assert min(ndc_z) < -1 < 1 < max(ndc_z)
     result = evaluate(case, target, references)
     assert result.verdict == "pass", result.reason
+
+
+def test_the_depth_range_maps_window_depth_and_a_reversing_one_is_refused(
+        adapter) -> None:
+    """glDepthRange(0.25, 0.75) maps NDC z to z_w = 0.25 + (z_ndc + 1)/4 (OpenGL 4.6
+    §13.8.1): a triangle at z_ndc = 0.2 reads back 0.55. Under the depth test, a reversed
+    range [1, 0] makes 'less' keep the farthest surface, which a ray cannot find."""
+    from renderconf.adapters import NotSupported
+
+    tri = [[-0.8, -0.8, 0.2, 1], [0.8, -0.8, 0.2, 1], [0, 0.8, 0.2, 1]]
+    case = _clip_case(tri)
+    ranged = case.model_copy(update={"mesh": [case.mesh[0].model_copy(update={
+        "state": case.mesh[0].state.model_copy(update={"depth_range": (0.25, 0.75)})})]})
+    frame = adapter.render(ranged)
+    assert frame.depth is not None
+    covered = np.asarray(frame.color)[..., :3].max(axis=-1) > 0  # the clear colour is black
+    assert covered.any()
+    assert np.allclose(np.asarray(frame.depth)[covered], 0.55, atol=1e-6)
+    reversed_ = ranged.model_copy(update={"mesh": [ranged.mesh[0].model_copy(update={
+        "state": ranged.mesh[0].state.model_copy(update={"depth_range": (1.0, 0.0)})})]})
+    with pytest.raises(NotSupported, match="depth range reverses depth"):
+        adapter.render(reversed_)
+
+
+def test_color_material_takes_the_interpolated_vertex_colour(adapter) -> None:
+    """glColorMaterial(GL_DIFFUSE) with every ambient 0: D is the vertex colour, (1, 0, 0)
+    at the left edge and (0, 0.5, 1) at the right, and lᵀn = 0.5, so pixel i of 16 is
+    0.5·(1 − t, 0.5t, t) with t = (i + ½)/16 (Mitsuba's mesh_attribute texture for the
+    albedo of course_phong)."""
+    case = _library_case("shade.color_material.diffuse_no_ambient")
+    assert MitsubaExact.capabilities.why_not(case) is None
+    rgb = np.asarray(adapter.render(case).color)[..., :3]
+    t = (np.arange(16) + 0.5) / 16
+    expected = 0.5 * np.stack([1 - t, 0.5 * t, t], axis=-1)
+    assert np.allclose(rgb, expected[None], atol=1e-5)
 
 
 def test_a_clip_space_vertex_at_w_zero_or_below_is_refused(adapter) -> None:

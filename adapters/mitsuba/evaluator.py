@@ -46,6 +46,13 @@ def bounded_ray(o: Any, d: Any, maxt: Any) -> Any:
     return mi.Ray3f(mi.Ray3f(o, d), maxt)
 
 
+def window_depth(z_ndc: Array, depth_range: tuple[float, float]) -> Array:
+    """Window depth from NDC depth through the depth range [n, f] (glDepthRange; OpenGL 4.6
+    §13.8.1): ``z_w = z_ndc·(f − n)/2 + (f + n)/2``, clamped to the range."""
+    n, f = depth_range
+    return np.clip(z_ndc * (f - n) / 2.0 + (f + n) / 2.0, min(n, f), max(n, f))
+
+
 class ExactScene:
     """One case's Mitsuba scene for exact evaluation: every draw merged into one mesh (the
     face index says which draw was hit), lights, environment, a BSDF per draw."""
@@ -77,8 +84,7 @@ class ExactScene:
         self.sensor = self.mi_scene.sensors()[0]
         self.emitters = [e for e in self.mi_scene.emitters() if not e.is_environment()]
         self.environment = self.mi_scene.environment()
-        two_sided = scene.shading.two_sided
-        self.bsdfs = [mi.load_dict(draw_bsdf_dict(self.model, d, two_sided))
+        self.bsdfs = [mi.load_dict(draw_bsdf_dict(scene.shading, d))
                       for d in scene.draws] if self.lit else []
         self.front = gl_front_facing(scene, self.geo)
         self.alpha = np.array([d.material.diffuse[3] for d in scene.draws])
@@ -329,7 +335,7 @@ class ExactScene:
             p = o[hit] + d[hit] * dist[:, None]
             clip = np.concatenate([p, np.ones((len(p), 1))], axis=1) @ \
                 (scene.projection @ scene.view).T
-            depth[hit] = (clip[:, 2] / clip[:, 3] + 1.0) / 2.0
+            depth[hit] = window_depth(clip[:, 2] / clip[:, 3], scene.draws[0].state.depth_range)
             if self.depth_test:
                 # the depth buffer starts at clear_depth: 'less' keeps only what is nearer
                 hit &= depth < out.clear_depth

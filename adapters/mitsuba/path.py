@@ -71,8 +71,7 @@ def _draw_mesh(scene: Scene, cam: CameraSpec, k: int, lit: bool) -> Any:
     sub = resolve_draw(scene, k)
     props = mi.Properties()
     if lit:
-        props["bsdf"] = mi.load_dict(draw_bsdf_dict(scene.shading.model, scene.draws[k],
-                                                    scene.shading.two_sided))
+        props["bsdf"] = mi.load_dict(draw_bsdf_dict(scene.shading, scene.draws[k]))
         faces = sub.faces
     else:
         props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {

@@ -17,13 +17,19 @@ Array = np.ndarray
 
 def check_case(scene: Scene, cam: CameraSpec) -> None:
     """Raise :class:`NotSupported` for what :class:`Capabilities` cannot see from the
-    feature names alone: mixed depth-test state, a depth-reversing projection under the
-    depth test, and the shading terms that are not light from anywhere."""
+    feature names alone: mixed depth-test state or depth ranges, a projection or depth
+    range that reverses depth under the depth test (both together keep the nearest), and
+    the shading terms that are not light from anywhere."""
     if len({d.state.depth.test for d in scene.draws}) > 1:
         raise NotSupported("some draws test depth and others do not: a ray picks either the "
                            "nearest surface or the last drawn, not a mixture")
-    if cam.reversed_depth and scene.draws[0].state.depth.test:
-        raise NotSupported("the projection reverses depth, so 'less' keeps the farthest "
+    if len({tuple(d.state.depth_range) for d in scene.draws}) > 1:
+        raise NotSupported("the draws have different depth ranges: the depth read back from "
+                           "the nearest hit has one")
+    near, far = scene.draws[0].state.depth_range
+    if cam.reversed_depth != (near > far) and scene.draws[0].state.depth.test:
+        which = "projection" if cam.reversed_depth else "depth range"
+        raise NotSupported(f"the {which} reverses depth, so 'less' keeps the farthest "
                            "surface; a ray finds the nearest")
     sh = scene.shading
     if sh.model in ("phong", "blinn-phong"):

@@ -35,13 +35,10 @@ UNSUPPORTED: dict[str, str] = {
                                    "(perspective-correct); screen-linear has no counterpart",
     "depth-functions": "a ray finds the nearest surface: only the depth function less",
     "depth-write-mask": "a ray finds the nearest surface: depth writes cannot be turned off",
-    "depth-range": "depth is read back in [0, 1] only",
     "viewport-offset": "the film is the whole output",
     "color-mask": "a ray tracer writes every channel",
     "unnormalized-normals": "a physical renderer lights with unit normals: the length of an "
                             "unnormalised normal (GL_NORMALIZE off) has no counterpart",
-    "color-material": "material colours are the material's; glColorMaterial has no "
-                      "counterpart",
 }
 
 SUPPORTED = frozenset(FEATURES) - frozenset(UNSUPPORTED)
