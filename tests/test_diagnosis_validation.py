@@ -34,8 +34,10 @@ from renderconf.model.library import find_cases, load_library
 from renderconf.running import renderers, runner
 from renderconf.running.results import Run
 
-#: One worker runs the whole module (make test: pytest --dist loadgroup), so that its
-#: module-scoped renders are made once, not once per worker.
+#: One worker runs the tests sharing the example renderer's run (make test: pytest
+#: --dist loadgroup), so that its module-scoped renders are made once, not once per worker;
+#: the independent parts below (the correct targets, the student's shader, the confusion
+#: matrix) are groups of their own, so that the two workers share the module's work.
 pytestmark = pytest.mark.xdist_group("diagnosis-validation")
 
 REPO = Path(__file__).resolve().parents[1]
@@ -160,6 +162,7 @@ def test_correct_example_renderer_gets_no_finding(example_run: Run) -> None:
 
 # --- (b) the correct targets -----------------------------------------------------------
 
+@pytest.mark.xdist_group("diagnosis-validation-correct")
 def test_correct_targets_get_no_finding(tmp_path: Path) -> None:
     _available(CORRECT)
     done = _run(load_library(), CORRECT, tmp_path)
@@ -167,6 +170,7 @@ def test_correct_targets_get_no_finding(tmp_path: Path) -> None:
 
 
 @pytest.mark.gl
+@pytest.mark.xdist_group("diagnosis-validation-correct-gl")
 def test_correct_gl_targets_get_no_finding(tmp_path: Path) -> None:
     _available(CORRECT_GL)
     done = _run(load_library(), CORRECT_GL, tmp_path)
@@ -181,6 +185,7 @@ def _pair(folder: Path, stem: str) -> dict[str, dict[str, Any]]:
 
 
 @pytest.mark.gl
+@pytest.mark.xdist_group("diagnosis-validation-shader")
 def test_mutated_shader_is_named_first(tmp_path: Path) -> None:
     """The cases the correct pair passes (per-fragment Phong; the per-vertex ones are
     another model), graded on the pair with one line changed."""
@@ -230,6 +235,7 @@ def test_indistinguishable_list_names_catalogue_mistakes() -> None:
         v for v in listed.values() if v.startswith("detector:") or "+" in v}
 
 
+@pytest.mark.xdist_group("diagnosis-validation-confusion")
 def test_every_planted_mistake_is_named_first(confusion: Any) -> None:
     listed = indistinguishable()
     assert set(confusion.named) == {m.id for m in CATALOGUE}
@@ -238,6 +244,7 @@ def test_every_planted_mistake_is_named_first(confusion: Any) -> None:
     assert not wrong, f"named wrongly (planted → named first): {wrong}"
 
 
+@pytest.mark.xdist_group("diagnosis-validation-confusion")
 def test_listed_pairs_are_really_confused(confusion: Any) -> None:
     """A pair listed as indistinguishable that diagnosis now tells apart must leave the
     list (and a different confusion must be listed as it is)."""
