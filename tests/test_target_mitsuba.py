@@ -318,7 +318,7 @@ def test_a_sphere_that_shadows_itself_at_its_terminator_is_refused_by_the_path_t
                                            r"terminator"):
         path_target.render(case)
     free = ExactScene(case).render()[0][..., :3]
-    shadowed = ExactScene(case, self_shadowing=True).render()[0][..., :3]
+    shadowed = ExactScene(case).shadowing_itself().render()[0][..., :3]
     differ = np.abs(free - shadowed).max(axis=-1) > 2.0**-16
     assert 0 < differ.sum() <= 8
     assert np.all(shadowed[differ] <= free[differ] + 1e-9)  # shadowed, wholly or in part

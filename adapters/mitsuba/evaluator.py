@@ -6,6 +6,7 @@ then for each delta light ``emitter.sample_direction``, a shadow ray (``ray_test
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -57,11 +58,11 @@ class ExactScene:
     """One case's Mitsuba scene for exact evaluation: every draw merged into one mesh (the
     face index says which draw was hit), lights, environment, a BSDF per draw."""
 
-    def __init__(self, case: Case, self_shadowing: bool = False) -> None:
+    def __init__(self, case: Case) -> None:
         mi, _ = loaded()
         #: whether a convex draw's shadow rays test the draw itself too (the path
-        #: integrator's shadows; :meth:`_occluders`)
-        self.self_shadowing = self_shadowing
+        #: integrator's shadows; :meth:`_occluders`, :meth:`shadowing_itself`)
+        self.self_shadowing = False
         scene = resolve(world_case(case))
         self.case, self.scene = case, scene
         self.cam = camera_spec(scene)
@@ -101,6 +102,14 @@ class ExactScene:
         if environment is not None:
             desc["environment"] = environment
         return desc
+
+    def shadowing_itself(self) -> ExactScene:
+        """This scene with every draw among its own shadow rays' occluders, convex or not
+        (the path integrator's shadows); the rest is shared, not rebuilt."""
+        other = copy.copy(self)
+        other.self_shadowing = True
+        other.occluders = other._occluders() if self.lit else []
+        return other
 
     def _occluders(self) -> list[Any]:
         """Per draw k, the scene its shadow rays test: the other draws, and draw k itself
@@ -313,13 +322,6 @@ class ExactScene:
             rgb, alpha, dist = (np.concatenate([p[i] for p in parts]) for i in range(3))
             return o, d, hit, rgb, alpha, dist
         return (o, d, hit, *self._shade_batch(o[hit], d[hit], t[hit], face[hit]))
-
-    def check_visible_sides(self) -> None:
-        """Trace and shade the visible surfaces for their refusals only
-        (:func:`~renderconf.adapters.mitsuba.refusals.check_sides`): a side that GL lights
-        otherwise than Mitsuba's BSDF does is refused before another target renders it."""
-        if self.lit:
-            self._shade_visible()
 
     def render(self) -> tuple[Array, Array, Array]:
         """(H×W×4 linear RGBA before HDR, zero where nothing is hit; H×W window depth, the

@@ -89,7 +89,7 @@ def _draw_mesh(scene: Scene, cam: CameraSpec, k: int, lit: bool) -> Any:
 SELF_SHADOW_FLOOR = 2.0**-16
 
 
-def _refuse_self_shadowing(case: Case, exact: ExactScene) -> None:
+def _refuse_self_shadowing(exact: ExactScene) -> None:
     """Refuse a case where a curved surface's tessellation shadows itself.
 
     Near the terminator of a tessellated sphere the interpolated normal still faces the
@@ -98,11 +98,12 @@ def _refuse_self_shadowing(case: Case, exact: ExactScene) -> None:
     facet facing away from the light enters the surface and is blocked. The exact target
     leaves a convex surface out of its own shadow rays; the path integrator cannot. The
     test: the exact evaluation with a convex draw's self-shadowing (``self_shadowing``)
-    against the one without, pixel by pixel."""
+    against the one without, pixel by pixel. Rendering the one without also makes the exact
+    target's refusals of sides, which hold for the path integrator too."""
+    free = exact.render()[0][..., :3]
     if not any(convex(exact.scene, k) for k in range(len(exact.scene.draws))):
         return
-    free = exact.render()[0][..., :3]
-    shadowed = ExactScene(case, self_shadowing=True).render()[0][..., :3]
+    shadowed = exact.shadowing_itself().render()[0][..., :3]
     differ = np.abs(free - shadowed).max(axis=-1) > SELF_SHADOW_FLOOR
     if differ.any():
         raise NotSupported(
@@ -173,11 +174,11 @@ class MitsubaPath(MitsubaTarget):
         check_case(scene, cam)
         lit = scene.shading.model != "unlit"
         _refuse(scene, lit)
-        # the exact target's refusals of ties and sides hold for the path integrator too
+        # the exact target's refusals of ties (made as it is built) and of sides (made as it
+        # shades, lit scenes only) hold for the path integrator too
         exact = ExactScene(case)
-        exact.check_visible_sides()
         if lit:
-            _refuse_self_shadowing(case, exact)
+            _refuse_self_shadowing(exact)
         batches = self._renders(mi.load_dict(self._scene_dict(scene, cam, lit)))
         clear = np.asarray(case.output.clear_color, dtype=np.float64)
         # the film's alpha is the covered fraction of each pixel: composite over the clear
