@@ -706,7 +706,7 @@ def test_schema_matches_the_data_model() -> None:
     result = schema["$defs"]["result"]
     assert set(result["properties"]) == {f.name for f in fields(Result)}
     # fields added within version 1 are optional: files written before them stay valid
-    assert set(result["properties"]) - set(result["required"]) == {"emulated", "diagnosis"}
+    assert set(result["properties"]) - set(result["required"]) == {"emulated", "diagnosis", "baseline"}
     assert set(schema["properties"]) - set(schema["required"]) == {"findings"}
     finding = schema["$defs"]["finding"]
     assert set(finding["required"]) == set(finding["properties"]) == {

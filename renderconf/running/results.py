@@ -60,6 +60,12 @@ class Result:
     #: mistake id, title, fix, reads, kind, score, and the frame's verdict against the
     #: reference rendered with it; None when diagnosis found none or did not run
     diagnosis: dict[str, Any] | None = None
+    #: how the result stands against a baseline of expected outcomes (``run --baseline``):
+    #: "" (no baseline, or the case is not in it and passes), "known" (a failure the
+    #: baseline expects), "flaky" (the baseline marks the case as flaky and it did not pass),
+    #: "new" (a failure the baseline does not expect), "fixed" (the baseline expects a
+    #: failure and the case passed)
+    baseline: str = ""
 
     @classmethod
     def judged(cls, verdict: Verdict, **fields: Any) -> Result:
