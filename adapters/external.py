@@ -202,7 +202,7 @@ class ExternalAdapter:
             except RenderError as exc:  # what it printed may say why its image is wrong
                 raise RenderError(str(exc), _log(done)) from None
         return Frame(color=color, depth=depth, encoding=case.output.encoding,
-                     meta={"program_seconds": f"{done.seconds:.3f}"})
+                     meta={"program_seconds": round(done.seconds, 3)})
 
     def close(self) -> None:
         pass

@@ -69,6 +69,41 @@ def gl_module() -> Any:
     return GL
 
 
+#: the PyOpenGL release the OpenGL targets need: the first with EGL device enumeration and
+#: a working OSMesa platform (pyrender 0.1.45 pins 3.1.0, which has neither)
+PYOPENGL_NEEDED = (3, 1, 10)
+
+
+def _release(text: str) -> tuple[int, ...]:
+    """``"3.1.10"`` → ``(3, 1, 10)``: the leading numeric fields of a version string."""
+    fields: list[int] = []
+    for part in text.split("."):
+        digits = "".join(c for c in part if c.isdigit()) if part[:1].isdigit() else ""
+        if not digits:
+            break
+        fields.append(int(digits))
+    return tuple(fields)
+
+
+def pyopengl_advice() -> str:
+    """``""`` when the installed PyOpenGL is new enough (:data:`PYOPENGL_NEEDED`), else a
+    parenthesis for an unavailable target's reason naming the installed version and the
+    fix. Reads the installed metadata only: PyOpenGL is not imported (its platform is
+    chosen at import)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    needed = ".".join(map(str, PYOPENGL_NEEDED))
+    try:
+        installed = version("PyOpenGL")
+    except PackageNotFoundError:
+        return f" (PyOpenGL is not installed: pip install 'PyOpenGL=={needed}')"
+    if _release(installed) >= PYOPENGL_NEEDED:
+        return ""
+    return (f" (PyOpenGL {installed} is installed; these targets need {needed}, the first "
+            f"with EGL device enumeration and a working OSMesa; pyrender 0.1.45 pins 3.1.0: "
+            f"pip install 'PyOpenGL=={needed}' after it)")
+
+
 def enum(gl: Any, table: dict[str, str], name: str) -> int:
     """GL's value for a case name through one of the tables above."""
     return int(getattr(gl, table[name]))

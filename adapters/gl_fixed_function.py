@@ -188,7 +188,7 @@ class FixedFunctionAdapter:
         try:
             gl = self._ensure()
         except (RuntimeError, ImportError) as exc:
-            return False, str(exc)
+            return False, str(exc) + glcore.pyopengl_advice()
         return True, (f"{gl.glGetString(gl.GL_VERSION).decode()} on "
                       f"{gl.glGetString(gl.GL_RENDERER).decode()} ({self.platform})")
 

@@ -582,11 +582,12 @@ class _PyrenderTarget:
             import_pyrender()
         except Exception as exc:
             return False, (f"pyrender does not import: {type(exc).__name__}: {exc} "
-                           "(pip install 'renderconf[pyrender]' then PyOpenGL==3.1.10)")
+                           "(pip install 'renderconf[pyrender]' then PyOpenGL==3.1.10)"
+                           + glcore.pyopengl_advice())
         try:
             gl = self._ensure()
         except RuntimeError as exc:
-            return False, str(exc)
+            return False, str(exc) + glcore.pyopengl_advice()
         readback = "RGBA32F" if gl.float_ok else "RGBA8 only"
         return True, (f"pyrender {self._pyrender_version()} on {gl.strings['GL_RENDERER']} "
                       f"through {gl.platform}, {readback} readback")

@@ -1,7 +1,7 @@
 """The JSON Schema of ``results.json`` (``renderconf/schema/results-1.json``, draft 2020-12).
 
-:func:`validate_results` checks a document against it with the ``jsonschema`` package
-(``pip install jsonschema``; it is in the ``dev`` extra).
+:func:`validate_results` checks a document against it with the ``jsonschema`` package,
+one of renderconf's own dependencies (pyproject.toml), since this is public API.
 """
 
 from __future__ import annotations

@@ -48,7 +48,7 @@ class Result:
     checks: list[Check] = field(default_factory=list)
     metrics: dict[str, Any] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)  # reference, target, compare
-    target_info: dict[str, str] = field(default_factory=dict)
+    target_info: dict[str, str | float] = field(default_factory=dict)  # numbers stay numbers
     arrays: dict[str, str] = field(default_factory=dict)  # role → path relative to the run
     log: str = ""  # stderr tail of a crashed or timed-out target
     informative: bool = False  # the target's verdicts inform but do not gate a run

@@ -385,6 +385,17 @@ def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.nda
     return out
 
 
+def frame_arrays(ref: ReferenceFrame, test: Frame, verdict: Verdict
+                 ) -> dict[str, np.ndarray | None]:
+    """What the result of a judged frame keeps (role → array, for :func:`save_arrays`):
+    the strict reference with its interval, coverage classes and value mask, the target's
+    frame, depth of both where the target read it back, and the verdict's maps."""
+    return {"reference": ref.color, "target": test.color, "lo": ref.lo, "hi": ref.hi,
+            "coverage": ref.coverage, "value_mask": ref.value_mask,
+            "reference_depth": ref.depth if test.depth is not None else None,
+            "target_depth": test.depth, **verdict.maps}
+
+
 def error_result(case: Case, target: str, reason: str, log: str = "") -> Result:
     """An ``error`` result of ``case`` on ``target``."""
     return Result(case_id=case.id, target=target, stage=case.stage, title=case.case.title,
@@ -402,6 +413,18 @@ def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
     except Exception as exc:
         return error_result(case, target.target, f"the run failed on this case: "
                             f"{type(exc).__name__}: {exc}", traceback.format_exc())
+
+
+def info_values(meta: dict[str, Any]) -> dict[str, str | float]:
+    """A frame's ``meta`` as ``target_info`` values (results.json): finite numbers stay
+    numbers (``program_seconds``: 0.412, never "0.412"), everything else its ``str``."""
+    def value(v: Any) -> str | float:
+        if isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+                v, bool | np.bool_) and np.isfinite(v):
+            return int(v) if isinstance(v, int | np.integer) else float(v)
+        return str(v)
+
+    return {k: value(v) for k, v in meta.items()}
 
 
 def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
@@ -441,15 +464,10 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
     seconds["reference"] = float(ref.meta.get("seconds", 0.0))
     arrays: dict[str, str] = {}
     if run_dir is not None:
-        test = outcome.frame
-        arrays = save_arrays(run_dir, case, target.target, {
-            "reference": ref.color, "target": test.color, "lo": ref.lo, "hi": ref.hi,
-            "coverage": ref.coverage, "value_mask": ref.value_mask,
-            "reference_depth": ref.depth if test.depth is not None else None,
-            "target_depth": test.depth, **verdict.maps})
+        arrays = save_arrays(run_dir, case, target.target,
+                             frame_arrays(ref, outcome.frame, verdict))
     return Result.judged(verdict, **base, seconds=seconds, informative=caps.informative,
-                         target_info={**target.info, **{k: str(v) for k, v in
-                                                        outcome.frame.meta.items()}},
+                         target_info={**target.info, **info_values(outcome.frame.meta)},
                          arrays=arrays)
 
 
@@ -457,15 +475,44 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
 # A whole run
 # --------------------------------------------------------------------------------------
 
-def _git_commit(path: Path) -> dict[str, str]:
+def _git(root: Path, *args: str) -> str:
+    """``git -C root ARGS``'s output, stripped; raises OSError/SubprocessError on failure."""
+    return subprocess.run(["git", "-C", str(root), *args], check=True, capture_output=True,
+                          text=True, timeout=10).stdout.strip()
+
+
+def source_checkout(cases_dir: Path) -> Path | None:
+    """The top level of the git checkout of renderconf that holds ``cases_dir``, or None.
+
+    A checkout is a folder whose ``pyproject.toml`` names the ``renderconf`` project, whose
+    ``cases/`` is ``cases_dir``, and which is git's own top level there (an installed copy
+    in site-packages, or an unpacked sdist inside someone else's repository, is none)."""
+    import tomllib
+
+    root = cases_dir.resolve().parent
+    if {"site-packages", "dist-packages"} & set(root.parts):
+        return None
     try:
-        head = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"], check=True,
-                              capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(path), "status", "--porcelain", "--", "."],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return {"commit": head, "dirty": "yes" if dirty else "no"}
-    except (OSError, subprocess.SubprocessError):
-        return {"commit": "unknown (not a git checkout)"}
+        project = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))
+        toplevel = Path(_git(root, "rev-parse", "--show-toplevel")).resolve()
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return None
+    named = project.get("project", {}).get("name") == "renderconf"
+    return root if named and toplevel == root and (root / "cases").resolve() == \
+        cases_dir.resolve() else None
+
+
+def cases_provenance(cases_dir: Path) -> dict[str, Any]:
+    """Where the run's cases come from (docs/design.md §7): ``cases_git`` (commit, and
+    whether ``cases/`` has uncommitted changes) for a checkout of renderconf, else
+    ``renderconf_version``, the release whose cases these are."""
+    root = source_checkout(cases_dir)
+    if root is not None:
+        with contextlib.suppress(OSError, subprocess.SubprocessError):
+            dirty = _git(root, "status", "--porcelain", "--", "cases")
+            return {"cases_git": {"commit": _git(root, "rev-parse", "HEAD"),
+                                  "dirty": "yes" if dirty else "no"}}
+    return {"renderconf_version": __version__}
 
 
 def run_metadata(targets: dict[str, TargetProcess], argv: list[str]) -> dict[str, Any]:
@@ -481,7 +528,7 @@ def run_metadata(targets: dict[str, TargetProcess], argv: list[str]) -> dict[str
                     "cpus": os.cpu_count()},
         "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command": " ".join(argv),
-        "cases_git": _git_commit(cases_dir),
+        **cases_provenance(cases_dir),
         "targets": {name: {"available": t.available, "why": t.why, **t.info,
                            **_judging(t)} for name, t in targets.items()},
     }
@@ -520,6 +567,12 @@ class RunOptions:
     diagnose: bool = True
     #: called with (done, total, what) while diagnosing
     diagnosis_progress: Callable[[int, int, str], None] | None = None
+    #: called with (case id, target) as a case is handed to a target's worker, in this
+    #: process (the job threads dispatch; the workers only render)
+    started: Callable[[str, str], None] | None = None
+    #: called once with the targets that will run (those left out as unavailable are
+    #: not among them), after their workers have started and before the first case
+    ready: Callable[[list[str]], None] | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -767,6 +820,8 @@ def _run(cases: list[Case], options: RunOptions,
     pools, options, skipped = _start(options)
     the_run = Run(run_metadata(pools[0], options.argv))
     the_run.meta["unavailable_targets"] = skipped
+    if options.ready is not None:
+        options.ready(list(options.targets))
     references = options.references if options.references is not None \
         else ReferenceCache()
     lock = threading.Lock()
@@ -787,6 +842,8 @@ def _run(cases: list[Case], options: RunOptions,
             for name in options.targets:
                 if stop.is_set():
                     return
+                if options.started is not None:
+                    options.started(case.id, name)
                 result = evaluate(case, pool[name], references, out)
                 if stop.is_set():  # interrupted mid-case: the shutdown's doing, not the target's
                     return
