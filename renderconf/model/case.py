@@ -19,7 +19,8 @@ import hashlib
 import math
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -92,6 +93,23 @@ class CaseError(Exception):
         lines = [f"{self.file}: {key}: {what}" if key else f"{self.file}: {what}"
                  for key, what in self.problems]
         return "\n".join(lines)
+
+
+class Problems(ValueError):
+    """Every problem one check of a table found, as (key, what was expected) pairs, each key
+    relative to the table (``""``: the table itself). A check raises it, instead of a
+    ``ValueError("key: what")`` for its first problem, so that :func:`validation_problems`
+    reports them all, one line each."""
+
+    def __init__(self, problems: list[tuple[str, str]]) -> None:
+        self.problems = problems
+        super().__init__("; ".join(f"{k}: {w}" if k else w for k, w in problems))
+
+
+def raise_problems(problems: list[tuple[str, str]]) -> None:
+    """Raise :class:`Problems` when the list is not empty."""
+    if problems:
+        raise Problems(problems)
 
 
 class _Strict(BaseModel):
@@ -214,9 +232,9 @@ class OrthographicCamera(_LookAt):
 
     @model_validator(mode="after")
     def _box(self) -> OrthographicCamera:
-        for a, b in (("left", "right"), ("bottom", "top"), ("near", "far")):
-            if getattr(self, a) == getattr(self, b):
-                raise ValueError(f"{b}: expected {a} != {b}")
+        raise_problems([(b, f"expected {a} != {b}")
+                        for a, b in (("left", "right"), ("bottom", "top"), ("near", "far"))
+                        if getattr(self, a) == getattr(self, b)])
         return self
 
 
@@ -396,48 +414,59 @@ class Mesh(_Strict):
                                                       UVSphere | Grid | MeshFile)
 
     @model_validator(mode="after")
-    def _normal_matrix(self) -> Mesh:
+    def _checked(self) -> Mesh:
+        """Every problem of the draw's attributes and of its model matrix, at once."""
+        raise_problems(self._normal_matrix() + self._attributes())
+        return self
+
+    def _normal_matrix(self) -> list[tuple[str, str]]:
         """Normals are carried by the inverse transpose of the model matrix's upper 3×3
         (reference_impl/transform.py, ``normal_matrix``), for every draw that has them."""
         if self.has_normals and not has_inverse([row[:3] for row in self.model[:3]]):
-            raise ValueError("model: expected an invertible matrix (normals use the inverse "
-                             "transpose of its upper 3×3)")
-        return self
+            return [("model", "expected an invertible matrix (normals use the inverse "
+                              "transpose of its upper 3×3)")]
+        return []
 
-    @model_validator(mode="after")
-    def _attributes(self) -> Mesh:
+    def _attributes(self) -> list[tuple[str, str]]:
+        """Positions or a generator (exactly one); with a generator no attributes of its own
+        and triangles; with positions, one colour and normal per position and whole
+        primitives."""
         if (self.positions is None) == (self.generator is None):
-            raise ValueError("expected exactly one of 'positions' or 'generator'")
+            return [("", "expected exactly one of 'positions' or 'generator'")]
         if self.generator is not None:
-            for key in ("colors", "normals", "indices"):
-                if getattr(self, key) is not None:
-                    raise ValueError(f"expected no '{key}' with a generator (it makes them)")
+            made = [("", f"expected no '{key}' with a generator (it makes them)")
+                    for key in ("colors", "normals", "indices")
+                    if getattr(self, key) is not None]
             if self.primitive != "triangles":
-                raise ValueError("expected primitive 'triangles' with a generator")
-            return self
+                made.append(("", "expected primitive 'triangles' with a generator"))
+            return made
         assert self.positions is not None
         n = len(self.positions)
         if n == 0:
-            raise ValueError("expected at least one position")
-        for key in ("colors", "normals"):
-            values = getattr(self, key)
-            if values is not None and len(values) != n:
-                raise ValueError(f"{key}: expected one entry per position "
-                                 f"({n}), got {len(values)}")
+            return [("", "expected at least one position")]
+        problems = [(key, f"expected one entry per position ({n}), got {len(values)}")
+                    for key in ("colors", "normals")
+                    if (values := getattr(self, key)) is not None and len(values) != n]
+        return problems + self._index_problems(n)
+
+    def _index_problems(self, n: int) -> list[tuple[str, str]]:
+        """Each primitive of ``indices`` has k vertex indices, each below ``n``; without
+        ``indices``, ``n`` is a multiple of k (k = :attr:`vertices_per_primitive`)."""
         k = self.vertices_per_primitive
         if self.indices is None:
-            if n % k:
-                raise ValueError(f"expected the number of positions ({n}) to be a multiple "
-                                 f"of {k} for {self.primitive} without 'indices'")
-        else:
-            for i, prim in enumerate(self.indices):
-                if len(prim) != k:
-                    raise ValueError(f"indices[{i}]: expected {k} vertex indices for "
-                                     f"{self.primitive}, got {len(prim)}")
-                bad = [j for j in prim if j >= n]
-                if bad:
-                    raise ValueError(f"indices[{i}]: expected indices in 0..{n - 1}, got {bad[0]}")
-        return self
+            return [] if n % k == 0 else [
+                ("", f"expected the number of positions ({n}) to be a multiple of {k} for "
+                     f"{self.primitive} without 'indices'")]
+        problems: list[tuple[str, str]] = []
+        for i, prim in enumerate(self.indices):
+            bad = [j for j in prim if j >= n]
+            if len(prim) != k:
+                problems.append((f"indices[{i}]", f"expected {k} vertex indices for "
+                                                  f"{self.primitive}, got {len(prim)}"))
+            elif bad:
+                problems.append((f"indices[{i}]", f"expected indices in 0..{n - 1}, "
+                                                  f"got {bad[0]}"))
+        return problems
 
 
 class Material(_Strict):
@@ -479,43 +508,58 @@ class Light(_Strict):
 
     @model_validator(mode="after")
     def _geometry(self) -> Light:
+        """Every problem of the light at once: :meth:`_placement`, :meth:`_ignored`."""
+        raise_problems(self._placement() + self._ignored())
+        return self
+
+    def _placement(self) -> list[tuple[str, str]]:
+        """A direction (non-zero) for a directional or spot light, a position for a point or
+        spot light and none for a directional one, attenuation ``k ≥ 0`` not all zero."""
+        problems: list[tuple[str, str]] = []
         if self.type in ("directional", "spot"):
             if self.direction is None:
-                raise ValueError(f"direction: expected a direction for a {self.type} light")
-            if math.hypot(*self.direction) == 0:
-                raise ValueError("direction: expected a non-zero vector")
+                problems.append(("direction", f"expected a direction for a {self.type} light"))
+            elif math.hypot(*self.direction) == 0:
+                problems.append(("direction", "expected a non-zero vector"))
         if self.type in ("point", "spot") and self.position is None:
-            raise ValueError(f"position: expected a position for a {self.type} light")
+            problems.append(("position", f"expected a position for a {self.type} light"))
         if self.type == "directional" and self.position is not None:
-            raise ValueError("position: expected no position for a directional light "
-                             "(it is at infinity; give its direction)")
-        if any(k < 0 for k in self.attenuation) or not any(k > 0 for k in self.attenuation):
-            raise ValueError("attenuation: expected [k_c, k_l, k_q] >= 0, not all zero")
-        given = self.model_fields_set
+            problems.append(("position", "expected no position for a directional light "
+                                         "(it is at infinity; give its direction)"))
+        k = self.attenuation
+        if self.type != "directional" and (any(c < 0 for c in k) or not any(c > 0 for c in k)):
+            problems.append(("attenuation", "expected [k_c, k_l, k_q] >= 0, not all zero"))
+        return problems
+
+    def _ignored(self) -> list[tuple[str, str]]:
+        """No key the light's type (or spot model) would ignore; a Mitsuba spot's beam width
+        below its cutoff."""
         ignored = {
             "directional": {"spot_model", "spot_cutoff_deg", "spot_exponent",
                             "spot_beam_width_deg", "attenuation"},
             "point": {"direction", "spot_model", "spot_cutoff_deg", "spot_exponent",
                       "spot_beam_width_deg"},
             "spot": {"spot_beam_width_deg"} if self.spot_model == "gl" else {"spot_exponent"},
-        }[self.type] & given
-        if ignored:
-            key = sorted(ignored)[0]
-            what = f"spot_model '{self.spot_model}'" if self.type == "spot" else \
-                f"a {self.type} light"
-            raise ValueError(f"{key}: expected no {key} for {what} (it would be ignored)")
+        }[self.type] & self.model_fields_set
+        what = f"spot_model '{self.spot_model}'" if self.type == "spot" else \
+            f"a {self.type} light"
+        problems = [(key, f"expected no {key} for {what} (it would be ignored)")
+                    for key in sorted(ignored)]
         if self.type == "spot" and self.spot_model == "mitsuba":
             bw = self.spot_beam_width_deg
             if bw is None or not bw < self.spot_cutoff_deg:
-                raise ValueError("spot_beam_width_deg: expected a beam width < spot_cutoff_deg for "
-                                 "spot_model 'mitsuba'")
-        return self
+                problems.append(("spot_beam_width_deg", "expected a beam width < "
+                                 "spot_cutoff_deg for spot_model 'mitsuba'"))
+        return problems
+
+
+ShadingModel = Literal["unlit", "phong", "blinn-phong", "gl-fixed-function", "lambert"]
 
 
 class Shading(_Strict):
     """How fragments get their colour (docs/design.md §2.4)."""
 
-    model: Literal["unlit", "phong", "blinn-phong", "gl-fixed-function", "lambert"] = "unlit"
+    model: ShadingModel = "unlit"
     frequency: Literal["per-vertex", "per-fragment"] = "per-fragment"
     interpolation: Literal["smooth", "noperspective", "flat"] = "smooth"
     scene_ambient: Colour = (0.2, 0.2, 0.2, 1.0)
@@ -599,27 +643,107 @@ class Case(_Strict):
 
     @model_validator(mode="after")
     def _references(self) -> Case:
-        lit = self.shading.model != "unlit"
-        for i, mesh in enumerate(self.mesh):
-            for key in ("material", "back_material"):
-                name = getattr(mesh, key)
-                if name is not None and name not in self.materials:
-                    known = ", ".join(sorted(self.materials)) or "none defined"
-                    raise ValueError(f"mesh[{i}].{key}: expected a name in [materials] "
-                                     f"({known}), got {name!r}")
-            if mesh.back_material is not None and not (lit and self.shading.two_sided):
-                raise ValueError(f"mesh[{i}].back_material: a back material is used only "
-                                 "under two-sided lighting: expected [shading] two_sided = "
-                                 "true and a lit model")
-        if lit and isinstance(self.camera, ClipCamera):
-            raise ValueError(f"shading.model: '{self.shading.model}' lights in world space "
-                             "and needs a camera of type perspective, orthographic or matrices")
-        if lit:
-            for i, mesh in enumerate(self.mesh):
-                if mesh.generator is None and mesh.normals is None:
-                    raise ValueError(f"mesh[{i}].normals: expected per-vertex normals for "
-                                     f"shading.model '{self.shading.model}'")
+        """Every problem across tables at once (:func:`reference_problems`)."""
+        raise_problems(reference_problems(References.of_case(self)))
         return self
+
+
+@dataclass(frozen=True)
+class MeshReferences:
+    """What the checks across tables read of one ``[[mesh]]``: the names it gives (None:
+    none, or not a name) and whether it is a list of positions without normals."""
+
+    index: int
+    material: str | None
+    back_material: str | None
+    without_normals: bool
+
+
+@dataclass(frozen=True)
+class References:
+    """What the checks across tables of a case read; None where the key could not be read,
+    which is a problem of its own, reported at that key (nothing is then checked
+    against it)."""
+
+    materials: frozenset[str] | None
+    shading_model: str | None
+    two_sided: bool | None
+    clip_camera: bool | None
+    meshes: tuple[MeshReferences, ...]
+
+    @classmethod
+    def of_case(cls, case: Case) -> References:
+        """Those of a validated case."""
+        return cls(frozenset(case.materials), case.shading.model, case.shading.two_sided,
+                   isinstance(case.camera, ClipCamera),
+                   tuple(MeshReferences(i, m.material, m.back_material,
+                                        m.generator is None and m.normals is None)
+                         for i, m in enumerate(case.mesh)))
+
+    @classmethod
+    def of_data(cls, data: Mapping[str, Any]) -> References:
+        """Those of a case file's data (the parsed TOML) that failed to validate: each key
+        as given (its default when absent) where it is valid by itself, so that the checks
+        across tables run beside the problems of each table."""
+        shading = data.get("shading", {})
+        materials = data.get("materials", {})
+        camera = _read(data.get("camera", {"type": "clip"}), "type", None,
+                       lambda v: v in CAMERA_TYPES)
+        meshes = data.get("mesh")
+        return cls(
+            frozenset(materials) if isinstance(materials, Mapping) else None,
+            _read(shading, "model", "unlit", lambda v: v in get_args(ShadingModel)),
+            _read(shading, "two_sided", False, lambda v: isinstance(v, bool)),
+            None if camera is None else camera == "clip",
+            tuple(MeshReferences(
+                i, _read(m, "material", None, _is_str), _read(m, "back_material", None, _is_str),
+                "positions" in m and "generator" not in m and "normals" not in m)
+                for i, m in enumerate(meshes if isinstance(meshes, list) else [])
+                if isinstance(m, Mapping)))
+
+
+#: The types of ``[camera]`` (the discriminator of :data:`Camera`).
+CAMERA_TYPES: tuple[str, ...] = ("clip", "perspective", "orthographic", "matrices")
+
+
+def _is_str(value: Any) -> bool:
+    return isinstance(value, str)
+
+
+def _read(table: Any, key: str, default: Any, valid: Callable[[Any], bool]) -> Any:
+    """A key of a table of a case file's data: its value (``default`` when absent) if
+    ``valid``, else None (also when the table is not a table)."""
+    if not isinstance(table, Mapping):
+        return None
+    value = table.get(key, default)
+    return value if valid(value) else None
+
+
+def reference_problems(refs: References) -> list[tuple[str, str]]:
+    """Every problem across tables: a mesh's material names are in ``[materials]``, a back
+    material comes with two-sided lighting and a lit model, a lit model has a camera that
+    places the scene in world space and normals for every list of positions."""
+    lit = None if refs.shading_model is None else refs.shading_model != "unlit"
+    problems: list[tuple[str, str]] = []
+    for mesh in refs.meshes:
+        for key in ("material", "back_material"):
+            name = getattr(mesh, key)
+            if name is not None and refs.materials is not None and name not in refs.materials:
+                known = ", ".join(sorted(refs.materials)) or "none defined"
+                problems.append((f"mesh[{mesh.index}].{key}", f"expected a name in "
+                                 f"[materials] ({known}), got {name!r}"))
+        if mesh.back_material is not None and (lit is False or refs.two_sided is False):
+            problems.append((f"mesh[{mesh.index}].back_material", "a back material is used "
+                             "only under two-sided lighting: expected [shading] two_sided = "
+                             "true and a lit model"))
+    if lit and refs.clip_camera:
+        problems.append(("shading.model", f"'{refs.shading_model}' lights in world space and "
+                         "needs a camera of type perspective, orthographic or matrices"))
+    if lit:
+        problems.extend((f"mesh[{m.index}].normals", "expected per-vertex normals for "
+                         f"shading.model '{refs.shading_model}'")
+                        for m in refs.meshes if m.without_normals)
+    return problems
 
 
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
@@ -696,33 +820,82 @@ def parse_case(data: Mapping[str, Any], file: str | Path | None = None) -> Case:
     try:
         return Case.model_validate(data, context={"folder": folder})
     except ValidationError as exc:
-        raise CaseError(file, validation_problems(exc)) from None
+        problems = validation_problems(exc)
+        problems += [p for p in reference_problems(References.of_data(data))
+                     if p not in problems]
+        raise CaseError(file, in_file_order(problems, data)) from None
 
 
 def validation_problems(exc: ValidationError, prefix: str = "",
                         doc: str = CASE_DOC) -> list[tuple[str, str]]:
     """A pydantic error as (key path, what was expected) pairs, each once; ``prefix`` is
     put before every key (e.g. ``renderers.NAME``) and ``doc`` names the format an unknown
-    key is not part of."""
-    problems: list[tuple[str, str]] = []
+    key is not part of. The branches of a union failing at one key are one problem,
+    "A, or B"; the problems one check lists (:class:`Problems`) stay one line each."""
     errors = exc.errors()
     keys = [_key(err["loc"]) for err in errors]
-    for err in errors:
-        key, what = _key(err["loc"]), _expected(err, doc)
-        if err["type"] == "too_short" and any(k.startswith(f"{key}[") for k in keys):
+    found: list[tuple[str, list[str]]] = []
+    shared: dict[str, int] = {}  # key -> the entry of found that a union's branches share
+    for err, at in zip(errors, keys, strict=True):
+        if err["type"] == "too_short" and any(k.startswith(f"{at}[") for k in keys):
             continue  # "too few items" only because an item was refused, which is said
-        sub = _KEY_PREFIX.match(what)
-        if sub and err["type"] in ("value_error", "assertion_error"):
-            key = ".".join(k for k in (key, sub["key"]) if k)
-            what = sub["rest"]
-        key = ".".join(k for k in (prefix, key) if k)
-        if (key, what) not in problems:
-            problems.append((key, what))
-    # the branches of a union failing at one key are one problem: "A, or B"
-    merged: dict[str, list[str]] = {}
-    for key, what in problems:
-        merged.setdefault(key, []).append(what)
-    return [(key, ", or ".join(whats)) for key, whats in merged.items()]
+        listed = isinstance((err.get("ctx") or {}).get("error"), Problems)
+        for key, what in _error_problems(err, doc):
+            key = ".".join(k for k in (prefix, key) if k)
+            if any(k == key and what in whats for k, whats in found):
+                continue
+            if key in shared and not listed:
+                found[shared[key]][1].append(what)
+                continue
+            if not listed:
+                shared[key] = len(found)
+            found.append((key, [what]))
+    return [(key, ", or ".join(whats)) for key, whats in found]
+
+
+def _error_problems(err: Mapping[str, Any], doc: str) -> list[tuple[str, str]]:
+    """One pydantic error as (key path, what) pairs: one per problem of a check that listed
+    them (:class:`Problems`), else one, whose key a check's ``"key: what"`` message
+    extends."""
+    key = _key(err["loc"])
+    cause = (err.get("ctx") or {}).get("error")
+    if isinstance(cause, Problems):
+        return [(".".join(k for k in (key, sub) if k), what) for sub, what in cause.problems]
+    what = _expected(err, doc)
+    sub = _KEY_PREFIX.match(what)
+    if sub and err["type"] in ("value_error", "assertion_error"):
+        return [(".".join(k for k in (key, sub["key"]) if k), sub["rest"])]
+    return [(key, what)]
+
+
+_KEY_PART = re.compile(r"\[(\d+)\]|([^.\[\]]+)")
+
+
+def file_position(data: Any, key: str) -> tuple[int, ...]:
+    """Where the key path ``key`` (``mesh[1].state.depth``) is in a file's data: for each
+    part, its index among its table's keys (in the file's order, which TOML keeps) or its
+    array's items; a key the file lacks comes after its table's keys."""
+    position: list[int] = []
+    node = data
+    for match in _KEY_PART.finditer(key):
+        index, name = match.groups()
+        if index is not None and isinstance(node, list):
+            position.append(int(index))
+            node = node[int(index)] if int(index) < len(node) else None
+        elif name is not None and isinstance(node, Mapping):
+            names = list(node)
+            position.append(names.index(name) if name in node else len(names))
+            node = node.get(name)
+        else:
+            break
+    return tuple(position)
+
+
+def in_file_order(problems: list[tuple[str, str]],
+                  data: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The problems in the order their keys come in the file (:func:`file_position`);
+    problems at one key keep their order."""
+    return sorted(problems, key=lambda p: file_position(data, p[0]))
 
 
 def load_case(path: str | Path) -> Case:

@@ -104,19 +104,31 @@ def find_entries(patterns: Iterable[str] = (), stage: str | None = None,
                  tag: str | None = None, root: Traversable | None = None) -> list[Entry]:
     """Like :func:`find_cases`, with the file each case came from."""
     patterns = list(patterns)
-    library: list[Entry] | None = None
+    library: list[Entry] | LibraryError | None = None
 
     def lib() -> list[Entry]:
         nonlocal library
         if library is None:
-            library = load_entries(root)
+            try:
+                library = load_entries(root)
+            except LibraryError as exc:
+                library = exc
+        if isinstance(library, LibraryError):
+            raise library
         return library
 
     picked: list[Entry] = []
     if not patterns:
         picked = list(lib())
+    errors: list[CaseError] = []
     for pattern in patterns:
-        picked.extend(_match(pattern, lib))
+        try:
+            picked.extend(_match(pattern, lib))
+        except CaseError as exc:  # a file given by path: the other patterns are still read
+            errors.append(exc)
+        except LibraryError:
+            pass  # raised below, once, with the files given by path
+    _refuse(errors, library if isinstance(library, LibraryError) else None)
     seen: set[str] = set()
     unique: list[Entry] = []
     for entry in picked:
@@ -127,6 +139,17 @@ def find_entries(patterns: Iterable[str] = (), stage: str | None = None,
     return [e for e in unique
             if (stage is None or e.case.stage == stage)
             and (tag is None or tag in e.case.case.tags)]
+
+
+def _refuse(errors: list[CaseError], library: LibraryError | None) -> None:
+    """Raise every malformed file at once: the one file given by path as its
+    :class:`CaseError`, several files (or any of the library's) as a :class:`LibraryError`."""
+    if library is not None:
+        raise LibraryError(errors + library.errors)
+    if len(errors) == 1:
+        raise errors[0]
+    if errors:
+        raise LibraryError(errors)
 
 
 def _match(pattern: str, lib: Callable[[], list[Entry]]) -> Iterator[Entry]:
