@@ -1,7 +1,9 @@
 """The pytest plugin, in a pytest of its own (pytester): one test per case with the case id
-as its id, stage markers, -k, -m, -x, --junitxml, pytest-xdist; skips for not-supported,
-failures with the numbers and the report page; nothing at all without --renderconf-target.
-Misbehaving targets are in badtargets.py."""
+as its id (also from a folder below the rootdir), prefixed stage markers, ini options, -k,
+-m, -x, --junitxml with properties, pytest-xdist with one merged report; skips naming the
+case, failures with the numbers and the report page; the renderconf_judge fixture; nothing
+registered or imported beyond the plugin module without --renderconf-target. Misbehaving
+targets are in badtargets.py."""
 
 from __future__ import annotations
 
@@ -69,10 +71,10 @@ def test_k_selects_by_case_id(pytester: pytest.Pytester) -> None:
 
 def test_m_selects_by_stage(pytester: pytest.Pytester) -> None:
     result = run(pytester, "reference", "raster.fill_rule.*,interp.flat.*",
-                 "-m", "rasterization", "--strict-markers", "-v")
+                 "-m", "renderconf_rasterization", "--strict-markers", "-v")
     result.assert_outcomes(passed=len(FILL), deselected=len(find_entries(["interp.flat.*"])))
     result.stdout.no_fnmatch_line("*interp.flat*PASSED*")
-    none = run(pytester, "reference", "raster.fill_rule.*", "-m", "shading")
+    none = run(pytester, "reference", "raster.fill_rule.*", "-m", "renderconf_shading")
     none.assert_outcomes(deselected=len(FILL))
     assert none.ret == pytest.ExitCode.NO_TESTS_COLLECTED
 
@@ -121,14 +123,26 @@ def test_not_supported_skips_with_the_reason_also_in_junitxml(pytester: pytest.P
                  f"--junitxml={xml}")
     result.assert_outcomes(passed=len(FILL) - 1, skipped=1)
     assert result.ret == 0
-    result.stdout.fnmatch_lines([
-        f"SKIPPED * not supported by badtargets:Refuse: {badtargets.NOT_SUPPORTED_REASON}"])
+    result.stdout.fnmatch_lines([  # the line names the case, not the plugin's source
+        f"SKIPPED [[]1] renderconf::{badtargets.VICTIM}: not supported by badtargets:Refuse: "
+        f"{badtargets.NOT_SUPPORTED_REASON}"])
     cases = list(ET.parse(xml).getroot().iter("testcase"))
     assert [c.get("name") for c in cases] == FILL  # one testcase per case
     assert {c.get("classname") for c in cases} == {"renderconf"}
     skipped = [c for c in cases if c.find("skipped") is not None]
     assert [c.get("name") for c in skipped] == [badtargets.VICTIM]
     assert badtargets.NOT_SUPPORTED_REASON in (skipped[0].find("skipped").get("message") or "")
+    # each testcase carries the result as properties: case, stage, target, verdict, checks
+    props = {c.get("name"): {p.get("name"): p.get("value") for p in c.iter("property")}
+             for c in cases}
+    assert props[badtargets.VICTIM]["renderconf.verdict"] == "not-supported"
+    assert props[badtargets.VICTIM]["renderconf.reason"] == badtargets.NOT_SUPPORTED_REASON
+    passed = props[next(c for c in FILL if c != badtargets.VICTIM)]
+    assert passed["renderconf.verdict"] == "pass"
+    assert passed["renderconf.stage"] == "rasterization"
+    assert passed["renderconf.target"] == "badtargets:Refuse"
+    assert passed["renderconf.strict.coverage.missed_must"] == "0"
+    assert passed["renderconf.strict.coverage.missed_must.limit"] == "0"
 
 
 def test_warn_passes_with_a_warning(pytester: pytest.Pytester) -> None:
@@ -147,19 +161,33 @@ def test_a_hang_times_out_after_renderconf_timeout(pytester: pytest.Pytester) ->
         f"error: {badtargets.VICTIM} on badtargets:Hang: timeout: no frame after 3 s*"])
 
 
-def test_xdist_runs_the_same_tests(pytester: pytest.Pytester) -> None:
+def test_xdist_runs_the_same_tests_into_one_report(pytester: pytest.Pytester) -> None:
+    """Under -n 2 the controller merges the workers' folders into one report; what an
+    earlier serial run and an earlier wider xdist run left there is gone."""
     pytest.importorskip("xdist")
+    report = pytester.path / ".renderconf-report"
+    run(pytester, "reference", "interp.flat.*").assert_outcomes(
+        passed=len(find_entries(["interp.flat.*"])))
+    (report / "gw7").mkdir()
+    (report / "gw7" / "results.json").write_text((report / "results.json").read_text())
     result = run(pytester, "reference", "raster.fill_rule.*", "-n", "2", "-v")
     result.assert_outcomes(passed=len(FILL))
     assert result.ret == 0
     passed = sorted(line.split()[-1] for line in result.outlines
                     if "PASSED renderconf::" in line)
     assert passed == [f"renderconf::{c}" for c in FILL]
-    # each worker its own target process and report folder, together every case once
-    folders = sorted((pytester.path / ".renderconf-report").iterdir())
-    assert folders and {f.name for f in folders} <= {"gw0", "gw1"}
-    done = [r.case_id for f in folders for r in Run.load(f / "results.json").results]
-    assert sorted(done) == FILL
+    # one report of this run: every case once, its arrays and pages beside it, no gw*/
+    saved = Run.load(report / "results.json")
+    assert sorted(r.case_id for r in saved.results) == FILL
+    assert not [p.name for p in report.iterdir() if p.name.startswith("gw")]
+    for r in saved.results:
+        assert (report / r.arrays["target"]).is_file()
+    assert {p.name for p in (report / "arrays").iterdir()} == set(FILL)
+    if reports_ready():
+        assert (report / "index.html").is_file()
+        assert sorted(p.stem for p in (report / "cases").iterdir()) == FILL
+        suites = ET.parse(report / "junit.xml").getroot().iter("testcase")
+        assert sorted(c.get("name") for c in suites) == FILL
 
 
 def test_a_crash_under_xdist_fails_with_the_targets_last_words(pytester: pytest.Pytester
@@ -170,9 +198,11 @@ def test_a_crash_under_xdist_fails_with_the_targets_last_words(pytester: pytest.
     result.stdout.fnmatch_lines([
         f"error: {badtargets.VICTIM} on badtargets:Crash: crash: *exit code 3*",
         f"*{badtargets.CRASH_MARK}*",
-        f"*report page: .renderconf-report{os.sep}gw?{os.sep}cases{os.sep}"
-        f"{badtargets.VICTIM}.html*",
-    ])
+        f"*report page: .renderconf-report{os.sep}cases{os.sep}{badtargets.VICTIM}.html*",
+    ])  # the merged report's page
+    if reports_ready():
+        page = pytester.path / ".renderconf-report" / "cases" / f"{badtargets.VICTIM}.html"
+        assert page.is_file()
 
 
 def test_an_unknown_target_is_a_usage_error(pytester: pytest.Pytester) -> None:
@@ -211,9 +241,128 @@ def test_without_a_target_the_plugin_adds_nothing(pytester: pytest.Pytester) -> 
     result = pytester.runpytest_subprocess(*BASE, "--collect-only", "-q")
     result.stdout.fnmatch_lines(["test_own.py::test_own", "1 test collected*"])
     result.stdout.no_fnmatch_line("*renderconf*")
-    result = pytester.runpytest_subprocess(*BASE, "-m", "rasterization", "--strict-markers")
-    result.assert_outcomes(deselected=1)  # the stage markers are known, and match nothing
+    # no markers of its own (pytest's --markers lists every registered one)
+    markers = pytester.runpytest_subprocess(*BASE, "--markers")
+    markers.stdout.no_fnmatch_line("*@pytest.mark.*renderconf*")
+    markers.stdout.no_fnmatch_line("*@pytest.mark.rasterization*")
     assert not (pytester.path / ".renderconf-report").exists()
+
+
+def test_without_a_target_nothing_heavy_is_imported(pytester: pytest.Pytester) -> None:
+    """Inactive, the plugin costs its own module: no pydantic, numpy or case model."""
+    heavy = ["pydantic", "numpy", "renderconf.model", "renderconf.running"]
+    pytester.makeconftest(f"""
+import sys
+
+def pytest_unconfigure(config):
+    loaded = [m for m in {heavy!r} if m in sys.modules]
+    plugin = "renderconf.pytest_plugin" in sys.modules
+    print(f"HEAVY {{sorted(loaded)}} PLUGIN {{plugin}}")
+""")
+    pytester.makepyfile(test_own="def test_own():\n    assert True\n")
+    result = pytester.runpytest_subprocess(*BASE, "-s")
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(["*HEAVY [[][]] PLUGIN True*"])
+
+
+def test_with_a_target_the_stage_markers_are_registered_with_the_prefix(
+        pytester: pytest.Pytester) -> None:
+    result = run(pytester, "reference", "raster.fill_rule.fan", "--markers")
+    result.stdout.fnmatch_lines(["@pytest.mark.renderconf_rasterization: *",
+                                 "@pytest.mark.renderconf_shading: *",
+                                 "@pytest.mark.renderconf: *"])
+    result.stdout.no_fnmatch_line("@pytest.mark.rasterization*")
+
+
+INI = """[pytest]
+renderconf_target = reference
+renderconf_cases =
+    raster.fill_rule.fan
+renderconf_report = out/report
+"""
+
+
+def test_ini_options_and_ids_from_a_folder_below_the_rootdir(
+        pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The ini options give what the flags would (paths relative to the ini file), a
+    flag wins over its option, and the ids read renderconf::<case> from a subfolder."""
+    pytester.makeini(INI)
+    sub = pytester.mkdir("sub")
+    monkeypatch.chdir(sub)
+    result = pytester.runpytest_subprocess(*BASE, "-v", "-rA")
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(["renderconf::raster.fill_rule.fan PASSED*",
+                                 "PASSED renderconf::raster.fill_rule.fan"])
+    result.stdout.no_fnmatch_line("*../renderconf*")
+    saved = Run.load(pytester.path / "out" / "report" / "results.json")
+    assert [r.case_id for r in saved.results] == ["raster.fill_rule.fan"]
+    flag = pytester.runpytest_subprocess(*BASE, "-v", "--renderconf-cases",
+                                         "raster.fill_rule.other_diagonal")
+    flag.assert_outcomes(passed=1)
+    flag.stdout.fnmatch_lines(["renderconf::raster.fill_rule.other_diagonal PASSED*"])
+
+
+def test_a_bad_ini_timeout_is_a_usage_error(pytester: pytest.Pytester) -> None:
+    pytester.makeini(INI + "renderconf_timeout = soon\n")
+    result = pytester.runpytest_subprocess(*BASE)
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines(["*renderconf_timeout: expected a number of seconds, "
+                                 "got 'soon'*"])
+
+
+#: A user's own tests of OUTSIDE_TOML (a triangle wholly outside the view volume): the
+#: right frame is the clear colour (0.25, 0.5, 0.75, 1) everywhere, linear, 12×8; a frame
+#: with a drawn block covers pixels that must stay clear.
+OWN_TESTS = """
+import numpy as np
+
+CLEAR = np.broadcast_to(np.float32([0.25, 0.5, 0.75, 1.0]), (8, 12, 4)).copy()
+
+def drawn():
+    frame = CLEAR[..., :3].copy()
+    frame[2:6, 3:9] = 1.0
+    return frame
+
+def test_right(renderconf_judge):
+    assert renderconf_judge("outside.toml", CLEAR).verdict == "pass"
+
+def test_wrong(renderconf_judge):
+    renderconf_judge("outside.toml", drawn())
+
+def test_wrong_kept(renderconf_judge):
+    verdict = renderconf_judge("outside.toml", drawn(), fail=False, target="kept")
+    assert verdict.verdict == "fail"
+
+def test_wrong_size(renderconf_judge):
+    renderconf_judge("outside.toml", CLEAR[:4], target="small")
+"""
+
+
+def test_the_judge_fixture_judges_a_users_own_frames(pytester: pytest.Pytester) -> None:
+    from test_external import OUTSIDE_TOML
+
+    pytester.path.joinpath("outside.toml").write_text(OUTSIDE_TOML)
+    pytester.makepyfile(test_mine=OWN_TESTS)
+    xml = pytester.path / "junit.xml"
+    result = pytester.runpytest_subprocess(*BASE, f"--junitxml={xml}")
+    result.assert_outcomes(passed=2, failed=2)
+    page = Path(".renderconf-report") / "cases" / "test.external.cli.html"
+    result.stdout.fnmatch_lines([
+        "*fail: test.external.cli on test_wrong: coverage: * pixels must not be covered*",
+        f"  report page: {page}*"])
+    result.stdout.fnmatch_lines([
+        "*error: test.external.cli on small: wrong size: expected 12×8 (width×height), "
+        "got 12×4*"])
+    saved = Run.load(pytester.path / ".renderconf-report" / "results.json")
+    verdicts = {r.target: r.verdict for r in saved.results}
+    assert verdicts == {"test_right": "pass", "test_wrong": "fail", "kept": "fail",
+                        "small": "error"}
+    if reports_ready():
+        assert (pytester.path / page).is_file()
+    props = {c.get("name"): {p.get("name"): p.get("value") for p in c.iter("property")}
+             for c in ET.parse(xml).getroot().iter("testcase")}
+    assert props["test_wrong"]["renderconf.verdict"] == "fail"
+    assert props["test_right"]["renderconf.case"] == "test.external.cli"
 
 
 def test_with_a_target_the_own_tests_still_run(pytester: pytest.Pytester) -> None:
