@@ -2,7 +2,8 @@
 
 - :func:`write_report` — ``index.html`` and ``cases/<case>.html`` of a run folder
   (self-contained pages that work from ``file://``; see :mod:`renderconf.reports.html`).
-- :func:`write_junit` — JUnit XML, one test suite per target.
+- :func:`write_junit` — JUnit XML, one test suite per target (failures that do not gate
+  the run, :mod:`renderconf.reports.standing`, are skipped with a message).
 - :func:`validate_results` / :func:`load_schema` — results.json against
   ``renderconf/schema/results-1.json``.
 - :func:`write_all` — all of it for a run folder: the HTML pages and ``junit.xml``.

@@ -4,10 +4,14 @@ Reads ``results.json`` and the NPY arrays each result lists (``Result.arrays``, 
 relative to the run folder) and writes, beside them:
 
 ``index.html``
-    The counts per verdict per target; each target's likely causes (``Run.findings``,
+    How many cases fail the run (:mod:`.standing`: informative results and failures a
+    baseline expects are worded apart and not counted), in the summary and the title; the
+    counts per verdict per target with each renderer's name and versions in words
+    (:mod:`.describe`); each target's likely causes (``Run.findings``,
     most likely first: what is wrong, what to change, where to read, the cases each
     explains, linked, those it contradicts, and how sure it is); the case × target matrix
-    of verdicts, worst first, with a text filter (case id and title), stage and verdict
+    of verdicts, worst first, each failing or warning cell with small reference, target
+    and difference thumbnails, with a text filter (case id and title), stage and verdict
     filters; and the run's metadata.
 ``cases/<case>.html``
     Per target: the known mistake its frame matches (``Result.diagnosis``) with the
@@ -18,13 +22,15 @@ relative to the run folder) and writes, beside them:
     the log.
 
 Every page is one self-contained file (CSS, script and images inline as ``data:`` URIs; no
-network) that works from ``file://``. All text that comes from cases and results goes
+network) that works from ``file://``. A case page holds each distinct image and array once
+(:func:`_share_images`, :class:`PageArrays`): targets of the same precision share their
+reference. All text that comes from cases and results goes
 through Jinja2's autoescaping.
 """
 
 from __future__ import annotations
 
-import json
+import hashlib
 import math
 import re
 from collections.abc import Iterable, Mapping
@@ -37,9 +43,9 @@ import jinja2
 import numpy as np
 from markupsafe import Markup
 
-from renderconf.running.results import VERDICT_ORDER, VERDICTS, Result, Run, safe_name, write_atomic
+from renderconf.running.results import VERDICTS, Result, Run, safe_name, write_atomic
 
-from . import causes, images
+from . import causes, describe, images, standing
 
 #: Up to this many pixels (256×256) the page embeds the float values of the reference,
 #: the target and the maps for the readout; above it the readout uses the PNG's 8-bit values.
@@ -48,6 +54,10 @@ FLOAT_PIXELS = 256 * 256
 INTERVAL_PIXELS = 128 * 128
 #: Zoom levels (display pixels per image pixel).
 ZOOMS = (0.125, 0.25, 0.5, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
+#: The verdicts whose index cells show thumbnails (reference, target, difference).
+THUMB_VERDICTS = ("fail", "error", "warn")
+#: The size, in CSS pixels, a thumbnail is shown at in the index.
+THUMB_SHOWN = 48
 #: ΔE (CIEDE2000) shown from 0 (black) to this (brightest), clipped above.
 DELTAE_RANGE = 10.0
 
@@ -159,6 +169,9 @@ class Panel:
     caption: str = ""
     legend: list[tuple[str, str]] = field(default_factory=list)  # (colour, label)
     ramp: tuple[str, str] | None = None  # (low label, high label) under a ramp legend
+    #: the key of its image on the page (:func:`_share_images`); its ``src`` is "" where an
+    #: earlier panel holds the same image
+    image: str = ""
 
 
 @dataclass
@@ -230,7 +243,7 @@ def _image(arrays: dict[str, np.ndarray | None], role: str, notes: list[str]
     return arr
 
 
-def _section(run_dir: Path, r: Result) -> Section:
+def _section(run_dir: Path, r: Result, store: PageArrays) -> Section:
     """One result's part of a case page: its checks, metrics, image panels and the data
     the page's cursor readout needs."""
     notes: list[str] = []
@@ -269,7 +282,7 @@ def _section(run_dir: Path, r: Result) -> Section:
     section.panels.extend(_metric_panels(r, maps))
     class_panels, value_classes = _class_panels(maps)
     section.panels.extend(class_panels)
-    section.data = _cursor_data(ref, tgt if same else None, value_classes, maps)
+    section.data = _cursor_data(ref, tgt if same else None, value_classes, maps, store)
     return section
 
 
@@ -394,14 +407,37 @@ def _class_panels(maps: _Maps) -> tuple[list[Panel], np.ndarray | None]:
     return panels, value_classes
 
 
+class PageArrays:
+    """The arrays a case page embeds for its readout, each stored once per page: results
+    whose reference (or interval, or coverage) is the same array — same precision and
+    profile — share one copy, found by the hash of its bytes. Each is
+    :func:`images.packed` (compressed); sections name them by key."""
+
+    def __init__(self) -> None:
+        self.entries: dict[str, dict[str, Any]] = {}
+
+    def put(self, arr: np.ndarray, kind: str, channels: int) -> str:
+        """Store ``arr`` (``kind`` "f32" or "u8", ``channels`` per pixel); returns its key."""
+        a = np.ascontiguousarray(arr, dtype="<f4" if kind == "f32" else np.uint8)
+        digest = hashlib.sha256(a.tobytes())
+        digest.update(f"{kind}/{channels}/{a.shape}".encode())
+        key = digest.hexdigest()[:16]
+        if key not in self.entries:
+            self.entries[key] = {"kind": kind, "channels": channels,
+                                 "z": images.packed(a, kind)}
+        return key
+
+
 def _cursor_data(ref: np.ndarray | None, tgt: np.ndarray | None,
-                 value_classes: np.ndarray | None, maps: _Maps) -> dict[str, Any]:
-    """What the page's values-under-the-cursor readout embeds: the frames, intervals and
-    per-pixel maps (floats only for small images), and the class names."""
+                 value_classes: np.ndarray | None, maps: _Maps, store: PageArrays
+                 ) -> dict[str, Any]:
+    """What the page's values-under-the-cursor readout needs: the keys in ``store`` of the
+    frames, intervals and per-pixel maps (floats only for small images), and the class
+    names."""
     W, H = maps.W, maps.H
     data: dict[str, Any] = {"w": W, "h": H, "zoom": _default_zoom(W, H), "zooms": list(ZOOMS),
                             "floats": W * H <= FLOAT_PIXELS, "arrays": {}}
-    emb: dict[str, Any] = data["arrays"]
+    emb: dict[str, str] = data["arrays"]
 
     def put(name: str, arr: np.ndarray | None, kind: str, channels: int) -> None:
         if arr is None:
@@ -413,8 +449,7 @@ def _cursor_data(ref: np.ndarray | None, tgt: np.ndarray | None,
                 return
         elif a.ndim != 2:
             return
-        emb[name] = {"kind": kind, "channels": channels,
-                     "b64": images.float_b64(a) if kind == "f32" else images.uint8_b64(a)}
+        emb[name] = store.put(a, kind, channels)
 
     ref_ch = ref.shape[2] if ref is not None else 4
     if data["floats"]:
@@ -445,6 +480,7 @@ def _env() -> jinja2.Environment:
                              undefined=jinja2.StrictUndefined)
     env.filters["num"] = fmt_num
     env.filters["visible"] = visible
+    env.filters["seconds"] = describe.fmt_seconds
     env.globals["verdicts"] = VERDICTS
     return env
 
@@ -467,16 +503,19 @@ def _ordered_meta(meta: Mapping[str, Any]) -> list[tuple[str, Any]]:
 
 
 def _renderer(run: Run, target: str) -> str:
+    """The target's renderer and versions in words (:func:`describe.renderer_text`) from
+    the run's ``renderers`` (a name, or a mapping) or ``targets`` metadata, else from its
+    first result's ``target_info``; never the raw mapping."""
     for key in ("renderers", "targets"):
         table = run.meta.get(key)
-        if isinstance(table, Mapping) and target in table:
-            value = table[target]
-            if isinstance(value, Mapping):
-                value = value.get("renderer") or value.get("name") or json.dumps(value)
-            return str(value)
+        value = table.get(target) if isinstance(table, Mapping) else None
+        if isinstance(value, str) and value:
+            return value
+        if isinstance(value, Mapping) and describe.renderer_text(value):
+            return describe.renderer_text(value)
     for r in run.results:
-        if r.target == target and r.target_info.get("renderer"):
-            return r.target_info["renderer"]
+        if r.target == target and describe.renderer_text(r.target_info):
+            return describe.renderer_text(r.target_info)
     return ""
 
 
@@ -491,26 +530,35 @@ def judged_as(run: Run, target: str) -> str:
     return f"judged as {info['judged_as']}" + (f" (set by {by})" if by else "")
 
 
-def _worst(verdicts: Iterable[str]) -> str:
-    return min(verdicts, key=lambda v: VERDICT_ORDER.get(v, -1), default="pass")
-
-
 def _target_counts(run: Run, target: str) -> dict[str, Any]:
     """One target's row of the summary: its verdicts counted over the cases that judge
     its renderer, and apart from them how many judge what its adapter emulates
-    (``Result.emulated``), which are not the target's own conformance."""
+    (``Result.emulated``), which are not the target's own conformance; whether its
+    verdicts are informative (:func:`standing.informative_target`)."""
     c = dict.fromkeys(VERDICTS, 0)
     emulated = 0
-    for r in run.results:
-        if r.target != target or r.verdict not in c:
+    mine = [r for r in run.results if r.target == target]
+    informative = standing.informative_target(mine)
+    for r in mine:
+        if r.verdict not in c:
             continue
         if r.emulated:
             emulated += 1
-        else:
-            c[r.verdict] += 1
+            continue
+        c[r.verdict] += 1
     return {"target": target, "renderer": _renderer(run, target),
             "judged_as": judged_as(run, target), "counts": c, "total": sum(c.values()),
-            "emulated": emulated}
+            "emulated": emulated, "informative": informative}
+
+
+def _summary(run: Run) -> dict[str, int]:
+    """The index's headline: how many cases fail the run (a result that gates), how many
+    failing results are informative, expected by the baseline (known or flaky), and fixed."""
+    keys = [standing.standing(r).key for r in run.results]
+    return {"failing_cases": len(standing.failing_cases(run.results)),
+            "informative": keys.count("informative"),
+            "expected": keys.count("known") + keys.count("flaky"),
+            "fixed": keys.count("fixed")}
 
 
 def findings_anchor(target: str) -> str:
@@ -552,32 +600,85 @@ def write_index(run_dir: str | Path, run: Run) -> Path:
     cases: dict[str, dict[str, Result]] = {}
     for r in run.results:
         cases.setdefault(r.case_id, {})[r.target] = r
-    rows = []
-    for case_id, by_target in cases.items():
-        first = next(iter(by_target.values()))
-        worst = _worst(r.verdict for r in by_target.values())
-        page = "cases/" + case_filename(case_id)
-        cells = []
-        for t in targets:
-            r = by_target.get(t)
-            cells.append(None if r is None else
-                         {"target": t, "verdict": r.verdict, "reason": r.reason,
-                          "emulated": r.emulated, "href": f"{page}#{target_anchor(t)}",
-                          "cause": causes.cause_line(r.diagnosis)})
-        rows.append({"case_id": case_id, "title": first.title, "stage": first.stage,
-                     "href": page, "worst": worst, "cells": cells,
-                     "verdicts": " ".join(sorted({r.verdict for r in by_target.values()}))})
-    rows.sort(key=lambda row: (VERDICT_ORDER.get(row["worst"], -1), row["stage"],
-                               row["case_id"]))
+    rows = [_index_row(run_dir, case_id, by_target, targets)
+            for case_id, by_target in cases.items()]
+    rows.sort(key=lambda row: (row["order"], row["stage"], row["case_id"]))
     counts = [_target_counts(run, t) for t in targets]
     totals = {v: sum(c["counts"][v] for c in counts) for v in VERDICTS}
     html = _env().get_template("index.html.j2").render(
-        rows=rows, targets=targets, counts=counts, totals=totals,
+        rows=rows, targets=targets, counts=counts, totals=totals, summary=_summary(run),
         findings=_target_findings(run, targets, set(cases)),
         emulated=sum(c["emulated"] for c in counts),
         stages=sorted({r.stage for r in run.results}), meta=_ordered_meta(run.meta),
         css=_static("report.css"), script=_static("index.js"))
     return _write(run_dir / "index.html", html)
+
+
+def _index_row(run_dir: Path, case_id: str, by_target: Mapping[str, Result],
+               targets: list[str]) -> dict[str, Any]:
+    """One case's row of the matrix: a cell per target (None where it did not run) with
+    its verdict, standing (:mod:`.standing`) and, for a failing or warning result, its
+    thumbnails; rows sort by their worst standing."""
+    first = next(iter(by_target.values()))
+    page = "cases/" + case_filename(case_id)
+    cells: list[dict[str, Any] | None] = []
+    for t in targets:
+        r = by_target.get(t)
+        if r is None:
+            cells.append(None)
+            continue
+        st = standing.standing(r)
+        cells.append({"target": t, "verdict": r.verdict, "standing": st.key,
+                      "label": st.label, "reason": r.reason, "emulated": r.emulated,
+                      "href": f"{page}#{target_anchor(t)}",
+                      "cause": causes.cause_line(r.diagnosis),
+                      "thumbs": _thumbs(run_dir, r) if r.verdict in THUMB_VERDICTS else []})
+    return {"case_id": case_id, "title": first.title, "stage": first.stage, "href": page,
+            "order": min(standing.standing(r).order for r in by_target.values()),
+            "cells": cells,
+            "verdicts": " ".join(sorted({r.verdict for r in by_target.values()}))}
+
+
+def _thumbs(run_dir: Path, r: Result) -> list[dict[str, Any]]:
+    """Small reference, target and difference images of a result for its index cell
+    (at most :data:`images.THUMB` pixels on a side: frames box-filtered, the difference
+    max-pooled so that one wrong pixel still shows); [] when its frames are missing or
+    differ in size."""
+    notes: list[str] = []
+    ref = _image({"reference": _load_array(run_dir, r.arrays.get("reference"), notes,
+                                           "reference")}, "reference", notes)
+    tgt = _image({"target": _load_array(run_dir, r.arrays.get("target"), notes, "target")},
+                 "target", notes)
+    if ref is None or tgt is None or ref.shape[:2] != tgt.shape[:2]:
+        return []
+    diff = np.abs(tgt[..., :3].astype(np.float64) - ref[..., :3].astype(np.float64))
+    small = {"reference": images.frame_rgb8(images.shrink_mean(ref[..., :3])),
+             "target": images.frame_rgb8(images.shrink_mean(tgt[..., :3])),
+             "difference": images.difference(images.shrink_max(diff)).rgb8}
+    return [{"role": role, "src": images.png_data_uri(rgb8), "w": rgb8.shape[1],
+             "h": rgb8.shape[0], **_thumb_box(rgb8.shape[1], rgb8.shape[0])}
+            for role, rgb8 in small.items()]
+
+
+def _thumb_box(w: int, h: int) -> dict[str, int]:
+    """The displayed size of a thumbnail: scaled by a whole number (crisp pixels) or down
+    to fit :data:`THUMB_SHOWN` pixels."""
+    k = max(1, THUMB_SHOWN // max(w, h))
+    scale = k if max(w, h) * k <= THUMB_SHOWN else THUMB_SHOWN / max(w, h)
+    return {"show_w": max(1, round(w * scale)), "show_h": max(1, round(h * scale))}
+
+
+def _share_images(sections: list[Section]) -> None:
+    """Each distinct image once per page: the reference of targets of the same precision
+    and profile is the same PNG, so the first panel keeps its ``data:`` URI and later ones
+    name it by key (the page's script copies it, case.js)."""
+    seen: set[str] = set()
+    for s in sections:
+        for p in s.panels:
+            p.image = hashlib.sha256(p.src.encode("ascii")).hexdigest()[:16]
+            if p.image in seen:
+                p.src = ""
+            seen.add(p.image)
 
 
 def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
@@ -597,14 +698,19 @@ def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
             info = {**dict(case), **info}
     why = info.get("why")
     case_checks = info.get("checks")
-    sections = [_section(run_dir, r) for r in results]
+    store = PageArrays()
+    sections = [_section(run_dir, r, store) for r in results]
+    _share_images(sections)
+    worst = min(results, key=lambda r: standing.standing(r).order)
     html = _env().get_template("case.html.j2").render(
         case_id=case_id, title=results[0].title, stage=results[0].stage,
         why=paragraphs(why) if isinstance(why, str) else [],
         case_checks=[str(c) for c in case_checks] if isinstance(case_checks, list) else [],
         requires=[str(c) for c in info.get("requires", []) or []]
         if isinstance(info.get("requires"), list) else [],
-        sections=sections, worst=_worst(r.verdict for r in results),
+        sections=sections, worst=standing.standing(worst).label, page_arrays=store.entries,
+        standings={r.target: standing.standing(r) for r in results},
+        target_info={r.target: describe.info_items(r.target_info) for r in results},
         judged={r.target: judged_as(run, r.target) for r in results},
         findings_href={r.target: f"../index.html#{findings_anchor(r.target)}"
                        for r in results if causes.target_findings(run.findings, r.target)},

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import io
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,11 +124,49 @@ def difference(diff: np.ndarray) -> Scaled:
     return Scaled(quantize8(shown), scale, maximum)
 
 
-def float_b64(array: np.ndarray) -> str:
-    """An array as base64 of little-endian float32 (row-major), for the page's script."""
-    return base64.b64encode(np.ascontiguousarray(array, dtype="<f4").tobytes()).decode("ascii")
+#: The largest side of an index thumbnail, in image pixels.
+THUMB = 64
 
 
-def uint8_b64(array: np.ndarray) -> str:
-    """An array as base64 of uint8 (row-major)."""
-    return base64.b64encode(np.ascontiguousarray(array, dtype=np.uint8).tobytes()).decode("ascii")
+def _blocks(image: np.ndarray, size: int) -> np.ndarray:
+    """``image`` (H×W or H×W×C) cut into k×k blocks, k = ceil(max(H, W) / size), the edges
+    repeated to fill the last ones: shape (H/k, k, W/k, k, C)."""
+    a = np.asarray(image, dtype=np.float64)
+    if a.ndim == 2:
+        a = a[..., None]
+    h, w = a.shape[:2]
+    k = max(1, -(-max(h, w) // size))
+    a = np.pad(a, ((0, -h % k), (0, -w % k), (0, 0)), mode="edge")
+    return a.reshape(a.shape[0] // k, k, a.shape[1] // k, k, a.shape[2])
+
+
+def shrink_mean(image: np.ndarray, size: int = THUMB) -> np.ndarray:
+    """``image`` at most ``size`` pixels on a side, each pixel the mean of its block (a box
+    filter; NaN counts as 0); images already that small come back as they are (float64)."""
+    return np.nan_to_num(_blocks(image, size), nan=0.0).mean(axis=(1, 3))
+
+
+def shrink_max(image: np.ndarray, size: int = THUMB) -> np.ndarray:
+    """Like :func:`shrink_mean` but each pixel the largest of its block, so that one
+    differing pixel stays visible in a difference thumbnail."""
+    b = _blocks(image, size)
+    return np.where(np.isfinite(b), b, np.inf).max(axis=(1, 3))
+
+
+def packed(array: np.ndarray, kind: str) -> str:
+    """An array for the page's script, compactly: its bytes (little-endian float32 for
+    ``kind`` "f32", uint8 for "u8"), byte-shuffled (all first bytes, then all second bytes,
+    …, which makes float images compress well), zlib-compressed (RFC 1950, what the
+    browser's ``DecompressionStream("deflate")`` reads) and base64-encoded."""
+    dtype = "<f4" if kind == "f32" else np.uint8
+    raw = np.ascontiguousarray(array, dtype=dtype).reshape(-1).view(np.uint8)
+    size = np.dtype(dtype).itemsize
+    shuffled = raw.reshape(-1, size).T.tobytes()
+    return base64.b64encode(zlib.compress(shuffled, 9)).decode("ascii")
+
+
+def unpacked(text: str, kind: str) -> np.ndarray:
+    """The flat array of :func:`packed` (its inverse, for tests and tools)."""
+    dtype = np.dtype("<f4" if kind == "f32" else np.uint8)
+    raw = np.frombuffer(zlib.decompress(base64.b64decode(text)), np.uint8)
+    return raw.reshape(dtype.itemsize, -1).T.copy().view(dtype).reshape(-1)

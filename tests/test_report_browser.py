@@ -9,6 +9,7 @@ that CI cannot pass by skipping them.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -25,10 +26,13 @@ from test_reports import (
     KNOWN_RGBA,
     KNOWN_TARGET_RGBA,
     KNOWN_XY,
+    STANDING_WORDS,
+    STANDINGS,
     TARGETS,
     XSS_CASE,
     XSS_TITLE,
     build_run_folder,
+    gates,
 )
 
 from renderconf.reports import case_filename, write_report
@@ -145,7 +149,7 @@ def test_index_filters(context: Any, report: tuple[Path, Run]) -> None:
     page.select_option("#filter-stage", "")
     page.select_option("#filter-verdict", "error")
     want = {r.case_id for r in run.results if r.verdict == "error"}
-    assert set(visible()) == want and len(want) == 2
+    assert set(visible()) == want and len(want) == 3  # an informative error among them
     page.select_option("#filter-verdict", "")
     assert len(visible()) == len({r.case_id for r in run.results})
 
@@ -187,6 +191,8 @@ def test_case_page_flip_zoom_and_values_under_the_cursor(context: Any,
     wheel = flip.bounding_box()
     assert wheel is not None and wheel["width"] < after["width"]
 
+    # the arrays are decoded (DecompressionStream) before the readout shows floats
+    page.wait_for_selector('section#t-mutant[data-ready="yes"]', timeout=10000)
     panel = sec.locator('.panels img[data-key="reference"]')
     box = panel.bounding_box()
     assert box is not None
@@ -293,4 +299,69 @@ def test_case_page_shows_the_mistaken_reference_beside_the_target(
     a, b = target.bounding_box(), mistaken.bounding_box()
     assert a is not None and b is not None and abs(a["y"] - b["y"]) < 1 and b["x"] > a["x"]
     assert o.page.locator("section#t-copy .likely-cause").count() == 0
+    assert o.problems == [] and o.dialogs == []
+
+
+def test_index_words_results_that_do_not_gate_and_counts_cases(
+        context: Any, report: tuple[Path, Run]) -> None:
+    """An informative fail shows its own outlined badge with the word "informative"; the
+    tab title counts the cases that fail the run."""
+    run_dir, run = report
+    o = _open(context, run_dir / "index.html")
+    page = o.page
+    cases = {r.case_id for r in run.results}
+    failing = {r.case_id for r in run.results if gates(r)}
+    assert page.title() == f"renderconf report — {len(failing)} failing of {len(cases)} cases"
+    for case_id, word in STANDING_WORDS.items():
+        badge = page.locator(f'tr[data-case="{case_id}"] td[data-target="{STANDINGS[case_id][0]}"]'
+                             " a.badge")
+        assert badge.is_visible() and badge.inner_text() == word
+    informative = page.locator('tr[data-case="report.standing.informative_fail"] a.badge')
+    plain_fail = page.locator(f'tr[data-case="{KNOWN_CASE}"] td[data-target="mutant"] a.badge')
+    assert plain_fail.inner_text() == "fail"
+    style = "e => getComputedStyle(e).backgroundColor"
+    assert informative.evaluate(style) != plain_fail.evaluate(style)
+    assert o.problems == [] and o.dialogs == []
+
+
+def test_index_thumbnails_load(context: Any, report: tuple[Path, Run]) -> None:
+    run_dir, run = report
+    o = _open(context, run_dir / "index.html")
+    thumbs = o.page.locator("img.thumb")
+    framed = [r for r in run.results if r.verdict in ("fail", "error", "warn")
+              and {"reference", "target"} <= set(r.arrays)]
+    assert thumbs.count() == 3 * len(framed) > 0
+    sizes = thumbs.evaluate_all("ims => ims.map(i => [i.complete, i.naturalWidth, i.width])")
+    assert all(done and natural > 0 and shown > 0 for done, natural, shown in sizes), sizes
+    cell = o.page.locator(f'tr[data-case="{KNOWN_CASE}"] td[data-target="mutant"]')
+    assert [cell.locator("img.thumb").nth(i).get_attribute("data-role") for i in range(3)] \
+        == ["reference", "target", "difference"]
+    assert all(cell.locator("img.thumb").nth(i).is_visible() for i in range(3))
+    assert o.problems == [] and o.dialogs == []
+
+
+def test_shared_images_and_arrays_are_filled_in(context: Any, report: tuple[Path, Run]) -> None:
+    """The reference is on the page once: the mutant's reference panel, empty in the file,
+    shows the copy's image, and its values under the cursor are the reference's floats."""
+    run_dir, _ = report
+    path = run_dir / "cases" / case_filename(KNOWN_CASE)
+    html = path.read_text(encoding="utf-8")
+    mutant = html[html.index('id="t-mutant"'):html.index('id="t-nosupport"')]
+    tag = re.search(r'<img class="px" alt="Reference" data-key="reference"[^>]*>', mutant)
+    assert tag is not None and " src=" not in tag.group(0)  # empty in the file
+    o = _open(context, path)
+    page = o.page
+    copy_ref = page.locator('section#t-copy .panels img[data-key="reference"]')
+    mutant_ref = page.locator('section#t-mutant .panels img[data-key="reference"]')
+    assert mutant_ref.get_attribute("src") == copy_ref.get_attribute("src")
+    assert mutant_ref.evaluate("e => e.complete && e.naturalWidth") == 16
+    page.wait_for_selector('section#t-copy[data-ready="yes"]', timeout=10000)
+    sec = page.locator("section#t-copy")
+    copy_ref.scroll_into_view_if_needed()
+    box = copy_ref.bounding_box()
+    assert box is not None
+    x, y = KNOWN_XY
+    page.mouse.move(box["x"] + (x + 0.5) * box["width"] / 16,
+                    box["y"] + (y + 0.5) * box["height"] / 16)
+    assert sec.locator(".ro-reference").inner_text().split() == [f"{v:.6f}" for v in KNOWN_RGBA]
     assert o.problems == [] and o.dialogs == []

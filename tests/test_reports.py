@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import base64
 import copy
+import io
 import json
 import re
 import shutil
 import xml.etree.ElementTree as ET
+import zlib
 from dataclasses import fields
 from html import escape as html_escape
+from html import unescape as html_unescape
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -38,6 +41,7 @@ from renderconf.reports import (
     write_junit,
     write_report,
 )
+from renderconf.reports.describe import fmt_seconds
 from renderconf.reports.html import FLOAT_PIXELS, fmt_num, paragraphs, safe_name
 from renderconf.running.results import VERDICTS, Check, Result, Run
 
@@ -52,6 +56,24 @@ CASES = ("raster.fill_rule.fan", "shade.phong.highlight_sphere", "color.srgb.hal
          "interp.smooth.tilted_gradient")
 TARGETS = ("copy", "mutant", "nosupport")
 BIG_CASE = "report.size.large_image"
+#: Results that stand apart from their verdict: case id → (target, verdict, informative,
+#: baseline), and the word each shows in the index and on its case page.
+STANDINGS: dict[str, tuple[str, str, bool, str]] = {
+    "report.standing.informative_fail": ("mutant", "fail", True, ""),
+    "report.standing.informative_error": ("nosupport", "error", True, ""),
+    "report.standing.known_fail": ("mutant", "fail", False, "known"),
+    "report.standing.flaky_fail": ("mutant", "fail", False, "flaky"),
+    "report.standing.new_fail": ("mutant", "fail", False, "new"),
+    "report.standing.fixed_pass": ("copy", "pass", False, "fixed"),
+}
+STANDING_WORDS = {
+    "report.standing.informative_fail": "fail (informative)",
+    "report.standing.informative_error": "error (informative)",
+    "report.standing.known_fail": "known fail",
+    "report.standing.flaky_fail": "flaky",
+    "report.standing.new_fail": "fail (new)",
+    "report.standing.fixed_pass": "pass (fixed)",
+}
 LOG = ("Traceback (most recent call last):\n  <module> & friends\n"
        "\x1b[31mSegmentation fault\x1b[0m\x00")
 #: The likely cause planted on the mutant (a one-column shift is what it does), the cases
@@ -183,6 +205,28 @@ def _result(case_id: str, target: str, stage: str, title: str, why: str, run_dir
                   arrays=_save(run_dir, case_id, target, arrays))
 
 
+def _standing_results(results: list[Result]) -> list[Result]:
+    """Results of :data:`STANDINGS`: copies of the fan's mutant (failing) or copy (passing)
+    result under other case ids, informative or under a baseline, without a diagnosis."""
+    out = []
+    for case_id, (target, verdict, informative, baseline) in STANDINGS.items():
+        source = "copy" if verdict == "pass" else "mutant"
+        r = copy.deepcopy(next(r for r in results
+                               if r.case_id == KNOWN_CASE and r.target == source))
+        r.case_id, r.target, r.verdict = case_id, target, verdict
+        r.informative, r.baseline, r.diagnosis = informative, baseline, None
+        out.append(r)
+    return out
+
+
+def gates(r: Result) -> bool:
+    """Whether a result fails the run: a fail or error on a target that is not
+    informative, which no baseline expects (known) or marks flaky — the rule of ``run``'s
+    exit status (docs/design.md §7)."""
+    return (r.verdict in ("fail", "error") and not r.informative
+            and r.baseline not in ("known", "flaky"))
+
+
 def build_run_folder(run_dir: Path) -> Run:
     """A run folder as the runner writes it (results.json and the arrays); returns the Run."""
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -241,6 +285,7 @@ def build_run_folder(run_dir: Path) -> Run:
                           arrays=_save(run_dir, BIG_CASE, "copy",
                                        {"reference": big, "target": big_t,
                                         "diff": np.abs(big_t - big)[..., :3]})))
+    results.extend(_standing_results(results))
     meta = {"time": "2025-01-02T03:04:05Z", "git_commit": "0123456789abcdef",
             "command": ["renderconf", "run", "--targets", "copy,mutant,nosupport"],
             "machine": {"os": "Debian 12", "cpu": "x86_64 × 2", "python": "3.11"},
@@ -303,8 +348,11 @@ def test_index_has_a_cell_for_every_case_and_target_worst_first(report: tuple[Pa
     verdict = {(r.case_id, r.target): r.verdict for r in run.results}
     for c, t, v in index.cells:
         assert v == verdict.get((c, t), "none")
+    # worst first; a fail or error that does not gate the run sorts with the warnings
     order = {"error": 0, "fail": 1, "warn": 2, "not-supported": 3, "pass": 4}
-    worst = [min((order[v] for c, _, v in index.cells if c == row and v != "none"))
+    rank = {(r.case_id, r.target): order["warn"] if r.verdict in ("fail", "error")
+            and not gates(r) else order[r.verdict] for r in run.results}
+    worst = [min((rank[(c, t)] for c, t, v in index.cells if c == row and v != "none"))
              for row in index.rows]
     assert worst == sorted(worst)
     assert index.rows[0] in (XSS_CASE, "report.arrays.missing")
@@ -338,8 +386,9 @@ def test_case_text_is_escaped_everywhere(report: tuple[Path, Run]) -> None:
         assert "<script>alert" not in html and "<script>x()" not in html, path
         assert "<b>bold</b>" not in html and "<em>must</em>" not in html
         assert "<b>!</b>" not in html and "<i>unencoded</i>" not in html
+        # the index's script; a case page's script, its arrays and each section's data
         assert len(re.findall(r"<script\b", html)) == (1 if path.name == "index.html"
-                                                       else 1 + html.count('class="section-data"'))
+                                                       else 2 + html.count('class="section-data"'))
     page = _parse(run_dir / "cases" / case_filename(XSS_CASE))
     text = "".join(page.text)
     assert XSS_TITLE in text  # decoded: the markup is there as text
@@ -386,6 +435,19 @@ def _section_data(html: str) -> list[dict[str, Any]]:
     return [json.loads(b) for b in blocks]
 
 
+def _page_array(html: str, key: str) -> np.ndarray:
+    """One of a case page's embedded arrays, unpacked: zlib, then the byte planes put back
+    together by hand (not by the module's own inverse), as little-endian float32 or uint8."""
+    store = json.loads(re.search(r'<script type="application/json" id="page-arrays">(.*?)'
+                                 r'</script>', html, re.S).group(1))  # type: ignore[union-attr]
+    entry = store[key]
+    planes = zlib.decompress(base64.b64decode(entry["z"]))
+    size = 4 if entry["kind"] == "f32" else 1
+    n = len(planes) // size
+    raw = bytes(planes[b * n + i] for i in range(n) for b in range(size))
+    return np.frombuffer(raw, "<f4" if size == 4 else np.uint8)
+
+
 def test_float_values_are_embedded_exactly(report: tuple[Path, Run]) -> None:
     run_dir, run = report
     html = (run_dir / "cases" / case_filename(KNOWN_CASE)).read_text(encoding="utf-8")
@@ -399,11 +461,15 @@ def test_float_values_are_embedded_exactly(report: tuple[Path, Run]) -> None:
                 assert role not in data["arrays"]
                 continue
             want = np.load(run_dir / r.arrays[role])
-            got = np.frombuffer(base64.b64decode(data["arrays"][role]["b64"]), "<f4")
+            got = _page_array(html, data["arrays"][role])
             np.testing.assert_array_equal(got.reshape(want.shape), want)
-    ref = np.frombuffer(base64.b64decode(sections[0]["arrays"]["reference"]["b64"]), "<f4")
+    ref = _page_array(html, sections[0]["arrays"]["reference"])
     x, y = KNOWN_XY
     np.testing.assert_allclose(ref.reshape(16, 16, 4)[y, x], KNOWN_RGBA, rtol=1e-6)
+    # the targets share one reference (the same array: the same hash), stored once
+    named = [d["arrays"]["reference"] for d in sections if "reference" in d["arrays"]]
+    assert len(named) == 3 and len(set(named)) == 1
+    assert html.count(f'"{named[0]}": {{') == 1  # one entry in the page's store
 
 
 def test_large_images_use_8_bit_values_and_say_so(report: tuple[Path, Run]) -> None:
@@ -516,11 +582,13 @@ def test_junit(report: tuple[Path, Run], tmp_path: Path) -> None:
         results = [r for r in run.results if r.target == target]
         assert int(suite.get("tests", "-1")) == len(cases) == len(results)
         total += len(cases)
-        for verdict, tag in (("fail", "failure"), ("error", "error"),
-                             ("not-supported", "skipped")):
-            n = sum(r.verdict == verdict for r in results)
-            assert int(suite.get({"failure": "failures", "error": "errors",
-                                  "skipped": "skipped"}[tag], "-1")) == n
+        assert int(suite.get("failures", "-1")) == sum(
+            r.verdict == "fail" and gates(r) for r in results)
+        assert int(suite.get("errors", "-1")) == sum(
+            r.verdict == "error" and gates(r) for r in results)
+        assert int(suite.get("skipped", "-1")) == sum(
+            r.verdict == "not-supported" or (r.verdict in ("fail", "error") and not gates(r))
+            for r in results)
         for tc in cases:
             r = by[(target, tc.get("name"))]
             assert tc.get("classname") == r.stage
@@ -528,7 +596,10 @@ def test_junit(report: tuple[Path, Run], tmp_path: Path) -> None:
             assert props["title"] == r.title and props["verdict"] == r.verdict
             outcome = [c.tag for c in tc if c.tag in ("failure", "error", "skipped")]
             expected = {"fail": ["failure"], "error": ["error"], "not-supported": ["skipped"]}
-            assert outcome == expected.get(r.verdict, [])
+            assert outcome == (expected.get(r.verdict, []) if gates(r) or r.verdict not in
+                               ("fail", "error") else ["skipped"])
+            if r.case_id in STANDINGS:
+                continue  # test_junit_results_that_do_not_gate
             if r.verdict == "fail":
                 f = tc.find("failure")
                 cause = (f"; likely cause: {CAUSE_TITLE} — {CAUSE_FIX}" if r.diagnosis
@@ -561,11 +632,14 @@ def test_junit_carries_the_likely_cause(report: tuple[Path, Run], tmp_path: Path
     assert top.get("name") == "likely_causes"
     assert top.get("value") == (f"1. {CAUSE_TITLE} (explains 2 cases, confidence high (90%)); "
                                 f"2. {SECOND_TITLE} (explains 2 cases, confidence low (30%))")
-    for name in ("copy", "nosupport"):  # no findings: no suite properties
+    for name in ("copy", "nosupport"):  # no findings, not informative: no suite properties
         assert suites[name].find("properties") is None
     for tc in mutant.findall("testcase"):
         props = {p.get("name"): p.get("value") for p in tc.iter("property")}
         failure = tc.find("failure")
+        if tc.get("name") in STANDINGS:
+            assert not any(k.startswith("likely_cause") for k in props)
+            continue
         if tc.get("name") in CAUSE_CASES:
             assert props["likely_cause"] == "pixel-corner-sampling"
             assert props["likely_cause_title"] == CAUSE_TITLE
@@ -706,7 +780,8 @@ def test_schema_matches_the_data_model() -> None:
     result = schema["$defs"]["result"]
     assert set(result["properties"]) == {f.name for f in fields(Result)}
     # fields added within version 1 are optional: files written before them stay valid
-    assert set(result["properties"]) - set(result["required"]) == {"emulated", "diagnosis", "baseline"}
+    assert set(result["properties"]) - set(result["required"]) == {"emulated", "diagnosis",
+                                                                   "baseline"}
     assert set(schema["properties"]) - set(schema["required"]) == {"findings"}
     finding = schema["$defs"]["finding"]
     assert set(finding["required"]) == set(finding["properties"]) == {
@@ -752,3 +827,231 @@ def test_depth_errors_and_odd_shapes(tmp_path: Path) -> None:
     assert "the target is 6×5, the reference 6×4: no flip" in html
     assert "ssim: shape (3, 3) does not match the image (6×4)" in html
     assert 'class="flip-btn"' not in html and "alpha not shown" in html
+
+
+# --- results that do not gate the run ------------------------------------------------------
+
+
+def test_junit_results_that_do_not_gate(report: tuple[Path, Run], tmp_path: Path) -> None:
+    """An informative fail or error, and a fail a baseline expects or marks flaky, are
+    ``<skipped>`` with a message that says why they do not count, never a ``<failure>`` or
+    ``<error>``; a baseline's new fail is a failure; a fixed case passes and says so. Each
+    test case carries its verdict, stage, informative and key metrics as properties."""
+    _, run = report
+    root = ET.parse(write_junit(run, tmp_path / "junit.xml")).getroot()
+    by = {(s.get("name"), tc.get("name")): tc for s in root.findall("testsuite")
+          for tc in s.findall("testcase")}
+    messages = {"report.standing.informative_fail": "informative: fail: ",
+                "report.standing.informative_error": "informative: error: ",
+                "report.standing.known_fail": "known failure (baseline): fail: ",
+                "report.standing.flaky_fail": "flaky (baseline): fail: "}
+    source = next(r for r in run.results if r.case_id == KNOWN_CASE and r.target == "mutant")
+    for case_id, (target, verdict, informative, baseline) in STANDINGS.items():
+        tc = by[(target, case_id)]
+        children = [c.tag for c in tc]
+        props = {p.get("name"): p.get("value") for p in tc.findall("properties/property")}
+        assert props["verdict"] == verdict and props["stage"] == source.stage
+        assert props["informative"] == ("true" if informative else "false")
+        assert props.get("baseline", "") == baseline
+        assert props["standing"] == STANDING_WORDS[case_id]
+        if case_id in messages:
+            assert children == ["properties", "skipped"], (case_id, children)
+            skipped = tc.find("skipped")
+            assert skipped is not None
+            assert skipped.get("message") == messages[case_id] + source.reason
+            assert (skipped.text or "") == "\n".join(source.failures)
+        elif case_id == "report.standing.new_fail":
+            assert children == ["properties", "failure"]
+        else:  # fixed: a pass that says so
+            assert children == ["properties", "system-out"]
+            assert (tc.findtext("system-out") or "").startswith("pass (fixed)")
+        if verdict != "pass":  # the key metrics of the planted results, to 6 digits
+            assert float(props["deltae_p95"]) == pytest.approx(
+                source.metrics["deltae"]["p95"], rel=1e-5)
+            assert float(props["ssim_mean"]) == pytest.approx(
+                source.metrics["ssim"]["mean"], rel=1e-5)
+            assert float(props["flip_mean"]) == pytest.approx(
+                source.metrics["flip"]["mean"], rel=1e-5)
+            assert props["value_outside"] == str(source.metrics["value"]["outside"])
+    # the totals count only what fails the run
+    failing = [r for r in run.results if gates(r)]
+    assert int(root.get("failures", "-1")) == sum(r.verdict == "fail" for r in failing)
+    assert int(root.get("errors", "-1")) == sum(r.verdict == "error" for r in failing)
+
+
+def test_junit_suite_of_an_informative_target_never_fails(tmp_path: Path) -> None:
+    """An informative target (its judged results informative; a not-supported one is
+    decided before the target marks its verdicts) is marked so in JUnit and in the
+    index's summary, and its fail and error are skipped."""
+    run = Run({}, [Result("a.one", "pbr", "shading", "One", "fail", reason="deltae.p95",
+                          informative=True, metrics={"deltae": {"p95": 3.25}}),
+                   Result("a.two", "pbr", "shading", "Two", "error", reason="crashed",
+                          informative=True),
+                   Result("a.three", "pbr", "shading", "Three", "not-supported")])
+    root = ET.parse(write_junit(run, tmp_path / "junit.xml")).getroot()
+    (suite,) = root.findall("testsuite")
+    assert [(p.get("name"), p.get("value")) for p in suite.findall("properties/property")] \
+        == [("informative", "true")]
+    assert (suite.get("failures"), suite.get("errors"), suite.get("skipped")) == ("0", "0", "3")
+    html = write_report(tmp_path, run).read_text(encoding="utf-8")
+    row = re.search(r'<tr data-target="pbr">(.*?)</tr>', html, re.S)
+    assert row and '<span class="badge v-informative"' in row.group(1)
+    assert "renderconf report — 0 failing of 3 cases" in html
+    assert (root.get("failures"), root.get("errors")) == ("0", "0")
+    assert root.find(".//failure") is None and root.find(".//error") is None
+    one = suite.find("testcase[@name='a.one']")
+    assert one is not None and one.find("skipped").get("message") == \
+        "informative: fail: deltae.p95"  # type: ignore[union-attr]
+    assert one.find("properties/property[@name='deltae_p95']").get("value") == "3.25"  # type: ignore[union-attr]
+
+
+def test_index_counts_failing_cases_and_words_results_apart(report: tuple[Path, Run]) -> None:
+    """The title and the summary count the cases with a result that fails the run, not the
+    results; every cell and case page badge says how its result stands."""
+    run_dir, run = report
+    html = (run_dir / "index.html").read_text(encoding="utf-8")
+    cases = list(dict.fromkeys(r.case_id for r in run.results))
+    failing = {r.case_id for r in run.results if gates(r)}
+    failing_results = sum(gates(r) for r in run.results)
+    assert len(failing) < failing_results  # cases, not results, are counted
+    title = re.search(r"<title>(.*?)</title>", html)
+    assert title and title.group(1) == (f"renderconf report — {len(failing)} failing of "
+                                        f"{len(cases)} cases")
+    assert f'<b class="failing-cases">{len(failing)} cases failing</b> of {len(cases)}' in html
+    assert "2 informative results failing, not counted" in html
+    assert "2 expected by the baseline (known or flaky), not counted" in html
+    for case_id, word in STANDING_WORDS.items():
+        target = STANDINGS[case_id][0]
+        cell = re.search(rf'<tr data-case="{re.escape(case_id)}".*?data-target="{target}" '
+                         rf'data-verdict="\w+" data-standing="([\w-]+)"><a class="badge '
+                         rf'v-([\w-]+)"[^>]*>([^<]*)</a>', html, re.S)
+        assert cell and cell.group(3) == word, (case_id, cell and cell.groups())
+        assert cell.group(1) == cell.group(2)
+        page = (run_dir / "cases" / case_filename(case_id)).read_text(encoding="utf-8")
+        assert f'{target}: {word}</a>' in page and f'">{word}</span> <code>{target}' in page
+        if "informative" in word:
+            assert "This target is informative" in page
+            assert page.startswith("<!DOCTYPE html>") and f"<title>{word} — " in page
+
+
+#: Target metadata as the adapters write it (run.meta["targets"]) and the words for it.
+TARGET_META: dict[str, tuple[dict[str, str], str]] = {
+    "moderngl": ({"available": True, "why": "moderngl 5.13.0 on llvmpipe",  # type: ignore[dict-item]
+                  "GL_VENDOR": "Mesa/X.org", "GL_RENDERER": "llvmpipe (LLVM 15.0.6, 256 bits)",
+                  "GL_VERSION": "4.5 (Core Profile) Mesa 22.3.6", "moderngl": "5.13.0"},
+                 "Mesa llvmpipe (LLVM 15.0.6, 256 bits), OpenGL 4.5 core, Mesa 22.3.6, "
+                 "moderngl 5.13.0"),
+    "gl-fixed-function": ({"GL_RENDERER": "llvmpipe (LLVM 19.1.7, 256 bits)",
+                           "GL_VERSION": "2.1 Mesa 24.2.8", "PyOpenGL": "3.1.10",
+                           "platform": "egl"},
+                          "Mesa llvmpipe (LLVM 19.1.7, 256 bits), OpenGL 2.1, Mesa 24.2.8, "
+                          "PyOpenGL 3.1.10"),
+    "nvidia": ({"GL_RENDERER": "NVIDIA GeForce RTX 3060/PCIe/SSE2",
+                "GL_VERSION": "3.3.0 NVIDIA 550.54.14", "moderngl": "5.12.0"},
+               "NVIDIA GeForce RTX 3060/PCIe/SSE2, OpenGL 3.3, NVIDIA 550.54.14, "
+               "moderngl 5.12.0"),
+    "mitsuba": ({"renderer": "Mitsuba 3 (mitsuba)", "mitsuba": "3.9.1", "drjit": "1.5.0",
+                 "variant": "llvm_ad_rgb"},
+                "Mitsuba 3 (mitsuba) 3.9.1 (llvm_ad_rgb), Dr.Jit 1.5.0"),
+    "reference": ({"renderer": "renderconf reference pipeline", "version": "0.1.0",
+                   "numpy": "2.4.6"}, "renderconf reference pipeline 0.1.0"),
+    "pyrender": ({"renderer": "pyrender (course GLSL)", "pyrender": "0.1.45",
+                  "GL_RENDERER": "llvmpipe (LLVM 15.0.6, 256 bits)",
+                  "GL_VERSION": "4.5 (Core Profile) Mesa 22.3.6", "PyOpenGL": "3.1.10"},
+                 "pyrender (course GLSL) 0.1.45, Mesa llvmpipe (LLVM 15.0.6, 256 bits), "
+                 "OpenGL 4.5 core, Mesa 22.3.6, PyOpenGL 3.1.10"),
+    "odd": ({"available": True, "why": "a program that reads jobs", "frames": "2"},
+            "a program that reads jobs"),
+}
+
+
+def test_renderer_column_names_the_renderer_in_words(tmp_path: Path) -> None:
+    meta = {"targets": {t: m for t, (m, _) in TARGET_META.items()}}
+    results = [Result("a.b", t, "color", "T", "pass") for t in TARGET_META]
+    # a target the run's metadata does not describe: its result's target_info
+    results.append(Result("a.b", "external", "color", "T", "pass",
+                          target_info={"renderer": "external: ./mine {job}"}))
+    html = write_report(tmp_path, Run(meta, results)).read_text(encoding="utf-8")
+    cells = dict(re.findall(r'<tr data-target="([\w-]+)"><td>.*?<td class="renderer">(.*?)</td>',
+                            html, re.S))
+    want = {t: words for t, (_, words) in TARGET_META.items()}
+    want["external"] = "external: ./mine {job}"
+    assert {t: html_unescape(c) for t, c in cells.items()} == want
+    assert not any("{" in c for t, c in cells.items() if t != "external")  # no JSON
+
+
+def test_failing_cells_have_thumbnails(report: tuple[Path, Run]) -> None:
+    """Each fail, error or warn cell with both frames has a reference, a target and a
+    difference thumbnail, at most 64 pixels on a side; the difference is max-pooled, so
+    the big case's 20×20 square of changed pixels shows where it is. (Their size is
+    measured on smooth frames in test_report_size_of_a_run: these targets are noise.)"""
+    from PIL import Image
+
+    run_dir, run = report
+    html = (run_dir / "index.html").read_text(encoding="utf-8")
+    for r in run.results:
+        cell = re.search(rf'<tr data-case="{re.escape(r.case_id)}".*?data-target="{r.target}"'
+                         r'[^>]*>(.*?)</td>', html, re.S)
+        assert cell is not None
+        thumbs = re.findall(r'<img class="thumb" data-role="(\w+)"[^>]*src="data:image/png;'
+                            r'base64,([^"]+)"', cell.group(1))
+        framed = {"reference", "target"} <= set(r.arrays)
+        if r.verdict not in ("fail", "error", "warn") or not framed:
+            assert thumbs == [], (r.case_id, r.target)
+            continue
+        assert [role for role, _ in thumbs] == ["reference", "target", "difference"]
+        pictures = {role: np.asarray(Image.open(io.BytesIO(base64.b64decode(b))))
+                    for role, b in thumbs}
+        h, w = np.load(run_dir / r.arrays["reference"]).shape[:2]
+        k = -(-max(h, w) // 64)  # 300 → blocks of 5: 60 × 60
+        assert all(p.shape[:2] == (-(-h // k), -(-w // k)) for p in pictures.values())
+        if r.case_id == BIG_CASE:
+            diff = pictures["difference"][..., :3].max(axis=2)
+            square = np.zeros(diff.shape, bool)
+            square[100 // k:120 // k, 100 // k:120 // k] = True
+            assert (diff[square] > 0).all() and (diff[~square] == 0).all()
+
+
+def test_one_differing_pixel_survives_the_thumbnail() -> None:
+    """Max-pooling: a 200×200 difference with one non-zero pixel at (x 123, y 57) is, in
+    blocks of ceil(200 / 64) = 4, one non-zero pixel at (30, 14); a box filter would dim it
+    16 times."""
+    d = np.zeros((200, 200, 3))
+    d[57, 123] = 0.25
+    small = images.shrink_max(d)
+    assert small.shape == (50, 50, 3)
+    assert np.argwhere(small[..., 0] > 0).tolist() == [[14, 30]]
+    assert small[14, 30, 0] == 0.25
+    assert images.shrink_mean(d)[14, 30, 0] == pytest.approx(0.25 / 16)
+
+
+def test_timings_are_rounded(report: tuple[Path, Run]) -> None:
+    assert [fmt_seconds(s) for s in (0.0123456, 0.123456, 1.23456, 12.3456, 123.456, 0.0001,
+                                     0)] == ["0.012 s", "0.123 s", "1.23 s", "12.3 s",
+                                             "123 s", "< 0.001 s", "0.000 s"]
+    run_dir, _ = report
+    page = (run_dir / "cases" / case_filename(KNOWN_CASE)).read_text(encoding="utf-8")
+    assert "<th>seconds: target</th><td class=\"num\">0.020 s</td>" in page
+
+
+def test_report_size_of_a_run(tmp_path: Path) -> None:
+    """A case page for seven targets of a 64×64 shading case fits the budget of a report of
+    21 cases × 7 targets in 15 MB: 15 MB / 147 results ≈ 100 KB a result."""
+    case = find_cases(["shade.phong.highlight_sphere"])[0]
+    frame = expected_frame(case, GL, case.tolerance.profile)
+    ref = frame.color
+    frame.meta["clear"] = np.asarray(case.output.clear_color, np.float32)
+    rows = np.linspace(0.0, 1.0, ref.shape[0], dtype=np.float32)[:, None, None]
+    results = []
+    for n in range(7):  # targets that differ from the reference smoothly, as renderers do
+        tgt = ref.copy()
+        tgt[..., :3] = np.clip(ref[..., :3] * (1 + 0.01 * n * rows), 0, 1)
+        results.append(_result(case.case.id, f"t{n}", case.case.stage, case.case.title,
+                               case.case.why, tmp_path, ref, tgt, frame))
+    write_report(tmp_path, Run({}, results))
+    page = (tmp_path / "cases" / case_filename(case.case.id)).stat().st_size
+    html = (tmp_path / "index.html").read_text(encoding="utf-8")
+    assert page + len(html) < 7 * 100_000, (page, len(html))
+    strips = re.findall(r'<a class="thumbs".*?</a>', html)
+    assert len(strips) == sum(r.verdict == "fail" for r in results) >= 5
+    assert all(len(s) < 8000 for s in strips)  # a few KB a failing cell

@@ -8,10 +8,38 @@
     for (var i = 0; i < bin.length; i++) { out[i] = bin.charCodeAt(i); }
     return out;
   }
-  function decode(entry) {
-    var u8 = bytes(entry.b64);
-    var values = entry.kind === "f32" ? new Float32Array(u8.buffer) : u8;
-    return { values: values, channels: entry.channels, kind: entry.kind };
+  // The page's arrays (reports/images.py packed): zlib-compressed, byte-shuffled
+  // little-endian float32 or uint8, each stored once and shared by the sections.
+  var storeEl = document.getElementById("page-arrays");
+  var store = storeEl ? JSON.parse(storeEl.textContent) : {};
+  var loaded = {};
+  function inflate(b64) {
+    if (typeof DecompressionStream === "undefined") {
+      return Promise.reject(new Error("this browser has no DecompressionStream"));
+    }
+    var stream = new Blob([bytes(b64)]).stream().pipeThrough(new DecompressionStream("deflate"));
+    return new Response(stream).arrayBuffer().then(function (b) { return new Uint8Array(b); });
+  }
+  function unshuffle(u8, size) {
+    var n = u8.length / size;
+    var out = new Uint8Array(u8.length);
+    for (var b = 0; b < size; b++) {
+      for (var i = 0; i < n; i++) { out[i * size + b] = u8[b * n + i]; }
+    }
+    return out;
+  }
+  function load(key) {
+    if (!loaded[key]) {
+      var entry = store[key];
+      if (!entry) { return Promise.reject(new Error("no array " + key)); }
+      var size = entry.kind === "f32" ? 4 : 1;
+      loaded[key] = inflate(entry.z).then(function (u8) {
+        var raw = unshuffle(u8, size);
+        var values = size === 4 ? new Float32Array(raw.buffer) : raw;
+        return { values: values, channels: entry.channels, kind: entry.kind };
+      });
+    }
+    return loaded[key];
   }
   function num(v) {
     if (Number.isNaN(v)) { return "NaN"; }
@@ -28,6 +56,13 @@
   }
   function row(values) { return values.map(num).join("  "); }
 
+  // each image is on the page once: the others of the same key take its source
+  document.querySelectorAll("img[data-image]:not([src])").forEach(function (im) {
+    var key = im.getAttribute("data-image");
+    var from = document.querySelector('img[data-image="' + key + '"][src]');
+    if (from) { im.setAttribute("src", from.getAttribute("src")); }
+  });
+
   var sections = [];
   function scaleOf(im) { return im ? Number(im.getAttribute("data-scale") || 1) : 1; }
 
@@ -38,7 +73,8 @@
     if (!data) { return; }
     var W = data.w, H = data.h, zooms = data.zooms;
     var arrays = {};
-    Object.keys(data.arrays).forEach(function (k) { arrays[k] = decode(data.arrays[k]); });
+    var ready = false;
+    var last = null;  // the pixel last shown, shown again once the arrays are in
     var imgs = Array.prototype.slice.call(sec.querySelectorAll("img.px"));
     var boxes = Array.prototype.slice.call(sec.querySelectorAll(".box"));
     var label = sec.querySelector(".zoom-label");
@@ -157,7 +193,8 @@
 
     function show(x, y) {
       var i = y * W + x;
-      cell("pixel").textContent = "x " + x + ", y " + y;
+      last = [x, y];
+      cell("pixel").textContent = "x " + x + ", y " + y + (ready ? "" : " (loading values…)");
       var ref = arrays.reference, tgt = arrays.target;
       if (ref) {
         cell("reference").textContent = row(pixel(ref, i));
@@ -226,6 +263,17 @@
     });
     applyZoom();
     sections.push({ flip: flip });
+    var names = Object.keys(data.arrays);
+    Promise.all(names.map(function (k) { return load(data.arrays[k]); })).then(function (list) {
+      names.forEach(function (k, n) { arrays[k] = list[n]; });
+      ready = true;
+      sec.setAttribute("data-ready", "yes");
+      if (last) { show(last[0], last[1]); }
+    }, function (err) {
+      sec.setAttribute("data-ready", "unavailable");
+      var note = sec.querySelector(".ro-note");
+      if (note) { note.textContent = "The values under the cursor are unavailable: " + err.message; }
+    });
   }
 
   document.querySelectorAll("section.target").forEach(setup);
