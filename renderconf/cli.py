@@ -13,19 +13,21 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import click
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
+from renderconf.cli_options import AliasedOption, output_option
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_depth, write_image
 from renderconf.model.case import STAGES, Case, CaseError
 from renderconf.model.library import Entry, LibraryError, find_entries
+from renderconf.progress import QUIET, VERBOSE, Progress, verbosity, verbosity_options
 from renderconf.running import renderers
 from renderconf.text import json_text, printable
 
@@ -85,20 +87,48 @@ def _entry_json(entry: Entry) -> dict[str, Any]:
     }
 
 
+#: the narrowest terminal the full table (id, stage, checks, title) is readable at
+WIDE_LIST = 120
+
+
 @cli.command("list")
 @click.argument("patterns", nargs=-1, metavar="[PATTERN]...")
 @click.option("--stage", type=click.Choice(STAGES), help="Only cases of this pipeline stage.")
 @click.option("--tag", help="Only cases with this tag.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list instead of a table.")
+@verbosity_options
 def list_cases(patterns: tuple[str, ...], stage: str | None, tag: str | None,
                as_json: bool) -> None:
-    """List the cases of the library (or those PATTERNs name): id, stage, checks, title."""
+    """List the cases of the library (or those PATTERNs name): id, stage, checks, title.
+
+    Below 120 columns each case takes two lines, its id and stage, then its title
+    (shortened to the width); -v gives the whole table at any width, -q the ids alone."""
     entries = find_entries(patterns, stage=stage, tag=tag)
     if as_json:
         click.echo(json_text([_entry_json(e) for e in entries]))
         return
-    table = Table(caption=f"{len(entries)} case{'s' if len(entries) != 1 else ''}",
-                  caption_justify="left")
+    if verbosity() == QUIET:
+        for e in entries:
+            click.echo(printable(e.id))
+        return
+    console = Console()
+    caption = f"{len(entries)} case{'s' if len(entries) != 1 else ''}"
+    if console.width >= WIDE_LIST or verbosity() == VERBOSE:
+        console.print(_list_table(entries, caption))
+        return
+    for e in entries:
+        line = Text(printable(e.id), style="bold")
+        line.append(" " * max(2, console.width - len(e.id) - len(e.case.stage)))
+        line.append(e.case.stage, style="dim")
+        console.print(line, no_wrap=True, overflow="ellipsis")
+        console.print(Text("    " + printable(e.case.case.title)), no_wrap=True,
+                      overflow="ellipsis")
+    console.print(f"{caption} (checks: `renderconf list -v` or --json)", highlight=False)
+
+
+def _list_table(entries: list[Entry], caption: str) -> Table:
+    """The full table: one row per case, long cells wrapped."""
+    table = Table(caption=caption, caption_justify="left")
     table.add_column("id", no_wrap=True, style="bold")
     table.add_column("stage", no_wrap=True)
     table.add_column("checks")
@@ -106,7 +136,7 @@ def list_cases(patterns: tuple[str, ...], stage: str | None, tag: str | None,
     for e in entries:
         table.add_row(*(printable(cell, markup=True) for cell in (
             e.id, e.case.stage, ", ".join(e.case.case.checks), e.case.case.title)))
-    Console().print(table)
+    return table
 
 
 # --- show --------------------------------------------------------------------------------
@@ -122,6 +152,7 @@ def _one(pattern: str) -> Entry:
 
 @cli.command()
 @click.argument("case")
+@verbosity_options
 def show(case: str) -> None:
     """Print CASE fully resolved, as JSON: the job an external renderer gets (explicit
     matrices M, V, P beside the camera parameters, every vertex attribute, materials,
@@ -156,8 +187,9 @@ def _targets(spec: str | None, config: Path | None, option: str = "--targets",
     return renderers.resolve_targets(names, config, hide=hide, option=option)
 
 
-def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:
-    """The ``render(case) -> Frame`` function of ``target``, in this process."""
+def _adapter(target: str, options: dict[str, Any]) -> Any:
+    """``target``'s adapter (its ``render(case) -> Frame`` and its ``capabilities``), in
+    this process."""
     from renderconf import adapters
     try:
         adapter = adapters.create(target, options)
@@ -166,7 +198,7 @@ def _renderer(target: str, options: dict[str, Any]) -> Callable[[Case], Any]:
     ok, why = adapter.available()
     if not ok:
         raise UsageError(f"target {target!r} is not available here: {why}")
-    return adapter.render
+    return adapter
 
 
 #: What ``render`` writes: the image formats, and the window depth as an H×W float32 array.
@@ -225,35 +257,112 @@ def _check_frame(case: Case, frame: Any) -> Any:
     return color
 
 
-def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str,
-             total: float, out: Path, directory: bool) -> None:
-    """Plain lines for paths (never wrapped, easy to copy), a rich table per stage."""
-    n = len(done)
-    if not directory and n == 1 and not failed:
-        r = done[0]
-        click.echo(f"{r.entry.id}: wrote {r.files[0]} ({r.seconds:.2f} s, target {target})")
+@dataclass
+class _Outcomes:
+    """What ``render`` did with each case of its plan."""
+
+    done: list[_Rendered] = field(default_factory=list)
+    failed: list[tuple[Entry, str]] = field(default_factory=list)
+    unsupported: list[tuple[Entry, str]] = field(default_factory=list)
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' if n != 1 else ''}"
+
+
+def _summary(res: _Outcomes, target: str, total: float, out: Path, directory: bool) -> None:
+    """Plain lines for paths (never wrapped, easy to copy), a rich table per stage. A
+    one-file render is reported as that file, never as a folder."""
+    if not directory:
+        if res.done:
+            r = res.done[0]
+            click.echo(f"1 file: {r.files[0]} ({r.entry.id}, {r.seconds:.2f} s, "
+                       f"target {target})")
+        else:
+            why = "not supported" if res.unsupported else "it failed"
+            click.echo(f"0 files: {out} was not written ({why})")
         return
-    table = Table(title=f"{n} case{'s' if n != 1 else ''} rendered with "
-                        f"{printable(target, markup=True)} "
-                        f"in {total:.2f} s", title_justify="left")
-    table.add_column("stage")
-    table.add_column("cases", justify="right")
-    table.add_column("failed", justify="right")
-    table.add_column("time", justify="right")
+    table = Table(title=f"{_plural(len(res.done), 'case')} rendered with "
+                        f"{printable(target, markup=True)} in {total:.2f} s",
+                  title_justify="left")
+    for column in ("stage", "cases", "not supported", "failed", "time"):
+        table.add_column(column, justify="left" if column == "stage" else "right")
     for stage in STAGES:
-        ok = [r for r in done if r.entry.case.stage == stage]
-        bad = [f for f in failed if f[0].case.stage == stage]
-        if ok or bad:
-            table.add_row(stage, str(len(ok)), str(len(bad)),
+        ok = [r for r in res.done if r.entry.case.stage == stage]
+        counts = [sum(e.case.stage == stage for e, _ in part)
+                  for part in (res.unsupported, res.failed)]
+        if ok or any(counts):
+            table.add_row(stage, str(len(ok)), *map(str, counts),
                           f"{sum(r.seconds for r in ok):.2f} s")
     Console().print(table)
-    files = sum(len(r.files) for r in done)
-    formats = sorted({f.suffix.lstrip(".") for r in done for f in r.files})
-    click.echo(f"{files} file{'s' if files != 1 else ''} ({', '.join(formats) or 'none'}) "
-               f"in {out}{os.sep}")
-    if failed:
-        click.echo(f"{len(failed)} case{'s' if len(failed) != 1 else ''} failed: "
-                   + ", ".join(e.id for e, _ in failed))
+    files = sum(len(r.files) for r in res.done)
+    formats = sorted({f.suffix.lstrip(".") for r in res.done for f in r.files})
+    click.echo(f"{_plural(files, 'file')} ({', '.join(formats) or 'none'}) in {out}{os.sep}")
+    for part, what in ((res.unsupported, f"not supported on {target}"), (res.failed, "failed")):
+        if part:
+            click.echo(f"{_plural(len(part), 'case')} {what}: " + ", ".join(e.id for e, _ in part))
+
+
+def _write_frame(frame: Any, entry: Entry, files: list[Path], target: str) -> None:
+    """Write ``frame`` to each of ``files``, in the format its name asks for."""
+    color = _check_frame(entry.case, frame)
+    depth = getattr(frame, "depth", None)
+    for file in files:
+        if _format_of(file) == DEPTH_FORMAT:
+            if depth is None:
+                raise RuntimeError(f"target {target!r} returns no depth buffer")
+            write_depth(file, depth)
+        else:
+            write_image(file, color, encoding_done=True, depth=depth)
+
+
+def _render_plan(adapter: Any, target: str, plan: list[tuple[Entry, list[Path]]],
+                 force: bool) -> _Outcomes:
+    """Each case of ``plan`` through ``adapter``. A case the target cannot express is
+    not-supported, exactly as ``run`` decides it (the target's
+    :meth:`~renderconf.model.capabilities.Capabilities.why_not`, docs/design.md §4.2), and
+    not rendered, unless ``force``, which renders it with a warning naming what is
+    missing; an adapter that refuses the case itself (``NotSupported``) is not-supported
+    too. Any other exception is that case's failure (re-raised with RENDERCONF_DEBUG)."""
+    from renderconf.adapters import NotSupported
+
+    res = _Outcomes()
+    debug = os.environ.get("RENDERCONF_DEBUG", "") not in ("", "0")
+    with Progress(len(plan), f"rendering ({target})", ("rendered", "not-supported", "failed"),
+                  level=QUIET if len(plan) < 2 else None) as shown:
+        for entry, files in plan:
+            missing = adapter.capabilities.why_not(entry.case)
+            if missing and not force:
+                res.unsupported.append((entry, missing))
+                shown.warn(f"{entry.id}: not-supported on {target}: {missing} (--force "
+                           "renders it anyway)")
+                shown.finished(entry.id, "not-supported", missing)
+                continue
+            if missing:
+                shown.warn(f"warning: {entry.id}: rendered with --force, but {target} cannot "
+                           f"express it: {missing}; the image is not what the case asks for")
+            shown.started(entry.id)
+            t0 = time.perf_counter()
+            try:
+                _write_frame(adapter.render(entry.case), entry, files, target)
+            except UsageError:
+                raise
+            except NotSupported as exc:
+                res.unsupported.append((entry, str(exc)))
+                shown.warn(f"{entry.id}: not-supported on {target}: {exc}")
+                shown.finished(entry.id, "not-supported", str(exc))
+            except Exception as exc:
+                if debug:
+                    raise
+                message = f"{type(exc).__name__}: {exc}"
+                res.failed.append((entry, message))
+                shown.warn(f"{entry.id}: {message}")
+                shown.finished(entry.id, "failed", message)
+            else:
+                seconds = time.perf_counter() - t0
+                res.done.append(_Rendered(entry, seconds, files))
+                shown.finished(entry.id, "rendered", f"{seconds:.2f} s")
+    return res
 
 
 @cli.command()
@@ -261,18 +370,23 @@ def _summary(done: list[_Rendered], failed: list[tuple[Entry, str]], target: str
 @click.option("--all", "all_cases", is_flag=True, help="Every case of the library.")
 @click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
 @click.option("--tag", help="Only cases with this tag.")
-@click.option("-t", "--target", default="reference", show_default=True,
-              help="The renderer: a target name (see `renderconf doctor`), a renderer of "
-                   "the --config file, external:COMMAND, or module:Factory.")
-@click.option("-o", "--output", "out", required=True, type=click.Path(path_type=Path),
-              help="An image file (.npy, .pfm, .exr, .png, .depth.npy) for one case, else "
-                   "a folder.")
+@click.option("--targets", "-t", "--target", "target", default="reference", show_default=True,
+              cls=AliasedOption, hidden_aliases=("-t", "--target"), metavar="TARGET",
+              help="The renderer, one: a target name (see `renderconf doctor`), a renderer "
+                   "of the --config file, external:COMMAND, or module:Factory.")
+@output_option("An image file (.npy, .pfm, .exr, .png, .depth.npy) for one case, else a "
+               "folder.", required=True)
 @click.option("-f", "--format", "format_spec", metavar="FORMATS",
               help="With a folder as -o: npy, pfm, exr, png, depth.npy, comma-separated "
                    "for several [default: npy].")
+@click.option("--force", is_flag=True,
+              help="Render cases the target cannot express too (a warning names what it "
+                   "lacks); without it they are reported not-supported and not written.")
 @CONFIG_OPTION
+@verbosity_options
 def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str | None,
-           target: str, out: Path, format_spec: str | None, config: Path | None) -> None:
+           target: str, out: Path, format_spec: str | None, force: bool,
+           config: Path | None) -> None:
     """Render cases with a target into image files.
 
     With one case and -o ending in .npy, .pfm, .exr or .png, that one file is written; else
@@ -281,13 +395,18 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
     float32), .pfm (RGB float32, no alpha), .exr (RGBA float32, and the window depth as a Z
     channel when the target returns depth), .png (8-bit RGBA, each value clamped to [0, 1]
     and quantised to floor(255·v + 0.5), so a float32 case loses precision there);
-    depth.npy is the window depth alone, an H×W float32 array.
+    depth.npy is the window depth alone, an H×W float32 array. A case the target cannot
+    express is not-supported, as in `run`, and not rendered (--force renders it anyway).
+
+    Exit status: 0 when every case was rendered or not supported and at least one was
+    rendered; 1 when a case failed or nothing could be rendered; 2 for bad usage.
 
     \b
     Examples:
       renderconf render raster.fill_rule.shared_diagonal -o diagonal.exr
       renderconf render 'raster.*' my_case.toml -o out/ --format npy,png
       renderconf render vis.depth.constant_tie -o tie.depth.npy
+      renderconf render my_case.toml --targets moderngl -o my_case.png
       renderconf render --all --format npy,png -o out/reference
     """
     if all_cases and cases:
@@ -295,56 +414,20 @@ def render(cases: tuple[str, ...], all_cases: bool, stage: str | None, tag: str 
     if not (cases or all_cases or stage or tag):
         raise UsageError("name at least one CASE (an id, a glob on ids or a .toml file), "
                          "or use --all, --stage or --tag")
-    _, target_options = _targets(target, config, option="--target")
+    names, target_options = _targets(target, config)
+    if len(names) != 1:
+        raise UsageError(f"--targets {target}: render takes one target, got {len(names)}")
+    target = names[0]
     entries = find_entries(cases, stage=stage, tag=tag)
     if not entries:
         raise UsageError("no case matches the selection")
     plan = _plan(entries, out, format_spec)
-    renderer = _renderer(target, target_options.get(target, {}))
+    adapter = _adapter(target, target_options.get(target, {}))
     directory = not (len(plan) == 1 and plan[0][1] == [out])
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    err = Console(stderr=True)
-    done: list[_Rendered] = []
-    failed: list[tuple[Entry, str]] = []
-    debug = os.environ.get("RENDERCONF_DEBUG", "") not in ("", "0")
     start = time.perf_counter()
-    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("{task.fields[case]}"), console=err, transient=True,
-                        disable=len(plan) < 2 or not err.is_terminal)
-    with progress:
-        task = progress.add_task(f"rendering ({target})", total=len(plan), case="")
-        for entry, files in plan:
-            progress.update(task, case=entry.id)
-            t0 = time.perf_counter()
-            try:
-                frame = renderer(entry.case)
-                color = _check_frame(entry.case, frame)
-                seconds = time.perf_counter() - t0
-                depth = getattr(frame, "depth", None)
-                for file in files:
-                    if _format_of(file) == DEPTH_FORMAT:
-                        if depth is None:
-                            raise RuntimeError(f"target {target!r} returns no depth buffer")
-                        write_depth(file, depth)
-                    else:
-                        write_image(file, color, encoding_done=True, depth=depth)
-            except UsageError:
-                raise
-            except Exception as exc:
-                if debug:
-                    raise
-                message = f"{type(exc).__name__}: {exc}"
-                failed.append((entry, message))
-                progress.console.print(f"[red]{printable(entry.id, markup=True)}[/]: "
-                                       f"{printable(message, markup=True)}",
-                                       highlight=False, soft_wrap=True)
-            else:
-                done.append(_Rendered(entry, seconds, files))
-            progress.advance(task)
-    _summary(done, failed, target, time.perf_counter() - start, out, directory)
-    if failed:
+    res = _render_plan(adapter, target, plan, force)
+    _summary(res, target, time.perf_counter() - start, out, directory)
+    if res.failed or not res.done:
         click.get_current_context().exit(EXIT_RENDER_FAILED)
 
 
@@ -394,10 +477,19 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
 @click.option("--diagnose/--no-diagnose", default=True, show_default=True,
               help="After the cases, name the known mistakes that the failing targets' "
                    "frames match (docs/diagnosis.md).")
+@click.option("--baseline", "baseline_path", type=click.Path(path_type=Path), metavar="FILE",
+              help="Expected outcomes (a baseline TOML file, or a previous run's folder or "
+                   "results.json): known fails and flakes do not fail the run, new ones "
+                   "do (docs/baselines.md).")
+@click.option("--fail-on-fixed", is_flag=True,
+              help="With --baseline, also fail when an expected failure passes (to keep "
+                   "the baseline current).")
 @CONFIG_OPTION
+@verbosity_options
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
         out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None,
-        diagnose: bool, config: Path | None) -> None:
+        diagnose: bool, baseline_path: Path | None, fail_on_fixed: bool,
+        config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
     Every selected case (all of them when none is named) runs on every target; each frame
@@ -409,7 +501,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     second run into the same folder is refused.
 
     Exit status: 0 when every supported case passes (warnings included), 1 when anything
-    fails or errors, 2 for bad usage or a malformed case.
+    fails or errors, 2 for bad usage or a malformed case. With --baseline, 1 only for
+    fails and errors the baseline does not expect (and fixed ones with --fail-on-fixed).
 
     \b
     Examples:
@@ -420,11 +513,10 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
       renderconf run --targets 'external:./myrenderer {job}'
       renderconf run --config renderers.toml --targets minirast
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
+    from renderconf.running import baseline as expected
     from renderconf.running import runner
-    from renderconf.running.results import Result
 
+    the_baseline = expected.load_baseline(baseline_path) if baseline_path else None
     if shaders and targets_spec is None:
         targets_spec = "moderngl"
     targets, target_options = _targets(targets_spec, config, hide=(out,))
@@ -438,35 +530,15 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     if not entries:
         raise UsageError("no case matches the selection")
     entries = _unique_ids(entries)
-    err = Console(stderr=True)
-    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("{task.fields[last]}"), console=err, transient=True,
-                        disable=not err.is_terminal)
-    interrupted = False
     # the folder is held until the report is written: a second run into it is refused
     with runner.RunFolder(out) as folder:
         options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
                                     only_available=targets_spec is None,
                                     target_options=target_options, folder=folder,
                                     diagnose=diagnose)
-        with progress:
-            task = progress.add_task("running", total=len(entries) * len(targets), last="")
-
-            def step(result: Result) -> None:
-                progress.update(task, advance=1, last=printable(
-                    f"{result.case_id} @ {result.target}: {result.verdict}", markup=True))
-
-            def diagnosing(done: int, total: int, what: str) -> None:
-                progress.update(task, description="diagnosing", completed=done,
-                                total=max(total, 1), last=printable(what, markup=True))
-
-            options.diagnosis_progress = diagnosing
-
-            try:
-                the_run = runner.run([e.case for e in entries], options, progress=step)
-            except KeyboardInterrupt:
-                interrupted = True
-                the_run = runner.Run.load(out / "results.json")
+        the_run, interrupted = _run_shown([e.case for e in entries], options)
+        against = expected.apply_and_save(the_run, the_baseline, out / "results.json") \
+            if the_baseline else None
         _write_reports(out)
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
         click.echo(printable(f"skipped target {name}: not available here ({why})"), err=True)
@@ -479,7 +551,46 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         click.echo("no result: no target could run a case", err=True)
         click.get_current_context().exit(EXIT_RENDER_FAILED)
     bad = [r for r in the_run.results if r.verdict in ("fail", "error") and not r.informative]
+    if against:
+        _baseline_summary(against, str(baseline_path))
+        bad = against.gating(fail_on_fixed)
     click.get_current_context().exit(EXIT_RENDER_FAILED if bad else 0)
+
+
+def _baseline_summary(against: Any, path: str) -> None:
+    """The run against its baseline: counts, new and fixed results; stale entries warned."""
+    from renderconf.running import baseline as expected
+
+    for line in expected.summary_lines(against, path):
+        click.echo(printable(line))
+    for line in expected.stale_lines(against, path):
+        click.echo(printable(line), err=True)
+
+
+def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:
+    """:func:`renderconf.running.runner.run` with its progress shown (the running cases on
+    a terminal, a line per result elsewhere: :mod:`renderconf.progress`); the run, and
+    whether it was interrupted (the run is then what results.json holds)."""
+    from renderconf.running import runner
+    from renderconf.running.results import VERDICTS, Result
+
+    with Progress(len(cases) * len(options.targets), "running", VERDICTS) as shown:
+
+        def step(result: Result) -> None:
+            # an informative target's fails do not gate the run: counted apart
+            apart = result.informative and result.verdict in ("warn", "fail", "error")
+            shown.finished(f"{result.case_id} @ {result.target}",
+                           f"{result.verdict} (informative)" if apart else result.verdict,
+                           result.reason)
+
+        options.started = lambda case_id, target: shown.started(f"{case_id} @ {target}")
+        options.ready = lambda targets: shown.set_total(len(cases) * len(targets))
+        options.diagnosis_progress = lambda done, total, what: shown.phase(
+            "diagnosing", done, total, what)
+        try:
+            return runner.run(cases, options, progress=step), False
+        except KeyboardInterrupt:
+            return runner.Run.load(options.out / "results.json"), True
 
 
 def _write_reports(out: Path) -> None:
@@ -553,22 +664,23 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
               show_default=True, help="How both images' values are encoded.")
 @click.option("--gamma", default=2.2, show_default=True, type=click.FloatRange(min=0.01),
               help="The exponent, with --encoding gamma.")
-@click.option("--out", "out", type=click.Path(path_type=Path),
-              help="A folder for the maps: diff, ΔE, SSIM and FLIP as PNG and NPY.")
+@output_option("A folder for the maps: diff, ΔE, SSIM and FLIP as PNG and NPY.",
+               old=("--out",))
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
+@verbosity_options
 def compare_command(first: Path, second: Path, encoding: str, gamma: float, out: Path | None,
                     as_json: bool) -> None:
     """Compare two image files (PNG, EXR, PFM or NPY), the first as the reference.
 
     Prints every metric — absolute differences (as stored and in linear light), SSIM,
-    CIEDE2000 ΔE (mean, p95, max) and FLIP (mean, p99) — and with --out writes their maps.
+    CIEDE2000 ΔE (mean, p95, max) and FLIP (mean, p99) — and with -o writes their maps.
     Perceptual metrics see both images as displayed: decoded, clipped to [0, 1] and
     encoded as sRGB.
 
     \b
     Examples:
       renderconf compare reference.png mine.png
-      renderconf compare a.exr b.exr --encoding linear --out maps/ --json
+      renderconf compare a.exr b.exr --encoding linear -o maps/ --json
     """
     from renderconf.imageio import read_image
     from renderconf.judge import compare as judge
@@ -624,29 +736,23 @@ def _write_maps(out: Path, maps: dict[str, Any]) -> None:
 @cli.command()
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 @CONFIG_OPTION
+@verbosity_options
 def doctor(as_json: bool, config: Path | None) -> None:
     """Say which targets work on this machine, and why not where they do not.
 
     Each target is started in a process of its own, as a run would start it, and asked
-    whether it is available; its versions and renderer strings are listed.
+    whether it is available; its versions and renderer strings are listed. Each target is
+    shown on stderr as it is probed (a line per target where stderr is not a terminal).
     """
-    from renderconf.running.runner import TargetProcess
-
-    rows = []
     names, options = _targets(None, config)
-    for name in names:
-        proc = TargetProcess(name, timeout_s=120, options=options.get(name))
-        proc.ensure()
-        caps = proc.capabilities
-        rows.append({
-            "target": name, "available": proc.available, "why": proc.why, "info": proc.info,
-            **(dict.fromkeys(("subpixel_bits", "tie_rule")) if caps is None
-               else caps.precision.as_dict()),
-            "output": None if caps is None else caps.output,
-            "stochastic": None if caps is None else caps.stochastic,
-            "features": None if caps is None else len(caps.features),
-        })
-        proc.close()
+    with Progress(len(names), "probing targets", ("available", "unavailable")) as shown:
+        rows = []
+        for name in names:
+            shown.started(name)
+            rows.append(_probe(name, options.get(name)))
+            ok, why = rows[-1]["available"], rows[-1]["why"]
+            shown.finished(name, "available" if ok else "unavailable", why,
+                           shown_as=f"{name}: {why}")
     rows.append(_external_row())
     if as_json:
         click.echo(json.dumps(rows, indent=2))
@@ -666,6 +772,27 @@ def doctor(as_json: bool, config: Path | None) -> None:
     Console().print(table)
 
 
+def _probe(name: str, options: dict[str, Any] | None) -> dict[str, Any]:
+    """Start target ``name`` in a process of its own, as a run would, and say what it
+    answers: available or why not, its versions, precision and output."""
+    from renderconf.running.runner import TargetProcess
+
+    proc = TargetProcess(name, timeout_s=120, options=options)
+    try:
+        proc.ensure()
+    finally:
+        proc.close()
+    caps = proc.capabilities
+    return {
+        "target": name, "available": proc.available, "why": proc.why, "info": proc.info,
+        **(dict.fromkeys(("subpixel_bits", "tie_rule")) if caps is None
+           else caps.precision.as_dict()),
+        "output": None if caps is None else caps.output,
+        "stochastic": None if caps is None else caps.stochastic,
+        "features": None if caps is None else len(caps.features),
+    }
+
+
 def _external_row() -> dict[str, Any]:
     """Any program through the job protocol: the sandbox it runs in here, weaker
     mechanisms named (docs/security.md)."""
@@ -683,6 +810,14 @@ def _external_row() -> dict[str, Any]:
 from renderconf.grade_cli import grade_command  # noqa: E402  (the command lives with grading)
 
 cli.add_command(grade_command, "grade")
+from renderconf.diff_cli import baseline_command, diff_command  # noqa: E402
+
+cli.add_command(diff_command, "diff")
+cli.add_command(baseline_command, "baseline")
+# every command takes -q/--quiet and -v/--verbose (renderconf.progress.verbosity)
+for _command in (diff_command, baseline_command):
+    if not any(p.name == "quiet" for p in _command.params):
+        verbosity_options(_command)
 
 
 def main() -> None:

@@ -17,8 +17,10 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from renderconf.cli_options import output_option
 from renderconf.errors import UsageError
 from renderconf.model.case import CaseError
+from renderconf.progress import Progress, verbosity_options
 from renderconf.text import printable
 
 EXIT_USAGE = 2
@@ -40,8 +42,8 @@ def _patterns(values: tuple[str, ...]) -> list[str]:
 @click.option("--cases", "case_patterns", multiple=True, metavar="PATTERNS",
               help="Grade only these case ids or globs (comma-separated or repeated) "
                    "[default: the rubric's cases, else every case].")
-@click.option("-o", "--out", default=Path("out/grades"), show_default=True,
-              type=click.Path(path_type=Path), help="The output folder.")
+@output_option("The output folder.", old=("--out",), default=Path("out/grades"),
+               show_default=True)
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(1, 64),
               help="Submissions graded at once.")
 @click.option("--timeout", "timeout_s", default=120.0, show_default=True,
@@ -49,6 +51,7 @@ def _patterns(values: tuple[str, ...]) -> list[str]:
                                                     "case.")
 @click.option("--build-timeout", "build_timeout_s", default=300.0, show_default=True,
               type=click.FloatRange(min=1), help="Seconds a submission's build may take.")
+@verbosity_options
 def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
                   case_patterns: tuple[str, ...], out: Path, jobs: int, timeout_s: float,
                   build_timeout_s: float) -> None:
@@ -93,11 +96,9 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
 def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
            patterns: list[str], out: Path, jobs: int, timeout_s: float,
            build_timeout_s: float) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from renderconf import grading
     from renderconf.model.library import load_library
-    from renderconf.running.results import Result
+    from renderconf.running.results import VERDICTS, Result
 
     if not rubric_path.is_file():
         raise UsageError(f"--rubric {rubric_path}: no such file")
@@ -115,36 +116,31 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
     if hidden_dir is not None and hidden_dir.resolve() in (resolved_out,
                                                              *resolved_out.parents):
         raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
-    options = grading.GradeOptions(out=out, timeout_s=timeout_s,
-                                   build_timeout_s=build_timeout_s, jobs=jobs,
-                                   hide=[hidden_dir] if hidden_dir is not None else [])
-    err = Console(stderr=True)
-    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("{task.fields[last]}"), console=err, transient=True,
-                        disable=not err.is_terminal)
     per = len(cases) + len(hidden)
     t0 = time.perf_counter()
-    with progress:
-        task = progress.add_task("grading", total=len(folders) * per, last="")
 
+    with Progress(len(folders) * per, "grading", VERDICTS) as shown:
+        options = grading.GradeOptions(out=out, timeout_s=timeout_s,
+                                       build_timeout_s=build_timeout_s, jobs=jobs,
+                                       hide=[hidden_dir] if hidden_dir is not None else [],
+                                       started=lambda name, case_id: shown.started(
+                                           f"{name}: {case_id}"))
         seen: dict[str, int] = {}
         lock = threading.Lock()
 
         def step(name: str, result: Result) -> None:
             with lock:
                 seen[name] = seen.get(name, 0) + 1
-            progress.update(task, advance=1,
-                            last=printable(f"{name}: {result.case_id}: {result.verdict}",
-                                           markup=True))
+            shown.finished(f"{name}: {result.case_id}", result.verdict, result.reason)
 
         def done(score: Any) -> None:
-            # a grader failure ends a submission early: the bar still counts all its cases
+            # a grader failure ends a submission early: its other cases will not come
             with lock:
                 rest = per - seen.get(score.name, 0)
                 seen[score.name] = per
-            progress.update(task, advance=max(0, rest))
-            progress.console.print(f"{printable(score.name, markup=True)}: {score.score:.4g} / "
-                                   f"{score.max_score:.4g}", highlight=False)
+            shown.skipped(max(0, rest))
+            shown.note(f"{score.name}: {grading.points_text(score.score)} / "
+                       f"{grading.points_text(score.max_score)}")
 
         scores = grading.grade_all(folders, cases, hidden, rubric, options, progress=step,
                                    done=done)
@@ -171,7 +167,8 @@ def _summary(scores: list[Any], out: Path, seconds: float) -> None:
         counts = s.counts()
         problem = s.error or ("grader error (see " f"{grading.HIDDEN_FOLDER}/{s.name}/"
                               "grader-error.txt)" if s.grader_error else "")
-        table.add_row(printable(s.name, markup=True), f"{s.score:.4g} / {s.max_score:.4g}",
+        table.add_row(printable(s.name, markup=True),
+                      f"{grading.points_text(s.score)} / {grading.points_text(s.max_score)}",
                       f"{pct:.1f}", *[str(counts[v]) for v in VERDICTS],
                       printable(problem[:120], markup=True))
     Console().print(table)

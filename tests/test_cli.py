@@ -3,13 +3,16 @@ process. Malformed case files through the CLI are in test_loader.py."""
 
 from __future__ import annotations
 
+import io
 import json
 import math
+import os
 import subprocess
 import sys
 from importlib.resources import files
 from pathlib import Path
-from typing import Any
+from types import SimpleNamespace
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -19,6 +22,7 @@ from oracle import expected_of
 from renderconf import cli as cli_module
 from renderconf.cli import cli
 from renderconf.imageio import read_image
+from renderconf.model.capabilities import FEATURES, Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame
 from renderconf.model.library import load_library
@@ -89,6 +93,78 @@ def test_list_table_shows_library_cases() -> None:
     assert LIBRARY_CASE in result.output
     assert "rasterization" in result.output
     assert f"{len(load_library())} case" in result.output
+
+
+def test_list_fits_80_columns() -> None:
+    """At 80 columns every line fits and each case takes two lines (id and stage, then
+    its title), plus the caption; at 200 the full table keeps the checks column."""
+    result = CliRunner().invoke(cli, ["list"], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    n = len(load_library())
+    assert max(len(line) for line in lines) <= 80
+    assert len(lines) == 2 * n + 1
+    ids = [line.split()[0] for line in lines[0:-1:2]]
+    assert ids == [c.id for c in load_library()]
+    wide = CliRunner().invoke(cli, ["list"], env={"COLUMNS": "200"})
+    assert "checks" in wide.stdout.splitlines()[1]
+    assert len(wide.stdout.splitlines()) < 2 * n
+
+
+def test_list_quiet_gives_the_ids() -> None:
+    result = invoke("list", "-q", "raster.fill_rule.*")
+    assert result.exit_code == 0, result.output
+    assert result.stdout.split() == [c.id for c in load_library()
+                                     if c.id.startswith("raster.fill_rule.")]
+
+
+@pytest.mark.parametrize("command", sorted(cli.commands))
+def test_every_command_takes_quiet_and_verbose(command: str) -> None:
+    result = invoke(command, "--help")
+    assert result.exit_code == 0, result.output
+    assert "-q, --quiet" in result.stdout and "-v, --verbose" in result.stdout
+    both = invoke(command, "-q", "-v", "x", "y")
+    assert both.exit_code == 2 and "exclude each other" in both.stderr
+
+
+@pytest.mark.parametrize("command", ["run", "render", "grade", "compare"])
+def test_one_spelling_for_the_output(command: str) -> None:
+    """-o/--output everywhere; --out still works on grade and compare but is not shown."""
+    result = invoke(command, "--help")
+    assert "-o, --output" in result.stdout
+    assert "--out " not in result.stdout and "--target " not in result.stdout
+    if command == "render":
+        assert "--targets" in result.stdout
+
+
+def test_compare_takes_the_old_out_spelling(tmp_path: Path) -> None:
+    a = tmp_path / "a.npy"
+    np.save(a, np.full((8, 8, 4), 0.5, dtype=np.float32))
+    for spelling in ("--out", "--output"):
+        maps = tmp_path / spelling.strip("-")
+        result = invoke("compare", str(a), str(a), spelling, str(maps))
+        assert result.exit_code == 0, result.output
+        assert (maps / "diff.png").is_file()
+
+
+def test_the_live_bar_shows_the_running_items() -> None:
+    """On a terminal the bar names the items running now and the counts; the plain lines
+    are for logs and are not printed there."""
+    from rich.console import Console
+
+    from renderconf.progress import NORMAL, Progress
+
+    buf = io.StringIO()
+    console = Console(file=buf, force_terminal=True, width=200, color_system=None)
+    with Progress(3, "running", ("pass", "fail"), level=NORMAL, console=console) as shown:
+        shown.started("a @ reference")
+        shown.started("b @ moderngl")
+        assert "now: a @ reference, b @ moderngl" in buf.getvalue()
+        shown.finished("a @ reference", "fail")
+        tail = buf.getvalue().rsplit("running", 1)[-1]
+        assert "1/3" in tail and "fail 1" in tail and "now: b @ moderngl" in tail
+        assert "a @ reference" not in tail
+    assert "[1/3]" not in buf.getvalue()
 
 
 def test_list_json_is_the_library() -> None:
@@ -193,6 +269,8 @@ def test_show_wants_exactly_one_case() -> None:
 @pytest.mark.parametrize(("args", "message"), [
     (["render", LIBRARY_CASE, "--target", "no-such-renderer", "-o", "x.npy"],
      "known targets: reference"),
+    (["render", LIBRARY_CASE, "--targets", "reference,reference2", "-o", "x.npy"],
+     "--targets"),
     (["render", "-o", "x.npy"], "at least one CASE"),
     (["render", LIBRARY_CASE, "--all", "-o", "out"], "not both"),
     (["render", LIBRARY_CASE, "-o", "x.tiff"], "unknown image format"),
@@ -233,7 +311,7 @@ def _stub_color(case: Case) -> np.ndarray:
 @pytest.fixture()
 def stub(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     """Replace the reference with a stand-in; returns the ids it was asked for."""
-    calls: list[str] = []
+    calls: ClassVar[list[str]] = []
 
     def render(case: Case) -> Frame:
         calls.append(case.id)
@@ -243,11 +321,47 @@ def stub(monkeypatch: pytest.MonkeyPatch) -> list[str]:
             return Frame(color=np.zeros((2, 2, 4), dtype=np.float32))
         return Frame(color=_stub_color(case))
 
-    def renderer(target: str, options: dict[str, Any]) -> Any:
-        return render
+    def adapter(target: str, options: dict[str, Any]) -> Any:
+        return SimpleNamespace(render=render, capabilities=Capabilities(frozenset(FEATURES)))
 
-    monkeypatch.setattr(cli_module, "_renderer", renderer)
+    monkeypatch.setattr(cli_module, "_adapter", adapter)
     return calls
+
+
+#: what :class:`NoPhong` cannot express, a library case that needs it, and its target
+LACKS = frozenset({"phong", "per-fragment-lighting"})
+NEEDS_PHONG = "shade.phong.highlight_sphere"
+NO_PHONG = "test_cli:NoPhong"
+
+
+class NoPhong:
+    """A stand-in target (``test_cli:NoPhong``) that declares every feature but Phong's
+    per-fragment lighting, as fixed-function GL does (GL 2.1 §2.14.1); :attr:`calls` lists
+    the ids it was asked to render."""
+
+    name = "no-phong"
+    capabilities = Capabilities(frozenset(FEATURES) - LACKS, reasons={"phong": "only Gouraud here"})
+    calls: ClassVar[list[str]] = []
+
+    def available(self) -> tuple[bool, str]:
+        return True, "a stand-in"
+
+    def info(self) -> dict[str, str]:
+        return {}
+
+    def render(self, case: Case) -> Frame:
+        NoPhong.calls.append(case.id)
+        return Frame(color=_stub_color(case))
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture()
+def lacking() -> list[str]:
+    """The ids :class:`NoPhong` renders in this test."""
+    NoPhong.calls = []
+    return NoPhong.calls
 
 
 @pytest.mark.parametrize("fmt", ["npy", "pfm", "exr", "png"])
@@ -256,7 +370,7 @@ def test_render_one_case_to_one_file(tmp_path: Path, stub: list[str], fmt: str) 
     result = invoke("render", str(_write_case(tmp_path)), "-o", str(out))
     assert result.exit_code == 0, result.output
     assert stub == ["test.cli.perspective"]
-    assert str(out) in result.stdout
+    assert result.stdout.startswith(f"1 file: {out} (test.cli.perspective, ")
     img = read_image(out)
     want = np.zeros((32, 64, 4), dtype=np.float32)
     want[..., 0] = np.linspace(0.0, 1.0, 64, dtype=np.float32)[None, :]
@@ -312,6 +426,78 @@ def test_a_failing_case_does_not_stop_the_others(tmp_path: Path, stub: list[str]
     assert "test.cli.shape" in result.stderr and "(32, 64, 4)" in result.stderr
     assert [p.name for p in out.iterdir()] == ["test.cli.perspective.npy"]
     assert "2 cases failed" in result.stdout
+
+
+# --- render checks capabilities as run does ---------------------------------------------------
+
+
+def test_render_refuses_what_the_target_cannot_express(tmp_path: Path,
+                                                       lacking: list[str]) -> None:
+    """Without --force: not-supported with the reason, nothing rendered or written, exit 1
+    (nothing was rendered); the one file is reported as a file, never as a folder."""
+    out = tmp_path / "x.png"
+    result = invoke("render", NEEDS_PHONG, "--targets", NO_PHONG, "-o", str(out))
+    assert result.exit_code == 1, result.output
+    _no_traceback(result)
+    assert lacking == [] and list(tmp_path.iterdir()) == []
+    assert f"{NEEDS_PHONG}: not-supported on {NO_PHONG}: needs per-fragment-lighting, " \
+           "phong (only Gouraud here)" in result.stderr
+    assert f"0 files: {out} was not written (not supported)" in result.stdout
+    assert f"{out}{os.sep}" not in result.output
+
+
+def test_render_force_renders_with_a_warning(tmp_path: Path, lacking: list[str]) -> None:
+    out = tmp_path / "x.png"
+    result = invoke("render", NEEDS_PHONG, "-t", NO_PHONG, "-o", str(out), "--force")
+    assert result.exit_code == 0, result.output
+    assert lacking == [NEEDS_PHONG] and out.is_file()
+    assert "warning" in result.stderr and "--force" in result.stderr
+    assert "per-fragment-lighting" in result.stderr and "phong" in result.stderr
+    assert result.stdout.startswith(f"1 file: {out} ({NEEDS_PHONG}, ")
+
+
+def test_render_a_folder_renders_what_it_can(tmp_path: Path, lacking: list[str]) -> None:
+    """One case supported, one not: the one rendered, the other named, exit 0."""
+    out = tmp_path / "out"
+    result = invoke("render", LIBRARY_CASE, NEEDS_PHONG, "--target", NO_PHONG, "-o",
+                    str(out))
+    assert result.exit_code == 0, result.output
+    assert lacking == [LIBRARY_CASE]
+    assert [p.name for p in out.iterdir()] == [f"{LIBRARY_CASE}.npy"]
+    assert f"1 case not supported on {NO_PHONG}: {NEEDS_PHONG}" in result.stdout
+    assert "1 file (npy) in" in result.stdout
+    # a line per case on stderr (not a terminal), with the running counts
+    assert "[1/2] rendered" in result.stderr and "(rendered 1)" in result.stderr
+    assert "[2/2] not-supported" in result.stderr
+    assert "(rendered 1, not-supported 1)" in result.stderr
+
+
+def test_render_an_adapter_that_refuses_the_case_is_not_supported(tmp_path: Path) -> None:
+    """The adapter's own refusal (NotSupported), as ``run`` records it: not a failure."""
+    import badtargets
+
+    out = tmp_path / "x.npy"
+    result = invoke("render", badtargets.VICTIM, "--targets", "badtargets:Refuse", "-o",
+                    str(out))
+    assert result.exit_code == 1, result.output
+    assert f"not-supported on badtargets:Refuse: {badtargets.NOT_SUPPORTED_REASON}" in \
+        result.stderr
+    assert "failed" not in result.output
+    assert f"0 files: {out} was not written (not supported)" in result.stdout
+    assert not out.exists()
+
+
+@needs_pipeline
+def test_render_gl_fixed_function_refuses_phong(tmp_path: Path) -> None:
+    """The real target: fixed-function GL has no per-fragment lighting (GL 2.1 §2.14.1)."""
+    out = tmp_path / "x.png"
+    proc = _run("renderconf", "render", NEEDS_PHONG, "--targets", "gl-fixed-function", "-o",
+                str(out))
+    if "not available here" in proc.stderr or "cannot be loaded" in proc.stderr:
+        pytest.skip(proc.stderr.strip())
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "not-supported on gl-fixed-function: needs per-fragment-lighting" in proc.stderr
+    assert not out.exists()
 
 
 # --- render with the real reference --------------------------------------------------------

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -98,6 +99,56 @@ def test_a_failing_target_exits_1_and_says_what_failed(tmp_path: Path) -> None:
     assert [(r.case_id, r.target, r.verdict) for r in the_run.results] == [
         (TWO[0], "reference", "pass"), (TWO[0], "badtargets:Shift", "fail"),
         (TWO[1], "reference", "pass"), (TWO[1], "badtargets:Shift", "fail")]
+    # stderr is no terminal: a line per finished case × target, with the counts so far
+    lines = progress_lines(p.stderr)
+    assert [(k, n) for k, n, *_ in lines] == [("1", "4"), ("2", "4"), ("3", "4"), ("4", "4")]
+    assert sorted((case, target, verdict) for *_, verdict, case, target, _ in lines) == \
+        sorted((r.case_id, r.target, r.verdict) for r in the_run.results)
+    assert lines[-1][-1] == "pass 2, fail 2"
+
+
+#: ``[ k/n] verdict  case @ target  (counts)``: the line a run prints per result
+PROGRESS_LINE = re.compile(r"^\[ *(\d+)/(\d+)\] (\S+) +(\S+) @ (\S+)  \((.*)\)$")
+
+
+def progress_lines(stderr: str) -> list[tuple[str, ...]]:
+    """The progress lines of ``stderr``: (k, n, verdict, case, target, counts) each."""
+    return [m.groups() for m in map(PROGRESS_LINE.match, stderr.splitlines()) if m]
+
+
+def test_quiet_and_verbose_progress(tmp_path: Path) -> None:
+    """-q: no progress lines, the summary only; -v: each result's reason under its line."""
+    quiet = renderconf("run", badtargets.VICTIM, "--targets", "badtargets:Shift", "-q", "-o",
+                       str(tmp_path / "q"), cwd=tmp_path)
+    assert quiet.returncode == 1, quiet.stdout + quiet.stderr
+    assert progress_lines(quiet.stderr) == [] and "badtargets:Shift" not in quiet.stderr
+    assert table_row(quiet.stdout, "badtargets:Shift") == ["0", "0", "1", "0", "0"]
+    verbose = renderconf("run", badtargets.VICTIM, "--targets", "badtargets:Shift", "-v",
+                         "-o", str(tmp_path / "v"), cwd=tmp_path)
+    lines = verbose.stderr.splitlines()
+    at = next(i for i, line in enumerate(lines) if PROGRESS_LINE.match(line))
+    reason = Run.load(tmp_path / "v" / "results.json").results[0].reason
+    assert progress_lines(lines[at])[0][2:5] == ("fail", badtargets.VICTIM, "badtargets:Shift")
+    assert lines[at + 1] == f"    {reason}" and "pixels" in reason
+
+
+def test_the_runner_says_when_each_case_starts(tmp_path: Path) -> None:
+    """The ``started`` hook: called in this process before each case × target's result,
+    and ``ready`` with the targets left once the unavailable ones are dropped."""
+    from renderconf.running import runner
+
+    events: list[tuple[str, ...]] = []
+    cases = [e.case for e in find_entries(TWO)]
+    options = runner.RunOptions(
+        targets=["reference", "badtargets:Unavailable"], out=tmp_path / "r",
+        only_available=True, diagnose=False,
+        started=lambda case_id, target: events.append(("started", case_id, target)),
+        ready=lambda targets: events.append(("ready", *targets)))
+    runner.run(cases, options,
+               progress=lambda r: events.append(("finished", r.case_id, r.target)))
+    assert events == [("ready", "reference"),
+                      ("started", TWO[0], "reference"), ("finished", TWO[0], "reference"),
+                      ("started", TWO[1], "reference"), ("finished", TWO[1], "reference")]
 
 
 def test_errors_exit_1(tmp_path: Path) -> None:
@@ -158,6 +209,15 @@ def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
         table, as_json = pool.map(lambda args: renderconf(*args, cwd=tmp_path),
                                   [("doctor",), ("doctor", "--json")])
     assert table.returncode == 0, table.stdout + table.stderr
+    # each target as it is probed: a line per target on stderr (no terminal), in order
+    names = [r["target"] for r in json.loads(as_json.stdout)][:-1]  # not external:COMMAND
+    for p in (table, as_json):
+        probed = [re.match(r"^\[ *\d+/\d+\] (?:available|unavailable) +(.+?): ", line)
+                  for line in p.stderr.splitlines()]
+        assert [m.group(1) for m in probed if m] == names, p.stderr
+    ref_line = next(line for line in table.stderr.splitlines() if "] available" in line
+                    and " reference: " in line)
+    assert ref_line.startswith(f"[1/{len(names)}]")
     row = next(line for line in table.stdout.splitlines()
                if line.strip("│ ").startswith("reference"))
     assert "yes" in row
