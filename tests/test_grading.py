@@ -7,9 +7,12 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 import threading
 import time
+import tomllib
+from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +20,7 @@ import gltargets
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from test_report_browser import _open, context  # noqa: F401  (the browser fixture)
 
 from renderconf import grading
 from renderconf.cli import _Group, cli
@@ -128,8 +132,8 @@ def test_the_score_sheet_is_its_template_with_every_text_escaped() -> None:
     assert html.startswith("<!DOCTYPE html>") and "<h2>Judging</h2>" in html
     assert "<script" not in html
     # the page title (name and rubric title), the heading, the name, the error, the case's
-    # title and its reason
-    assert html.count("&lt;script&gt;alert(1)&lt;/script&gt;") == 7
+    # title and its reason, in the summary and in the stage's table
+    assert html.count("&lt;script&gt;alert(1)&lt;/script&gt;") == 9
 
 
 def test_rubric_patterns_that_name_no_case_are_refused() -> None:
@@ -1135,3 +1139,237 @@ def test_grading_reads_the_findings_of_the_submissions_run(tmp_path: Path,
     old = tmp_path / "old.json"
     old.write_text(json.dumps({"schema": "renderconf.results/1", "run": {}, "results": []}))
     assert grade.run_findings(old) == [] and grade.run_findings(tmp_path / "none") == []
+
+
+# --------------------------------------------------------------------------------------
+# What a teaching assistant reads: the summary, the gradebook's columns, rounding, and
+# why the maximum is what it is
+# --------------------------------------------------------------------------------------
+
+class _Summary(HTMLParser):
+    """The score sheet's ``#summary`` section: for each ``data-case`` element in it, its
+    class, its whole text (``all``) and the text of each classed element inside it
+    (``reason``, ``why``, …), whitespace collapsed."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.inside = False
+        self.stack: list[tuple[str, int]] = []  # (class, where its text starts)
+        self.cases: dict[str, dict[str, str]] = {}
+        self.case = ""
+        self.text: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if a.get("id") == "summary":
+            self.inside = True
+        elif self.inside:
+            if "data-case" in a:
+                self.case, self.text = a["data-case"] or "", []
+                self.cases[self.case] = {"class": a.get("class") or ""}
+            self.stack.append((a.get("class") or "", len(self.text)))
+
+    def handle_endtag(self, tag: str) -> None:
+        if not self.stack:
+            self.inside = self.inside and tag != "section"
+            return
+        cls, begin = self.stack.pop()
+        if self.case and cls:
+            self.cases[self.case][cls] = " ".join("".join(self.text[begin:]).split())
+        if tag == "li" and self.case:
+            self.cases[self.case]["all"] = " ".join("".join(self.text).split())
+            self.case = ""
+
+    def handle_data(self, data: str) -> None:
+        if self.case:
+            self.text.append(data)
+
+
+def _summary(path: Path) -> dict[str, dict[str, str]]:
+    parser = _Summary()
+    parser.feed(path.read_text(encoding="utf-8"))
+    return parser.cases
+
+
+def _why(case_id: str) -> str:
+    """A library case's ``why``, read from its TOML file (not through the case model),
+    whitespace collapsed as a browser shows it."""
+    source = next(e.source for e in find_entries([case_id]))
+    return " ".join(tomllib.loads(Path(source).read_text())["case"]["why"].split())
+
+
+def _run_results(folder: Path) -> dict[str, dict[str, Any]]:
+    """The submission's own run (report/results.json), by case id."""
+    document = json.loads((folder / "report" / "results.json").read_text())
+    return {r["case_id"]: r for r in document["results"]}
+
+
+@pytest.mark.gl
+def test_the_score_sheet_summary_lists_exactly_the_failing_cases_with_their_why(
+        graded: dict[str, Any]) -> None:
+    folder = graded["out"] / "nospec"
+    run = _run_results(folder)
+    failing = sorted(k for k, r in run.items() if r["verdict"] in ("fail", "error"))
+    assert failing == sorted(PHONG)  # what the run itself says failed
+    summary = _summary(folder / "score.html")
+    lost = {k: v for k, v in summary.items() if v["class"] == "lost"}
+    assert sorted(lost) == sorted([*PHONG, HIDDEN_ID])
+    for case_id in PHONG:
+        entry = lost[case_id]
+        assert entry["why"] == f"What it tests: {_why(case_id)}"
+        assert entry["reason"] == " ".join(run[case_id]["failures"][0].split())
+        worth = 5 if case_id == "shade.phong.multiple_lights" else 2  # the rubric above
+        assert f"fail, 0 of {worth} points." in " ".join(entry["all"].split())
+    # the hidden case: named, never explained
+    assert "why" not in lost[HIDDEN_ID] and "reason" not in lost[HIDDEN_ID]
+    assert "A hidden case: no details." in lost[HIDDEN_ID]["all"]
+    assert SECRET not in (folder / "score.html").read_text()
+    # a submission that lost nothing says so; its summary names only the excluded case
+    good = _summary(graded["out"] / "good" / "score.html")
+    assert list(good) == [UNLIT] and good[UNLIT]["class"] == ""
+    assert 'id="nothing-failed"' in (graded["out"] / "good" / "score.html").read_text()
+
+
+@pytest.mark.gl
+def test_the_maximum_is_explained_by_the_excluded_cases(graded: dict[str, Any]) -> None:
+    # by hand: shading 3 × 2 + 5 (phong) + 2 (lambert) + 2 (hidden) = 15; the unlit
+    # case's file sets no [grading] points, so 1: 16 with nothing excluded
+    assert "points" not in tomllib.loads(Path(next(
+        e.source for e in find_entries([UNLIT]))).read_text()).get("grading", {})
+    folder = graded["out"] / "good"
+    html = (folder / "score.html").read_text()
+    sentence = html[html.index('<p id="maximum">'):]
+    assert sentence.startswith('<p id="maximum">Maximum 15 of 16: 1 case excluded (not '
+                               "supported by what the submission could render")
+    reason = _run_results(folder)[UNLIT]["reason"]
+    assert _run_results(folder)[UNLIT]["verdict"] == "not-supported" and reason
+    assert _summary(folder / "score.html")[UNLIT]["all"].split() == (
+        f"{UNLIT} ({_cases([UNLIT])[0].case.title}): {reason}").split()
+    score = graded["scores"]["good"]
+    assert (score["max_score"], score["rubric_max_score"], score["excluded"]) == \
+        (15, 16, [UNLIT])
+    assert score["maximum"].startswith("maximum 15 of 16: 1 case excluded (")
+    assert score["maximum"].endswith(f"): {UNLIT}")
+    assert graded["scores"]["empty"]["maximum"] == "maximum 16 (no case excluded)"
+
+
+@pytest.mark.gl
+def test_the_gradebook_names_the_failing_cases_per_stage_and_the_maximum(
+        graded: dict[str, Any]) -> None:
+    with open(graded["out"] / "gradebook.csv", newline="") as f:
+        rows = {r["submission"]: r for r in csv.DictReader(f)}
+    nospec, good = rows["nospec"], rows["good"]
+    # the visible failures as the run says them, then the hidden case (graded apart)
+    run = _run_results(graded["out"] / "nospec")
+    visible = [k for k in SELECTION if run[k]["verdict"] == "fail"]
+    assert nospec["failing cases"].split() == [*sorted(visible), HIDDEN_ID]
+    assert nospec["shading failing"] == nospec["failing cases"]
+    assert nospec["rasterization failing"] == ""
+    assert (nospec["shading"], nospec["shading max"]) == ("2", "15")
+    assert (nospec["max_score"], nospec["rubric max"]) == ("15", "16")
+    assert nospec["maximum"] == graded["scores"]["nospec"]["maximum"]
+    assert nospec["maximum"].startswith("maximum 15 of 16: 1 case excluded (")
+    assert good["failing cases"] == "" and good["shading failing"] == ""
+    # nothing excluded without a result: every case of an empty folder is an error
+    assert rows["empty"]["maximum"] == "maximum 16 (no case excluded)"
+    assert rows["empty"]["rasterization failing"] == UNLIT
+
+
+@pytest.mark.gl
+def test_the_summary_is_visible_at_the_top_of_the_sheet_in_a_browser(
+        graded: dict[str, Any], context: Any) -> None:  # noqa: F811
+    o = _open(context, graded["out"] / "nospec" / "score.html")
+    summary = o.page.locator("#summary")
+    assert summary.is_visible()
+    box = summary.bounding_box()
+    assert box is not None and box["y"] < 1000  # in the first screenful
+    # before the detail: the Judging section and the stage tables come after it
+    assert box["y"] < o.page.locator("#judging").bounding_box()["y"]
+    lost = o.page.locator("#summary li.lost")
+    assert lost.count() == len(PHONG) + 1
+    assert all(lost.nth(i).is_visible() for i in range(lost.count()))
+    first = o.page.locator(f'#summary li.lost[data-case="{PHONG[0]}"] .why')
+    assert first.is_visible() and first.inner_text().startswith("What it tests: ")
+    assert o.problems == [] and o.dialogs == []
+    o.page.close()
+
+
+def test_round_to_is_validated_like_the_other_keys() -> None:
+    for text, got in (("0", "0"), ("'0.5'", "'0.5'"), ("1e-9", "1e-09"), ("true", "True")):
+        problems = dict(_problems(f"[rubric]\nround_to = {text}"))
+        assert problems == {"rubric.round_to": "expected a step > 0 such as 1, 0.5 or 0.01 "
+                                               f"(at least 1e-06), got {got}"}
+    assert grading.parse_rubric({"rubric": {"round_to": 0.5}}).step == 0.5
+    assert grading.Rubric().step == 0.01  # two decimals unless the rubric says
+
+
+def test_shares_of_a_total_add_up_after_rounding() -> None:
+    # 30 points over 7 equal cases at 0.01: 30/7 = 4.2857…, so 428 hundredths each (2996)
+    # and 4 hundredths left over, one each to the first four (equal remainders)
+    assert grading.rubric.apportion([30 / 7] * 7) == [4.29] * 4 + [4.28] * 3
+    # at 0.5: 10/3 = 6.67 halves each: 6 + 6 + 6 = 18 of 20, the first two get one more
+    assert grading.rubric.apportion([10 / 3] * 3, 0.5) == [3.5, 3.5, 3.0]
+    assert grading.round_points(10.1842, 0.5) == 10.0
+    assert grading.round_points(10.25, 0.5) == 10.5  # halves away from zero
+    assert grading.round_points(0.1 + 0.2, 0.1) == 0.3  # no binary residue
+    assert grading.points_text(15.0) == "15" and grading.points_text(7.5) == "7.5"
+
+
+def _numbers(data: Any, keys: set[str]) -> list[float]:
+    """Every number under one of ``keys`` anywhere in a JSON document."""
+    out: list[float] = []
+    todo = [data]
+    while todo:
+        value = todo.pop()
+        if isinstance(value, dict):
+            out += [v for k, v in value.items() if k in keys and isinstance(v, (int, float))
+                    and not isinstance(v, bool)]
+            todo += list(value.values())
+        elif isinstance(value, list):
+            todo += value
+    return out
+
+
+def test_a_rubric_with_round_to_half_writes_only_halves(tmp_path: Path) -> None:
+    """Three shading cases share a total of 10 and a rasterization case is worth 1, at
+    ``round_to = 0.5``. By hand: the shares are 10/3 each, apportioned 3.5, 3.5, 3 (they
+    add up to 10); the pass earns 3.5; the warn one missed must pixel of 4 allowed
+    (t = 0.25, credit 1 − 0.5 · 0.25 = 0.875) earns 0.875 × 3.5 = 3.0625 → 3; the fail 0;
+    the rasterization warn 0.875 × 1 → 1. Total 3.5 + 3 + 0 + 1 = 7.5 of 10 + 1 = 11."""
+    rubric = grading.parse_rubric({"rubric": {"round_to": 0.5},
+                                   "stages": {"shading": {"total": 10}}}, "r.toml")
+    ids = [LAMBERT, PHONG[0], PHONG[1], UNLIT]
+    cases = _cases(ids)
+    missed = [Check("coverage.missed_must", 1, 0, False, "strict", ""),
+              Check("coverage.missed_must", 1, 4, True, "weak", "")]
+    verdicts = {LAMBERT: "pass", PHONG[0]: "warn", PHONG[1]: "fail", UNLIT: "warn"}
+    results = {c.id: Result(c.id, "t", c.stage, c.case.title, verdicts[c.id],
+                            reason="r", checks=missed if verdicts[c.id] == "warn" else [])
+               for c in cases}
+    parts = grading.score_results(rubric, cases, results)
+    score = grading.submission_score(rubric, cases, parts, "ann", "command")
+    by_id = {s.case_id: (s.points, s.max_points) for s in parts}
+    shares = dict(zip([c.id for c in cases if c.stage == "shading"], [3.5, 3.5, 3.0],
+                      strict=True))
+    assert by_id[LAMBERT] == (3.5, shares[LAMBERT]) and by_id[UNLIT] == (1.0, 1.0)
+    assert by_id[PHONG[0]] == (3.0, shares[PHONG[0]]) and by_id[PHONG[1]][0] == 0
+    assert (score.score, score.max_score) == (7.5, 11.0)
+    exports.write_submission_outputs(score, tmp_path / "ann", rubric)
+    grading.write_gradebook([score], tmp_path / "gradebook.csv")
+    values = _numbers(json.loads((tmp_path / "ann" / "score.json").read_text()),
+                      {"points", "max_points", "score", "max_score", "rubric_max_score"})
+    values += _numbers(json.loads((tmp_path / "ann" / "results.json").read_text()),
+                       {"score", "max_score"})
+    with open(tmp_path / "gradebook.csv", newline="") as f:
+        row = next(csv.DictReader(f))
+    values += [float(row[k]) for k in ("score", "max_score", "rubric max", "shading",
+                                       "shading max", "rasterization", "rasterization max")]
+    html = (tmp_path / "ann" / "score.html").read_text()
+    cells = re.findall(r'<td class="n">([0-9.]+) / ([0-9.]+)', html)
+    values += [float(x) for pair in cells for x in pair]
+    values += [float(x) for x in re.findall(r"([0-9.]+) of [0-9.]+ points", html)]
+    assert len(cells) == 4 and len(values) > 40
+    assert all(v * 2 == int(v * 2) for v in values), sorted(set(values))
+    # the totals are the sums of the parts the sheet shows
+    assert (row["score"], row["shading"], row["rasterization"]) == ("7.5", "6.5", "1")
+    assert "multiples of 0.5; each total is the sum" in html

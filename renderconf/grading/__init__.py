@@ -15,7 +15,9 @@ One concept a module:
 - :mod:`~renderconf.grading.selection` — the library cases graded and the hidden cases.
 - :mod:`~renderconf.grading.build` — a command submission's working copy and its build,
   in the sandbox, sealed before its renders.
-- :mod:`~renderconf.grading.scoring` — each case's points from its result.
+- :mod:`~renderconf.grading.scoring` — each case's points from its result, every value
+  rounded to the rubric's ``round_to`` (:func:`round_points`; totals are sums of the
+  rounded parts), and why the maximum is what it is.
 - :mod:`~renderconf.grading.grade` — :func:`grade_submission` (its build, one run of the
   visible cases and one of the hidden cases, its outputs) and :func:`grade_all` (every
   submission of a folder, ``jobs`` at a time; a broken submission, or a crash while
@@ -40,8 +42,20 @@ from renderconf.grading.exports import (
     write_gradebook,
 )
 from renderconf.grading.grade import GradeOptions, grade_all, grade_submission
-from renderconf.grading.rubric import Rubric, RubricError, load_rubric, parse_rubric
-from renderconf.grading.scoring import CaseScore, SubmissionScore, score_results
+from renderconf.grading.rubric import (
+    Rubric,
+    RubricError,
+    load_rubric,
+    parse_rubric,
+    points_text,
+    round_points,
+)
+from renderconf.grading.scoring import (
+    CaseScore,
+    SubmissionScore,
+    score_results,
+    submission_score,
+)
 from renderconf.grading.selection import load_hidden_cases, select_cases
 from renderconf.grading.submission import Submission, find_submissions, load_submission
 
@@ -62,8 +76,11 @@ __all__ = [
     "load_rubric",
     "load_submission",
     "parse_rubric",
+    "points_text",
+    "round_points",
     "score_results",
     "score_sheet",
     "select_cases",
+    "submission_score",
     "write_gradebook",
 ]

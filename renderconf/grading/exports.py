@@ -10,6 +10,12 @@ Each file carries the submission's likely causes (its run's findings, docs/diagn
 with the points each costs: score.json as ``findings``, Gradescope's results.json in its
 summary and its ``extra_data``, the score sheet as a section of its own, the gradebook as
 its "likely causes" column; a visible case says the mistake its frame matches.
+
+Every point value is written as scoring rounded it (a multiple of the rubric's
+``round_to``, :func:`points_text` for people); each file says why the maximum is what it
+is (:meth:`SubmissionScore.maximum_text`) and which cases failed; the score sheet opens
+with a summary of them in words, stage by stage: title, verdict, points lost, reason, the
+case's ``why`` and its likely cause.
 """
 
 from __future__ import annotations
@@ -23,8 +29,8 @@ from renderconf.model.case import STAGES
 from renderconf.reports.causes import TOP, cause_lines, confidence_text
 from renderconf.running.results import VERDICTS, write_json
 
-from .rubric import Rubric
-from .scoring import SubmissionScore, round_points
+from .rubric import Rubric, points_text
+from .scoring import CaseScore, SubmissionScore, round_points
 
 #: The folder of the hidden cases' reports, beside the submissions' folders.
 HIDDEN_FOLDER = "_hidden"
@@ -53,7 +59,8 @@ def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
         test: dict[str, Any] = {
             "name": (f"[hidden] {c.case_id}: {c.title}" if c.hidden
                      else f"{c.case_id}: {c.title}"),
-            "score": round_points(c.points), "max_score": round_points(c.max_points),
+            "score": round_points(c.points, score.step),
+            "max_score": round_points(c.max_points, score.step),
             "visibility": rubric.gradescope.hidden_visibility if c.hidden else "visible",
             "tags": [c.stage] + (["hidden"] if c.hidden else []),
         }
@@ -73,15 +80,20 @@ def gradescope(score: SubmissionScore, rubric: Rubric) -> dict[str, Any]:
                 lines.append(f"details and images: {c.page}")
             test["output"] = "\n".join(lines)
         tests.append(test)
-    return {"score": round_points(score.score), "max_score": round_points(score.max_score),
+    return {"score": round_points(score.score, score.step),
+            "max_score": round_points(score.max_score, score.step),
             "output": _gradescope_summary(score, rubric), "visibility": "visible",
             "stdout_visibility": "hidden", "execution_time": round(score.seconds, 1),
             "extra_data": {"findings": list(score.findings)}, "tests": tests}
 
 
 def _gradescope_summary(score: SubmissionScore, rubric: Rubric) -> str:
-    summary = [f"{rubric.title}: {round_points(score.score):g} / "
-               f"{round_points(score.max_score):g}", _counts_text(score)]
+    summary = [f"{rubric.title}: {points_text(score.score)} / "
+               f"{points_text(score.max_score)}", _counts_text(score),
+               _sentence(score.maximum_text())]
+    failing = score.failing()
+    if failing:
+        summary.append(f"Failing ({len(failing)}): {', '.join(c.case_id for c in failing)}")
     if score.error:
         summary.append(f"Your submission could not be graded: {score.error}")
     if score.grader_error:
@@ -94,6 +106,11 @@ def _gradescope_summary(score: SubmissionScore, rubric: Rubric) -> str:
                            f"{len(f['explains'])} case{'s' if len(f['explains']) != 1 else ''})")
             summary += [f"   {line}" for line in _what_to_do(f)]
     return "\n".join(summary)
+
+
+def _sentence(text: str) -> str:
+    """``text`` with its first letter a capital, the rest as it is."""
+    return text[:1].upper() + text[1:]
 
 
 def _cost(points: float) -> str:
@@ -126,21 +143,27 @@ def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
 
     env = jinja2.Environment(loader=jinja2.PackageLoader("renderconf.reports", "templates"),
                              autoescape=True, undefined=jinja2.StrictUndefined)
-    by_stage = [(s, [c for c in score.cases if c.stage == s]) for s in STAGES
-                if any(c.stage == s for c in score.cases)]
     return env.get_template(SCORE_SHEET_TEMPLATE).render(
         precision=_precision_text(score.judging), claimed=_claims_text(score.judging),
         isolation=score.judging.get("isolation", ""),
         source=_source, name=score.name, kind=score.kind, title=rubric.title,
-        score=f"{round_points(score.score):g}",
-        max_score=f"{round_points(score.max_score):g}", counts=_counts_text(score),
+        score=points_text(score.score), max_score=points_text(score.max_score),
+        counts=_counts_text(score), pts=points_text, step=score.step,
+        maximum=_sentence(score.maximum_text(ids=False)), excluded=score.excluded(),
+        failing=[(s, score.stages()[s], rows) for s, rows in _by_stage(score.failing())],
         error=score.error, grader_error=bool(score.grader_error),
         report=any(not c.hidden for c in score.cases), verdicts=VERDICTS,
         findings=[{**f, "cost": _cost(f["points"]), "what": _what_to_do(f),
                    "confidence_text": confidence_text(f["confidence"]),
                    "pages": {c.case_id: c.page for c in score.cases
                              if c.case_id in f["explains"]}} for f in score.findings],
-        stages=score.stages(), by_stage=by_stage, rubric_name=Path(rubric.file).name)
+        stages=score.stages(), by_stage=_by_stage(score.cases),
+        rubric_name=Path(rubric.file).name)
+
+
+def _by_stage(cases: Sequence[CaseScore]) -> list[tuple[str, list[CaseScore]]]:
+    """``cases`` grouped by stage, in the pipeline's order; stages without one left out."""
+    return [(s, mine) for s in STAGES if (mine := [c for c in cases if c.stage == s])]
 
 
 def _source(judged_by: str) -> str:
@@ -176,24 +199,29 @@ def _claims_text(judging: Mapping[str, Any]) -> str:
 # --- the gradebook ------------------------------------------------------------------------
 
 def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[list[Any]]]:
-    """The gradebook's header and one row per submission: its score, percent, points per
-    stage, cases per verdict, its problem and the seconds it took."""
+    """The gradebook's header and one row per submission: its score, maximum, the rubric's
+    maximum and percent, points per stage, cases per verdict, the failing cases' ids
+    (space-separated) overall and per stage, why the maximum is what it is, its likely
+    causes, its problem and the seconds it took. Points as :func:`points_text` writes
+    them."""
     stages = [s for s in STAGES if any(c.stage == s for sc in scores for c in sc.cases)]
-    header = ["submission", "kind", "score", "max_score", "percent"]
+    header = ["submission", "kind", "score", "max_score", "rubric max", "percent"]
     for s in stages:
-        header += [s, f"{s} max"]
-    header += [*VERDICTS, "likely causes", "problem", "seconds"]
+        header += [s, f"{s} max", f"{s} failing"]
+    header += [*VERDICTS, "failing cases", "maximum", "likely causes", "problem", "seconds"]
     rows = []
     for sc in scores:
         st = sc.stages()
         pct = 100.0 * sc.score / sc.max_score if sc.max_score > 0 else 0.0
-        row: list[Any] = [sc.name, sc.kind, f"{round_points(sc.score):g}",
-                          f"{round_points(sc.max_score):g}", f"{pct:.1f}"]
+        row: list[Any] = [sc.name, sc.kind, points_text(sc.score), points_text(sc.max_score),
+                          points_text(sc.rubric_max), f"{pct:.1f}"]
         for s in stages:
-            row += [f"{st[s]['score']:g}", f"{st[s]['max_score']:g}"] if s in st else ["", ""]
+            row += [points_text(st[s]["score"]), points_text(st[s]["max_score"]),
+                    " ".join(st[s]["failing"])] if s in st else ["", "", ""]
         counts = sc.counts()
-        row += [counts[v] for v in VERDICTS] + [_causes_cell(sc), _problem(sc),
-                                                 f"{sc.seconds:.1f}"]
+        row += [counts[v] for v in VERDICTS] + [
+            " ".join(c.case_id for c in sc.failing()), sc.maximum_text(), _causes_cell(sc),
+            _problem(sc), f"{sc.seconds:.1f}"]
         rows.append(row)
     return header, rows
 
@@ -205,7 +233,7 @@ def _causes_cell(sc: SubmissionScore, top: int = TOP) -> str:
 
 
 def _signed(points: float) -> str:
-    return f"\u2212{round_points(points):g}" if points > 0 else "0"
+    return f"\u2212{points_text(points)}" if points > 0 else "0"
 
 
 def _problem(sc: SubmissionScore) -> str:

@@ -38,7 +38,7 @@ from .exports import (
     write_submission_outputs,
 )
 from .rubric import Rubric
-from .scoring import SubmissionScore, likely_causes, score_results
+from .scoring import SubmissionScore, likely_causes, score_results, submission_score
 from .submission import SUBMISSION_FILE, Submission, declined_cases, load_submission
 
 #: progress(submission name, the result of one case)
@@ -56,6 +56,8 @@ class GradeOptions:
     #: folders a command submission's program must not see (the output folder, the
     #: hidden cases, the other submissions); the output folder is always among them
     hide: list[Path] = field(default_factory=list)
+    #: called with (submission name, case id) as one of its cases starts rendering
+    started: Callable[[str, str], None] | None = None
 
 
 # --- one submission -------------------------------------------------------------------
@@ -93,12 +95,11 @@ def grade_submission(sub: Submission, cases: Sequence[Case], hidden: Sequence[Ca
         page = Path("report") / "cases" / _case_page(s.case_id)
         if not s.hidden and (student / page).is_file():
             s.page = page.as_posix()
-    result = SubmissionScore(sub.name, sub.kind, sum(s.points for s in scores),
-                             sum(s.max_points for s in scores), scores, error=failure,
-                             seconds=time.perf_counter() - t0, judging=judging,
-                             findings=likely_causes(
-                                 run_findings(student / "report" / "results.json"),
-                                 sub.target, scores))
+    result = submission_score(rubric, [*cases, *hidden], scores, sub.name, sub.kind,
+                              error=failure, seconds=time.perf_counter() - t0,
+                              judging=judging, findings=likely_causes(
+                                  run_findings(student / "report" / "results.json"),
+                                  sub.target, scores, rubric.step))
     write_submission_outputs(result, student, rubric)
     return result
 
@@ -197,11 +198,19 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
             targets=[sub.target], out=folder, timeout_s=timeout_s,
             argv=["renderconf", "grade", sub.name],
             target_options={sub.target: _target_options(sub, options)},
-            references=references)
+            references=references, started=_started(sub, options))
         the_run = runner.run(cases, run_options,
                              progress=(lambda r: progress(sub.name, r)) if progress else None)
     reports.write_all(folder)
     return {r.case_id: r for r in the_run.results}
+
+
+def _started(sub: Submission, options: GradeOptions) -> Callable[[str, str], None] | None:
+    """The run's ``started`` hook for ``sub``: :attr:`GradeOptions.started` with its name."""
+    hook = options.started
+    if hook is None:
+        return None
+    return lambda case_id, target: hook(sub.name, case_id)
 
 
 def _error_run(cases: Sequence[Case], target: str, reason: str, log: str = "") -> Run:
@@ -284,9 +293,9 @@ def _grade_or_zero(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case
         c.id: Result(c.id, sub.target, c.stage, c.case.title, "error",
                      reason="the grader failed") for c in (*cases, *hidden)},
         hidden={c.id for c in hidden})
-    score = SubmissionScore(sub.name, sub.kind, 0.0, sum(z.max_points for z in zero), zero,
-                            error=sub.error, grader_error=trace,
-                            seconds=time.perf_counter() - t0)
+    score = submission_score(rubric, [*cases, *hidden], zero, sub.name, sub.kind,
+                             error=sub.error, grader_error=trace,
+                             seconds=time.perf_counter() - t0)
     with contextlib.suppress(Exception):
         write_submission_outputs(score, options.out / sub.name, rubric)
     secret = options.out / HIDDEN_FOLDER / sub.name

@@ -5,7 +5,7 @@ A rubric is one TOML file, read into :class:`Rubric` like a case file into its m
 infinity, every problem as ``file: key: what was expected`` (:class:`RubricError`)::
 
     [rubric]         title, cases (the library cases graded), not_supported, warn,
-                     warn_floor, judged_as
+                     warn_floor, judged_as, round_to (the points' step)
     [stages]         STAGE = points per case, or {points, total, judged_as}
     [[cases]]        match (an id or a glob) with points, judged_as, or both
     [gradescope]     hidden_visibility
@@ -19,7 +19,9 @@ grader's decision, never the submission's.
 from __future__ import annotations
 
 import fnmatch
+import math
 from collections.abc import Iterable, Mapping, Sequence
+from decimal import ROUND_FLOOR, ROUND_HALF_UP, Decimal
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -60,6 +62,10 @@ GRADESCOPE_VISIBILITY = ("visible", "hidden", "after_due_date", "after_published
 #: ``[precision]``: the reference's own (8 subpixel bits, the left-bottom tie rule).
 DEFAULT_SUBPIXEL_CHOICES: tuple[int | str, ...] = (DEFAULT_SUBPIXEL_BITS,)
 DEFAULT_TIE_CHOICES: tuple[str, ...] = (DEFAULT_TIE_RULE,)
+#: The step points are rounded to when the rubric has no ``round_to``: two decimals.
+DEFAULT_STEP = 0.01
+#: The finest step a rubric may set (points are written with at most 6 decimals).
+FINEST_STEP = 1e-6
 
 
 class RubricError(CaseError):
@@ -70,6 +76,9 @@ class RubricError(CaseError):
 
 Points = Annotated[float, rule("expected a number ≥ 0",
                                lambda v: is_number(v) and v >= 0, float)]
+Step = Annotated[float, rule(
+    f"expected a step > 0 such as 1, 0.5 or 0.01 (at least {FINEST_STEP:g})",
+    lambda v: is_number(v) and v >= FINEST_STEP, float)]
 Fraction = Annotated[float, rule("expected a fraction in [0, 1]",
                                  lambda v: is_number(v) and 0 <= v <= 1, float)]
 Profile = Annotated[str, one_of(f"expected a profile: one of {', '.join(PROFILES)}", PROFILES)]
@@ -116,6 +125,8 @@ class Head(Strict):
     #: the profile every case is judged with unless a stage or case entry says otherwise;
     #: None: each case file's own
     judged_as: Profile | None = None
+    #: every point value is a multiple of this (:func:`round_points`)
+    round_to: Step = DEFAULT_STEP
 
 
 class StageRule(Strict):
@@ -185,6 +196,53 @@ def matches(pattern: str, case_id: str) -> bool:
     return pattern == case_id or fnmatch.fnmatchcase(case_id, pattern)
 
 
+# --- rounding -----------------------------------------------------------------------------
+
+def _units(x: float, step: float) -> Decimal:
+    """``x / step`` exactly as the decimal numbers they are written as (``0.1`` is 1/10,
+    not the binary double nearest it)."""
+    return Decimal(repr(float(x))) / Decimal(repr(float(step)))
+
+
+def _times(n: Decimal | int, step: float) -> float:
+    """``n · step`` as a float with no binary residue (3 × 0.1 is 0.3)."""
+    return float(Decimal(n) * Decimal(repr(float(step))))
+
+
+def round_points(x: float, step: float = DEFAULT_STEP) -> float:
+    """The one rounding of points: ``x`` to the nearest multiple of ``step``, halves away
+    from zero (``round_to = 0.5``: 10.1842 → 10, 10.25 → 10.5)."""
+    return _times(_units(x, step).quantize(Decimal(1), rounding=ROUND_HALF_UP), step)
+
+
+def sum_points(values: Iterable[float], step: float = DEFAULT_STEP) -> float:
+    """A total as the sheets show it: the sum of the rounded parts (each a multiple of
+    ``step``, so the sum is one too: the rounding only drops binary residue)."""
+    return round_points(math.fsum(round_points(v, step) for v in values), step)
+
+
+def points_text(x: float) -> str:
+    """Points for people: a rounded value without trailing zeros (``15``, ``7.5``,
+    ``1.25``)."""
+    text = f"{float(x):.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text
+
+
+def apportion(shares: Sequence[float], step: float = DEFAULT_STEP) -> list[float]:
+    """Shares rounded to multiples of ``step`` that add up to their rounded sum (Hamilton's
+    largest-remainder method): each share is first rounded down; the steps left over
+    go one each to the largest remainders (the earlier share first on a tie). A stage's
+    ``total = 30`` shared by 7 cases at ``round_to = 0.01`` is 4.29 × 2 + 4.28 × 5 = 30,
+    not 7 × 4.29 = 30.03."""
+    units = [_units(s, step) for s in shares]
+    floors = [int(u.to_integral_value(rounding=ROUND_FLOOR)) for u in units]
+    left = int(sum(units).quantize(Decimal(1), rounding=ROUND_HALF_UP)) - sum(floors)
+    order = sorted(range(len(units)), key=lambda i: (-(units[i] - floors[i]), i))
+    for i in order[:max(0, left)]:
+        floors[i] += 1
+    return [_times(n, step) for n in floors]
+
+
 #: what a table of the rubric that is not a table should be
 _TABLES = {
     "stages": "expected a table: stage = points, or stage = {points = …, total = …, "
@@ -230,6 +288,11 @@ class Rubric(Strict):
     def title(self) -> str:
         return self.head.title
 
+    @property
+    def step(self) -> float:
+        """What every point value is a multiple of: ``[rubric] round_to``."""
+        return self.head.round_to
+
     def limits_for(self, asked: Mapping[str, Any]) -> dict[str, Any]:
         """The limits a submission that asks for ``asked`` runs with: each the smaller of
         what it asks and the rubric's (CPU time defaults to the wall time)."""
@@ -266,6 +329,20 @@ class Rubric(Strict):
             weight = sum(out[i] for i in ids)
             for i in ids:
                 out[i] = stage.total * out[i] / weight if weight > 0 else 0.0
+        return out
+
+    def max_points(self, cases: Sequence[Case], excluded: Iterable[str] = ()
+                   ) -> dict[str, float]:
+        """:meth:`points` rounded to the rubric's step: each case on its own, except the
+        cases of a stage with a ``total``, whose shares are :func:`apportion`-ed so that
+        they still add up to the total."""
+        raw = self.points(cases, excluded)
+        out = {i: round_points(p, self.step) for i, p in raw.items()}
+        for name, stage in self.stages.items():
+            if stage.total is not None:
+                ids = [c.id for c in cases if c.stage == name]
+                out.update(zip(ids, apportion([raw[i] for i in ids], self.step),
+                               strict=True))
         return out
 
     # --- judging --------------------------------------------------------------------
