@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import fcntl
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -369,17 +370,37 @@ def _case_summary(case: Case) -> dict[str, Any]:
             "format": case.output.format, "encoding": case.output.encoding}
 
 
+#: The roles of a result's arrays that come from the reference, not the target: the same
+#: for every target judged at the same precision, so a run stores each distinct one once.
+REFERENCE_ROLES = frozenset({"reference", "lo", "hi", "coverage", "value_mask",
+                             "reference_depth"})
+#: The folder of a case's arrays that holds the reference's, by content.
+SHARED_ARRAYS = "reference-arrays"
+
+
 def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.ndarray | None]
                 ) -> dict[str, str]:
-    """Write the arrays of one case × target as NPY (``arrays/<case>/<target>/<role>.npy``,
-    names through :func:`~renderconf.running.results.safe_name`); return role → relative path."""
-    folder = Path("arrays") / safe_name(case.id) / safe_name(target)
+    """Write the arrays of one case × target as NPY; return role → relative path.
+
+    The target's own arrays go to ``arrays/<case>/<target>/<role>.npy``; the reference's
+    (:data:`REFERENCE_ROLES`) to ``arrays/<case>/reference-arrays/<sha256>.npy``, named by
+    their content, so targets judged against the same reference share one file (names
+    through :func:`~renderconf.running.results.safe_name`)."""
+    case_folder = Path("arrays") / safe_name(case.id)
     out = {}
     for role, array in arrays.items():
         if array is None:
             continue
-        rel = folder / f"{safe_name(role)}.npy"
-        data = np.asarray(array)
+        data = np.ascontiguousarray(array)
+        if role in REFERENCE_ROLES:
+            digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode()
+                                    + data.tobytes()).hexdigest()[:24]
+            rel = case_folder / SHARED_ARRAYS / f"{digest}.npy"
+            if (run_dir / rel).is_file():
+                out[role] = rel.as_posix()
+                continue
+        else:
+            rel = case_folder / safe_name(target) / f"{safe_name(role)}.npy"
         write_atomic(run_dir / rel, lambda f, data=data: np.save(f, data))
         out[role] = rel.as_posix()
     return out
