@@ -550,7 +550,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     if not the_run.results:
         click.echo("no result: no target could run a case", err=True)
         click.get_current_context().exit(EXIT_RENDER_FAILED)
-    bad = [r for r in the_run.results if r.verdict in ("fail", "error") and not r.informative]
+    bad = [r for r in the_run.results if r.gates]
     if against:
         _baseline_summary(against, str(baseline_path))
         bad = against.gating(fail_on_fixed)

@@ -26,10 +26,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from renderconf.running.results import VERDICT_ORDER, Result
-
-#: The verdicts that fail a run when they gate.
-FAILING = ("fail", "error")
+from renderconf.running.results import FAILING, VERDICT_ORDER, Result
 
 
 @dataclass(frozen=True)
@@ -60,7 +57,7 @@ def standing(r: Result) -> Standing:
             return Standing("known", f"known {v}", False)
         if r.baseline == "flaky":
             return Standing("flaky", "flaky", False)
-        return Standing(v, f"{v} (new)" if r.baseline == "new" else v, True)
+        return Standing(v, f"{v} (new)" if r.baseline == "new" else v, r.gates)
     if v == "pass" and r.baseline == "fixed":
         return Standing("fixed", "pass (fixed)", False)
     if v == "warn" and r.informative:
@@ -68,14 +65,9 @@ def standing(r: Result) -> Standing:
     return Standing(v, v, False)
 
 
-def gates(r: Result) -> bool:
-    """Whether ``r`` counts against the run (:func:`standing`)."""
-    return standing(r).gates
-
-
 def failing_cases(results: Iterable[Result]) -> list[str]:
     """The cases, in order of first appearance, with at least one result that gates."""
-    return list(dict.fromkeys(r.case_id for r in results if gates(r)))
+    return list(dict.fromkeys(r.case_id for r in results if r.gates))
 
 
 def informative_target(results: Iterable[Result]) -> bool:

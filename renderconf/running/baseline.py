@@ -102,9 +102,8 @@ class BaselineReport:
     def gating(self, fail_on_fixed: bool = False) -> list[Result]:
         """The results that fail the run: new fails and errors (and, with
         ``fail_on_fixed``, fixed ones), informative targets' apart."""
-        bad = [r for r in self.new if r.verdict in ("fail", "error")]
-        bad += self.fixed if fail_on_fixed else []
-        return [r for r in bad if not r.informative]
+        bad = [r for r in self.new if r.gates]
+        return bad + [r for r in self.fixed if fail_on_fixed and not r.informative]
 
 
 # --- reading -----------------------------------------------------------------------------

@@ -24,6 +24,9 @@ from renderconf.judge.verdict import VERDICTS, Check, Verdict
 SCHEMA_ID = "renderconf.results/1"
 #: Display and sort order: what needs attention first.
 VERDICT_ORDER = {"error": 0, "fail": 1, "warn": 2, "not-supported": 3, "pass": 4}
+#: The verdicts that fail a run (unless the target is informative or a baseline expects
+#: them: :attr:`Result.gates`).
+FAILING = ("fail", "error")
 #: The mode of every file a run writes, whatever the umask: a report is there to be read.
 FILE_MODE = 0o644
 #: The mode of every folder a run makes, for the same reason.
@@ -66,6 +69,15 @@ class Result:
     #: "new" (a failure the baseline does not expect), "fixed" (the baseline expects a
     #: failure and the case passed)
     baseline: str = ""
+
+    @property
+    def gates(self) -> bool:
+        """Whether this result fails the run: a ``fail`` or ``error`` on a target whose
+        verdicts count (not :attr:`informative`) that no baseline expects (:attr:`baseline`
+        neither ``known`` nor ``flaky``). Exactly these make ``renderconf run`` exit 1;
+        reports word the others apart (docs/design.md §7)."""
+        return (self.verdict in FAILING and not self.informative
+                and self.baseline not in ("known", "flaky"))
 
     @classmethod
     def judged(cls, verdict: Verdict, **fields: Any) -> Result:
