@@ -12,13 +12,20 @@ about 15 MB (docs/design.md §7).
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from renderconf import reports
-from renderconf.model.library import find_entries
-from renderconf.running import runner
+# this folder holds scripts named as packages are (pyrender.py, mitsuba.py): the targets'
+# workers must import the packages, so the folder leaves the path they inherit
+HERE = Path(__file__).parent.resolve()
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
+
+from renderconf import reports  # noqa: E402  (after the path is set)
+from renderconf.model.library import find_entries  # noqa: E402
+from renderconf.running import runner  # noqa: E402
+from renderconf.running.results import ARRAY_SUFFIX  # noqa: E402
 
 TARGETS = "reference,moderngl,gl-fixed-function,pyrender,pyrender-pbr,mitsuba,mitsuba-path"
 
@@ -38,12 +45,13 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=21, help="how many cases (default 21)")
     ap.add_argument("--targets", default=TARGETS, help=f"comma-separated (default {TARGETS})")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--keep", type=Path, help="write the run here (a new folder) and keep it")
     args = ap.parse_args()
     entries = find_entries(["*"])
     step = max(1, len(entries) // args.cases)
     cases = [e.case for e in entries[::step][:args.cases]]
     with tempfile.TemporaryDirectory(prefix="renderconf-size-") as tmp:
-        out = Path(tmp) / "run"
+        out = args.keep or Path(tmp) / "run"
         options = runner.RunOptions(targets=args.targets.split(","), out=out, jobs=args.jobs,
                                     only_available=True, diagnose=False)
         start = time.perf_counter()
@@ -61,6 +69,14 @@ def main() -> None:
         print(f"  junit.xml     {mb((out / 'junit.xml').stat().st_size)}")
         print(f"  results.json  {mb((out / 'results.json').stat().st_size)}")
         print(f"  whole folder  {mb(folder_bytes(out))}")
+        roles: dict[str, int] = {}
+        for p in (out / "arrays").rglob("*" + ARRAY_SUFFIX):
+            role = "reference side" if p.parent.name == runner.SHARED_ARRAYS else p.stem
+            roles[role] = roles.get(role, 0) + p.stat().st_size
+        print("  arrays by role: " + ", ".join(
+            f"{k} {v / 1e6:.2f} MB" for k, v in sorted(roles.items(), key=lambda kv: -kv[1])))
+        for name, why in the_run.meta.get("unavailable_targets", {}).items():
+            print(f"  not available here: {name} ({why})")
 
 
 if __name__ == "__main__":

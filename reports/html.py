@@ -33,6 +33,7 @@ from __future__ import annotations
 import hashlib
 import math
 import re
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -43,7 +44,7 @@ import jinja2
 import numpy as np
 from markupsafe import Markup
 
-from renderconf.running.results import VERDICTS, Result, Run, safe_name, write_atomic
+from renderconf.running.results import VERDICTS, Result, Run, load_array, safe_name, write_atomic
 
 from . import causes, describe, images, standing
 
@@ -140,8 +141,8 @@ def _load_array(run_dir: Path, rel: str | None, notes: list[str], role: str) -> 
         return None
     path = (run_dir / rel)
     try:
-        arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+        arr = load_array(path)
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
         notes.append(f"{role}: cannot read {rel} ({type(exc).__name__}: {exc})")
         return None
     if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiub":

@@ -31,7 +31,7 @@ from renderconf.model.scene import camera_matrices
 from renderconf.reference_impl import clip
 from renderconf.reference_impl.pipeline import render
 from renderconf.running import runner
-from renderconf.running.results import Result, Run
+from renderconf.running.results import Result, Run, load_array
 
 #: One worker runs the whole module (make test: pytest --dist loadgroup), so that its
 #: module-scoped renders are made once, not once per worker.
@@ -120,8 +120,8 @@ def test_results_json_carries_findings_diagnoses_and_the_mistaken_reference(
         assert r.diagnosis["mistake"] == "y-flip" and r.diagnosis["kind"] == "catalogue"
         assert r.diagnosis["verdict"] in ("pass", "warn") and r.diagnosis["score"] == 1.0
         # the reference rendered with the mistake is the correct reference upside down
-        mistaken_ref = np.load(out / r.arrays["mistaken_reference"])
-        reference = np.load(out / r.arrays["reference"])
+        mistaken_ref = load_array(out / r.arrays["mistaken_reference"])
+        reference = load_array(out / r.arrays["reference"])
         np.testing.assert_array_equal(mistaken_ref, reference[::-1])
     # a passing result has no diagnosis and no mistaken reference
     passing = [r for r in the_run.results if r.verdict == "pass"]

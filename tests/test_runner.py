@@ -13,12 +13,14 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import badtargets
+import numpy as np
 import pytest
 
 from renderconf.model.case import Case
@@ -123,6 +125,34 @@ def test_the_reference_passes_every_case_and_its_arrays_are_saved(
         for rel in r.arrays.values():
             assert (out / rel).is_file()
         assert r.target_info.get("renderer", "").startswith("renderconf reference")
+
+
+def test_the_reference_side_arrays_are_saved_once_per_case_by_content(
+        bad_run: tuple[Run, Path, list[Result], float]) -> None:
+    """Targets judged against the same reference point at one file of it; every saved array
+    is a deflated zip of one NPY that numpy itself reads back (the reference's at the
+    case's size)."""
+    the_run, out, _, _ = bad_run
+    for case_id in CASE_IDS:
+        mine = [r for r in the_run.results if r.case_id == case_id and r.arrays]
+        contents: dict[str, bytes] = {}
+        for r in mine:
+            for role, rel in r.arrays.items():
+                with zipfile.ZipFile(out / rel) as z:
+                    assert [(i.filename, i.compress_type) for i in z.infolist()] == \
+                        [("array.npy", zipfile.ZIP_DEFLATED)]
+                with np.load(out / rel, allow_pickle=False) as loaded:
+                    array = loaded["array"]
+                if role in runner.REFERENCE_ROLES:  # (a target's frame may be the wrong size)
+                    assert array.shape[:2] == (r.metrics["case"]["height"],
+                                               r.metrics["case"]["width"]), (r.target, role)
+                if role == "reference":
+                    contents[rel] = array.tobytes()
+        # one file per distinct reference, and at least two targets share one
+        assert len(set(contents.values())) == len(contents), case_id
+        paths = [r.arrays["reference"] for r in mine]
+        assert len(set(paths)) < len(paths), (case_id, paths)
+        assert all("/reference-arrays/" in p for p in paths)
 
 
 def test_a_result_that_needs_an_emulated_feature_records_it(tmp_path: Path) -> None:

@@ -14,10 +14,13 @@ import json
 import os
 import re
 import tempfile
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any
+
+import numpy as np
 
 from renderconf.judge.verdict import VERDICTS, Check, Verdict
 
@@ -187,6 +190,39 @@ def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+#: The suffix of a saved array (:func:`save_array`).
+ARRAY_SUFFIX = ".npz"
+#: The name of the one NPY inside a saved array's zip.
+ARRAY_MEMBER = "array.npy"
+
+
+def save_array(path: Path, array: np.ndarray) -> Path:
+    """Write ``array`` atomically as an NPZ holding one NPY (:data:`ARRAY_MEMBER`), deflated
+    at level 1: a run's float maps are mostly zeros and smooth gradients and shrink about
+    fifteen-fold, at a few milliseconds a megabyte. ``numpy.load`` reads it as it is."""
+    data = np.asarray(array)
+
+    def write(f: IO[bytes]) -> None:
+        with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z, \
+                z.open(ARRAY_MEMBER, "w", force_zip64=True) as member:
+            np.lib.format.write_array(member, data, allow_pickle=False)
+
+    return write_atomic(path, write)
+
+
+def load_array(path: Path) -> np.ndarray:
+    """An array :func:`save_array` wrote, or a plain NPY; never unpickles. Raises OSError,
+    ValueError (not an array file, or not one array) or EOFError."""
+    loaded = np.load(path, allow_pickle=False)
+    if not isinstance(loaded, np.lib.npyio.NpzFile):
+        return loaded
+    with loaded:
+        if loaded.files != [ARRAY_MEMBER.removesuffix(".npy")]:
+            raise ValueError(f"{path}: expected one array named {ARRAY_MEMBER!r}, "
+                             f"found {loaded.files}")
+        return loaded[loaded.files[0]]
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -55,13 +55,15 @@ from renderconf.model.frame import Expectation, Frame, ReferenceFrame
 from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
 from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
 from renderconf.running.results import (
+    ARRAY_SUFFIX,
     FILE_MODE,
     SCHEMA_ID,
     Result,
     Run,
+    load_array,
     make_folder,
     safe_name,
-    write_atomic,
+    save_array,
 )
 
 DEFAULT_TIMEOUT_S = 120.0
@@ -382,10 +384,11 @@ def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.nda
                 ) -> dict[str, str]:
     """Write the arrays of one case × target as NPY; return role → relative path.
 
-    The target's own arrays go to ``arrays/<case>/<target>/<role>.npy``; the reference's
-    (:data:`REFERENCE_ROLES`) to ``arrays/<case>/reference-arrays/<sha256>.npy``, named by
+    The target's own arrays go to ``arrays/<case>/<target>/<role>.npz``; the reference's
+    (:data:`REFERENCE_ROLES`) to ``arrays/<case>/reference-arrays/<sha256>.npz``, named by
     their content, so targets judged against the same reference share one file (names
-    through :func:`~renderconf.running.results.safe_name`)."""
+    through :func:`~renderconf.running.results.safe_name`; the format is
+    :func:`~renderconf.running.results.save_array`'s)."""
     case_folder = Path("arrays") / safe_name(case.id)
     out = {}
     for role, array in arrays.items():
@@ -395,13 +398,13 @@ def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.nda
         if role in REFERENCE_ROLES:
             digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode()
                                     + data.tobytes()).hexdigest()[:24]
-            rel = case_folder / SHARED_ARRAYS / f"{digest}.npy"
+            rel = case_folder / SHARED_ARRAYS / f"{digest}{ARRAY_SUFFIX}"
             if (run_dir / rel).is_file():
                 out[role] = rel.as_posix()
                 continue
         else:
-            rel = case_folder / safe_name(target) / f"{safe_name(role)}.npy"
-        write_atomic(run_dir / rel, lambda f, data=data: np.save(f, data))
+            rel = case_folder / safe_name(target) / f"{safe_name(role)}{ARRAY_SUFFIX}"
+        save_array(run_dir / rel, data)
         out[role] = rel.as_posix()
     return out
 
@@ -913,8 +916,8 @@ def saved_frame(run_dir: Path, case: Case, result: Result) -> Frame | None:
     if rel is None:
         return None
     depth = result.arrays.get("target_depth")
-    return Frame(color=np.load(run_dir / rel), encoding=case.output.encoding,
-                 depth=np.load(run_dir / depth) if depth is not None else None)
+    return Frame(color=load_array(run_dir / rel), encoding=case.output.encoding,
+                 depth=load_array(run_dir / depth) if depth is not None else None)
 
 
 def diagnose_run(the_run: Run, cases: list[Case], caps: dict[str, Capabilities | None],
