@@ -10,6 +10,7 @@ from typing import Any
 import gl_sided_scenes as scenes
 import numpy as np
 import pytest
+from library_runs import library_results
 
 from renderconf.model.case import Case
 from renderconf.model.library import find_entries
@@ -45,7 +46,9 @@ def library_fixtures(target: str) -> tuple[Any, Any, Any]:
     """The module-scoped fixtures of a GL target's test module — ``target`` (its worker
     process), ``references`` (a reference cache) and ``results`` (every library case
     evaluated on it) — to be bound to those names there:
-    ``target, references, results = library_fixtures("moderngl")``."""
+    ``target, references, results = library_fixtures("moderngl")``. The module should
+    run on one xdist worker (``pytest.mark.xdist_group``): the library run is made once
+    per session (:func:`library_runs.library_results`)."""
 
     @pytest.fixture(scope="module", name="target")
     def target_fixture() -> Iterator[runner.TargetProcess]:
@@ -56,9 +59,11 @@ def library_fixtures(target: str) -> tuple[Any, Any, Any]:
         return runner.ReferenceCache()
 
     @pytest.fixture(scope="module", name="results")
-    def results_fixture(target: runner.TargetProcess, references: runner.ReferenceCache
-                        ) -> dict[str, Result]:
-        return {c.id: runner.evaluate(c, target, references) for c in library()}
+    def results_fixture(target: runner.TargetProcess,
+                        tmp_path_factory: pytest.TempPathFactory) -> dict[str, Result]:
+        # the target's worker is up (``target`` skips or fails where it cannot run); the
+        # library run is the session's, shared with the diagnosis validation
+        return library_results(tmp_path_factory, target.target)
 
     return target_fixture, references_fixture, results_fixture
 

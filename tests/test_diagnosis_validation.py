@@ -26,11 +26,12 @@ from typing import Any
 
 import gltargets
 import pytest
+from library_runs import library_run
 from test_example_renderer import CONFIG, programs  # noqa: F401  (the build fixture)
 
 from renderconf.diagnosis.catalogue import CATALOGUE
 from renderconf.model.case import Case
-from renderconf.model.library import find_cases, load_library
+from renderconf.model.library import find_cases
 from renderconf.running import renderers, runner
 from renderconf.running.results import Run
 
@@ -117,8 +118,7 @@ def example_run(programs: Path, tmp_path_factory: pytest.TempPathFactory  # noqa
     (one diagnosis worker pool, shared by the variants)."""
     config = renderers.load_config(CONFIG)
     targets = ["minirast", *VARIANT_MISTAKES]
-    return _run(load_library(), targets, tmp_path_factory.mktemp("example"),
-                {t: config[t] for t in targets})
+    return library_run(tmp_path_factory, targets, {t: config[t] for t in targets})
 
 
 def _variants() -> list[Any]:
@@ -163,17 +163,18 @@ def test_correct_example_renderer_gets_no_finding(example_run: Run) -> None:
 # --- (b) the correct targets -----------------------------------------------------------
 
 @pytest.mark.xdist_group("diagnosis-validation-correct")
-def test_correct_targets_get_no_finding(tmp_path: Path) -> None:
+def test_correct_targets_get_no_finding(tmp_path_factory: pytest.TempPathFactory) -> None:
     _available(CORRECT)
-    done = _run(load_library(), CORRECT, tmp_path)
+    done = library_run(tmp_path_factory, CORRECT)
     _no_findings(done, CORRECT)
 
 
 @pytest.mark.gl
 @pytest.mark.xdist_group("diagnosis-validation-correct-gl")
-def test_correct_gl_targets_get_no_finding(tmp_path: Path) -> None:
+def test_correct_gl_targets_get_no_finding(tmp_path_factory: pytest.TempPathFactory
+                                           ) -> None:
     _available(CORRECT_GL)
-    done = _run(load_library(), CORRECT_GL, tmp_path)
+    done = library_run(tmp_path_factory, CORRECT_GL)
     _no_findings(done, CORRECT_GL)
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from library_runs import library_results
 
 from renderconf import adapters
 from renderconf.adapters import NotSupported
@@ -138,9 +139,9 @@ def _run(cases: list[Any], target: str, options: dict[str, Any], out: Path) -> l
 def correct_results(programs: Path, config: dict[str, dict[str, Any]],
                     tmp_path_factory: pytest.TempPathFactory) -> dict[str, Result]:
     """The correct renderer on the whole library, by case id."""
-    results = _run(load_library(), "minirast", config["minirast"],
-                   tmp_path_factory.mktemp("minirast"))
-    return {r.case_id: r for r in results}
+    results = library_results(tmp_path_factory, "minirast", config["minirast"])
+    assert len(results) == len(load_library())
+    return results
 
 
 # --- the renderer file -------------------------------------------------------------------

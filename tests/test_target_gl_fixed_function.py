@@ -23,7 +23,8 @@ from gltargets import (
 from renderconf.model.case import parse_case
 from renderconf.running import runner
 
-pytestmark = pytest.mark.gl
+#: one worker runs the module: its library run is made once (tests/library_runs.py)
+pytestmark = [pytest.mark.gl, pytest.mark.xdist_group("target-gl-fixed-function")]
 
 CASES = library()
 IDS = [c.id for c in CASES]

@@ -13,12 +13,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import library_runs
 import numpy as np
 import pytest
 
 from renderconf.expectation.statistical import expectation
 from renderconf.model.case import Case, parse_case
 from renderconf.model.library import load_library
+from renderconf.running.results import Result
 from renderconf.running.runner import ReferenceCache, TargetProcess, evaluate, judged
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
@@ -32,6 +34,9 @@ from renderconf.adapters.mitsuba import MitsubaExact, MitsubaPath  # noqa: E402
 from renderconf.adapters.mitsuba import variant as mv  # noqa: E402
 from renderconf.adapters.mitsuba.geometry import planar_without_overlap  # noqa: E402
 from renderconf.adapters.mitsuba.support import UNSUPPORTED  # noqa: E402
+
+#: one worker runs the module: its library run is made once (tests/library_runs.py)
+pytestmark = pytest.mark.xdist_group("target-mitsuba")
 
 CASES = load_library()
 SUPPORTED = [c for c in CASES if MitsubaExact.capabilities.why_not(c) is None]
@@ -82,9 +87,17 @@ def adapter() -> MitsubaExact:
     return a
 
 
+@pytest.fixture(scope="module")
+def library_results(target: TargetProcess, tmp_path_factory: pytest.TempPathFactory
+                    ) -> dict[str, Result]:
+    """The session's run of the exact target on the whole library, shared with the
+    diagnosis validation (tests/library_runs.py)."""
+    return library_runs.library_results(tmp_path_factory, target.target)
+
+
 @pytest.mark.parametrize("case", SUPPORTED, ids=[c.id for c in SUPPORTED])
-def test_supported_case_passes(case, target, references) -> None:
-    result = evaluate(case, target, references)
+def test_supported_case_passes(case: Case, library_results: dict[str, Result]) -> None:
+    result = library_results[case.id]
     if case.id in REFUSED:
         assert result.verdict == "not-supported" and result.reason, result.reason
         return

@@ -24,7 +24,8 @@ from gltargets import (
 
 from renderconf.running import runner
 
-pytestmark = pytest.mark.gl
+#: one worker runs the module: its library run is made once (tests/library_runs.py)
+pytestmark = [pytest.mark.gl, pytest.mark.xdist_group("target-moderngl")]
 
 ROOT = Path(__file__).resolve().parents[1]
 SHADERS = ROOT / "examples" / "shaders"

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import gl_sided_scenes as scenes
+import library_runs
 import numpy as np
 import pytest
 from casebuild import make_case
@@ -23,9 +24,11 @@ from gltargets import feature_tests
 from renderconf.model.camera import orthographic, perspective
 from renderconf.model.case import Case
 from renderconf.model.library import load_library
+from renderconf.running.results import Result
 from renderconf.running.runner import ReferenceCache, TargetProcess, evaluate
 
-pytestmark = pytest.mark.gl
+#: one worker runs the module: its library run is made once (tests/library_runs.py)
+pytestmark = [pytest.mark.gl, pytest.mark.xdist_group("target-pyrender")]
 
 LIBRARY = load_library()
 
@@ -75,10 +78,16 @@ def test_info_has_gl_strings(pyrender_target: TargetProcess) -> None:
     assert pyrender_target.capabilities.output in ("float32", "unorm8")
 
 
+@pytest.fixture(scope="module")
+def library_results(pyrender_target: TargetProcess, tmp_path_factory: pytest.TempPathFactory
+                    ) -> dict[str, Result]:
+    """The session's run of pyrender on the whole library (tests/library_runs.py)."""
+    return library_runs.library_results(tmp_path_factory, pyrender_target.target)
+
+
 @pytest.mark.parametrize("case", LIBRARY, ids=[c.id for c in LIBRARY])
-def test_library_case(case: Case, pyrender_target: TargetProcess,
-                      references: ReferenceCache) -> None:
-    result = evaluate(case, pyrender_target, references)
+def test_library_case(case: Case, library_results: dict[str, Result]) -> None:
+    result = library_results[case.id]
     if result.verdict == "not-supported":
         assert result.reason.strip(), "a not-supported verdict needs its reason"
         return
