@@ -613,16 +613,27 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
         table.add_column(v, justify="right", style=_VERDICT_STYLE[v])
     for t in targets:
         mine = [r for r in the_run.results if r.target == t]
-        table.add_row(printable(t, markup=True),
+        judged = [r for r in mine if r.verdict != "not-supported"]
+        name = t + (" (informative)" if judged and all(r.informative for r in judged) else "")
+        table.add_row(printable(name, markup=True),
                       *[str(sum(r.verdict == v for r in mine)) for v in VERDICTS])
     Console().print(table)
-    bad = [r for r in the_run.results if r.verdict in ("fail", "error")]
+    # what fails the run first, then the failures that do not count (Result.gates)
+    bad = sorted((r for r in the_run.results if r.verdict in ("fail", "error")),
+                 key=lambda r: not r.gates)
     for r in bad[:20]:
-        note = " (informative)" if r.informative else ""
+        note = "" if r.gates else " (informative)" if r.informative else \
+            f" ({r.baseline}: expected by the baseline)"
         click.echo(printable(f"{r.verdict.upper():5} {r.case_id} @ {r.target}{note}: "
                              f"{r.reason}"))
     if len(bad) > 20:
         click.echo(f"... and {len(bad) - 20} more (see the report)")
+    failing = {r.case_id for r in the_run.results if r.gates}
+    head = ("1 case fails the run" if len(failing) == 1 else
+            f"{len(failing)} cases fail the run") if failing else "no result fails the run"
+    apart = sum(not r.gates for r in bad)
+    click.echo(head + (f"; {apart} failure{'s' if apart != 1 else ''} that do not count "
+                       "(informative targets, expected by the baseline)" if apart else ""))
     _findings_summary(the_run)
     index = out / "index.html"
     click.echo(f"report: {index if index.exists() else out / 'results.json'}")

@@ -242,3 +242,28 @@ def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
         assert rows["mitsuba-path"]["stochastic"] is True
     for r in rows.values():  # every other target says whether it works here, and why
         assert isinstance(r["available"], bool) and r["why"], r
+
+
+def test_the_summary_puts_what_fails_the_run_first_and_words_the_rest_apart(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """A gating fail, an informative target's fail and a fail the baseline knows: the
+    table marks the informative target, the gating failure is listed first, the others
+    say why they do not count, and the last line counts only the case that gates."""
+    from renderconf.cli import _run_summary
+    from renderconf.running.results import Result
+
+    def result(case: str, target: str, **kw: object) -> Result:
+        return Result(case_id=case, target=target, stage="shading", title=case,
+                      verdict="fail", reason=f"{case} wrong", **kw)  # type: ignore[arg-type]
+
+    the_run = Run({}, [result("b.informative", "pbr", informative=True),
+                       result("c.known", "gl", baseline="known"),
+                       result("a.gating", "gl")])
+    _run_summary(the_run, ["gl", "pbr"], tmp_path)
+    out = capsys.readouterr().out
+    assert "pbr (informative)" in out and "gl (informative)" not in out
+    lines = [line for line in out.splitlines() if line.startswith("FAIL")]
+    assert lines == ["FAIL  a.gating @ gl: a.gating wrong",
+                     "FAIL  b.informative @ pbr (informative): b.informative wrong",
+                     "FAIL  c.known @ gl (known: expected by the baseline): c.known wrong"]
+    assert "1 case fails the run; 2 failures that do not count" in out
