@@ -570,9 +570,10 @@ def _baseline_summary(against: Any, path: str) -> None:
 def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:
     """:func:`renderconf.running.runner.run` with its progress shown (the running cases on
     a terminal, a line per result elsewhere: :mod:`renderconf.progress`); the run, and
-    whether it was interrupted (the run is then what results.json holds)."""
+    whether it was interrupted (the run is then what it finished: results.json, or what
+    the journal recorded if the run stopped before writing it)."""
     from renderconf.running import runner
-    from renderconf.running.results import VERDICTS, Result
+    from renderconf.running.results import VERDICTS, Result, load_run
 
     with Progress(len(cases) * len(options.targets), "running", VERDICTS) as shown:
 
@@ -590,7 +591,7 @@ def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:
         try:
             return runner.run(cases, options, progress=step), False
         except KeyboardInterrupt:
-            return runner.Run.load(options.out / "results.json"), True
+            return load_run(options.out), True
 
 
 def _write_reports(out: Path) -> None:

@@ -20,11 +20,12 @@ from .junit import write_junit
 
 def write_all(run_dir: Path) -> Path:
     """The HTML report and ``junit.xml`` of the run in ``run_dir`` (from its
-    ``results.json``); returns the path of ``index.html``."""
-    from renderconf.running.results import Run
+    ``results.json``, or its journal where the run stopped before writing that:
+    :func:`~renderconf.running.results.load_run`); returns the path of ``index.html``."""
+    from renderconf.running.results import load_run
 
     run_dir = Path(run_dir)
-    the_run = Run.load(run_dir / "results.json")
+    the_run = load_run(run_dir)
     write_junit(the_run, run_dir / "junit.xml")
     return write_report(run_dir, the_run)
 

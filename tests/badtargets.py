@@ -185,3 +185,34 @@ class Brighter(_Base):
         frame.color = frame.color.copy()
         frame.color[..., :3] *= 1.003
         return frame
+
+
+#: The folder :class:`TogetherStart` meets in (an environment variable, which the runner's
+#: spawned workers inherit).
+BARRIER_ENV = "BADTARGETS_BARRIER"
+#: How many targets :class:`TogetherStart` waits for, and how long (generous: a busy
+#: machine starts a worker in seconds; a run that starts them one after another never
+#: gets there).
+BARRIER_PARTIES = 2
+BARRIER_TIMEOUT_S = 120.0
+
+
+class TogetherStart(_Base):
+    """Correct, but its start ends only once :data:`BARRIER_PARTIES` targets are starting
+    at the same time: each leaves a file in the folder :data:`BARRIER_ENV` names and waits
+    for the others' (a file barrier); alone past :data:`BARRIER_TIMEOUT_S` it raises,
+    and the target is unavailable."""
+
+    def __init__(self) -> None:
+        folder = os.environ[BARRIER_ENV]
+        with open(os.path.join(folder, f"{type(self).__name__}-{os.getpid()}"), "w"):
+            pass
+        deadline = time.monotonic() + BARRIER_TIMEOUT_S
+        while len(os.listdir(folder)) < BARRIER_PARTIES:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"badtargets: started alone for {BARRIER_TIMEOUT_S:g} s")
+            time.sleep(0.01)
+
+
+class TogetherStartToo(TogetherStart):
+    """:class:`TogetherStart` as a second target."""

@@ -7,7 +7,6 @@ written are refused with exit status 2 and nothing removed; result files are 064
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import shlex
 import shutil
@@ -24,13 +23,14 @@ import badtargets
 import pytest
 import test_external
 from conftest import SYSTEM_PYTHON
+from test_runner import _journaled
 
 from renderconf.errors import UsageError
 from renderconf.model import case as case_module
 from renderconf.model.library import find_entries
 from renderconf.reports import case_filename
 from renderconf.running import runner
-from renderconf.running.results import NAME_MAX, Result, Run, safe_name
+from renderconf.running.results import NAME_MAX, Result, Run, load_run, safe_name
 
 TESTS = Path(__file__).resolve().parent
 BEHAVE = TESTS / "external_programs" / "behave.py"
@@ -299,13 +299,6 @@ def test_o_naming_a_file_or_a_folder_that_cannot_be_made_exits_2(tmp_path: Path)
     assert file.read_text() == "keep me\n"
 
 
-def _results(path: Path) -> list[dict[str, Any]]:
-    try:
-        return list(json.loads(path.read_text(encoding="utf-8"))["results"])
-    except (OSError, ValueError, KeyError):
-        return []
-
-
 @contextlib.contextmanager
 def _background_run(args: list[str], cwd: Path) -> Iterator[subprocess.Popen[str]]:
     """``renderconf run ARGS`` in a session of its own, stopped (SIGINT to its group, as a
@@ -345,8 +338,7 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(tmp_path:
     ids = ["raster.fill_rule.shared_diagonal", badtargets.VICTIM]
     with _background_run([*ids, "--targets", "badtargets:Hang", "--timeout", "3600", "-o",
                           str(out)], tmp_path) as first:
-        _wait_for("the first result", lambda: len(_results(out / "results.json")) == 1,
-                  first)
+        _wait_for("the first result", lambda: len(_journaled(out)) == 1, first)
         before = tree(out)
         second = renderconf("run", ids[0], "--targets", "reference", "-o", str(out),
                             cwd=tmp_path)
@@ -356,7 +348,7 @@ def test_a_second_run_into_the_same_folder_is_refused_naming_the_first(tmp_path:
             in second.stderr
         assert tree(out) == before
         assert (out / runner.MARKER).read_text().strip() == str(first.pid)
-        (kept,) = Run.load(out / "results.json").results
+        (kept,) = load_run(out).results  # results.json comes at the end: the journal
         assert kept.target == "badtargets:Hang" and kept.verdict == "pass"
         assert all((out / rel).is_file() for rel in kept.arrays.values())
         os.killpg(first.pid, signal.SIGINT)

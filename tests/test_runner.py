@@ -17,7 +17,6 @@ import zipfile
 from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import badtargets
 import numpy as np
@@ -391,10 +390,12 @@ def _valid(path: Path) -> Run:
     return Run.load(path)
 
 
-def _results(path: Path) -> list[dict[str, Any]]:
+def _journaled(run_dir: Path) -> list[bytes]:
+    """The results a running run has recorded so far: its journal's whole lines after
+    the first (the run's metadata)."""
     try:
-        return list(json.loads(path.read_text(encoding="utf-8"))["results"])
-    except (OSError, ValueError, KeyError):
+        return (run_dir / "results.jsonl").read_bytes().split(b"\n")[1:-1]
+    except OSError:
         return []
 
 
@@ -419,7 +420,7 @@ def test_an_interrupted_run_keeps_what_it_did(tmp_path: Path) -> None:
     out = tmp_path / "report"
     proc = _renderconf_run([*ids, "--targets", "badtargets:Hang", "--timeout", "3600", "-o",
                             str(out)], tmp_path)
-    _wait("two results", lambda: len(_results(out / "results.json")) >= 2, proc)
+    _wait("two results", lambda: len(_journaled(out)) >= 2, proc)
     stdout, stderr = _interrupt(proc)
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr

@@ -237,3 +237,127 @@ def _plain(value: Any) -> Any:
     if hasattr(value, "tolist"):
         return value.tolist()
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+# --------------------------------------------------------------------------------------
+# The journal of a run (docs/design.md §8.1)
+# --------------------------------------------------------------------------------------
+
+#: A run's journal, beside its results.json: its first line the run's metadata, the ids of
+#: its cases and its targets in run order (``{"schema", "run", "cases", "targets"}``), then
+#: one :meth:`Result.to_json` per line, in the order the results came.
+JOURNAL = "results.jsonl"
+
+
+def in_run_order(results: list[Result], case_ids: list[str], targets: list[str]) -> None:
+    """Sort ``results`` in place as results.json holds them: by case (the order of
+    ``case_ids``), then by target (the order of ``targets``); a case or target not named
+    sorts first."""
+    order = {c: k for k, c in enumerate(case_ids)}
+    rank = {t: k for k, t in enumerate(targets)}
+    results.sort(key=lambda r: (order.get(r.case_id, 0), rank.get(r.target, 0)))
+
+
+def _json_line(data: Any) -> bytes:
+    """``data`` as one compact JSON line (NumPy values as numbers, NaN refused)."""
+    text = json.dumps(data, allow_nan=False, default=_plain, separators=(",", ":"))
+    return (text + "\n").encode("utf-8")
+
+
+class Journal:
+    """The append-only record of a run's results as they come (:data:`JOURNAL`), from
+    which :func:`recover` rebuilds the run when it ended before writing results.json.
+
+    Each line goes to the file in one ``write`` on a descriptor opened ``O_APPEND``: once
+    the call returns the line is the kernel's, and survives the run's process being
+    killed. It is not ``fsync``'d — that guards against the machine losing power, which
+    costs a disk flush per result, and results.json is not synced either."""
+
+    def __init__(self, path: Path, meta: dict[str, Any], case_ids: list[str],
+                 targets: list[str]) -> None:
+        make_folder(path.parent)
+        self.path = Path(path)
+        self._fd: int | None = os.open(
+            self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND | os.O_CLOEXEC,
+            FILE_MODE)
+        os.fchmod(self._fd, FILE_MODE)
+        self._write({"schema": SCHEMA_ID, "run": meta, "cases": list(case_ids),
+                     "targets": list(targets)})
+
+    def _write(self, data: Any) -> None:
+        assert self._fd is not None, f"{self.path}: the journal is closed"
+        line = memoryview(_json_line(data))
+        while line:  # a regular file takes it in one call; a short write goes on
+            line = line[os.write(self._fd, line):]
+
+    def append(self, result: Result) -> None:
+        """Record ``result``."""
+        self._write(result.to_json())
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def _journal_record(path: Path, number: int, line: bytes) -> dict[str, Any]:
+    """Line ``number`` of the journal ``path``, parsed; ValueError naming both."""
+    try:
+        record = json.loads(line)
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        record = None
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}:{number}: expected one JSON object per line, found "
+                         f"{line[:80]!r}")
+    return record
+
+
+def _journal_result(path: Path, number: int, record: dict[str, Any]) -> Result:
+    try:
+        return Result.from_json(record)
+    except (TypeError, KeyError, AttributeError) as exc:
+        raise ValueError(f"{path}:{number}: expected a result "
+                         f"(renderconf/schema/results-1.json), found {exc}") from None
+
+
+def recover(run_dir: Path) -> Run:
+    """The run in ``run_dir`` rebuilt from its journal (:data:`JOURNAL`): its metadata
+    (marked ``interrupted``, with a ``recovered`` note) and every result it recorded, in
+    run order (:func:`in_run_order`). A last line cut short (the run killed while writing
+    it: no newline ends it) is ignored and the note says so; any other line that is not a
+    result raises ValueError naming the file and the line."""
+    path = Path(run_dir) / JOURNAL
+    *lines, torn = path.read_bytes().split(b"\n")
+    if not lines:
+        raise ValueError(f"{path}: expected a first line with the run's metadata; the "
+                         "journal holds none")
+    head = _journal_record(path, 1, lines[0])
+    if head.get("schema") != SCHEMA_ID or not isinstance(head.get("run"), dict):
+        raise ValueError(f"{path}:1: expected the run's metadata (schema {SCHEMA_ID!r}, "
+                         f"\"run\"), found schema {head.get('schema')!r}")
+    results = [_journal_result(path, n, _journal_record(path, n, line))
+               for n, line in enumerate(lines[1:], 2)]
+    in_run_order(results, list(head.get("cases", [])), list(head.get("targets", [])))
+    note: dict[str, Any] = {"journal": JOURNAL, "results": len(results)}
+    if torn:
+        note["ignored"] = (f"line {len(lines) + 1} ({len(torn)} bytes) was cut short as "
+                           "the run stopped")
+    return Run({**head["run"], "interrupted": True, "recovered": note}, results)
+
+
+def load_run(run_dir: Path) -> Run:
+    """The run in ``run_dir`` with every result it finished: its results.json, or, where
+    the run stopped before writing it (killed) — no results.json, or one older than the
+    journal — the run :func:`recover` rebuilds from the journal."""
+    run_dir = Path(run_dir)
+    saved, journal = run_dir / "results.json", run_dir / JOURNAL
+    try:
+        journal_time = journal.stat().st_mtime_ns
+    except FileNotFoundError:
+        return Run.load(saved)
+    try:
+        if saved.stat().st_mtime_ns >= journal_time:
+            return Run.load(saved)
+    except FileNotFoundError:
+        pass
+    return recover(run_dir)

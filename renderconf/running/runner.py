@@ -7,8 +7,11 @@ dies is restarted for the next case, one that exceeds the time limit is killed.
 
 The reference frames a target is judged against are rendered here, once per case for
 each precision the targets declare and each tolerance profile the policy needs.
-Results are written as each case finishes (``results.json``, atomically, and the arrays
-under ``arrays/``), so an interrupted run keeps what it did.
+Each result is recorded as it comes, a line in the run's journal (``results.jsonl``,
+:class:`~renderconf.running.results.Journal`) and its arrays under ``arrays/``;
+``results.json`` is written once, atomically, when the run ends — interrupted or not — and a
+run killed before that is rebuilt from the journal
+(:func:`~renderconf.running.results.recover`), so a stopped run keeps what it did.
 
 A run never claims more than it did: anything that goes wrong while a case is run and
 judged becomes that case's ``error`` result, and after the run every case × target has a
@@ -57,9 +60,12 @@ from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
 from renderconf.running.results import (
     ARRAY_SUFFIX,
     FILE_MODE,
+    JOURNAL,
     SCHEMA_ID,
+    Journal,
     Result,
     Run,
+    in_run_order,
     load_array,
     make_folder,
     safe_name,
@@ -72,7 +78,8 @@ DEFAULT_TIMEOUT_S = 120.0
 STARTUP_TIMEOUT_S = 300.0
 #: What a run writes into its folder; a new run removes these first, so a reused folder
 #: never mixes two runs' pages and arrays.
-RUN_OUTPUTS = ("results.json", "junit.xml", "index.html", "arrays", "cases", "logs")
+RUN_OUTPUTS = ("results.json", JOURNAL, "junit.xml", "index.html", "arrays", "cases",
+               "logs")
 #: The file that marks a folder as written by renderconf, and its lock: a run holds an
 #: exclusive ``flock`` on it while it writes, and it holds that run's PID.
 MARKER = ".renderconf-run"
@@ -284,6 +291,14 @@ class TargetProcess:
         if msg[0] == "not-supported":
             return Outcome("not-supported", message=msg[1], seconds=msg[2])
         return Outcome("error", message=msg[1], log=msg[2], seconds=time.perf_counter() - t0)
+
+    def abort(self) -> None:
+        """Kill the worker process now, from any thread: a start waiting for its hello
+        then ends at once (the worker is gone) and cleans up after it."""
+        proc = self._proc
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            if proc is not None and proc.is_alive():
+                proc.kill()
 
     def close(self) -> None:
         if self._conn is not None and self._proc is not None and self._proc.is_alive():
@@ -771,14 +786,17 @@ def _complete(the_run: Run, cases: list[Case], targets: list[str], why: str) -> 
 
 def run(cases: Iterable[Case], options: RunOptions,
         progress: Callable[[Result], None] | None = None) -> Run:
-    """Every case on every target, ``options.jobs`` at a time; results saved as they come.
+    """Every case on every target, ``options.jobs`` at a time; results recorded as they
+    come (the journal), results.json written once at the end.
 
     ``progress`` is called with each result. Every case × target gets a result (an
     exception while one is run and judged is its ``error``). The folder is claimed first
     (:class:`RunFolder`, unless ``options.folder`` holds it already): a folder that cannot
     be used raises :class:`OutputFolderError`, and duplicate case ids :class:`UsageError`,
     before anything is written. A KeyboardInterrupt stops the run; what was done is saved
-    (``run.meta["interrupted"]``) and the exception propagates.
+    (``run.meta["interrupted"]``) and the exception propagates. A run killed outright
+    leaves its journal, from which :func:`~renderconf.running.results.recover` rebuilds
+    it.
     """
     cases = list(cases)
     _refuse_duplicate_ids(cases)
@@ -801,8 +819,7 @@ def _start(options: RunOptions) -> tuple[Pools, RunOptions, dict[str, str]]:
                                options.target_options.get(t)) for t in options.targets}
              for _ in range(max(1, options.jobs))]
     try:
-        for proc in pools[0].values():
-            proc.ensure()
+        _start_together(list(pools[0].values()))
     except KeyboardInterrupt:
         _close(pools)
         Run({**run_metadata(pools[0], options.argv), "interrupted": True}).save(
@@ -818,6 +835,43 @@ def _start(options: RunOptions) -> tuple[Pools, RunOptions, dict[str, str]]:
     return pools, options, skipped
 
 
+def _join(threads: list[threading.Thread]) -> None:
+    """Wait for ``threads``, in short waits, so that a Ctrl-C reaches this thread."""
+    while any(th.is_alive() for th in threads):
+        for th in threads:
+            th.join(0.2)
+
+
+def _start_together(procs: list[TargetProcess]) -> None:
+    """Start the workers of ``procs`` at once, each :meth:`TargetProcess.ensure` in a
+    thread of its own: the run waits for the slowest start, not for the sum of them
+    (docs/design.md §8.1). What a start raises is raised here, as if they had started one
+    after another. A Ctrl-C while they start kills the workers (their starts then end at
+    once, the worker gone) and, once every start has ended, propagates."""
+    raised: list[BaseException] = []
+
+    def ensure(proc: TargetProcess) -> None:
+        try:
+            proc.ensure()
+        except BaseException as exc:  # the caller's to raise, in its own thread
+            raised.append(exc)
+
+    threads = [threading.Thread(target=ensure, args=(p,), daemon=True) for p in procs]
+    for th in threads:
+        th.start()
+    try:
+        _join(threads)
+    except KeyboardInterrupt:
+        while any(th.is_alive() for th in threads):  # a worker spawned meanwhile, too
+            for proc in procs:
+                proc.abort()
+            for th in threads:
+                th.join(0.2)
+        raise
+    if raised:
+        raise raised[0]
+
+
 def _close(pools: Pools) -> None:
     for pool in pools:
         for proc in pool.values():
@@ -831,10 +885,7 @@ def _finish(the_run: Run, cases: list[Case], targets: list[str], crashed: list[s
         _complete(the_run, cases, targets,
                   "no result: the run stopped before this case was done ("
                   + ("; ".join(crashed) or "no reason given") + ")")
-    order = {c.id: k for k, c in enumerate(cases)}
-    the_run.results.sort(key=lambda r: (order.get(r.case_id, 0),
-                                        targets.index(r.target)
-                                        if r.target in targets else 0))
+    in_run_order(the_run.results, [c.id for c in cases], targets)
     the_run.meta["finished"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
@@ -850,7 +901,7 @@ def _run(cases: list[Case], options: RunOptions,
         else ReferenceCache()
     lock = threading.Lock()
     results_path = out / "results.json"
-    the_run.save(results_path)
+    journal = Journal(out / JOURNAL, the_run.meta, [c.id for c in cases], options.targets)
     todo = list(range(len(cases)))
     todo_lock = threading.Lock()
     stop = threading.Event()
@@ -873,7 +924,7 @@ def _run(cases: list[Case], options: RunOptions,
                     return
                 with lock:
                     the_run.results.append(result)
-                    the_run.save(results_path)
+                    journal.append(result)
                 if progress is not None:
                     progress(result)
 
@@ -884,12 +935,12 @@ def _run(cases: list[Case], options: RunOptions,
             crashed.append(f"{type(exc).__name__}: {exc}")
 
     threads = [threading.Thread(target=worker, args=(pool,), daemon=True) for pool in pools]
+    ended = False
     try:
         for th in threads:
             th.start()
-        while any(th.is_alive() for th in threads):
-            for th in threads:
-                th.join(0.2)
+        _join(threads)
+        ended = True
     except KeyboardInterrupt:
         stop.set()
         the_run.meta["interrupted"] = True
@@ -897,8 +948,10 @@ def _run(cases: list[Case], options: RunOptions,
     finally:
         _close(pools)
         with lock:
+            journal.close()
             _finish(the_run, cases, options.targets, crashed)
-            the_run.save(results_path)
+            if not (ended and options.diagnose):  # else written once diagnosis is done
+                the_run.save(results_path)
     if options.diagnose:
         diagnose_run(the_run, cases, {t: p.capabilities for t, p in pools[0].items()},
                      references, options)
@@ -925,16 +978,16 @@ def diagnose_run(the_run: Run, cases: list[Case], caps: dict[str, Capabilities |
     """Name the known mistakes the failing targets' frames match (docs/diagnosis.md), once
     every case is done and saved: the findings into ``the_run.findings``, each failing or
     warning result's best mistake into its ``diagnosis`` and the reference rendered with
-    it as its array ``mistaken_reference``; results.json saved again. Mistaken references
+    it as its array ``mistaken_reference``; results.json saved (once). Mistaken references
     render in worker processes of their own, ``options.jobs`` of them. A crash in
     diagnosis is recorded in the run's meta (``diagnosis_error``) and loses no result; a
     Ctrl-C is recorded there too, and propagates."""
-    from renderconf.diagnosis import matching
-    from renderconf.diagnosis.worker import MistakePool
-
     by_id = {c.id: c for c in cases}
     t0 = time.perf_counter()
     try:
+        from renderconf.diagnosis import matching
+        from renderconf.diagnosis.worker import MistakePool
+
         with MistakePool(options.jobs) as pool:
             found = matching.diagnose(
                 cases, the_run.results,

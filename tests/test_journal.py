@@ -1,0 +1,183 @@
+"""The run's journal (docs/design.md §8.1): each result is a line of ``results.jsonl`` as it
+comes, results.json is written once, at the end; a run killed outright is rebuilt from the
+journal (``recover``), a line cut short by the kill ignored; and the targets' workers start
+at the same time, not one after another.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import badtargets
+import pytest
+from test_runner import (  # the interrupted run's helpers, and badtargets importable
+    CASE_IDS,
+    TIMEOUT_S,
+    _badtargets_importable,
+    _renderconf_run,
+    _wait,
+    load_cases,
+)
+
+from renderconf import reports
+from renderconf.running import results as results_module
+from renderconf.running import runner
+from renderconf.running.results import JOURNAL, Run, load_run, recover
+
+__all__ = ["_badtargets_importable"]  # an autouse fixture, used by being here
+
+#: Cases before, at and after the one badtargets:Hang hangs on.
+KILL_IDS = ["raster.fill_rule.shared_diagonal", "raster.fill_rule.other_diagonal",
+            badtargets.VICTIM, "raster.line.axis_aligned"]
+KILL_TARGETS = ["reference", "badtargets:Hang"]
+RUN_IDS = CASE_IDS[:3]
+RUN_TARGETS = ["reference", "badtargets:Shift"]
+
+
+def journal_lines(run_dir: Path) -> list[dict[str, Any]]:
+    """The journal's whole lines, parsed: the run's metadata, then one per result."""
+    try:
+        data = (run_dir / JOURNAL).read_bytes()
+    except OSError:
+        return []
+    return [json.loads(line) for line in data.split(b"\n")[:-1]]
+
+
+def valid(document: dict[str, Any]) -> None:
+    """``document`` against renderconf/schema/results-1.json."""
+    reports.validate_results(document)
+
+
+@pytest.fixture(scope="module")
+def normal_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run that ends normally, two jobs (results come out of case order), no diagnosis
+    (it adds to the results after the cases: the journal records the cases' results)."""
+    out = tmp_path_factory.mktemp("journal-run")
+    runner.run(load_cases(RUN_IDS),
+               runner.RunOptions(targets=RUN_TARGETS, out=out, jobs=2, timeout_s=TIMEOUT_S,
+                                 argv=["test"], diagnose=False))
+    return out
+
+
+def test_results_json_after_a_normal_run_holds_what_the_journal_recorded(
+        normal_run: Path) -> None:
+    """Field by field the same results; results.json in case order × target order (the
+    order the run was given), the journal's metadata within the run's."""
+    head, *recorded = journal_lines(normal_run)
+    document = json.loads((normal_run / "results.json").read_text(encoding="utf-8"))
+    saved = document["results"]
+    assert [(r["case_id"], r["target"]) for r in saved] == \
+        [(c, t) for c in RUN_IDS for t in RUN_TARGETS]
+    by_key = {(r["case_id"], r["target"]): r for r in recorded}
+    assert len(by_key) == len(recorded) == len(saved)
+    for r in saved:
+        mine = by_key[(r["case_id"], r["target"])]
+        assert sorted(mine) == sorted(r)
+        for name, value in r.items():
+            assert mine[name] == value, (r["case_id"], r["target"], name)
+    assert head["schema"] == document["schema"]
+    assert head["cases"] == RUN_IDS and head["targets"] == RUN_TARGETS
+    assert {k: document["run"][k] for k in head["run"]} == head["run"]
+    assert "finished" in document["run"] and "finished" not in head["run"]
+
+
+def test_a_last_line_cut_short_is_ignored_with_a_note(normal_run: Path, tmp_path: Path
+                                                      ) -> None:
+    """A run killed while writing a line leaves part of it, without its newline: recover
+    keeps every whole line and says which it left out."""
+    data = (normal_run / JOURNAL).read_bytes()
+    last = data[:-1].rsplit(b"\n", 1)[1]
+    (tmp_path / JOURNAL).write_bytes(data + last[: len(last) // 2])
+    recovered = recover(tmp_path)
+    expected = Run.load(normal_run / "results.json")
+    assert [r.to_json() for r in recovered.results] == [r.to_json() for r in expected.results]
+    lines = data.count(b"\n")
+    assert recovered.meta["recovered"]["ignored"].startswith(f"line {lines + 1} ")
+    assert recovered.meta["interrupted"] is True
+    valid(recovered.to_json())
+
+
+def test_a_broken_line_inside_the_journal_is_an_error_naming_it(normal_run: Path,
+                                                                tmp_path: Path) -> None:
+    lines = (normal_run / JOURNAL).read_bytes().split(b"\n")
+    lines[2] = b'{"case_id": "cut'
+    (tmp_path / JOURNAL).write_bytes(b"\n".join(lines))
+    with pytest.raises(ValueError, match=rf"{JOURNAL}:3: expected one JSON object"):
+        recover(tmp_path)
+
+
+def test_results_json_is_written_once_per_run(tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """Once at the end, diagnosis included (badtargets:Shift fails, so it runs), however
+    many results came: counted at the one function that writes files atomically."""
+    written: list[Path] = []
+    write = results_module.write_atomic
+
+    def counted(path: Path, how: Callable[[IO[bytes]], None]) -> Path:
+        if path.name == "results.json":
+            written.append(path)
+        return write(path, how)
+
+    monkeypatch.setattr(results_module, "write_atomic", counted)
+    out = tmp_path / "out"
+    the_run = runner.run(load_cases(RUN_IDS),
+                         runner.RunOptions(targets=RUN_TARGETS, out=out,
+                                           timeout_s=TIMEOUT_S, argv=["test"]))
+    assert len(the_run.results) == len(RUN_IDS) * len(RUN_TARGETS)
+    assert "diagnosis" in the_run.meta, the_run.meta.get("diagnosis_error")
+    assert written == [out / "results.json"]
+    assert len(journal_lines(out)) == 1 + len(the_run.results)
+
+
+def test_a_killed_run_is_recovered_from_its_journal(tmp_path: Path) -> None:
+    """SIGKILL to the whole run (no ``finally`` runs) while badtargets:Hang hangs on the
+    third case: no results.json, and the journal gives exactly the five results that
+    finished (the first two cases on both targets, the third on the reference), in run
+    order, valid against the schema; the report is written from them."""
+    out = tmp_path / "report"
+    proc = _renderconf_run([*KILL_IDS, "--targets", ",".join(KILL_TARGETS), "--timeout",
+                            "3600", "-o", str(out)], tmp_path)
+    try:
+        _wait("five results", lambda: len(journal_lines(out)) >= 6, proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "results.json").exists()
+    recovered = load_run(out)
+    done = [(c, t) for c in KILL_IDS[:2] for t in KILL_TARGETS] + [(KILL_IDS[2], "reference")]
+    assert [(r.case_id, r.target) for r in recovered.results] == done
+    assert all(r.verdict == "pass" for r in recovered.results), \
+        [(r.case_id, r.target, r.verdict, r.reason) for r in recovered.results]
+    assert recovered.meta["interrupted"] is True
+    assert "ignored" not in recovered.meta["recovered"]
+    valid(recovered.to_json())
+    reports.write_all(out)
+    cases = ET.parse(out / "junit.xml").getroot().iter("testcase")
+    assert len(list(cases)) == len(done)
+
+
+def test_the_targets_start_at_the_same_time(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two targets whose start ends only once both are starting (badtargets.TogetherStart,
+    a file barrier): both pass. Started one after another, the first waits alone until
+    it gives up, and is unavailable."""
+    barrier = tmp_path / "barrier"
+    barrier.mkdir()
+    monkeypatch.setenv(badtargets.BARRIER_ENV, str(barrier))
+    targets = ["badtargets:TogetherStart", "badtargets:TogetherStartToo"]
+    the_run = runner.run(load_cases(CASE_IDS[:1]),
+                         runner.RunOptions(targets=targets, out=tmp_path / "out",
+                                           timeout_s=TIMEOUT_S, argv=["test"],
+                                           diagnose=False))
+    assert [(r.target, r.verdict) for r in the_run.results] == \
+        [(t, "pass") for t in targets], [r.reason for r in the_run.results]
+    assert list(the_run.meta["targets"]) == targets
+    assert len(os.listdir(barrier)) == 2
