@@ -30,6 +30,7 @@ through Jinja2's autoescaping.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import re
@@ -475,7 +476,12 @@ def _cursor_data(ref: np.ndarray | None, tgt: np.ndarray | None,
 # --- pages -------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=1)
 def _env() -> jinja2.Environment:
+    """The one template environment of a process: jinja2 compiles a template the first
+    time ``get_template`` names it and keeps it in the environment's cache, so every page
+    of a report (and every report the process writes) reuses the compiled index, case
+    and diff templates."""
     env = jinja2.Environment(loader=jinja2.PackageLoader("renderconf.reports", "templates"),
                              autoescape=True, trim_blocks=True, lstrip_blocks=True,
                              undefined=jinja2.StrictUndefined)

@@ -21,6 +21,7 @@ case's ``why`` and its likely cause.
 from __future__ import annotations
 
 import csv
+import functools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -136,14 +137,21 @@ def _counts_text(score: SubmissionScore) -> str:
 
 # --- the score sheet ----------------------------------------------------------------------
 
-def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
-    """``score.html`` from reports/templates/score_sheet.html.j2: self-contained (no
-    scripts, no external files), every text escaped."""
+@functools.lru_cache(maxsize=1)
+def _score_sheet_template() -> Any:
+    """The score sheet's template, compiled once a process (a class grades every
+    submission with it); jinja2 is imported only when a sheet is written."""
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.PackageLoader("renderconf.reports", "templates"),
                              autoescape=True, undefined=jinja2.StrictUndefined)
-    return env.get_template(SCORE_SHEET_TEMPLATE).render(
+    return env.get_template(SCORE_SHEET_TEMPLATE)
+
+
+def score_sheet(score: SubmissionScore, rubric: Rubric) -> str:
+    """``score.html`` from reports/templates/score_sheet.html.j2: self-contained (no
+    scripts, no external files), every text escaped."""
+    return _score_sheet_template().render(
         precision=_precision_text(score.judging), claimed=_claims_text(score.judging),
         isolation=score.judging.get("isolation", ""),
         source=_source, name=score.name, kind=score.kind, title=rubric.title,

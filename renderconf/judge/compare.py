@@ -27,10 +27,16 @@ Metrics hold only JSON-able finite numbers; what is undefined is ``None``.
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import ctypes
+import ctypes.util
+import functools
 import hashlib
 from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -313,6 +319,53 @@ def deltae(a_linear: Array, b_linear: Array) -> tuple[dict[str, Any], Array]:
             "max": num(de.max()), "max_at": _argmax_xy(de)}, de
 
 
+#: Images of at most this many pixels are compared by FLIP on one thread: the runner
+#: already judges one job per core, and flip-evaluator's OpenMP threads on a small image
+#: spend more time waiting for a busy core than computing (a 64² pair: 12–14 ms on one
+#: thread, 32–92 ms on two with the other core busy). Each pixel's error is computed
+#: alone and the mean is summed in a fixed order, so the result does not depend on it.
+FLIP_ONE_THREAD_PIXELS = 256 * 256
+
+
+@functools.lru_cache(maxsize=1)
+def _openmp_runtime() -> ctypes.CDLL | None:
+    """The OpenMP runtime (libgomp) that flip-evaluator's extension is linked against:
+    the copy its wheel bundles in ``flip_evaluator.libs``, else the system's. Opening a
+    library that is already loaded returns the loaded one, so its settings are FLIP's.
+    ``None`` where neither is found (FLIP then keeps OpenMP's default)."""
+    import flip_evaluator
+
+    package = Path(flip_evaluator.__file__).resolve().parent
+    candidates = sorted(package.parent.glob("flip_evaluator.libs/libgomp*.so*"))
+    system = ctypes.util.find_library("gomp")
+    for path in [*map(str, candidates), *([system] if system else [])]:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        lib.omp_get_max_threads.restype = ctypes.c_int
+        lib.omp_set_num_threads.argtypes = [ctypes.c_int]
+        return lib
+    return None
+
+
+@contextlib.contextmanager
+def _openmp_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with OpenMP's ``nthreads-var`` set to ``threads`` (OpenMP 5.2 §2.4:
+    ``omp_set_num_threads`` sets it for the calling thread's later parallel regions) and
+    put the old value back after; ``None`` leaves it alone."""
+    lib = _openmp_runtime() if threads is not None else None
+    if lib is None:
+        yield
+        return
+    before = lib.omp_get_max_threads()
+    lib.omp_set_num_threads(threads)
+    try:
+        yield
+    finally:
+        lib.omp_set_num_threads(before)
+
+
 def flip(a: Array, b: Array) -> tuple[dict[str, Any], Array]:
     """NVIDIA FLIP (LDR; Andersson et al. 2020) of reference ``a`` and test ``b``, H×W×3
     sRGB-encoded display values in [0, 1]; default viewing conditions (67 pixels per
@@ -329,7 +382,9 @@ def flip(a: Array, b: Array) -> tuple[dict[str, Any], Array]:
         raise ValueError(f"FLIP: shapes differ: {a.shape} and {b.shape}")
     ref = np.ascontiguousarray(a, dtype=np.float32)
     test = np.ascontiguousarray(b, dtype=np.float32)
-    emap, mean, _ = flip_evaluator.evaluate(ref, test, "LDR", applyMagma=False)
+    threads = 1 if a.shape[0] * a.shape[1] <= FLIP_ONE_THREAD_PIXELS else None
+    with _openmp_threads(threads):
+        emap, mean, _ = flip_evaluator.evaluate(ref, test, "LDR", applyMagma=False)
     emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
     return {"mean": num(mean), "p99": num(np.percentile(emap, 99)),
             "max": num(emap.max()), "max_at": _argmax_xy(emap)}, emap
