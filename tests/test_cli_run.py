@@ -4,18 +4,17 @@ folder it writes and the summary it prints. Misbehaving targets are in badtarget
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import badtargets
 import pytest
 from click.testing import CliRunner
+from doctor_probe import DoctorProbe, doctor_fixture
 
 from renderconf.cli import cli
 from renderconf.model.library import find_entries
@@ -202,29 +201,32 @@ def test_bad_usage_in_a_real_process_has_no_traceback(tmp_path: Path) -> None:
 
 # --- doctor ------------------------------------------------------------------------------
 
+doctor = doctor_fixture()
 
-def test_doctor_lists_the_reference_as_available(tmp_path: Path) -> None:
-    """The table and --json (both at once: doctor starts every target)."""
-    with ThreadPoolExecutor(2) as pool:
-        table, as_json = pool.map(lambda args: renderconf(*args, cwd=tmp_path),
-                                  [("doctor",), ("doctor", "--json")])
-    assert table.returncode == 0, table.stdout + table.stderr
+
+def test_doctor_lists_the_reference_as_available(doctor: DoctorProbe,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """--json is the session's doctor probe (a real process, shared with the GL targets'
+    doctor tests: doctor starts every target); the table is the command printing the
+    same rows in this process, each target's probe answered from the shared one."""
+    rows = doctor.rows
+    monkeypatch.setattr("renderconf.cli._probe", lambda name, options: rows[name])
+    table = CliRunner().invoke(cli, ["doctor"], env={"COLUMNS": "200"})
+    assert table.exit_code == 0, table.output + table.stderr
     # each target as it is probed: a line per target on stderr (no terminal), in order
-    names = [r["target"] for r in json.loads(as_json.stdout)][:-1]  # not external:COMMAND
-    for p in (table, as_json):
+    names = list(rows)[:-1]  # not external:COMMAND
+    for stderr in (table.stderr, doctor.stderr):
         probed = [re.match(r"^\[ *\d+/\d+\] (?:available|unavailable) +(.+?): ", line)
-                  for line in p.stderr.splitlines()]
-        assert [m.group(1) for m in probed if m] == names, p.stderr
-    ref_line = next(line for line in table.stderr.splitlines() if "] available" in line
-                    and " reference: " in line)
-    assert ref_line.startswith(f"[1/{len(names)}]")
+                  for line in stderr.splitlines()]
+        assert [m.group(1) for m in probed if m] == names, stderr
+        ref_line = next(line for line in stderr.splitlines() if "] available" in line
+                        and " reference: " in line)
+        assert ref_line.startswith(f"[1/{len(names)}]")
     row = next(line for line in table.stdout.splitlines()
                if line.strip("│ ").startswith("reference"))
     assert "yes" in row
     assert "renderconf reference pipeline" in table.stdout
 
-    assert as_json.returncode == 0, as_json.stdout + as_json.stderr
-    rows = {r["target"]: r for r in json.loads(as_json.stdout)}
     ref = rows["reference"]
     assert ref["available"] is True
     assert ref["why"]

@@ -5,12 +5,9 @@ cases leave out (spotlights, attenuation, local viewer, colour material, HDR).""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import gl_sided_scenes as scenes
 import pytest
+from doctor_probe import DoctorProbe, doctor_fixture
 from gl_variants import variants
 from gltargets import (
     check_library_case,
@@ -76,12 +73,13 @@ def test_unnormalized_normals_need_a_rigid_view(target: runner.TargetProcess) ->
     assert "non-rigid" in outcome.message and "GL_NORMALIZE" in outcome.message
 
 
-def test_info_and_doctor(target: runner.TargetProcess) -> None:
+doctor = doctor_fixture()
+
+
+def test_info_and_doctor(target: runner.TargetProcess, doctor: DoctorProbe) -> None:
     assert "Compatibility" in target.info["GL_VERSION"] or target.info["platform"] == "osmesa"
     assert target.capabilities is not None
     assert target.capabilities.precision.subpixel_bits == int(target.info["GL_SUBPIXEL_BITS"])
-    out = subprocess.run([sys.executable, "-m", "renderconf", "doctor", "--json"],
-                         capture_output=True, text=True, timeout=300, check=True).stdout
-    row = {r["target"]: r for r in json.loads(out)}["gl-fixed-function"]
+    row = doctor.rows["gl-fixed-function"]
     assert row["available"], row["why"]
     assert row["info"]["GL_RENDERER"] == target.info["GL_RENDERER"]

@@ -4,14 +4,12 @@ with the driver's log."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import gl_sided_scenes as scenes
 import pytest
+from doctor_probe import DoctorProbe, doctor_fixture
 from gl_variants import variants
 from gltargets import (
     check_library_case,
@@ -129,11 +127,11 @@ def test_broken_shader_is_an_error_with_the_log(target: runner.TargetProcess, tm
     assert "do not compile or link" in result.reason and "0:" in result.reason
 
 
-def test_doctor_shows_gl_strings(target: runner.TargetProcess) -> None:
-    out = subprocess.run([sys.executable, "-m", "renderconf", "doctor", "--json"],
-                         capture_output=True, text=True, timeout=300, check=True).stdout
-    rows = {r["target"]: r for r in json.loads(out)}
-    row = rows["moderngl"]
+doctor = doctor_fixture()
+
+
+def test_doctor_shows_gl_strings(target: runner.TargetProcess, doctor: DoctorProbe) -> None:
+    row = doctor.rows["moderngl"]
     assert row["available"], row["why"]
     assert row["info"]["GL_RENDERER"] == target.info["GL_RENDERER"]
     assert row["info"]["GL_VERSION"]
