@@ -1,0 +1,78 @@
+"""A full run: every library case on every target available here, as `renderconf run` does.
+
+Prints the wall time beside the goal (docs/design.md §8.1: ≤ 30 s for all cases × all
+targets with ``--jobs 2`` on 2 cores), and where the time went, summed over the results
+(``Result.seconds``): the targets' own rendering, the reference renders and the judging;
+what is left of the wall time (starting targets, saving, the report) is the overhead,
+whose goal is ≤ 20 % of the run. The machine's load average is printed beside it.
+
+    python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*'] [--report]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# this folder holds scripts named as packages are (pyrender.py, mitsuba.py): the targets'
+# workers must import the packages, so the folder leaves the path they inherit
+HERE = Path(__file__).parent.resolve()
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
+
+from renderconf import reports  # noqa: E402  (after the path is set)
+from renderconf.model.library import find_entries  # noqa: E402
+from renderconf.running import runner  # noqa: E402
+
+TARGETS = "reference,moderngl,gl-fixed-function,pyrender,pyrender-pbr,mitsuba,mitsuba-path"
+GOAL_S = 30.0
+GOAL_OVERHEAD = 0.20
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--targets", default=TARGETS, help=f"comma-separated (default {TARGETS})")
+    ap.add_argument("--cases", default="*", help="a case pattern (default: all)")
+    ap.add_argument("--report", action="store_true", help="also write the HTML report")
+    args = ap.parse_args()
+    cases = [e.case for e in find_entries([args.cases])]
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="renderconf-full-") as tmp:
+        out = Path(tmp) / "run"
+        options = runner.RunOptions(targets=args.targets.split(","), out=out, jobs=args.jobs,
+                                    only_available=True, diagnose=False, argv=["benchmark"])
+        start = time.perf_counter()
+        the_run = runner.run(cases, options)
+        run_s = time.perf_counter() - start
+        report_s = 0.0
+        if args.report:
+            t0 = time.perf_counter()
+            reports.write_all(out)
+            report_s = time.perf_counter() - t0
+    parts = {k: sum(r.seconds.get(k, 0.0) for r in the_run.results)
+             for k in ("target", "reference", "compare")}
+    targets = sorted({r.target for r in the_run.results})
+    wall = run_s + report_s
+    # the parts are summed over jobs running side by side: their share of the wall time
+    # is their sum divided by the jobs
+    busy = sum(parts.values()) / max(args.jobs, 1)
+    overhead = max(0.0, wall - busy) / wall if wall else 0.0
+    print(f"{len(cases)} cases × {len(targets)} targets ({', '.join(targets)}), "
+          f"--jobs {args.jobs}, load average {load:.2f} at the start")
+    print(f"  run           {run_s:7.1f} s" + (f"  + report {report_s:.1f} s" if args.report
+                                                else ""))
+    print(f"  goal          {GOAL_S:7.1f} s  {'met' if wall <= GOAL_S else 'NOT met'}")
+    for k, v in parts.items():
+        print(f"  {k:13} {v:7.1f} s summed over results")
+    print(f"  overhead      {overhead:7.0%}  (goal ≤ {GOAL_OVERHEAD:.0%}: "
+          f"{'met' if overhead <= GOAL_OVERHEAD else 'NOT met'})")
+    for name, why in the_run.meta.get("unavailable_targets", {}).items():
+        print(f"  not available here: {name} ({why})")
+
+
+if __name__ == "__main__":
+    main()
