@@ -484,11 +484,15 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
 @click.option("--fail-on-fixed", is_flag=True,
               help="With --baseline, also fail when an expected failure passes (to keep "
                    "the baseline current).")
+@click.option("--pages", type=click.Choice(["all", "failing"]), default="all",
+              show_default=True,
+              help="Which cases get a page in the report: all, or those that did not pass "
+                   "(the others are listed in the index, unlinked).")
 @CONFIG_OPTION
 @verbosity_options
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
         out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None,
-        diagnose: bool, baseline_path: Path | None, fail_on_fixed: bool,
+        diagnose: bool, baseline_path: Path | None, fail_on_fixed: bool, pages: str,
         config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
@@ -539,7 +543,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         the_run, interrupted = _run_shown([e.case for e in entries], options)
         against = expected.apply_and_save(the_run, the_baseline, out / "results.json") \
             if the_baseline else None
-        _write_reports(out)
+        _write_reports(out, pages)
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
         click.echo(printable(f"skipped target {name}: not available here ({why})"), err=True)
     _run_summary(the_run, [t for t in targets if t not in
@@ -594,13 +598,14 @@ def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:
             return load_run(options.out), True
 
 
-def _write_reports(out: Path) -> None:
-    """index.html with its case pages and junit.xml, from results.json."""
+def _write_reports(out: Path, pages: str = "all") -> None:
+    """index.html with its case pages (those ``pages`` picks) and junit.xml, from
+    results.json."""
     try:
         from renderconf import reports
     except ImportError:  # the report writers are an optional part of the package
         return
-    reports.write_all(out)
+    reports.write_all(out, pages)
 
 
 def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:

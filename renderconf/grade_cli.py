@@ -51,10 +51,14 @@ def _patterns(values: tuple[str, ...]) -> list[str]:
                                                     "case.")
 @click.option("--build-timeout", "build_timeout_s", default=300.0, show_default=True,
               type=click.FloatRange(min=1), help="Seconds a submission's build may take.")
+@click.option("--pages", type=click.Choice(["failing", "all"]), default="failing",
+              show_default=True,
+              help="Which cases get a page in each report/: those that did not pass (the "
+                   "score sheet links them), or all.")
 @verbosity_options
 def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
                   case_patterns: tuple[str, ...], out: Path, jobs: int, timeout_s: float,
-                  build_timeout_s: float) -> None:
+                  build_timeout_s: float, pages: str) -> None:
     """Grade every submission in SUBMISSIONS_DIR with the rubric.
 
     Each submission is a folder with a submission.toml: a command (and an optional build)
@@ -83,7 +87,7 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
     ctx = click.get_current_context()
     try:
         code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
-                      jobs, timeout_s, build_timeout_s)
+                      jobs, timeout_s, build_timeout_s, pages)
     except (CaseError, LibraryError) as exc:
         click.echo(printable(exc), err=True)
         ctx.exit(EXIT_USAGE)
@@ -95,7 +99,7 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
 
 def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
            patterns: list[str], out: Path, jobs: int, timeout_s: float,
-           build_timeout_s: float) -> int:
+           build_timeout_s: float, pages: str = "failing") -> int:
     from renderconf import grading
     from renderconf.model.library import load_library
     from renderconf.running.results import VERDICTS, Result
@@ -122,6 +126,7 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
     with Progress(len(folders) * per, "grading", VERDICTS) as shown:
         options = grading.GradeOptions(out=out, timeout_s=timeout_s,
                                        build_timeout_s=build_timeout_s, jobs=jobs,
+                                       pages=pages,
                                        hide=[hidden_dir] if hidden_dir is not None else [],
                                        started=lambda name, case_id: shown.started(
                                            f"{name}: {case_id}"))

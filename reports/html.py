@@ -600,21 +600,23 @@ def _target_findings(run: Run, targets: list[str], present: set[str]
     return out
 
 
-def write_index(run_dir: str | Path, run: Run) -> Path:
-    """Write ``index.html`` of ``run`` into ``run_dir``; returns its path."""
+def write_index(run_dir: str | Path, run: Run, present: set[str] | None = None) -> Path:
+    """Write ``index.html`` of ``run`` into ``run_dir``; returns its path. ``present``: the
+    cases that have a page (all of them when None); the others are listed unlinked."""
     run_dir = Path(run_dir)
     targets = _targets(run.results)
     cases: dict[str, dict[str, Result]] = {}
     for r in run.results:
         cases.setdefault(r.case_id, {})[r.target] = r
-    rows = [_index_row(run_dir, case_id, by_target, targets)
+    present = set(cases) if present is None else present
+    rows = [_index_row(run_dir, case_id, by_target, targets, case_id in present)
             for case_id, by_target in cases.items()]
     rows.sort(key=lambda row: (row["order"], row["stage"], row["case_id"]))
     counts = [_target_counts(run, t) for t in targets]
     totals = {v: sum(c["counts"][v] for c in counts) for v in VERDICTS}
     html = _env().get_template("index.html.j2").render(
         rows=rows, targets=targets, counts=counts, totals=totals, summary=_summary(run),
-        findings=_target_findings(run, targets, set(cases)),
+        findings=_target_findings(run, targets, present),
         emulated=sum(c["emulated"] for c in counts),
         stages=sorted({r.stage for r in run.results}), meta=_ordered_meta(run.meta),
         css=_static("report.css"), script=_static("index.js"))
@@ -622,12 +624,12 @@ def write_index(run_dir: str | Path, run: Run) -> Path:
 
 
 def _index_row(run_dir: Path, case_id: str, by_target: Mapping[str, Result],
-               targets: list[str]) -> dict[str, Any]:
+               targets: list[str], has_page: bool = True) -> dict[str, Any]:
     """One case's row of the matrix: a cell per target (None where it did not run) with
     its verdict, standing (:mod:`.standing`) and, for a failing or warning result, its
     thumbnails; rows sort by their worst standing."""
     first = next(iter(by_target.values()))
-    page = "cases/" + case_filename(case_id)
+    page = "cases/" + case_filename(case_id) if has_page else None
     cells: list[dict[str, Any] | None] = []
     for t in targets:
         r = by_target.get(t)
@@ -637,7 +639,7 @@ def _index_row(run_dir: Path, case_id: str, by_target: Mapping[str, Result],
         st = standing.standing(r)
         cells.append({"target": t, "verdict": r.verdict, "standing": st.key,
                       "label": st.label, "reason": r.reason, "emulated": r.emulated,
-                      "href": f"{page}#{target_anchor(t)}",
+                      "href": f"{page}#{target_anchor(t)}" if page else None,
                       "cause": causes.cause_line(r.diagnosis),
                       "thumbs": _thumbs(run_dir, r) if r.verdict in THUMB_VERDICTS else []})
     return {"case_id": case_id, "title": first.title, "stage": first.stage, "href": page,
@@ -726,16 +728,40 @@ def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
     return _write(run_dir / "cases" / case_filename(case_id), html)
 
 
-def write_report(run_dir: str | Path, run: Run | None = None) -> Path:
+#: Which cases get a page: ``all``, or only those a person will look at, ``failing`` (a
+#: case with a warn, fail or error result on some target; its page shows every target).
+PAGES = ("all", "failing")
+
+
+def page_cases(run: Run, pages: str = "all") -> list[str]:
+    """The cases of ``run`` that get a page under ``pages`` (:data:`PAGES`), in run order."""
+    if pages not in PAGES:
+        raise ValueError(f"pages: expected one of {', '.join(PAGES)}, got {pages!r}")
+    ids = dict.fromkeys(r.case_id for r in run.results)
+    if pages == "failing":
+        looked_at = {r.case_id for r in run.results if r.verdict in ("warn", "fail", "error")}
+        ids = dict.fromkeys(c for c in ids if c in looked_at)
+    return list(ids)
+
+
+def write_report(run_dir: str | Path, run: Run | None = None, pages: str = "all") -> Path:
     """Write the HTML report of the run folder ``run_dir`` (``index.html`` and
-    ``cases/*.html``) from ``run`` or, by default, from its ``results.json``; returns the
-    path of ``index.html``."""
+    ``cases/*.html`` for the cases :func:`page_cases` picks) from ``run`` or, by default,
+    from its ``results.json``; returns the path of ``index.html``. A page of a case left
+    out that an earlier report wrote is removed: the index never links a stale page."""
     run_dir = Path(run_dir)
     if run is None:
         run = Run.load(run_dir / "results.json")
-    for case_id in dict.fromkeys(r.case_id for r in run.results):
+    present = page_cases(run, pages)
+    for case_id in present:
         write_case_page(run_dir, run, case_id)
-    return write_index(run_dir, run)
+    keep = {case_filename(c) for c in present}
+    folder = run_dir / "cases"
+    if folder.is_dir():
+        for old in folder.glob("*.html"):
+            if old.name not in keep:
+                old.unlink()
+    return write_index(run_dir, run, set(present))
 
 
 def _write(path: Path, text: str) -> Path:

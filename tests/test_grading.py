@@ -452,6 +452,25 @@ def test_score_sheet_links_case_pages_and_escapes(graded: dict[str, Any]) -> Non
 
 
 @pytest.mark.gl
+def test_reports_have_pages_only_for_the_cases_that_did_not_pass(graded: dict[str, Any]
+                                                                 ) -> None:
+    """grade's default --pages failing: a submission's report/ has a page for each case it
+    did not pass and none for the cases it passed, which its score sheet names unlinked."""
+    folder = graded["out"] / "nospec"
+    verdicts = {c["case_id"]: c["verdict"] for c in graded["scores"]["nospec"]["cases"]
+                if not c.get("hidden")}
+    passed = {c for c, v in verdicts.items() if v == "pass"}
+    looked_at = {c for c, v in verdicts.items() if v in ("warn", "fail", "error")}
+    assert passed and looked_at
+    html = (folder / "score.html").read_text()
+    for case_id in passed:
+        assert not (folder / "report" / "cases" / f"{case_id}.html").exists(), case_id
+        assert f'href="report/cases/{case_id}.html"' not in html
+    for case_id in looked_at:
+        assert (folder / "report" / "cases" / f"{case_id}.html").is_file(), case_id
+
+
+@pytest.mark.gl
 def test_hidden_cases_never_reach_the_students_folders(graded: dict[str, Any]) -> None:
     out = graded["out"]
     for name in graded["scores"]:

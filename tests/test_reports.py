@@ -379,6 +379,29 @@ def test_every_case_has_a_page_and_cells_link_to_it(report: tuple[Path, Run]) ->
         assert f'id="{target_anchor(r.target)}"' in page.read_text(encoding="utf-8")
 
 
+def test_pages_failing_writes_only_the_pages_a_person_looks_at(tmp_path: Path) -> None:
+    """``pages="failing"``: a page for each case with a warn, fail or error result (with all
+    its targets), none for the rest, whose index rows and cells are unlinked; every link
+    of the index leads to a file, and a page an earlier full report wrote is removed."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    run = build_run_folder(run_dir)
+    write_report(run_dir, run)  # all pages first: the failing report must drop the others
+    write_report(run_dir, run, pages="failing")
+    looked_at = {r.case_id for r in run.results if r.verdict in ("warn", "fail", "error")}
+    everything = {r.case_id for r in run.results}
+    assert looked_at and everything - looked_at  # the fixture has both kinds
+    pages = {p.name for p in (run_dir / "cases").glob("*.html")}
+    assert pages == {case_filename(c) for c in looked_at}
+    index = _parse(run_dir / "index.html")
+    links = [s.split("#")[0] for s in index.srcs if s.startswith("cases/")]
+    assert {link.removeprefix("cases/") for link in links} == pages
+    assert all((run_dir / link).is_file() for link in links)
+    assert set(index.rows) == everything  # every case is still listed
+    with pytest.raises(ValueError, match="pages: expected one of all, failing"):
+        write_report(run_dir, run, pages="some")
+
+
 def test_case_text_is_escaped_everywhere(report: tuple[Path, Run]) -> None:
     run_dir, _ = report
     for path in [run_dir / "index.html", *sorted((run_dir / "cases").glob("*.html"))]:

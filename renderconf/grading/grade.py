@@ -58,6 +58,9 @@ class GradeOptions:
     hide: list[Path] = field(default_factory=list)
     #: called with (submission name, case id) as one of its cases starts rendering
     started: Callable[[str, str], None] | None = None
+    #: which cases of a submission's report get a page (reports.html.PAGES): by default
+    #: those a person will look at, the ones that did not pass
+    pages: str = "failing"
 
 
 # --- one submission -------------------------------------------------------------------
@@ -201,7 +204,7 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
             references=references, started=_started(sub, options))
         the_run = runner.run(cases, run_options,
                              progress=(lambda r: progress(sub.name, r)) if progress else None)
-    reports.write_all(folder)
+    reports.write_all(folder, options.pages)
     return {r.case_id: r for r in the_run.results}
 
 
