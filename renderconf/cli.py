@@ -543,7 +543,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         the_run, interrupted = _run_shown([e.case for e in entries], options)
         against = expected.apply_and_save(the_run, the_baseline, out / "results.json") \
             if the_baseline else None
-        _write_reports(out, pages)
+        _write_reports(out, the_run, pages)
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
         click.echo(printable(f"skipped target {name}: not available here ({why})"), err=True)
     _run_summary(the_run, [t for t in targets if t not in
@@ -598,18 +598,18 @@ def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:
             return load_run(options.out), True
 
 
-def _write_reports(out: Path, pages: str = "all") -> None:
-    """index.html with its case pages (those ``pages`` picks) and junit.xml, from
-    results.json."""
+def _write_reports(out: Path, the_run: Any, pages: str = "all") -> None:
+    """index.html with its case pages (those ``pages`` picks) and junit.xml, of the run
+    just made (the one results.json holds)."""
     try:
         from renderconf import reports
     except ImportError:  # the report writers are an optional part of the package
         return
-    reports.write_all(out, pages)
+    reports.write_all(out, pages, the_run)
 
 
 def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
-    from renderconf.running.results import VERDICTS
+    from renderconf.running.results import VERDICTS, failing_cases, informative_target
 
     table = Table(title=f"{len({r.case_id for r in the_run.results})} cases × "
                         f"{len(targets)} target{'s' if len(targets) != 1 else ''}",
@@ -619,8 +619,7 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
         table.add_column(v, justify="right", style=_VERDICT_STYLE[v])
     for t in targets:
         mine = [r for r in the_run.results if r.target == t]
-        judged = [r for r in mine if r.verdict != "not-supported"]
-        name = t + (" (informative)" if judged and all(r.informative for r in judged) else "")
+        name = t + (" (informative)" if informative_target(mine) else "")
         table.add_row(printable(name, markup=True),
                       *[str(sum(r.verdict == v for r in mine)) for v in VERDICTS])
     Console().print(table)
@@ -634,7 +633,7 @@ def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
                              f"{r.reason}"))
     if len(bad) > 20:
         click.echo(f"... and {len(bad) - 20} more (see the report)")
-    failing = {r.case_id for r in the_run.results if r.gates}
+    failing = failing_cases(the_run.results)
     head = ("1 case fails the run" if len(failing) == 1 else
             f"{len(failing)} cases fail the run") if failing else "no result fails the run"
     apart = sum(not r.gates for r in bad)
@@ -831,10 +830,6 @@ from renderconf.diff_cli import baseline_command, diff_command  # noqa: E402
 
 cli.add_command(diff_command, "diff")
 cli.add_command(baseline_command, "baseline")
-# every command takes -q/--quiet and -v/--verbose (renderconf.progress.verbosity)
-for _command in (diff_command, baseline_command):
-    if not any(p.name == "quiet" for p in _command.params):
-        verbosity_options(_command)
 
 
 def main() -> None:

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import click
 
 from renderconf.errors import UsageError
+from renderconf.progress import verbosity_options
 from renderconf.text import json_text, printable
 
 if TYPE_CHECKING:
@@ -42,6 +43,7 @@ def _guarded(work: Callable[[], int]) -> None:
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.html", help="Also write the changes as a self-contained HTML "
                                         "page, linked to both runs' case pages.")
+@verbosity_options
 def diff_command(run_a: Path, run_b: Path, as_json: bool, output: Path | None) -> None:
     """Say what changed from RUN_A to RUN_B (run folders or their results.json).
 
@@ -113,6 +115,7 @@ def diff_lines(diff: RunDiff) -> list[str]:
 @click.argument("run_dir", type=click.Path(path_type=Path), metavar="RUN")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE", help="Write the baseline here [default: print it].")
+@verbosity_options
 def baseline_command(run_dir: Path, output: Path | None) -> None:
     """Write a baseline file (TOML) from RUN (a run folder or its results.json): one
     [[expect]] entry per result that did not pass, expecting its verdict.

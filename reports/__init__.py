@@ -13,21 +13,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from renderconf.running.results import Run
+
 from .html import case_filename, target_anchor, write_case_page, write_index, write_report
 from .json_schema import load_schema, validate_results
 from .junit import write_junit
 
 
-def write_all(run_dir: Path, pages: str = "all") -> Path:
+def write_all(run_dir: Path, pages: str = "all", run: Run | None = None) -> Path:
     """The HTML report and ``junit.xml`` of the run in ``run_dir`` (from its
     ``results.json``, or its journal where the run stopped before writing that:
     :func:`~renderconf.running.results.load_run`), with case pages for the cases ``pages``
     picks (:func:`~renderconf.reports.html.page_cases`); returns the path of
-    ``index.html``."""
+    ``index.html``. ``run``: the run when the caller holds it already (it is read from
+    the folder otherwise)."""
     from renderconf.running.results import load_run
 
     run_dir = Path(run_dir)
-    the_run = load_run(run_dir)
+    the_run = run if run is not None else load_run(run_dir)
     write_junit(the_run, run_dir / "junit.xml")
     return write_report(run_dir, the_run, pages)
 

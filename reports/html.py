@@ -45,7 +45,15 @@ import jinja2
 import numpy as np
 from markupsafe import Markup
 
-from renderconf.running.results import VERDICTS, Result, Run, load_array, safe_name, write_atomic
+from renderconf.running.results import (
+    VERDICTS,
+    Result,
+    Run,
+    load_array,
+    load_run,
+    safe_name,
+    write_atomic,
+)
 
 from . import causes, describe, images, standing
 
@@ -747,11 +755,12 @@ def page_cases(run: Run, pages: str = "all") -> list[str]:
 def write_report(run_dir: str | Path, run: Run | None = None, pages: str = "all") -> Path:
     """Write the HTML report of the run folder ``run_dir`` (``index.html`` and
     ``cases/*.html`` for the cases :func:`page_cases` picks) from ``run`` or, by default,
-    from its ``results.json``; returns the path of ``index.html``. A page of a case left
-    out that an earlier report wrote is removed: the index never links a stale page."""
+    from the folder (:func:`~renderconf.running.results.load_run`); returns the path of
+    ``index.html``. A page of a case left out that an earlier report wrote is removed: the
+    index never links a stale page."""
     run_dir = Path(run_dir)
     if run is None:
-        run = Run.load(run_dir / "results.json")
+        run = load_run(run_dir)
     present = page_cases(run, pages)
     for case_id in present:
         write_case_page(run_dir, run, case_id)

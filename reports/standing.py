@@ -23,10 +23,15 @@ anything else                      the verdict        the verdict             no
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from dataclasses import dataclass
 
-from renderconf.running.results import FAILING, VERDICT_ORDER, Result
+from renderconf.running.results import (  # noqa: F401  (the rule of the run, re-exported)
+    FAILING,
+    VERDICT_ORDER,
+    Result,
+    failing_cases,
+    informative_target,
+)
 
 
 @dataclass(frozen=True)
@@ -63,16 +68,3 @@ def standing(r: Result) -> Standing:
     if v == "warn" and r.informative:
         return Standing("warn", "warn (informative)", False)
     return Standing(v, v, False)
-
-
-def failing_cases(results: Iterable[Result]) -> list[str]:
-    """The cases, in order of first appearance, with at least one result that gates."""
-    return list(dict.fromkeys(r.case_id for r in results if r.gates))
-
-
-def informative_target(results: Iterable[Result]) -> bool:
-    """Whether the results of one target are an informative target's: every judged one
-    (not ``not-supported``, which is decided before the target's verdicts are marked) is
-    informative, and there is at least one."""
-    judged = [r for r in results if r.verdict != "not-supported"]
-    return bool(judged) and all(r.informative for r in judged)

@@ -204,7 +204,7 @@ def _run_cases(sub: Submission, cases: Sequence[Case], folder: Path, options: Gr
             references=references, started=_started(sub, options))
         the_run = runner.run(cases, run_options,
                              progress=(lambda r: progress(sub.name, r)) if progress else None)
-    reports.write_all(folder, options.pages)
+    reports.write_all(folder, options.pages, the_run)
     return {r.case_id: r for r in the_run.results}
 
 

@@ -30,14 +30,13 @@ from typing import Any
 
 from renderconf.model.case import STAGES, Case
 from renderconf.reports.causes import diagnosis_view, target_findings
-from renderconf.running.results import VERDICTS, Result
+from renderconf.running.results import FAILING, VERDICTS, Result
 
 from .rubric import DEFAULT_STEP, Rubric, points_text, round_points, sum_points
 
 SCORE_SCHEMA = "renderconf.score/1"
-#: The verdicts that are failures whatever the points (a ``warn`` or a declined
-#: ``not-supported`` case counts as failing when it loses points).
-FAILING = ("fail", "error")
+#: (FAILING, the run's failing verdicts, are failures whatever the points; a ``warn`` or a
+#: declined ``not-supported`` case counts as failing when it loses points.)
 #: What a case excluded from the total was, in words.
 EXCLUDED_WHY = "not supported by what the submission could render; rubric not_supported " \
                "= \"exclude\""

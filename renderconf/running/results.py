@@ -15,7 +15,7 @@ import os
 import re
 import tempfile
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -141,6 +141,20 @@ class Run:
         for r in self.results:
             out[r.verdict] += 1
         return out
+
+
+def failing_cases(results: Iterable[Result]) -> list[str]:
+    """The cases, in order of first appearance, with at least one result that gates the
+    run (:attr:`Result.gates`)."""
+    return list(dict.fromkeys(r.case_id for r in results if r.gates))
+
+
+def informative_target(results: Iterable[Result]) -> bool:
+    """Whether the results of one target are an informative target's: every judged one
+    (not ``not-supported``, which is decided before the target's verdicts are marked) is
+    informative, and there is at least one."""
+    judged = [r for r in results if r.verdict != "not-supported"]
+    return bool(judged) and all(r.informative for r in judged)
 
 
 def safe_name(text: str) -> str:
@@ -347,17 +361,12 @@ def recover(run_dir: Path) -> Run:
 
 def load_run(run_dir: Path) -> Run:
     """The run in ``run_dir`` with every result it finished: its results.json, or, where
-    the run stopped before writing it (killed) — no results.json, or one older than the
-    journal — the run :func:`recover` rebuilds from the journal."""
+    the run stopped before writing it (killed), the run :func:`recover` rebuilds from the
+    journal. A run clears both files before it starts and writes results.json last, so
+    its presence alone says the run ended; file times are not consulted (a program that
+    can touch the folder could set them)."""
     run_dir = Path(run_dir)
-    saved, journal = run_dir / "results.json", run_dir / JOURNAL
-    try:
-        journal_time = journal.stat().st_mtime_ns
-    except FileNotFoundError:
+    saved = run_dir / "results.json"
+    if saved.is_file() or not (run_dir / JOURNAL).is_file():
         return Run.load(saved)
-    try:
-        if saved.stat().st_mtime_ns >= journal_time:
-            return Run.load(saved)
-    except FileNotFoundError:
-        pass
     return recover(run_dir)

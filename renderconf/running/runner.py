@@ -411,9 +411,10 @@ def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.nda
             continue
         data = np.ascontiguousarray(array)
         if role in REFERENCE_ROLES:
-            digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode()
-                                    + data.tobytes()).hexdigest()[:24]
-            rel = case_folder / SHARED_ARRAYS / f"{digest}{ARRAY_SUFFIX}"
+            digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode())
+            digest.update(memoryview(data).cast("B"))  # the bytes, not a copy of them
+            name = digest.hexdigest()[:24]
+            rel = case_folder / SHARED_ARRAYS / f"{name}{ARRAY_SUFFIX}"
             if (run_dir / rel).is_file():
                 out[role] = rel.as_posix()
                 continue
