@@ -1,0 +1,84 @@
+"""The expected frames a run judges against (docs/design.md §8): the reference's frames
+and the statistical expectation of each case, made on first use and shared by every
+target (and every submission, when grading) that asks for them."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from renderconf import judge
+from renderconf.judge.verdict import Verdict
+from renderconf.model.capabilities import Capabilities
+from renderconf.model.case import Case
+from renderconf.model.frame import Expectation, Frame, ReferenceFrame
+from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
+
+__all__ = ["ReferenceCache", "judged"]
+
+
+class ReferenceCache:
+    """The expected frames a target is judged against, made on first use: the reference
+    frames per (case, precision, profile), and the statistical expectation per case.
+
+    Thread-safe, and shareable between runs (grading many submissions renders each
+    reference once): a frame that one thread is rendering is waited for by the others
+    asking for it, not rendered twice."""
+
+    def __init__(self) -> None:
+        self._frames: dict[tuple[Any, ...], Any] = {}
+        self._lock = threading.Lock()
+        self._pending: dict[tuple[Any, ...], threading.Lock] = {}
+
+    def _cached(self, key: tuple[Any, ...], make: Callable[[], Any]) -> Any:
+        """The value under ``key``, made by ``make()`` by the first thread that asks."""
+        with self._lock:
+            hit = self._frames.get(key)
+            if hit is not None:
+                return hit
+            pending = self._pending.setdefault(key, threading.Lock())
+        with pending:  # one thread makes it; the others wait here for its value
+            with self._lock:
+                hit = self._frames.get(key)
+            if hit is not None:
+                return hit
+            value = make()
+            with self._lock:
+                self._frames[key] = value
+                self._pending.pop(key, None)
+        return value
+
+    def get(self, case: Case, caps: Capabilities, profile: str) -> ReferenceFrame:
+        """The reference's frame of ``case`` with the intervals of ``profile`` and the
+        coverage classes of the target's precision ``caps.precision``."""
+        from renderconf.expectation import expected_frame
+
+        def make() -> ReferenceFrame:
+            return expected_frame(case, caps.precision, profile)
+        return self._cached((case.content_key, caps.precision, profile), make)
+
+    def expected(self, case: Case, caps: Capabilities) -> dict[str, ReferenceFrame]:
+        """Reference profile → the reference frame, for each profile the judge reads."""
+        return {p: self.get(case, caps, p) for p in REFERENCE_PROFILES}
+
+    def statistical(self, case: Case) -> Expectation:
+        """The statistical expectation of ``case``
+        (:func:`renderconf.expectation.statistical.expectation`)."""
+        from renderconf.expectation import statistical
+
+        return self._cached((case.content_key, STATISTICAL),
+                            lambda: statistical.expectation(case))
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._frames)
+
+
+def judged(case: Case, frame: Frame, caps: Capabilities, references: ReferenceCache
+           ) -> Verdict:
+    """The judge's verdict on a target's ``frame`` of ``case``, against the expected frames
+    of ``references`` (:func:`renderconf.judge.judge`)."""
+    expectation = references.statistical(case) \
+        if judge.needs_expectation(case, caps, frame) else None
+    return judge.judge(case, frame, caps, references.expected(case, caps), expectation)
