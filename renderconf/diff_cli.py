@@ -64,9 +64,9 @@ def diff_command(run_a: Path, run_b: Path, as_json: bool, output: Path | None) -
 
 
 def _diff(run_a: Path, run_b: Path, as_json: bool, output: Path | None) -> int:
-    from renderconf.running.baseline import diff_runs, load_run
+    from renderconf.running.baseline import diff_runs, read_run
 
-    (a, a_dir), (b, b_dir) = load_run(run_a), load_run(run_b)
+    (a, a_dir), (b, b_dir) = read_run(run_a), read_run(run_b)
     diff = diff_runs(a, b, str(run_a), str(run_b))
     if output is not None:
         _write_page(diff, output, a_dir, b_dir)
@@ -131,10 +131,10 @@ def baseline_command(run_dir: Path, output: Path | None) -> None:
 
 
 def _baseline(run_dir: Path, output: Path | None) -> int:
-    from renderconf.running.baseline import baseline_toml, load_run
+    from renderconf.running.baseline import baseline_toml, read_run
     from renderconf.running.results import write_atomic
 
-    run, _ = load_run(run_dir)
+    run, _ = read_run(run_dir)
     text = baseline_toml(run, str(run_dir))
     if output is None:
         click.echo(text, nl=False)

@@ -31,7 +31,7 @@ from renderconf.running.baseline import (
     diff_runs,
     load_baseline,
 )
-from renderconf.running.results import Result, Run
+from renderconf.running.results import JOURNAL, Journal, Result, Run
 
 PROGRAM = Path(__file__).resolve().parent / "external_programs" / "behave.py"
 VERDICTS = ("pass", "warn", "fail", "error", "not-supported")
@@ -388,3 +388,24 @@ def test_the_baseline_command_prints_or_writes(tmp_path: Path) -> None:
                                             "why": f"fail in {a_dir}: fail reason"}]
     code, _, err = cli(baseline_command, str(tmp_path / "nowhere"))
     assert code == 2 and "cannot read the run" in err
+
+
+def test_a_run_killed_before_its_results_json_is_diffed_from_its_journal(tmp_path: Path
+                                                                         ) -> None:
+    a_dir, b_dir = two_runs(tmp_path)
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    b = Run.load(b_dir / "results.json")
+    journal = Journal(killed / JOURNAL, b.meta, sorted({r.case_id for r in b.results}),
+                      sorted({r.target for r in b.results}))
+    for r in b.results:  # every result journalled, results.json never written
+        journal.append(r)
+    journal.close()
+    code, out, _ = cli(diff_command, str(a_dir), str(killed), "--json")
+    from_journal = json.loads(out)
+    code_b, out_b, _ = cli(diff_command, str(a_dir), str(b_dir), "--json")
+    def changes(document: dict) -> list:  # the journal holds them in the run's order
+        return sorted(document["changes"], key=lambda c: (c["case_id"], c["target"]))
+
+    assert (code, changes(from_journal)) == (code_b, changes(json.loads(out_b)))
+    assert code == 1 and from_journal["changes"]

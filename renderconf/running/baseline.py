@@ -39,7 +39,7 @@ from typing import Any
 
 from renderconf.errors import UsageError
 from renderconf.judge.verdict import Check
-from renderconf.running.results import Result, Run
+from renderconf.running.results import Result, Run, load_run
 
 #: The outcomes a baseline entry may expect.
 OUTCOMES = ("fail", "error", "warn", "flaky")
@@ -125,11 +125,12 @@ def load_baseline(path: str | Path) -> Baseline:
     return Baseline(str(path), digest, _toml_expectations(path, data))
 
 
-def _load_run(path: Path, data: bytes) -> Run:
+def _load_run(path: Path, data: bytes, error: type[UsageError] = BaselineError) -> Run:
+    """The run whose results.json ``path`` holds ``data``; ``error`` when it is not one."""
     try:
         return Run.from_json(json.loads(data))
     except (ValueError, KeyError, TypeError) as exc:
-        raise BaselineError(f"{path}: expected a run's results.json ({exc})") from None
+        raise error(f"{path}: expected a run's results.json ({exc})") from None
 
 
 def _run_expectations(run: Run, path: Path | str) -> list[Expectation]:
@@ -270,16 +271,20 @@ def baseline_toml(run: Run, source: str) -> str:
 # --- the diff of two runs ----------------------------------------------------------------
 
 
-def load_run(path: str | Path) -> tuple[Run, Path]:
-    """The run in ``path`` (a run folder or its ``results.json``) and its folder."""
+def read_run(path: str | Path) -> tuple[Run, Path]:
+    """The run a user named, and its folder: a run folder (what
+    :func:`~renderconf.running.results.load_run` reads: its results.json, or the journal
+    of a run killed before it wrote one) or a ``results.json`` file. What cannot be read
+    is a :class:`UsageError` naming the file."""
     path = Path(path)
     file = path / "results.json" if path.is_dir() else path
     try:
-        data = file.read_bytes()
+        if path.is_dir():
+            return load_run(path), path
+        return _load_run(file, file.read_bytes(), UsageError), file.parent
     except OSError as exc:
-        raise UsageError(f"{file}: cannot read the run ({exc.strerror})") from None
-    try:
-        return Run.from_json(json.loads(data)), file.parent
+        raise UsageError(f"{exc.filename or file}: cannot read the run "
+                         f"({exc.strerror or exc})") from None
     except (ValueError, KeyError, TypeError) as exc:
         raise UsageError(f"{file}: expected a run's results.json ({exc})") from None
 
