@@ -8,8 +8,10 @@
     fragments the rasterizer produced, and the time per (triangle + fragment) — constant
     when the cost grows linearly with both.
 
-Targets (issue 2, this 2-core machine): the library under 10 s; 1M triangles under 30 s and
-2 GB. PASS/MISS is printed next to each, for information.
+Goals (this 2-core machine), printed beside each measurement: on every library case the
+reference at most 3× the moderngl target (Mesa llvmpipe), both its expected frame with
+tolerances and its image alone (the worst case and the median are shown); 1M triangles with
+tolerances in at most 15 s and 2 GB of peak RSS.
 
     python benchmarks/reference.py                      # library + 1k, 10k, 100k, 1M
     python benchmarks/reference.py --no-library --sizes 1000,100000
@@ -23,8 +25,10 @@ import argparse
 import cProfile
 import io
 import json
+import os
 import pstats
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -35,15 +39,15 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SIZES = (1_000, 10_000, 100_000, 1_000_000)
-LIBRARY_TARGET_S = 10.0
+RATIO_GOAL = 3.0
 SCALE_TARGET_N = 1_000_000
-SCALE_TARGET_S = 30.0
+SCALE_TARGET_S = 15.0
 SCALE_TARGET_BYTES = 2 * 1024**3
 SIZE_PX = 512
 
 
 def verdict(ok: bool) -> str:
-    return "PASS" if ok else "MISS"
+    return "met" if ok else "NOT met"
 
 
 # --------------------------------------------------------------------------------------
@@ -72,32 +76,72 @@ def render_case(case: Any, tolerances: bool) -> object:
     return render(case, GL)
 
 
-def bench_library(repeats: int = 3) -> float:
-    """Render every library case with and without tolerances (best of ``repeats`` each);
-    returns the total with tolerances."""
+def llvmpipe_times(cases: list[Any], repeats: int) -> dict[str, float]:
+    """Case id → the moderngl target's (Mesa llvmpipe here) render time, the fastest of
+    ``repeats`` after one warm-up render, as its worker process measures it (the
+    :class:`renderconf.running.runner.Outcome`'s seconds: the adapter's render alone)."""
+    from renderconf.running import runner
+
+    proc = runner.TargetProcess("moderngl")
+    if not proc.ensure():
+        print(f"  moderngl is not available here ({proc.why}): no ratios")
+        return {}
+    times: dict[str, float] = {}
+    try:
+        for case in cases:
+            if proc.render(case).status != "ok":
+                continue
+            runs = [proc.render(case) for _ in range(repeats)]
+            if all(r.status == "ok" for r in runs):
+                times[case.id] = min(r.seconds for r in runs)
+    finally:
+        proc.close()
+    return times
+
+
+def ratio_line(name: str, ratios: list[float]) -> str:
+    """The worst and the median per-case ratio against the goal."""
+    worst = max(ratios)
+    return (f"  {name:<28} worst {worst:5.2f}x, median {statistics.median(ratios):5.2f}x"
+            f"   goal <= {RATIO_GOAL:g}x on every case: "
+            f"{'met' if worst <= RATIO_GOAL else 'NOT met'}")
+
+
+def bench_library(repeats: int = 3) -> None:
+    """Render every library case with tolerances (the expected frame of the case's own
+    profile, what judging a target needs) and without (the image, what the ``reference``
+    target renders), best of ``repeats`` each, beside the moderngl target's time."""
     from renderconf.model.case import load_case
 
     files = sorted((ROOT / "cases").glob("*/*.toml"))
     if not files:
         print("no case files under cases/*/*.toml")
-        return 0.0
+        return
     cases = [load_case(f) for f in files]
+    gl = llvmpipe_times(cases, repeats)
     render_case(cases[0], tolerances=False)  # warm imports and caches
-    rows: list[tuple[str, float, float]] = []
+    rows: list[tuple[str, float, float, float | None]] = []
     for case in cases:
         rows.append((case.id, best_of(lambda c=case: render_case(c, True), repeats),
-                     best_of(lambda c=case: render_case(c, False), repeats)))
+                     best_of(lambda c=case: render_case(c, False), repeats), gl.get(case.id)))
     width = max(len(r[0]) for r in rows)
-    print(f"\n(a) library: {len(rows)} cases, best of {repeats} runs each\n")
-    print(f"  {'case':<{width}}  {'tolerances':>10}  {'no tol.':>8}")
-    for cid, with_t, without_t in sorted(rows, key=lambda r: -r[1]):
-        print(f"  {cid:<{width}}  {with_t * 1e3:8.1f}ms  {without_t * 1e3:6.1f}ms")
-    total = sum(r[1] for r in rows)
-    total_no = sum(r[2] for r in rows)
-    print(f"\n  total with tolerances    {total:7.2f} s   target < {LIBRARY_TARGET_S:g} s: "
-          f"{verdict(total < LIBRARY_TARGET_S)}")
-    print(f"  total without tolerances {total_no:7.2f} s")
-    return total
+    print(f"\n(a) library: {len(rows)} cases, best of {repeats} runs each; ratios to the "
+          f"moderngl target (llvmpipe)\n")
+    print(f"  {'case':<{width}}  {'tolerances':>10}  {'image':>8}  {'llvmpipe':>8}  "
+          f"{'ratio tol.':>10}  {'ratio img':>9}")
+    for cid, with_t, without_t, t_gl in sorted(rows, key=lambda r: -r[1] / (r[3] or 1e9)):
+        ratios = (f"{with_t / t_gl:9.2f}x  {without_t / t_gl:8.2f}x" if t_gl else "")
+        t_gl_ms = f"{t_gl * 1e3:6.1f}ms" if t_gl else f"{'-':>8}"
+        print(f"  {cid:<{width}}  {with_t * 1e3:8.1f}ms  {without_t * 1e3:6.1f}ms  "
+              f"{t_gl_ms}  {ratios}")
+    print(f"\n  total with tolerances    {sum(r[1] for r in rows):7.2f} s")
+    print(f"  total without tolerances {sum(r[2] for r in rows):7.2f} s")
+    timed = [r for r in rows if r[3]]
+    if timed:
+        print(f"  llvmpipe total           {sum(r[3] or 0 for r in timed):7.2f} s "
+              f"({len(timed)} cases it renders)\n")
+        print(ratio_line("expected frame / llvmpipe", [r[1] / (r[3] or 1) for r in timed]))
+        print(ratio_line("image / llvmpipe", [r[2] / (r[3] or 1) for r in timed]))
 
 
 # --------------------------------------------------------------------------------------
@@ -196,10 +240,10 @@ def bench_scale(sizes: list[int], tolerances: bool, profile: bool) -> None:
           "small sizes carry a fixed start-up cost)")
     for r in results:
         if r["count"] == SCALE_TARGET_N:
-            print(f"\n  {SCALE_TARGET_N:,} triangles: time {r['seconds']:.2f} s, target < "
-                  f"{SCALE_TARGET_S:g} s: {verdict(r['seconds'] < SCALE_TARGET_S)}; "
-                  f"RSS peak {r['rss_peak'] / 1024**3:.2f} GiB, target < 2 GiB: "
-                  f"{verdict(r['rss_peak'] < SCALE_TARGET_BYTES)}")
+            print(f"\n  {SCALE_TARGET_N:,} triangles: time {r['seconds']:.2f} s, goal <= "
+                  f"{SCALE_TARGET_S:g} s: {verdict(r['seconds'] <= SCALE_TARGET_S)}; "
+                  f"RSS peak {r['rss_peak'] / 1024**3:.2f} GiB, goal <= 2 GiB: "
+                  f"{verdict(r['rss_peak'] <= SCALE_TARGET_BYTES)}")
     for r in results:
         if "profile" in r:
             print(f"\n  profile of {r['count']:,} triangles (cProfile; it slows the run):\n")
@@ -221,7 +265,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(worker(args.worker, args.tolerances, args.profile)))
         return 0
     sizes = [int(s.replace("_", "")) for s in args.sizes.split(",") if s.strip()]
-    print(f"renderconf reference benchmark — Python {sys.version.split()[0]}")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"renderconf reference benchmark — Python {sys.version.split()[0]}, "
+          f"{os.cpu_count()} CPUs, load average {load}")
     if not args.no_library:
         bench_library()
     if sizes:

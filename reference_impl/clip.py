@@ -44,13 +44,40 @@ def plane_distances(clip: Array, plane: Array, offset: float = 0.0) -> Array:
     return clip[..., :4] @ plane - offset
 
 
-def frustum_cull(clip: Array) -> Array:
+def plane_offset(name: str) -> float:
+    """The offset plane ``name`` is tested with: :data:`W_EPSILON` for ``w``, else 0."""
+    return W_EPSILON if name == "w" else 0.0
+
+
+def outcodes(clip: Array) -> Array:
+    """Each vertex's outcode (Cohen–Sutherland): bit i set when the vertex (``clip`` is
+    …×4) is outside plane i of :data:`PLANES` (``dᵢ < 0``, :func:`plane_distances`); …,
+    uint8.
+
+    Culling and clipping decide on these bits alone — a primitive is culled when some bit
+    is set at all its vertices (bitwise AND of their codes, the ``w`` plane aside), left
+    alone when none is set at any (bitwise OR is 0) — so a draw works them out once per
+    vertex and gathers them per primitive (``codes[indices]``). Each distance is
+    ``w − offset`` or ``w ± c`` for one coordinate c (the coefficients are 0 and ±1), so it
+    does not matter how the products are summed, nor how the array is laid out."""
+    xyzw = np.ascontiguousarray(clip[..., :4])
+    codes = np.zeros(xyzw.shape[:-1], dtype=np.uint8)
+    for i, (name, plane) in enumerate(PLANES):
+        codes |= (plane_distances(xyzw, plane, plane_offset(name)) < 0.0).astype(np.uint8) << i
+    return codes
+
+
+#: The outcode bits of the six planes ``−w ≤ x, y, z ≤ w`` (all but ``w ≥ W_EPSILON``).
+VOLUME_BITS = np.uint8(0b1111110)
+
+
+def frustum_cull(clip: Array, codes: Array | None = None) -> Array:
     """Keep-mask for primitives (``clip`` is K×k×4): False where all k vertices are outside
-    one and the same plane of ``−w ≤ x, y, z ≤ w``."""
-    keep = np.ones(clip.shape[0], dtype=bool)
-    for _, plane in PLANES[1:]:
-        keep &= ~np.all(plane_distances(clip, plane) < 0.0, axis=1)
-    return keep
+    one and the same plane of ``−w ≤ x, y, z ≤ w``, i.e. where the bitwise AND of their
+    outcodes (``codes``, K×k, :func:`outcodes`; worked out here when not given) has one
+    of :data:`VOLUME_BITS` set."""
+    c = outcodes(clip) if codes is None else codes
+    return (np.bitwise_and.reduce(c, axis=1) & VOLUME_BITS) == 0
 
 
 @dataclass(frozen=True)
@@ -68,45 +95,54 @@ class Clipped:
 
 def _clip_polygons_against(poly: Array, count: Array, gen: Array, plane: Array,
                            offset: float) -> tuple[Array, Array, Array]:
-    """One Sutherland–Hodgman pass over T polygons at once.
+    """One Sutherland–Hodgman pass over T polygons at once, all edges together.
 
-    ``poly`` is T×M×A with ``count`` valid vertices each. Edge ``i → i+1`` emits its start
-    vertex when that is inside, and the crossing point when exactly one end is inside.
+    ``poly`` is T×M×A with ``count`` valid vertices each; the result has room for one
+    vertex more (T×(M+1)×A). Edge ``i → i+1`` emits its start vertex when that is inside,
+    and the crossing point ``a + t·(b − a)``, ``t = d(a) / (d(a) − d(b))``, when exactly
+    one end is inside; the emitted vertices follow in edge order, so edge i's go to the
+    slots after those of the edges before it (a running count). A pass in which every
+    valid vertex is inside emits each start vertex and no crossing: it gives the polygons
+    back as they are (T×M×A, which holds them), and is skipped. Vertices past ``count``
+    are never read.
     """
     t_count, m, a = poly.shape
-    rows = np.arange(t_count)
     d = plane_distances(poly, plane, offset)
+    edge = np.arange(m)
+    valid = edge < count[:, None]  # T×M: the polygon's edges
+    if not np.any((d < 0.0) & valid):
+        return poly, count, gen
+    rows = np.arange(t_count)[:, None]
+    nxt = np.where(edge + 1 < count[:, None], edge + 1, 0)  # each edge's end vertex
+    d0, d1 = d, d[rows, nxt]
+    inside0, inside1 = d0 >= 0.0, d1 >= 0.0
+    emit = valid & inside0
+    cross = valid & (inside0 != inside1)
+    t = np.where(cross, d0 / np.where(cross, d0 - d1, 1.0), 0.0)
+    new = poly + t[..., None] * (poly[rows, nxt] - poly)
+    emitted = emit.astype(np.int64) + cross
+    slot = np.cumsum(emitted, axis=1) - emitted  # where each edge's first output goes
     out = np.zeros((t_count, m + 1, a))
     out_gen = np.zeros((t_count, m + 1), dtype=bool)
-    n_out = np.zeros(t_count, dtype=np.int64)
-    for i in range(m):
-        valid = i < count
-        j = np.where(i + 1 < count, i + 1, 0)
-        d0, d1 = d[:, i], d[rows, j]
-        inside0, inside1 = d0 >= 0.0, d1 >= 0.0
-        emit = valid & inside0
-        out[rows[emit], n_out[emit]] = poly[emit, i]
-        out_gen[rows[emit], n_out[emit]] = gen[emit, i]
-        n_out += emit
-        cross = valid & (inside0 != inside1)
-        t = np.where(cross, d0 / np.where(cross, d0 - d1, 1.0), 0.0)
-        new = poly[:, i] + t[:, None] * (poly[rows, j] - poly[:, i])
-        out[rows[cross], n_out[cross]] = new[cross]
-        out_gen[rows[cross], n_out[cross]] = True
-        n_out += cross
-    return out, n_out, out_gen
+    r, c = np.nonzero(emit)
+    out[r, slot[r, c]] = poly[r, c]
+    out_gen[r, slot[r, c]] = gen[r, c]
+    r, c = np.nonzero(cross)
+    out[r, slot[r, c] + emit[r, c]] = new[r, c]
+    out_gen[r, slot[r, c] + emit[r, c]] = True
+    return out, emitted.sum(axis=1), out_gen
 
 
-def clip_triangles(vertices: Array) -> Clipped:
+def clip_triangles(vertices: Array, codes: Array | None = None) -> Clipped:
     """Clip K triangles (K×3×A) against the view volume and fan-triangulate the result.
 
-    Triangles wholly inside pass untouched; only those that cross a plane are cut. A
-    triangle clipped against seven planes has at most 3 + 7 vertices.
+    Triangles wholly inside pass untouched; only those that cross a plane (some vertex
+    outside one: the bitwise OR of the outcodes ``codes``, K×3 from :func:`outcodes`,
+    worked out here when not given, is not 0) are cut. A triangle clipped against seven
+    planes has at most 3 + 7 vertices.
     """
-    crossing = np.zeros(len(vertices), dtype=bool)
-    for name, p in PLANES:
-        crossing |= np.any(plane_distances(vertices, p, W_EPSILON if name == "w" else 0.0)
-                           < 0.0, axis=1)
+    c = outcodes(vertices[..., :4]) if codes is None else codes
+    crossing = np.bitwise_or.reduce(c, axis=1) != 0
     if not crossing.any():
         n = len(vertices)
         return Clipped(vertices, np.arange(n), np.zeros((n, 3), dtype=bool))
@@ -122,8 +158,8 @@ def clip_triangles(vertices: Array) -> Clipped:
         gen = np.zeros((len(todo), m), dtype=bool)
         count = np.full(len(todo), 3, dtype=np.int64)
         for name, plane in PLANES:
-            poly, count, gen = _clip_polygons_against(
-                poly, count, gen, plane, W_EPSILON if name == "w" else 0.0)
+            poly, count, gen = _clip_polygons_against(poly, count, gen, plane,
+                                                      plane_offset(name))
             poly, gen = poly[:, :m], gen[:, :m]
         # fan: (v0, v_i, v_{i+1}) for i = 1 .. count-2
         for i in range(1, m - 1):
@@ -147,7 +183,7 @@ def clip_lines(vertices: Array) -> Clipped:
     t0 = np.zeros(len(vertices))
     t1 = np.ones(len(vertices))
     for name, plane in PLANES:
-        off = W_EPSILON if name == "w" else 0.0
+        off = plane_offset(name)
         da, db = plane_distances(a, plane, off), plane_distances(b, plane, off)
         denom = np.where(da != db, da - db, 1.0)
         t = da / denom
@@ -164,13 +200,12 @@ def clip_lines(vertices: Array) -> Clipped:
     return Clipped(np.stack([na, nb], axis=1), sel.astype(np.int64), gen)
 
 
-def clip_points(vertices: Array) -> Clipped:
+def clip_points(vertices: Array, codes: Array | None = None) -> Clipped:
     """A point is kept when its vertex is inside the view volume (GL: points are clipped
-    by their centre; a wide point may still be drawn partly outside the viewport)."""
-    v = vertices[:, 0]
-    keep = np.ones(len(v), dtype=bool)
-    for name, plane in PLANES:
-        keep &= plane_distances(v, plane, W_EPSILON if name == "w" else 0.0) >= 0
+    by their centre; a wide point may still be drawn partly outside the viewport): its
+    outcode (``codes`` K×1 from :func:`outcodes`, worked out here when not given) is 0."""
+    c = outcodes(vertices[..., :4]) if codes is None else codes
+    keep = c[:, 0] == 0
     sel = np.flatnonzero(keep)
     return Clipped(vertices[sel], sel.astype(np.int64), np.zeros((len(sel), 1), dtype=bool))
 

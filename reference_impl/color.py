@@ -99,7 +99,7 @@ def encode(rgba: Array, encoding: str, gamma: float = 2.2) -> Array:
 
     Applied to R, G, B only; alpha is returned unchanged."""
     if encoding == "linear":
-        return _on_rgb(rgba, lambda c: c)
+        return np.array(rgba, dtype=np.float64)  # the identity, as a copy
     if encoding == "srgb":
         return _on_rgb(rgba, srgb_encode)
     if encoding == "gamma":
@@ -110,7 +110,7 @@ def encode(rgba: Array, encoding: str, gamma: float = 2.2) -> Array:
 def decode(rgba: Array, encoding: str, gamma: float = 2.2) -> Array:
     """Encoded RGB(A) → linear: the inverse of :func:`encode`; alpha unchanged."""
     if encoding == "linear":
-        return _on_rgb(rgba, lambda c: c)
+        return np.array(rgba, dtype=np.float64)  # the identity, as a copy
     if encoding == "srgb":
         return _on_rgb(rgba, srgb_decode)
     if encoding == "gamma":

@@ -107,12 +107,19 @@ def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
     :func:`color.vertex_colors_linear`), world position and normal (``(M⁻¹)ᵀ·n``,
     renormalized under GL_NORMALIZE, :func:`transform.transform_normals`). With per-vertex
     (Gouraud) lighting only the clip position and the lit, HDR-corrected colour remain
-    (:data:`GOURAUD_ATTR`), and under two-sided lighting the back colour (:data:`BACK_COLOR`)."""
+    (:data:`GOURAUD_ATTR`), and under two-sided lighting the back colour (:data:`BACK_COLOR`);
+    unlit, only the clip position and the colour are needed and made."""
+    sh = scene.shading
+    if sh.model == "unlit":
+        mvp = transform.model_view_projection(scene.projection, scene.view, draw.model)
+        attrs = np.empty((len(draw.positions), GOURAUD_ATTR))
+        attrs[:, CLIP] = transform.to_clip(draw.positions, mvp)
+        attrs[:, COLOR] = color.vertex_colors_linear(draw.colors, draw.color_space)
+        return attrs
     world_h = draw.positions @ draw.model.T
     w = np.where(world_h[:, 3:4] != 0, world_h[:, 3:4], 1.0)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         world = world_h[:, :3] / w  # points at infinity stay infinite
-    sh = scene.shading
     normals = (transform.transform_normals(draw.normals, draw.model, sh.normalize)
                if draw.normals is not None else np.zeros((len(world), 3)))
     colors = color.vertex_colors_linear(draw.colors, draw.color_space)
@@ -125,8 +132,6 @@ def _vertex_stage(scene: Scene, draw: Draw, hdr_max: float) -> Array:
     if _lit_per_fragment(scene, draw):
         return attrs
     out = attrs[:, :GOURAUD_ATTR]
-    if sh.model == "unlit":
-        return out
     out[:, COLOR] = shade.apply_hdr(
         shade.shade(sh.model, world, normals, colors, draw.material, scene.lights, sh,
                     scene.eye, scene.viewer_direction), sh.hdr, hdr_max)
@@ -178,13 +183,15 @@ VARYINGS = np.r_[np.arange(4, 8), np.arange(8, 14)]
 
 
 def _interpolate(mode: str, weights: Array, inv_w: Array, values: Array,
-                 flat_color: Array) -> Array:
+                 flat_color: Array | None) -> Array:
     """Varyings at the fragments from F×k weights, F×k 1/w and F×k×A vertex values; with
-    ``flat`` the colour is the provoking vertex's, position and normal stay smooth."""
+    ``flat`` the colour is the provoking vertex's (``flat_color``, F×4), position and
+    normal stay smooth."""
     if mode == "noperspective":
         return raster.interpolate_noperspective(weights, values)
     out = raster.interpolate_smooth(weights, inv_w, values)
     if mode == "flat":
+        assert flat_color is not None
         out[:, 0:4] = flat_color
     return out
 
@@ -301,16 +308,16 @@ class _Clipped:
 def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
                 hdr_max: float) -> _Clipped:
     """Stages 1–2 for one draw: vertex transform, frustum culling, clipping, perspective
-    division and the viewport."""
+    division and the viewport. Culling and clipping decide on the vertices' outcodes
+    (:func:`clip.outcodes`), worked out once per vertex."""
     st = draw.state
     attrs = _vertex_stage(scene, draw, hdr_max)
+    codes = clip.outcodes(attrs[:, CLIP])[draw.indices]  # once per vertex; K×k
     prims = attrs[draw.indices]  # K×k×A
     del attrs
-    visible = clip.frustum_cull(prims[..., CLIP])
+    visible = clip.frustum_cull(prims[..., CLIP], codes)
     if not visible.all():
-        prims = prims[visible]
-    clipper = {"triangles": clip.clip_triangles, "lines": clip.clip_lines,
-               "points": clip.clip_points}[draw.primitive]
+        prims, codes = prims[visible], codes[visible]
     screen_linear = scene.shading.interpolation == "noperspective"
     if screen_linear:
         # A clipped vertex must get the value a screen-linear interpolation of the original
@@ -318,7 +325,12 @@ def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
         # (at clip parameter t the screen parameter is t·w_b / ((1 − t)·w_a + t·w_b)).
         prims = prims.copy()
         prims[..., 4:] *= prims[..., 3:4]
-    clipped = clipper(prims)
+    if draw.primitive == "triangles":
+        clipped = clip.clip_triangles(prims, codes)
+    elif draw.primitive == "lines":
+        clipped = clip.clip_lines(prims)
+    else:
+        clipped = clip.clip_points(prims, codes)
     verts = clipped.vertices
     flat = raster.interpolate_flat(prims)[clipped.source]  # the provoking vertex's values
     grad = grad_ok = None
@@ -415,24 +427,28 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
 
     Depth is affine in window space and clamped to the depth range (:class:`_Depth`);
     colours and the lighting varyings are interpolated as the case's interpolation mode
-    says, at the centre moved by the variant's offset: ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy``."""
+    says, at the centre moved by the variant's offset: ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy``. The
+    fragment stage depends on the sample position alone, so variants at the same position
+    (the depth and colour variants sit at the centre) share one evaluation of it; a
+    variant's ``color`` is applied to its copy."""
     prim = chunk.prim
     # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
     values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
     inv_w = prims.inv_w[prim]
-    flat_color = prims.flat[prim][:, COLOR]
+    flat_color = prims.flat[prim, COLOR] if scene.shading.interpolation == "flat" else None
     back = None if prims.back_facing is None else prims.back_facing[prim]
-    lo, hi = sorted(draw.state.depth_range)
-    depth = _Depth(prims, chunk)
+    depth = _Depth(prims, chunk, sorted(draw.state.depth_range))
     rgba = np.empty((len(variants), len(prim), 4))
     z = np.empty((len(variants), len(prim)))
+    at: dict[tuple[float, float], tuple[Array, Array]] = {}
     for i, v in enumerate(variants):
-        w = chunk.weights + chunk.dw_dx * v.dx + chunk.dw_dy * v.dy
-        varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
-        rgba[i] = _fragment_stage(scene, draw, varyings, hdr_max, back)
-        if v.color is not None:
-            rgba[i] = v.color(rgba[i])
-        z[i] = np.clip(depth.at(w, v.dx, v.dy), lo, hi)
+        if (v.dx, v.dy) not in at:
+            w = chunk.weights + chunk.dw_dx * v.dx + chunk.dw_dy * v.dy
+            varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
+            at[v.dx, v.dy] = (_fragment_stage(scene, draw, varyings, hdr_max, back),
+                              depth.at(w, v.dx, v.dy))
+        colour, z[i] = at[v.dx, v.dy]
+        rgba[i] = colour if v.color is None else v.color(colour.copy())
     return rgba, z
 
 
@@ -444,24 +460,33 @@ class _Depth:
     z linearly in window space over the primitive (OpenGL 4.6 §14.6.1), and a vertex the
     clipper made keeps the depth of its exact clip-space intersection. Lines and points,
     and triangles without a plane: the screen-space weights ``w`` of their vertices' depths.
-    What does not depend on the sample is worked out once per chunk."""
+    The depth is clamped to the depth range ``[lo, hi]``. What does not depend on the
+    sample is worked out once per chunk."""
 
-    def __init__(self, prims: _Primitives, chunk: _Chunk) -> None:
+    def __init__(self, prims: _Primitives, chunk: _Chunk, depth_range: list[float]) -> None:
         prim = chunk.prim
-        self.fz = prims.win[prim, :, 2][..., None]
+        self.lo, self.hi = depth_range
         self.ok: Array | None = None
+        self.fz: Array | None = None  # F×k×1 vertex depths, where some fragment needs them
         if prims.depth_grad is not None and prims.depth_ok is not None:
             ref = prims.win[prim, 0]
             g = prims.depth_grad[prim]
             self.gx, self.gy, self.ok = g[:, 0], g[:, 1], prims.depth_ok[prim]
             self.centre = (ref[:, 2] + self.gx * (chunk.x + 0.5 - ref[:, 0])
                            + self.gy * (chunk.y + 0.5 - ref[:, 1]))
+        if self.ok is None or not self.ok.all():
+            self.fz = prims.win[prim, :, 2][..., None]
 
     def at(self, w: Array, ox: float, oy: float) -> Array:
-        if self.ok is None:
+        """The clamped depth at the sample moved by ``(ox, oy)``, with weights ``w`` there."""
+        return np.clip(self._unclamped(w, ox, oy), self.lo, self.hi)
+
+    def _unclamped(self, w: Array, ox: float, oy: float) -> Array:
+        if self.ok is None:  # lines and points
+            assert self.fz is not None
             return raster.weighted_sum(w, self.fz)[:, 0]
         plane = self.centre + self.gx * ox + self.gy * oy
-        if self.ok.all():
+        if self.fz is None:  # every triangle has its plane
             return plane
         return np.where(self.ok, plane, raster.weighted_sum(w, self.fz)[:, 0])
 

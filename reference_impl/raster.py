@@ -42,8 +42,10 @@ from renderconf.model.precision import TIE_RULES
 
 Array = np.ndarray
 
-#: Candidate pixels examined per chunk (bounds memory: about 150 bytes each).
-CHUNK_PIXELS = 1 << 19
+#: Candidate pixels examined per chunk (bounds memory: about 150 bytes each). The result
+#: does not depend on it; pieces this small keep a chunk's arrays in the processor's cache
+#: (measured faster than 1 << 19 by about a fifth on the 1M-triangle benchmark).
+CHUNK_PIXELS = 1 << 17
 
 
 # --------------------------------------------------------------------------------------
@@ -209,10 +211,21 @@ def setup_triangles(fixed: Array, area2: Array, bits: int) -> TriangleSetup:
                          (b[..., 0] - a[..., 0]) * s / safe)
 
 
+def vertex_extremes(a: Array) -> tuple[Array, Array]:
+    """The smallest and the largest value over each primitive's k vertices (``a`` is
+    P×k×…): ``a.min(axis=1)`` and ``a.max(axis=1)``, taken vertex by vertex (NumPy reduces
+    a short middle axis slowly; min and max are exact in any order)."""
+    lo, hi = a[:, 0], a[:, 0]
+    for k in range(1, a.shape[1]):
+        lo, hi = np.minimum(lo, a[:, k]), np.maximum(hi, a[:, k])
+    return lo, hi
+
+
 def triangle_boxes(fixed: Array, margin: Array) -> tuple[Array, Array]:
     """The triangles' bounding boxes (fixed units), widened by ``⌈margin⌉`` (P)."""
     m = np.ceil(margin)[:, None].astype(np.int64)
-    return fixed.min(axis=1) - m, fixed.max(axis=1) + m
+    lo, hi = vertex_extremes(fixed)
+    return lo - m, hi + m
 
 
 def triangle_fragment_chunks(setup: TriangleSetup, width: int, height: int, bits: int,
@@ -501,7 +514,16 @@ def interpolate_smooth(weights: Array, inv_w: Array, values: Array) -> Array:
     ``weights`` F×k (screen-space λ), ``inv_w`` F×k, ``values`` F×k×A.
     """
     q = weights * inv_w
-    return weighted_sum(q / q.sum(axis=1, keepdims=True), values)
+    return weighted_sum(q / vertex_sum(q)[:, None], values)
+
+
+def vertex_sum(q: Array) -> Array:
+    """``Σₖ q[:, k]`` over the k vertices of F×k ``q``, added in vertex order:
+    ``(q₀ + q₁) + q₂``."""
+    out = q[:, 0].copy()
+    for k in range(1, q.shape[1]):
+        out += q[:, k]
+    return out
 
 
 def interpolate_noperspective(weights: Array, values: Array) -> Array:

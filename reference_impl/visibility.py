@@ -160,6 +160,24 @@ def layer_ranks(pixel: Array) -> tuple[Array, Array]:
     return order, rank
 
 
+def last_fragments(pixel: Array, n_pixels: int) -> Array:
+    """The index of each pixel's last fragment (the largest index ``i`` with
+    ``pixel[i] = p``), by pixel, for the pixels that have one (``pixel`` < ``n_pixels``)."""
+    last = np.full(n_pixels, -1, dtype=np.int64)
+    np.maximum.at(last, pixel, np.arange(len(pixel)))
+    return last[last >= 0]
+
+
+def layers(pixel: Array) -> list[Array]:
+    """The fragments (indices into ``pixel``) in layers: layer k holds each pixel's k-th
+    fragment (:func:`layer_ranks`), by pixel; no pixel appears twice in a layer, and a
+    pixel's fragments come in primitive order from one layer to the next."""
+    order, rank = layer_ranks(pixel)
+    by_rank = np.argsort(rank, kind="stable")  # within a rank: still by pixel
+    bounds = np.cumsum(np.bincount(rank))
+    return np.split(order[by_rank], bounds[:-1])
+
+
 @dataclass
 class Framebuffer:
     """Colour (stored as the output says: encoded, and 8-bit-quantised for ``unorm8``),
@@ -189,9 +207,16 @@ class Framebuffer:
         return encoded
 
     def encode(self, linear: Array) -> Array:
+        """The output's encoding of linear colours (:func:`color.encode`). A linear buffer
+        takes them as they are: no copy, as nothing here writes to the result."""
+        if self.output.encoding == "linear":
+            return linear
         return color.encode(linear, self.output.encoding, self.output.gamma)
 
     def decode(self, encoded: Array) -> Array:
+        """Linear colours from the stored ones (:func:`color.decode`), as :meth:`encode`."""
+        if self.output.encoding == "linear":
+            return encoded
         return color.decode(encoded, self.output.encoding, self.output.gamma)
 
 
@@ -217,43 +242,50 @@ def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
         return passed_all
     if not (state.stencil.test or state.depth.test or state.blend.enabled):
         # nothing reads the buffers: each pixel simply keeps its last fragment
-        last = len(pixel) - 1 - np.unique(pixel[::-1], return_index=True)[1]
+        last = last_fragments(pixel, fb.color.shape[1])
         p = pixel[last]
         stored = fb.store(fb.encode(rgba[:, last]))
         mask = np.asarray(state.color_mask)
-        fb.color[:, p] = np.where(mask[None, None, :], stored, fb.color[:, p])
+        fb.color[:, p] = stored if mask.all() else np.where(mask, stored, fb.color[:, p])
         passed_all[:] = True
         return passed_all
     z = store_depth(z, fb.output.depth_format)
-    order, rank = layer_ranks(pixel)
-    mask = np.asarray(state.color_mask)
-    for k in range(int(rank.max()) + 1):
-        sel = order[rank == k]
-        p = pixel[sel]
-        zf, src = z[:, sel], rgba[:, sel]
-        ok = np.ones(zf.shape, dtype=bool)
-        st = state.stencil
-        if st.test:
-            s_buf = fb.stencil[:, p]
-            s_ok = compare(st.func, st.ref & st.read_mask, s_buf & st.read_mask)
-        else:
-            s_ok = ok
-        d_ok = (depth_test(state.depth.func, zf, fb.depth[:, p], depth_slack)
-                if state.depth.test else ok)
-        if st.test:
-            new = np.where(~s_ok, stencil_op(st.fail, s_buf, st.ref),
-                           np.where(~d_ok, stencil_op(st.depth_fail, s_buf, st.ref),
-                                    stencil_op(st.pass_, s_buf, st.ref)))
-            fb.stencil[:, p] = (s_buf & ~st.write_mask & 255) | (new & st.write_mask)
-        passed = s_ok & d_ok
-        if state.depth.test and state.depth.write:
-            fb.depth[:, p] = np.where(passed, zf, fb.depth[:, p])
-        result = _shade_into(fb, p, src, state.blend)
-        current = fb.color[:, p]
-        written = np.where(mask[None, None, :], result, current)
-        fb.color[:, p] = np.where(passed[..., None], written, current)
-        passed_all[:, sel] = passed
+    for sel in layers(pixel):
+        passed_all[:, sel] = _write_layer(fb, pixel[sel], rgba[:, sel], z[:, sel], state,
+                                          depth_slack)
     return passed_all
+
+
+def _write_layer(fb: Framebuffer, p: Array, src: Array, zf: Array, state: DrawState,
+                 depth_slack: Array | None) -> Array:
+    """One layer of fragments (no pixel twice, :func:`layers`) through the stencil test,
+    the depth test (with its stencil operations and depth write) and into the colour
+    buffer, blended and through the colour mask where they passed. Returns V×n passed."""
+    st = state.stencil
+    ok = np.ones(zf.shape, dtype=bool)
+    if st.test:
+        s_buf = fb.stencil[:, p]
+        s_ok = compare(st.func, st.ref & st.read_mask, s_buf & st.read_mask)
+    else:
+        s_ok = ok
+    d_ok = (depth_test(state.depth.func, zf, fb.depth[:, p], depth_slack)
+            if state.depth.test else ok)
+    if st.test:
+        new = np.where(~s_ok, stencil_op(st.fail, s_buf, st.ref),
+                       np.where(~d_ok, stencil_op(st.depth_fail, s_buf, st.ref),
+                                stencil_op(st.pass_, s_buf, st.ref)))
+        fb.stencil[:, p] = (s_buf & ~st.write_mask & 255) | (new & st.write_mask)
+    passed = s_ok & d_ok
+    v, i = np.nonzero(passed)  # the (variant, fragment) pairs that write
+    if state.depth.test and state.depth.write:
+        fb.depth[v, p[i]] = zf[v, i]
+    result = _shade_into(fb, p, src, state.blend)
+    mask = np.asarray(state.color_mask)
+    if mask.all():
+        fb.color[v, p[i]] = result[v, i]
+    else:
+        fb.color[v, p[i]] = np.where(mask, result[v, i], fb.color[v, p[i]])
+    return passed
 
 
 def _shade_into(fb: Framebuffer, p: Array, src_linear: Array, state: BlendState) -> Array:

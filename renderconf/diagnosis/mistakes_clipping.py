@@ -26,10 +26,11 @@ PLANES_WITHOUT_NEAR = tuple(p for p in clip.PLANES if p[0] != "near")
 PLANES_WITHOUT_FAR = tuple(p for p in clip.PLANES if p[0] != "far")
 
 
-def first_fan_triangle_only(vertices: Array) -> clip.Clipped:
+def first_fan_triangle_only(vertices: Array, *codes: Array | None) -> clip.Clipped:
     """The mistaken clipper: of the polygon clipping leaves, only the first triangle of its
-    fan is drawn (a quad or pentagon loses the rest)."""
-    out = _clip_triangles(vertices)
+    fan is drawn (a quad or pentagon loses the rest). ``codes``: the vertices' outcodes,
+    when the pipeline hands them to the clipper (passed on to it as they are)."""
+    out = _clip_triangles(vertices, *codes)
     _, first = np.unique(out.source, return_index=True)
     first.sort()
     return clip.Clipped(out.vertices[first], out.source[first], out.generated[first])
@@ -42,9 +43,10 @@ def lines_dropped_when_crossing(vertices: Array) -> clip.Clipped:
     return clip.Clipped(out.vertices[keep], out.source[keep], out.generated[keep])
 
 
-def _in_front_only(vertices: Array) -> clip.Clipped:
+def _in_front_only(vertices: Array, *_codes: Array | None) -> clip.Clipped:
     """The mistaken clipper: no clipping at all; a primitive with any vertex at
-    ``w ≤ 0`` (on or behind the eye) is dropped whole, every other is kept as it is."""
+    ``w ≤ 0`` (on or behind the eye) is dropped whole, every other is kept as it is (the
+    outcodes a pipeline may hand on are not looked at)."""
     keep = np.flatnonzero(np.all(vertices[..., 3] > clip.W_EPSILON, axis=1))
     kept = vertices[keep]
     return clip.Clipped(kept, keep, np.zeros(kept.shape[:2], dtype=bool))

@@ -53,9 +53,10 @@ def front_face_swapped(case: Case) -> Case:
     return map_states(case, _front_face_swapped)
 
 
-def frustum_cull_any_outside(clip_coords: Array) -> Array:
+def frustum_cull_any_outside(clip_coords: Array, *_codes: Array | None) -> Array:
     """The mistaken frustum cull: a primitive is dropped when *any* vertex is outside a
-    plane of the view volume (not all of them outside one and the same plane)."""
+    plane of the view volume (not all of them outside one and the same plane). It decides
+    from the plane distances; the outcodes a pipeline may hand on are not looked at."""
     keep = np.ones(clip_coords.shape[0], dtype=bool)
     for _, plane in clip.PLANES[1:]:
         keep &= ~np.any(clip.plane_distances(clip_coords, plane) < 0.0, axis=1)

@@ -114,15 +114,29 @@ def shared_edges(fixed: Array, orient: Array, wanted: Array | None = None) -> Ar
     ccw = orient[:, None, None] > 0
     ends = np.concatenate([np.where(ccw, a, b), np.where(ccw, b, a)], axis=2).reshape(-1, 4)
     reverse = ends[look][:, [2, 3, 0, 1]]
-    h_all = _edge_hash(ends)
-    order = np.argsort(h_all, kind="stable")
-    h_sorted = h_all[order]
     h_q = _edge_hash(reverse)
+    h_all = _edge_hash(ends)
+    order = _asked_for(h_all, h_q)
+    if len(order) == 0:  # no edge has a hash asked for: none is shared
+        return out
+    order = order[np.argsort(h_all[order], kind="stable")]
+    h_sorted = h_all[order]
     pos = np.minimum(np.searchsorted(h_sorted, h_q), len(h_sorted) - 1)
-    cand = order[pos]
+    cand = order[pos]  # the first edge (in list order) with the hash asked for
     found = (h_sorted[pos] == h_q) & np.all(ends[cand] == reverse, axis=1)
     out.ravel()[np.flatnonzero(look)] = found
     return out
+
+
+def _asked_for(h_all: Array, h_q: Array) -> Array:
+    """The indices, in order, of the edges whose hash ``h_all`` is among the hashes asked
+    for ``h_q`` (all of them when most are asked for): no other edge can match, and the
+    first edge with a given hash stays the first."""
+    if len(h_q) * 4 >= len(h_all):
+        return np.arange(len(h_all))
+    asked = np.sort(h_q)
+    at = np.minimum(np.searchsorted(asked, h_all), len(asked) - 1)
+    return np.flatnonzero(asked[at] == h_all)
 
 
 def edge_bound(ra: Array, rb: Array, pa: Array, pb: Array, u: Array) -> Array:
@@ -140,7 +154,8 @@ def _bound_over_box(fixed: Array, r: Array, margin: Array) -> Array:
     diameter. Centres farther than this from an edge are decided."""
     if len(fixed) == 0:
         return np.zeros((0, 3))
-    diameter = (fixed.max(axis=1) - fixed.min(axis=1)).sum(axis=1) + 4 * np.ceil(margin)
+    lo, hi = raster.vertex_extremes(fixed)
+    diameter = (hi - lo).sum(axis=1) + 4 * np.ceil(margin)
     out = np.empty((len(fixed), 3))
     for e, (a, b) in enumerate(EDGES):
         ra, rb = r[:, a], r[:, b]
@@ -190,22 +205,24 @@ def triangle_doubt(prims: Primitives, reference: Precision, target: Precision, w
     if not same_ties:
         ambiguous[:] = True
     shared = shared_edges(fixed, orient, ambiguous)
-    bias = raster.tie_bias(fixed, orient, tie_rule)
-    margin = unc.max(axis=1) * 2 + 1 if len(unc) else np.zeros(0)
-    doubtful = np.flatnonzero(~same_ties | (unc.max(axis=1) > 0)) if len(unc) else \
-        np.zeros(0, dtype=np.int64)
-    reach = _bound_over_box(fixed, unc, margin)
-    lo, hi = raster.triangle_boxes(fixed, margin)
+    widest = raster.vertex_extremes(unc)[1] if len(unc) else np.zeros(0)
+    # the triangles examined, and what the examination needs of each (indexed like them)
+    doubtful = np.flatnonzero((widest > 0) | (not same_ties))
+    sub, margin = fixed[doubtful], widest[doubtful] * 2 + 1
+    bias = raster.tie_bias(sub, orient[doubtful], tie_rule)
+    reach = _bound_over_box(sub, unc[doubtful], margin)
+    lo, hi = raster.triangle_boxes(sub, margin)
     xs, ys = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
-    for prim, px, py in raster.candidate_pixels(lo, hi, bits, width, height, doubtful):
+    for q, px, py in raster.candidate_pixels(lo, hi, bits, width, height):
+        prim = doubtful[q]
         cx, cy = pixel_centre_fixed(px, bits), pixel_centre_fixed(py, bits)
         values = raster.edge_values(fixed[prim], cx, cy)
         near = np.zeros(len(prim), dtype=bool)
         for e in range(3):
-            near |= np.abs(values[e]) <= reach[prim, e]
+            near |= np.abs(values[e]) <= reach[q, e]
         d = np.flatnonzero(near)
         p = prim[d]
-        doubt = _uncertain(fixed[p], [v[d] for v in values], orient[p], bias[p], unc[p],
+        doubt = _uncertain(fixed[p], [v[d] for v in values], orient[p], bias[q[d]], unc[p],
                            shared[p], cx[d], cy[d], same_ties)
         xs.append(px[d[doubt]])
         ys.append(py[d[doubt]])
