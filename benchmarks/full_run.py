@@ -2,9 +2,14 @@
 
 Prints the wall time beside the goal (docs/design.md §8.1: ≤ 30 s for all cases × all
 targets with ``--jobs 2`` on 2 cores), and where the time went, summed over the results
-(``Result.seconds``): the targets' own rendering, the reference renders and the judging;
-what is left of the wall time (starting targets, saving, the report) is the overhead,
-whose goal is ≤ 20 % of the run. The machine's load average is printed beside it.
+(``Result.seconds``, whichever process made them): the targets' own rendering and the
+judging. A result's ``compare`` is the time it took to get its expected frames and judge
+against them, so the reference's renders are inside the judging of the first result of
+each case and precision that asked for them; its ``reference`` is the time that render
+took, the same number on every result judged against it, so it is shown once per case
+and precision and is not added again. What is left of the wall time (starting targets,
+saving, the journal, results.json, the report) is the overhead, whose goal is ≤ 20 % of
+the run. The machine's load average is printed beside it.
 
     python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*'] [--report]
 """
@@ -54,7 +59,11 @@ def main() -> None:
             reports.write_all(out)
             report_s = time.perf_counter() - t0
     parts = {k: sum(r.seconds.get(k, 0.0) for r in the_run.results)
-             for k in ("target", "reference", "compare")}
+             for k in ("target", "compare")}
+    # one render per case and precision: the results judged against it carry its time
+    renders = {(r.case_id, r.seconds["reference"]) for r in the_run.results
+               if "reference" in r.seconds}
+    reference = sum(seconds for _, seconds in renders)
     targets = sorted({r.target for r in the_run.results})
     wall = run_s + report_s
     # the parts are summed over jobs running side by side: their share of the wall time
@@ -68,6 +77,8 @@ def main() -> None:
     print(f"  goal          {GOAL_S:7.1f} s  {'met' if wall <= GOAL_S else 'NOT met'}")
     for k, v in parts.items():
         print(f"  {k:13} {v:7.1f} s summed over results")
+    print(f"  {'':13} {reference:7.1f} s of it the reference's strict renders "
+          f"({len(renders)}, one per case and precision)")
     print(f"  overhead      {overhead:7.0%}  (goal ≤ {GOAL_OVERHEAD:.0%}: "
           f"{'met' if overhead <= GOAL_OVERHEAD else 'NOT met'})")
     for name, why in the_run.meta.get("unavailable_targets", {}).items():

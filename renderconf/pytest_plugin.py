@@ -392,5 +392,5 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     if report.worker is None:
         from renderconf.pytest_session import write_reports
 
-        write_reports(report.out)
+        write_reports(report.out, report.save())
     report.close()

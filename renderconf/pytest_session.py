@@ -33,7 +33,7 @@ from renderconf.model.features import FEATURES
 from renderconf.model.frame import Frame
 from renderconf.model.library import LibraryError, find_entries
 from renderconf.running import runner
-from renderconf.running.results import Result, Run, safe_name
+from renderconf.running.results import JOURNAL, Journal, Result, Run, load_run, safe_name
 
 
 class RenderconfWarning(UserWarning):
@@ -79,6 +79,8 @@ class SessionReport:
         self.references = runner.ReferenceCache()
         self._folder: runner.RunFolder | None = None
         self._run: Run | None = None
+        self._journal: Journal | None = None
+        self._saved = 0  # how many results the results.json written last holds
 
     def run(self, targets: dict[str, runner.TargetProcess] | None = None) -> Run:
         """The session's run: on first use the folder is claimed (an earlier run's
@@ -99,10 +101,22 @@ class SessionReport:
         return self._run
 
     def add(self, result: Result) -> None:
-        """Keep ``result`` and save the run (atomically, as a run does after each case)."""
+        """Keep ``result`` and record it in the folder's journal (one line, as a run does
+        with each result: docs/design.md §8.1); results.json is written once, by
+        :meth:`save`, and a session killed before that is read back from the journal
+        (:func:`~renderconf.running.results.load_run`)."""
         the_run = self.run()
+        if self._journal is None:
+            self._journal = Journal(self.out / JOURNAL, the_run.meta, [], [])
         the_run.results.append(result)
+        self._journal.append(result)
+
+    def save(self) -> Run:
+        """Write the session's results.json (atomically) and return its run."""
+        the_run = self.run()
         the_run.save(self.out / "results.json")
+        self._saved = len(the_run.results)
+        return the_run
 
     def page(self, case_id: str) -> Path:
         """Where the report page of a case goes, in this process's folder."""
@@ -113,19 +127,28 @@ class SessionReport:
         return self._run is not None
 
     def close(self) -> None:
+        """Write results.json where results came since it was last written (an xdist
+        worker's folder, which the controller merges), close the journal and give the
+        folder back."""
+        if self._run is not None and len(self._run.results) != self._saved:
+            self.save()
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
         if self._folder is not None:
             self._folder.release()
             self._folder = None
 
 
-def write_reports(folder: Path) -> Path | None:
-    """``index.html``, the case pages and ``junit.xml`` of the run in ``folder``; None
-    when the report writers cannot be imported (jinja2 missing)."""
+def write_reports(folder: Path, the_run: Run | None = None) -> Path | None:
+    """``index.html``, the case pages and ``junit.xml`` of ``the_run`` (by default the run
+    in ``folder``) in ``folder``; None when the report writers cannot be imported (jinja2
+    missing)."""
     try:
         from renderconf import reports
     except ImportError:
         return None
-    return reports.write_all(folder)
+    return reports.write_all(folder, run=the_run)
 
 
 # --------------------------------------------------------------------------------------
@@ -290,8 +313,9 @@ def merge_workers(base: Path, workers: Iterable[str]) -> Path | None:
     JUnit written; then every ``gwN`` folder, this session's and any an earlier one left,
     is removed. Returns ``index.html`` (None when no worker wrote a run, or without the
     report writers)."""
-    folders = [base / w for w in sorted(workers) if (base / w / "results.json").is_file()]
-    runs = [Run.load(f / "results.json") for f in folders]
+    folders = [base / w for w in sorted(workers) if (base / w / "results.json").is_file()
+               or (base / w / JOURNAL).is_file()]
+    runs = [load_run(f) for f in folders]  # a worker killed: what its journal recorded
     if not runs:
         return None
     _claim_old_layout(base)
@@ -305,4 +329,4 @@ def merge_workers(base: Path, workers: Iterable[str]) -> Path | None:
         merged.save(base / "results.json")
         for name in _workers_left(base):
             shutil.rmtree(base / name)
-        return write_reports(base)
+        return write_reports(base, merged)

@@ -160,6 +160,34 @@ def _load_array(run_dir: Path, rel: str | None, notes: list[str], role: str) -> 
     return arr
 
 
+class PageLoads:
+    """The arrays one page reads, each file read once: the targets judged at the same
+    precision share their reference's files (``arrays/<case>/reference-arrays/``), so a
+    page with seven targets would otherwise read the same reference seven times. The
+    arrays are read-only (they are shared between the page's sections); a file that cannot
+    be read gives its note to every section that names it."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir = run_dir
+        self._loaded: dict[str, tuple[np.ndarray | None, str]] = {}
+
+    def load(self, rel: str | None, notes: list[str], role: str) -> np.ndarray | None:
+        """The array at ``rel`` (relative to the run folder), as :func:`_load_array` reads
+        it; its note, if any, is added to ``notes`` under ``role``."""
+        if not rel:
+            return None
+        if rel not in self._loaded:
+            found: list[str] = []
+            arr = _load_array(self.run_dir, rel, found, "\0")
+            if arr is not None:
+                arr.flags.writeable = False
+            self._loaded[rel] = arr, found[0] if found else ""
+        arr, note = self._loaded[rel]
+        if note:
+            notes.append(note.replace("\0", role, 1))
+        return arr
+
+
 def _hw(arr: np.ndarray | None) -> tuple[int, int] | None:
     if arr is None or arr.ndim < 2:
         return None
@@ -198,6 +226,9 @@ class Section:
     flip: bool = False
     #: the known mistake the frame matches (:func:`causes.diagnosis_view`), or None
     cause: dict[str, Any] | None = None
+    #: the index cell's thumbnails (:func:`_thumb_images`), made from the section's frames
+    #: and stored difference for a result the index shows them for (else [])
+    thumbs: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _default_zoom(width: int, height: int) -> float:
@@ -253,11 +284,11 @@ def _image(arrays: dict[str, np.ndarray | None], role: str, notes: list[str]
     return arr
 
 
-def _section(run_dir: Path, r: Result, store: PageArrays) -> Section:
-    """One result's part of a case page: its checks, metrics, image panels and the data
-    the page's cursor readout needs."""
+def _section(loads: PageLoads, r: Result, store: PageArrays) -> Section:
+    """One result's part of a case page: its checks, metrics, image panels, the data the
+    page's cursor readout needs, and its index thumbnails."""
     notes: list[str] = []
-    arrays = {role: _load_array(run_dir, rel, notes, role) for role, rel in r.arrays.items()}
+    arrays = {role: loads.load(rel, notes, role) for role, rel in r.arrays.items()}
     ref, tgt = _image(arrays, "reference", notes), _image(arrays, "target", notes)
     size = _hw(ref) or _hw(tgt)
     checks = [{"name": c.name, "policy": c.policy, "value": fmt_num(c.value),
@@ -283,6 +314,9 @@ def _section(run_dir: Path, r: Result, store: PageArrays) -> Section:
     if diff is None and same:
         assert ref is not None and tgt is not None
         diff = np.abs(tgt[..., :3].astype(np.float64) - ref[..., :3].astype(np.float64))
+    if same and r.verdict in THUMB_VERDICTS:
+        assert ref is not None and tgt is not None and diff is not None
+        section.thumbs = _thumb_images(ref, tgt, diff)
     if diff is not None:
         d = images.difference(diff)
         caption = (f"|target − reference| × {fmt_num(d.scale)} (max {fmt_num(d.maximum)} "
@@ -608,16 +642,20 @@ def _target_findings(run: Run, targets: list[str], present: set[str]
     return out
 
 
-def write_index(run_dir: str | Path, run: Run, present: set[str] | None = None) -> Path:
+def write_index(run_dir: str | Path, run: Run, present: set[str] | None = None,
+                thumbs: Thumbs | None = None) -> Path:
     """Write ``index.html`` of ``run`` into ``run_dir``; returns its path. ``present``: the
-    cases that have a page (all of them when None); the others are listed unlinked."""
+    cases that have a page (all of them when None); the others are listed unlinked.
+    ``thumbs``: the thumbnails the case pages made (:func:`write_report`); a result not in
+    it has its own made from its arrays."""
     run_dir = Path(run_dir)
     targets = _targets(run.results)
     cases: dict[str, dict[str, Result]] = {}
     for r in run.results:
         cases.setdefault(r.case_id, {})[r.target] = r
     present = set(cases) if present is None else present
-    rows = [_index_row(run_dir, case_id, by_target, targets, case_id in present)
+    made = thumbs or {}
+    rows = [_index_row(run_dir, case_id, by_target, targets, case_id in present, made)
             for case_id, by_target in cases.items()]
     rows.sort(key=lambda row: (row["order"], row["stage"], row["case_id"]))
     counts = [_target_counts(run, t) for t in targets]
@@ -632,7 +670,7 @@ def write_index(run_dir: str | Path, run: Run, present: set[str] | None = None) 
 
 
 def _index_row(run_dir: Path, case_id: str, by_target: Mapping[str, Result],
-               targets: list[str], has_page: bool = True) -> dict[str, Any]:
+               targets: list[str], has_page: bool, thumbs: Thumbs) -> dict[str, Any]:
     """One case's row of the matrix: a cell per target (None where it did not run) with
     its verdict, standing (:mod:`.standing`) and, for a failing or warning result, its
     thumbnails; rows sort by their worst standing."""
@@ -649,26 +687,45 @@ def _index_row(run_dir: Path, case_id: str, by_target: Mapping[str, Result],
                       "label": st.label, "reason": r.reason, "emulated": r.emulated,
                       "href": f"{page}#{target_anchor(t)}" if page else None,
                       "cause": causes.cause_line(r.diagnosis),
-                      "thumbs": _thumbs(run_dir, r) if r.verdict in THUMB_VERDICTS else []})
+                      "thumbs": _cell_thumbs(run_dir, r, thumbs)})
     return {"case_id": case_id, "title": first.title, "stage": first.stage, "href": page,
             "order": min(standing.standing(r).order for r in by_target.values()),
             "cells": cells,
             "verdicts": " ".join(sorted({r.verdict for r in by_target.values()}))}
 
 
+def _cell_thumbs(run_dir: Path, r: Result, thumbs: Thumbs) -> list[dict[str, Any]]:
+    """The thumbnails of a result's index cell: those its case page made, else its own;
+    none for a verdict outside :data:`THUMB_VERDICTS`."""
+    if r.verdict not in THUMB_VERDICTS:
+        return []
+    made = thumbs.get((r.case_id, r.target))
+    return made if made is not None else _thumbs(run_dir, r)
+
+
 def _thumbs(run_dir: Path, r: Result) -> list[dict[str, Any]]:
-    """Small reference, target and difference images of a result for its index cell
-    (at most :data:`images.THUMB` pixels on a side: frames box-filtered, the difference
-    max-pooled so that one wrong pixel still shows); [] when its frames are missing or
-    differ in size."""
+    """The index thumbnails of a result whose case page was not made with the index
+    (:func:`_thumb_images` of its frames and stored difference); [] when its frames are
+    missing or differ in size."""
     notes: list[str] = []
-    ref = _image({"reference": _load_array(run_dir, r.arrays.get("reference"), notes,
-                                           "reference")}, "reference", notes)
-    tgt = _image({"target": _load_array(run_dir, r.arrays.get("target"), notes, "target")},
+    loads = PageLoads(run_dir)
+    ref = _image({"reference": loads.load(r.arrays.get("reference"), notes, "reference")},
+                 "reference", notes)
+    tgt = _image({"target": loads.load(r.arrays.get("target"), notes, "target")},
                  "target", notes)
     if ref is None or tgt is None or ref.shape[:2] != tgt.shape[:2]:
         return []
-    diff = np.abs(tgt[..., :3].astype(np.float64) - ref[..., :3].astype(np.float64))
+    diff = loads.load(r.arrays.get("diff"), notes, "diff")
+    if diff is None or diff.shape[:2] != ref.shape[:2]:
+        diff = np.abs(tgt[..., :3].astype(np.float64) - ref[..., :3].astype(np.float64))
+    return _thumb_images(ref, tgt, diff)
+
+
+def _thumb_images(ref: np.ndarray, tgt: np.ndarray, diff: np.ndarray
+                  ) -> list[dict[str, Any]]:
+    """Small reference, target and difference images of a result for its index cell
+    (at most :data:`images.THUMB` pixels on a side: frames box-filtered, the difference
+    ``|target − reference|`` max-pooled so that one wrong pixel still shows)."""
     small = {"reference": images.frame_rgb8(images.shrink_mean(ref[..., :3])),
              "target": images.frame_rgb8(images.shrink_mean(tgt[..., :3])),
              "difference": images.difference(images.shrink_max(diff)).rgb8}
@@ -698,9 +755,18 @@ def _share_images(sections: list[Section]) -> None:
             seen.add(p.image)
 
 
+#: The index thumbnails of the results whose case pages were written with the index, by
+#: (case id, target).
+Thumbs = dict[tuple[str, str], list[dict[str, Any]]]
+
+
 def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
     """Write ``cases/<case>.html`` for one case of ``run`` (all its targets); returns it."""
-    run_dir = Path(run_dir)
+    return _write_case_page(Path(run_dir), run, case_id, {})
+
+
+def _write_case_page(run_dir: Path, run: Run, case_id: str, thumbs: Thumbs) -> Path:
+    """:func:`write_case_page`, keeping each section's index thumbnails in ``thumbs``."""
     results = [r for r in run.results if r.case_id == case_id]
     if not results:
         raise KeyError(f"no results for case {case_id!r}")
@@ -715,8 +781,9 @@ def write_case_page(run_dir: str | Path, run: Run, case_id: str) -> Path:
             info = {**dict(case), **info}
     why = info.get("why")
     case_checks = info.get("checks")
-    store = PageArrays()
-    sections = [_section(run_dir, r, store) for r in results]
+    store, loads = PageArrays(), PageLoads(run_dir)
+    sections = [_section(loads, r, store) for r in results]
+    thumbs.update({(case_id, s.result.target): s.thumbs for s in sections})
     _share_images(sections)
     worst = min(results, key=lambda r: standing.standing(r).order)
     html = _env().get_template("case.html.j2").render(
@@ -762,15 +829,16 @@ def write_report(run_dir: str | Path, run: Run | None = None, pages: str = "all"
     if run is None:
         run = load_run(run_dir)
     present = page_cases(run, pages)
+    thumbs: Thumbs = {}
     for case_id in present:
-        write_case_page(run_dir, run, case_id)
+        _write_case_page(run_dir, run, case_id, thumbs)
     keep = {case_filename(c) for c in present}
     folder = run_dir / "cases"
     if folder.is_dir():
         for old in folder.glob("*.html"):
             if old.name not in keep:
                 old.unlink()
-    return write_index(run_dir, run, set(present))
+    return write_index(run_dir, run, set(present), thumbs)
 
 
 def _write(path: Path, text: str) -> Path:

@@ -10,9 +10,13 @@ classes and error classes as flat colours. All arrays have row 0 at the top, lik
 from __future__ import annotations
 
 import base64
+import hashlib
 import io
+import threading
 import zlib
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -55,13 +59,35 @@ VALUE_CLASSES: tuple[tuple[int, str, str], ...] = (
 )
 
 
+#: How many of the latest PNGs :func:`png_data_uri` keeps, by their pixels: a case page
+#: shows each target's reference, coverage classes and (for a target that draws what
+#: another does) frame and maps, which are the same pictures for every target judged at
+#: the same precision.
+PNG_CACHE_SIZE = 64
+_png_cache: OrderedDict[tuple[Any, ...], str] = OrderedDict()
+_png_lock = threading.Lock()
+
+
 def png_data_uri(rgb8: np.ndarray) -> str:
-    """An H×W×3 or H×W×4 uint8 array as a ``data:image/png;base64,…`` URI."""
+    """An H×W×3 or H×W×4 uint8 array as a ``data:image/png;base64,…`` URI; the same
+    pixels (shape, type and bytes, by their BLAKE2b digest) give the URI made before."""
     from PIL import Image
 
+    a = np.ascontiguousarray(rgb8)
+    key = (a.shape, a.dtype.str, hashlib.blake2b(a.data, digest_size=16).digest())
+    with _png_lock:
+        uri = _png_cache.get(key)
+        if uri is not None:
+            _png_cache.move_to_end(key)
+            return uri
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb8)).save(buf, format="PNG", optimize=False)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    Image.fromarray(a).save(buf, format="PNG", optimize=False)
+    uri = "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    with _png_lock:
+        _png_cache[key] = uri
+        while len(_png_cache) > PNG_CACHE_SIZE:
+            _png_cache.popitem(last=False)
+    return uri
 
 
 def frame_rgb8(image: np.ndarray) -> np.ndarray:
@@ -157,12 +183,13 @@ def packed(array: np.ndarray, kind: str) -> str:
     """An array for the page's script, compactly: its bytes (little-endian float32 for
     ``kind`` "f32", uint8 for "u8"), byte-shuffled (all first bytes, then all second bytes,
     …, which makes float images compress well), zlib-compressed (RFC 1950, what the
-    browser's ``DecompressionStream("deflate")`` reads) and base64-encoded."""
+    browser's ``DecompressionStream("deflate")`` reads; level 6, zlib's default: level 9
+    is four times slower on a run's frames for 0.6 % less) and base64-encoded."""
     dtype = "<f4" if kind == "f32" else np.uint8
     raw = np.ascontiguousarray(array, dtype=dtype).reshape(-1).view(np.uint8)
     size = np.dtype(dtype).itemsize
     shuffled = raw.reshape(-1, size).T.tobytes()
-    return base64.b64encode(zlib.compress(shuffled, 9)).decode("ascii")
+    return base64.b64encode(zlib.compress(shuffled, 6)).decode("ascii")
 
 
 def unpacked(text: str, kind: str) -> np.ndarray:

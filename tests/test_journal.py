@@ -11,10 +11,12 @@ import os
 import signal
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import IO, Any
 
 import badtargets
+import numpy as np
 import pytest
 from test_runner import (  # the interrupted run's helpers, and badtargets importable
     CASE_IDS,
@@ -26,9 +28,10 @@ from test_runner import (  # the interrupted run's helpers, and badtargets impor
 )
 
 from renderconf import reports
+from renderconf.judge.verdict import Check
 from renderconf.running import results as results_module
 from renderconf.running import runner
-from renderconf.running.results import JOURNAL, Run, load_run, recover
+from renderconf.running.results import JOURNAL, Result, Run, load_run, recover
 
 __all__ = ["_badtargets_importable"]  # an autouse fixture, used by being here
 
@@ -181,3 +184,70 @@ def test_the_targets_start_at_the_same_time(tmp_path: Path,
         [(t, "pass") for t in targets], [r.reason for r in the_run.results]
     assert list(the_run.meta["targets"]) == targets
     assert len(os.listdir(barrier)) == 2
+
+
+def _odd_result() -> Result:
+    """A result whose metrics hold what a comparison may leave in them: NumPy scalars and
+    arrays, a tuple, a dataclass, non-ASCII text and a check."""
+    return Result(case_id="c", target="t", stage="raster", title="ΔE é", verdict="fail",
+                  checks=[Check("deltae.p95", 2.5, 2.0, False, "strict", "because")],
+                  metrics={"deltae": {"p95": np.float32(2.5), "at": (3, 4),
+                                      "map": np.arange(3, dtype=np.uint8)},
+                           "check": Check("x", 1.0, 2.0, True, "weak", "why")},
+                  seconds={"target": 0.25}, arrays={"target": "arrays/c/t/target.npz"})
+
+
+def test_results_json_and_journal_hold_what_to_json_gives(tmp_path: Path) -> None:
+    """results.json (each result on a line of its own) and a journal line parse to exactly
+    ``Result.to_json`` (``dataclasses.asdict``, each check with its margin), the NumPy
+    values as numbers and lists; every result is on one line of results.json."""
+    result = _odd_result()
+    the_run = Run({"started": "now", "targets": {"t": {"why": "é"}}}, [result, result],
+                  [{"target": "t", "score": 0.5}])
+    the_run.save(tmp_path / "results.json")
+    expected = json.loads(json.dumps(the_run.to_json(), default=lambda v: v.tolist()
+                                     if hasattr(v, "tolist") else asdict(v)))
+    text = (tmp_path / "results.json").read_text(encoding="utf-8")
+    assert json.loads(text) == expected
+    assert expected["results"][0]["checks"][0]["margin"] == -0.5
+    assert expected["results"][0]["metrics"]["check"]["passed"] is True
+    assert sum(line.startswith('{"case_id":"c"') for line in text.splitlines()) == 2
+    journal = results_module.Journal(tmp_path / JOURNAL, the_run.meta, ["c"], ["t"])
+    journal.append(result)
+    journal.close()
+    assert journal_lines(tmp_path)[1] == expected["results"][0]
+
+
+@pytest.mark.parametrize("array", [
+    np.linspace(-1.0, 2.0, 60, dtype=np.float32).reshape(3, 5, 4),
+    np.array([[True, False], [False, True]]),
+    np.array([[np.nan, np.inf], [-0.0, 1e-38]], dtype=np.float32),
+    np.arange(12, dtype=np.uint8).reshape(3, 4)[:, ::2],  # not contiguous
+    np.zeros((0, 4), dtype=np.float64),
+])
+def test_a_saved_array_reads_back_as_numpy_reads_it(tmp_path: Path, array: np.ndarray
+                                                    ) -> None:
+    """An array saved by the run reads back bit for bit, by ``load_array`` and by
+    ``numpy.load`` (one NPY, ``array``, in a zip); a plain NPY reads too."""
+    path = results_module.save_array(tmp_path / "a" / "x.npz", array)
+    with np.load(path) as z:
+        assert z.files == ["array"]
+        by_numpy = z["array"]
+    mine = results_module.load_array(path)
+    for got in (by_numpy, mine):
+        assert got.dtype == array.dtype and got.shape == array.shape
+        assert got.tobytes() == np.ascontiguousarray(array).tobytes()
+    np.save(tmp_path / "plain.npy", array)
+    assert results_module.load_array(tmp_path / "plain.npy").tobytes() == \
+        np.ascontiguousarray(array).tobytes()
+    assert [p.name for p in (tmp_path / "a").iterdir()] == ["x.npz"]  # no temporary left
+
+
+def test_a_file_that_is_not_one_saved_array_is_refused(tmp_path: Path) -> None:
+    np.savez(tmp_path / "two.npz", a=np.arange(2), b=np.arange(3))
+    with pytest.raises(ValueError, match=r"expected one array named 'array.npy', found "
+                                         r"\['a', 'b'\]"):
+        results_module.load_array(tmp_path / "two.npz")
+    (tmp_path / "text.npz").write_text("not an array")
+    with pytest.raises(ValueError):
+        results_module.load_array(tmp_path / "text.npz")

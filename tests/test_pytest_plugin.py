@@ -7,6 +7,7 @@ targets are in badtargets.py."""
 
 from __future__ import annotations
 
+import json
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -15,7 +16,7 @@ import badtargets
 import pytest
 
 from renderconf.model.library import find_entries
-from renderconf.running.results import Run
+from renderconf.running.results import JOURNAL, Run, load_run
 
 pytest_plugins = ["pytester"]
 
@@ -371,3 +372,66 @@ def test_with_a_target_the_own_tests_still_run(pytester: pytest.Pytester) -> Non
     result.assert_outcomes(passed=2)
     result.stdout.fnmatch_lines(["*test_own.py::test_own PASSED*",
                                  "*renderconf::raster.fill_rule.fan PASSED*"])
+
+
+COUNT_WRITES = '''
+import os
+from pathlib import Path
+
+import renderconf.running.results as results
+
+written = []
+_write = results.write_atomic
+
+
+def _counted(path, how):
+    if path.name == "results.json":
+        written.append(path)
+    return _write(path, how)
+
+
+results.write_atomic = _counted
+STOP_AFTER = int(os.environ.get("STOP_AFTER", "0"))
+done = []
+
+
+def pytest_runtest_logfinish(nodeid, location):
+    done.append(nodeid)
+    if len(done) == STOP_AFTER:
+        os._exit(9)  # killed: no sessionfinish, no finally
+
+
+def pytest_unconfigure(config):
+    Path("writes.txt").write_text(str(len(written)))
+'''
+
+
+def test_results_are_journalled_and_results_json_written_once(pytester: pytest.Pytester
+                                                              ) -> None:
+    """A session keeps each result as one line of the folder's journal and writes
+    results.json once, at its end (counted where files are written atomically)."""
+    pytester.makeconftest(COUNT_WRITES)
+    run(pytester, "reference", "raster.fill_rule.*").assert_outcomes(passed=len(FILL))
+    report = pytester.path / ".renderconf-report"
+    assert (pytester.path / "writes.txt").read_text() == "1"
+    lines = (report / JOURNAL).read_text(encoding="utf-8").splitlines()
+    assert len(lines) == 1 + len(FILL)
+    saved = Run.load(report / "results.json")
+    assert [r.case_id for r in saved.results] == FILL
+    assert [json.loads(line)["case_id"] for line in lines[1:]] == FILL
+    assert "interrupted" not in saved.meta
+
+
+def test_a_killed_session_is_read_back_from_its_journal(pytester: pytest.Pytester,
+                                                       monkeypatch: pytest.MonkeyPatch
+                                                       ) -> None:
+    """Killed after its second case (os._exit: nothing at the session's end runs), a
+    session leaves no results.json; its journal gives the two results it finished."""
+    pytester.makeconftest(COUNT_WRITES)
+    monkeypatch.setenv("STOP_AFTER", "2")
+    run(pytester, "reference", "raster.fill_rule.*")
+    report = pytester.path / ".renderconf-report"
+    assert not (report / "results.json").exists()
+    recovered = load_run(report)
+    assert [r.case_id for r in recovered.results] == FILL[:2]
+    assert recovered.meta["interrupted"] is True

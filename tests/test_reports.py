@@ -1078,3 +1078,58 @@ def test_report_size_of_a_run(tmp_path: Path) -> None:
     strips = re.findall(r'<a class="thumbs".*?</a>', html)
     assert len(strips) == sum(r.verdict == "fail" for r in results) >= 5
     assert all(len(s) < 8000 for s in strips)  # a few KB a failing cell
+
+
+def _box_rgb8(image: np.ndarray, side: int = 64) -> np.ndarray:
+    """``image``'s colour box-filtered to at most ``side`` pixels a side (blocks of
+    k = ceil(max(H, W) / side), edges repeated), clipped to [0, 1], ``floor(255·v + ½)``."""
+    a = np.asarray(image, np.float64)[..., :3]
+    k = -(-max(a.shape[:2]) // side)
+    a = np.pad(a, ((0, -a.shape[0] % k), (0, -a.shape[1] % k), (0, 0)), mode="edge")
+    a = a.reshape(a.shape[0] // k, k, a.shape[1] // k, k, 3).mean(axis=(1, 3))
+    return np.floor(255.0 * np.clip(a, 0.0, 1.0) + 0.5)
+
+
+def _max_rgb8(diff: np.ndarray, side: int = 64) -> np.ndarray:
+    """A difference max-pooled in the same blocks and scaled so that its maximum is 255."""
+    d = np.asarray(diff, np.float64)[..., :3]
+    k = -(-max(d.shape[:2]) // side)
+    d = np.pad(d, ((0, -d.shape[0] % k), (0, -d.shape[1] % k), (0, 0)), mode="edge")
+    d = d.reshape(d.shape[0] // k, k, d.shape[1] // k, k, 3).max(axis=(1, 3))
+    return np.floor(255.0 * d / d.max() + 0.5) if d.max() > 0 else d
+
+
+def test_each_cells_thumbnails_are_its_own_results_frames(report: tuple[Path, Run]) -> None:
+    """The index's thumbnails, made with the case pages, show each cell's own frames:
+    the reference and the target box-filtered, the difference |target − reference|
+    max-pooled and scaled to white (computed here from the saved frames), within one 8-bit
+    step (the stored difference is float32). The mutant's target differs from the
+    reference by a shifted column and noise, so a thumbnail of another result (another
+    target's, or the reference's) does not pass for it."""
+    from PIL import Image
+
+    run_dir, run = report
+    html = (run_dir / "index.html").read_text(encoding="utf-8")
+    checked = 0
+    for r in run.results:
+        if r.verdict not in ("fail", "error", "warn") or not {"reference", "target"} <= set(
+                r.arrays):
+            continue
+        cell = re.search(rf'<tr data-case="{re.escape(r.case_id)}".*?data-target="{r.target}"'
+                         r'[^>]*>(.*?)</td>', html, re.S)
+        assert cell is not None
+        shown = {role: np.asarray(Image.open(io.BytesIO(base64.b64decode(b))))[..., :3]
+                 .astype(np.float64)
+                 for role, b in re.findall(r'<img class="thumb" data-role="(\w+)"[^>]*'
+                                           r'src="data:image/png;base64,([^"]+)"',
+                                           cell.group(1))}
+        ref = np.load(run_dir / r.arrays["reference"])
+        tgt = np.load(run_dir / r.arrays["target"])
+        want = {"reference": _box_rgb8(ref), "target": _box_rgb8(tgt),
+                "difference": _max_rgb8(np.abs(tgt.astype(np.float64) - ref))}
+        for role, picture in want.items():
+            assert np.abs(shown[role] - picture).max() <= 1, (r.case_id, r.target, role)
+        if not np.array_equal(want["target"], want["reference"]):
+            assert np.abs(shown["target"] - want["reference"]).max() > 1
+        checked += 1
+    assert checked >= 5

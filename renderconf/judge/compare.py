@@ -33,8 +33,9 @@ import ctypes
 import ctypes.util
 import functools
 import hashlib
+import threading
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -225,10 +226,12 @@ def _pixel_record(x: int, y: int, c: int, v: Array, lo: Array, hi: Array,
     return rec
 
 
-def value_metrics(ref: ReferenceFrame, test: Frame, encoding: str,
-                  gamma: float = 2.2) -> tuple[dict[str, Any], Array]:
+def value_metrics(ref: ReferenceFrame, test: Frame, encoding: str, gamma: float = 2.2,
+                  linear: tuple[Array, Array] | None = None) -> tuple[dict[str, Any], Array]:
     """Stored values against the reference's intervals at its value-checked pixels (all four
-    channels), and the absolute errors, encoded and in linear light."""
+    channels), and the absolute errors, encoded and in linear light. ``linear``: both
+    colours decoded (reference, test; :func:`renderconf.model.encoding.decode` of their
+    float64 values) when already at hand."""
     t = np.asarray(test.color, dtype=np.float64)
     r = np.asarray(ref.color, dtype=np.float64)
     h, w = t.shape[:2]
@@ -237,8 +240,9 @@ def value_metrics(ref: ReferenceFrame, test: Frame, encoding: str,
     lo = np.asarray(ref.lo, dtype=np.float64) if ref.lo is not None else r
     hi = np.asarray(ref.hi, dtype=np.float64) if ref.hi is not None else r
     metrics, outside = _interval_metrics(t, lo, hi, mask, r)
-    lin_err = np.abs(transfer.decode(t, encoding, gamma)
-                     - transfer.decode(r, encoding, gamma))[mask]
+    r_lin, t_lin = linear if linear is not None else (transfer.decode(r, encoding, gamma),
+                                                      transfer.decode(t, encoding, gamma))
+    lin_err = np.abs(t_lin - r_lin)[mask]
     metrics["max_abs_error_linear"] = num(lin_err.max()) if lin_err.size else 0.0
     metrics["mean_abs_error_linear"] = num(lin_err.mean()) if lin_err.size else 0.0
     return metrics, outside
@@ -270,15 +274,29 @@ def ssim(a: Array, b: Array) -> tuple[dict[str, Any], Array | None]:
     undefined (``None``)."""
     from skimage.metrics import structural_similarity
 
-    side = min(a.shape[0], a.shape[1])
-    win = SSIM_WIN if side >= SSIM_WIN else (side if side % 2 else side - 1)
-    if win < SSIM_MIN_WIN:
-        return {"mean": None, "min": None, "win_size": None}, None
+    win = ssim_window(a.shape[0], a.shape[1])
+    if win is None:
+        return _ssim_summary(None, None, None)
     # float32 is a third faster and changes the mean by ~1e-7
     mean, full = structural_similarity(a.astype(np.float32), b.astype(np.float32),
                                        channel_axis=-1, data_range=1.0, full=True,
                                        win_size=win)
-    smap = full.mean(axis=-1).astype(np.float32)
+    return _ssim_summary(mean, full.mean(axis=-1).astype(np.float32), win)
+
+
+def ssim_window(height: int, width: int) -> int | None:
+    """SSIM's window on an image of this size: :data:`SSIM_WIN`, or on a smaller image the
+    largest odd side that fits, down to :data:`SSIM_MIN_WIN`; None below that."""
+    side = min(height, width)
+    win = SSIM_WIN if side >= SSIM_WIN else (side if side % 2 else side - 1)
+    return win if win >= SSIM_MIN_WIN else None
+
+
+def _ssim_summary(mean: Any, smap: Array | None, win: int | None
+                  ) -> tuple[dict[str, Any], Array | None]:
+    """SSIM's metrics from its mean and its map (both None where it is undefined)."""
+    if smap is None or win is None:
+        return {"mean": None, "min": None, "win_size": None}, None
     return {"mean": num(mean), "min": num(smap.min()), "min_at": _argmin_xy(smap),
             "win_size": int(win)}, smap
 
@@ -314,7 +332,11 @@ def deltae(a_linear: Array, b_linear: Array) -> tuple[dict[str, Any], Array]:
     """ΔE2000 per pixel of two H×W×3 linear images: mean, 95th percentile, max, and where
     the max is. Both images are converted in one call (half the fixed overhead)."""
     lab = linear_to_lab(np.stack([a_linear, b_linear]))
-    de = delta_e2000(lab[0], lab[1]).astype(np.float32)
+    return _deltae_summary(delta_e2000(lab[0], lab[1]).astype(np.float32))
+
+
+def _deltae_summary(de: Array) -> tuple[dict[str, Any], Array]:
+    """ΔE2000's metrics from its map."""
     return {"mean": num(de.mean()), "p95": num(np.percentile(de, 95)),
             "max": num(de.max()), "max_at": _argmax_xy(de)}, de
 
@@ -385,44 +407,99 @@ def flip(a: Array, b: Array) -> tuple[dict[str, Any], Array]:
     threads = 1 if a.shape[0] * a.shape[1] <= FLIP_ONE_THREAD_PIXELS else None
     with _openmp_threads(threads):
         emap, mean, _ = flip_evaluator.evaluate(ref, test, "LDR", applyMagma=False)
-    emap = np.asarray(emap, dtype=np.float32).reshape(a.shape[:2])
+    return _flip_summary(mean, np.asarray(emap, dtype=np.float32).reshape(a.shape[:2]))
+
+
+def _flip_summary(mean: Any, emap: Array) -> tuple[dict[str, Any], Array]:
+    """FLIP's metrics from its mean and its map."""
     return {"mean": num(mean), "p99": num(np.percentile(emap, 99)),
             "max": num(emap.max()), "max_at": _argmax_xy(emap)}, emap
+
+
+class _Recent:
+    """The last ``size`` values computed from images, by a key that holds the images'
+    digests (:func:`_digest`); thread-safe (the runner's jobs judge side by side)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple[Any, ...]) -> Any:
+        with self._lock:
+            value = self._items.get(key)
+            if value is not None:
+                self._items.move_to_end(key)
+            return value
+
+    def put(self, key: tuple[Any, ...], value: Any) -> None:
+        with self._lock:
+            self._items[key] = value
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
 
 
 #: The last few perceptual results, by the bytes of both images: the runner compares a
 #: frame once per tolerance profile, and the reference's image (its centre samples) is the
 #: same for every profile, so the perceptual metrics are computed once.
-_PERCEPTUAL_CACHE: OrderedDict[tuple[Any, ...], tuple[dict[str, Any], dict[str, Array]]] = \
-    OrderedDict()
-_PERCEPTUAL_CACHE_SIZE = 4
+_PERCEPTUAL_CACHE = _Recent(4)
+#: What :func:`compare` derives from one frame alone — its coverage, its colours decoded
+#: to linear light — by the frame's digest: a target's frame is compared once per
+#: profile, and a case's reference with every target's frame.
+_DERIVED = _Recent(16)
+
+Digest = tuple[Any, ...]
 
 
-def _digest(a: Array) -> tuple[Any, ...]:
+def _digest(a: Array) -> Digest:
     a = np.ascontiguousarray(a)
     return a.shape, a.dtype.str, hashlib.blake2b(a.data, digest_size=16).digest()
 
 
-def perceptual(a_stored: Array, b_stored: Array, encoding: str,
-               gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
+def _derived(key: tuple[Any, ...], make: Callable[[], Array]) -> Array:
+    """``make()``, or the array it gave for ``key`` before (read-only: it is shared)."""
+    value = _DERIVED.get(key)
+    if value is None:
+        value = make()
+        value.flags.writeable = False
+        _DERIVED.put(key, value)
+    return value
+
+
+def perceptual(a_stored: Array, b_stored: Array, encoding: str, gamma: float = 2.2,
+               digests: tuple[Digest, Digest] | None = None
+               ) -> tuple[dict[str, Any], dict[str, Array]]:
     """SSIM, ΔE2000 and FLIP of reference ``a`` and test ``b`` (stored values; alpha
-    ignored), and their maps (read-only: they may be shared between comparisons)."""
-    key = (_digest(a_stored), _digest(b_stored), encoding, float(gamma))
+    ignored), and their maps (read-only: they may be shared between comparisons).
+    ``digests``: those of ``a`` and ``b`` (:func:`_digest`) when already at hand."""
+    a_key, b_key = digests if digests is not None else (_digest(a_stored), _digest(b_stored))
+    key = (a_key, b_key, encoding, float(gamma))
     hit = _PERCEPTUAL_CACHE.get(key)
     if hit is not None:
-        _PERCEPTUAL_CACHE.move_to_end(key)
         return copy.deepcopy(hit[0]), dict(hit[1])
     metrics, maps = _perceptual(a_stored, b_stored, encoding, gamma)
     for m in maps.values():
         m.flags.writeable = False
-    _PERCEPTUAL_CACHE[key] = (copy.deepcopy(metrics), dict(maps))
-    while len(_PERCEPTUAL_CACHE) > _PERCEPTUAL_CACHE_SIZE:
-        _PERCEPTUAL_CACHE.popitem(last=False)
+    _PERCEPTUAL_CACHE.put(key, (copy.deepcopy(metrics), dict(maps)))
     return metrics, maps
 
 
 def _perceptual(a_stored: Array, b_stored: Array, encoding: str,
                 gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
+    """SSIM, ΔE2000 and FLIP, computed unless the colours of both are the same
+    (:func:`_identical`)."""
+    if np.array_equal(_rgb(a_stored), _rgb(b_stored)):
+        return _identical(a_stored.shape[0], a_stored.shape[1])
+    return _computed(a_stored, b_stored, encoding, gamma)
+
+
+def _computed(a_stored: Array, b_stored: Array, encoding: str,
+              gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
+    """SSIM, ΔE2000 and FLIP of two images, computed by the libraries."""
     a_lin, b_lin = to_linear(a_stored, encoding, gamma), to_linear(b_stored, encoding, gamma)
     a_disp = to_display(a_stored, encoding, gamma, a_lin)
     b_disp = to_display(b_stored, encoding, gamma, b_lin)
@@ -433,6 +510,31 @@ def _perceptual(a_stored: Array, b_stored: Array, encoding: str,
         maps["ssim"] = smap
     metrics["deltae"], maps["deltae"] = deltae(a_lin, b_lin)
     metrics["flip"], maps["flip"] = flip(a_disp, b_disp)
+    return metrics, maps
+
+
+def _identical(height: int, width: int) -> tuple[dict[str, Any], dict[str, Array]]:
+    """The perceptual metrics of two images whose colours are the same, without computing
+    them: a target that draws what the reference draws (the reference itself, and most
+    frames of an exact renderer on simple cases) is a third of a run's comparisons.
+
+    Each is exact in floating point, not only in the limit. SSIM: with ``x = y`` scikit-image
+    forms ``A₁ = 2·μx·μy + C₁`` and ``B₁ = μx² + μy² + C₁``, equal bit for bit (doubling is
+    exact), and likewise ``A₂ = 2·σxy + C₂ = B₂``, so every pixel is ``A₁A₂ / (B₁B₂) = 1``
+    and so is their mean. ΔE2000 (Sharma, Wu & Dalal 2005, eq. 1-21): ΔL′ = ΔC′ = ΔH′ = 0,
+    so ΔE = √0 = 0. FLIP (Andersson et al. 2020, eqs. 1-8): the filtered images and their
+    features are the same, so the colour error is 0 and ``0^(1 − feature error) = 0``.
+    A test holds these equal to what the libraries compute."""
+    shape = (height, width)
+    metrics: dict[str, Any] = {}
+    maps: dict[str, Array] = {}
+    win = ssim_window(height, width)
+    metrics["ssim"], smap = _ssim_summary(1.0, np.ones(shape, np.float32) if win else None,
+                                          win)
+    if smap is not None:
+        maps["ssim"] = smap
+    metrics["deltae"], maps["deltae"] = _deltae_summary(np.zeros(shape, np.float32))
+    metrics["flip"], maps["flip"] = _flip_summary(0.0, np.zeros(shape, np.float32))
     return metrics, maps
 
 
@@ -453,25 +555,34 @@ def compare(ref: ReferenceFrame, test: Frame, case: Case) -> Comparison:
     maps: dict[str, Array] = {}
     t = np.asarray(test.color, dtype=np.float64)
     r = np.asarray(ref.color, dtype=np.float64)
+    t_key, r_key = _digest(test.color), _digest(ref.color)
+    clear = tuple(clear_stored(case).tolist())
 
     if ref.coverage is not None:
         metrics["coverage"], maps["coverage_errors"] = coverage_metrics(
-            np.asarray(ref.coverage), covered(test, case), covered(ref, case))
+            np.asarray(ref.coverage),
+            _derived(("covered", t_key, clear), lambda: covered(test, case)),
+            _derived(("covered", r_key, clear), lambda: covered(ref, case)))
     else:
         metrics["coverage"] = None
-    metrics["value"], maps["value_errors"] = value_metrics(ref, test, out.encoding, out.gamma)
+    linear = ("linear", out.encoding, float(out.gamma))
+    metrics["value"], maps["value_errors"] = value_metrics(
+        ref, test, out.encoding, out.gamma,
+        (_derived((*linear, r_key), lambda: transfer.decode(r, out.encoding, out.gamma)),
+         _derived((*linear, t_key), lambda: transfer.decode(t, out.encoding, out.gamma))))
     maps["diff"] = np.abs(t[..., :3] - r[..., :3]).astype(np.float32)
     metrics["depth"], depth_map = depth_metrics(ref, test)
     if depth_map is not None:
         maps["depth_errors"] = depth_map
     # Where coverage is "may" either answer is right and the coverage check judges it;
     # the perceptual metrics see the reference's value there, so they measure the rest.
-    shown = test.color
+    shown, shown_key = test.color, t_key
     if ref.coverage is not None:
         may = np.asarray(ref.coverage) == MAY
         if may.any():
             shown = np.where(may[..., None], ref.color, test.color).astype(np.float32)
-    pm, pmaps = perceptual(ref.color, shown, out.encoding, out.gamma)
+            shown_key = _digest(shown)
+    pm, pmaps = perceptual(ref.color, shown, out.encoding, out.gamma, (r_key, shown_key))
     metrics.update(pm)
     maps.update(pmaps)
     return Comparison(metrics, maps)

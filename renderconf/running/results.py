@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import io
+import itertools
 import json
 import os
 import re
-import tempfile
+import threading
 import zipfile
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -92,9 +94,20 @@ class Result:
                    metrics=metrics, **fields)
 
     def to_json(self) -> dict[str, Any]:
+        """The result as results.json holds it, a copy that shares nothing with it (each
+        check with its ``margin = limit − value``)."""
         d = asdict(self)
         for c in d["checks"]:
             c["margin"] = c["limit"] - c["value"]
+        return d
+
+    def _serialised(self) -> dict[str, Any]:
+        """What :meth:`to_json` gives, for writing it out at once: the same keys and values
+        without the deep copy (``dataclasses.asdict`` copies every nested metric, the
+        larger part of writing a result); the mappings and lists are the result's own."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["checks"] = [{**{f.name: getattr(c, f.name) for f in fields(c)},
+                        "margin": c.limit - c.value} for c in self.checks]
         return d
 
     @classmethod
@@ -129,8 +142,20 @@ class Run:
                    list(d.get("findings", [])))
 
     def save(self, path: Path) -> None:
-        """Write atomically (an interrupted run keeps the last complete version)."""
-        write_json(path, self.to_json())
+        """Write atomically (an interrupted run keeps the last complete version): what
+        :meth:`to_json` gives, each result on a line of its own (:meth:`text`)."""
+        text = self.text()
+        write_atomic(path, lambda f: f.write(text.encode("utf-8")))
+
+    def text(self) -> str:
+        """results.json's text: the JSON of :meth:`to_json`, the run's metadata and
+        findings indented, each result compact on one line. Python's indenting encoder
+        is pure Python and several times slower than its compact one, which the results
+        (nearly all of the file) go through."""
+        results = ",\n".join(_compact(r._serialised()) for r in self.results)
+        parts = [f'"schema": {_compact(SCHEMA_ID)}', f'"run": {_indented(self.meta)}',
+                 f'"results": [\n{results}\n]', f'"findings": {_indented(self.findings)}']
+        return "{\n" + ",\n".join(parts) + "\n}\n"
 
     @classmethod
     def load(cls, path: Path) -> Run:
@@ -192,9 +217,13 @@ def make_folder(path: Path) -> None:
 def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
     """Write ``path`` through ``write(file)`` on a temporary file beside it, renamed into
     place: a reader never sees half a file, and an interrupted write leaves the old one.
-    The file is :data:`FILE_MODE` whatever the umask (a temporary file is born 0600)."""
-    make_folder(path.parent)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:64]}-", suffix=".tmp")
+    The file is :data:`FILE_MODE` whatever the umask. The folder is made (:func:`make_folder`)
+    only when it is missing: a run writes thousands of arrays into folders that exist."""
+    try:
+        fd, tmp = _temporary(path)
+    except (FileNotFoundError, NotADirectoryError):  # made here, or a clear error why not
+        make_folder(path.parent)
+        fd, tmp = _temporary(path)
     try:
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), FILE_MODE)
@@ -206,50 +235,86 @@ def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
     return path
 
 
+_temporaries = itertools.count()
+
+
+def _temporary(path: Path) -> tuple[int, str]:
+    """A new file beside ``path`` to write it through (``O_EXCL``: never one that exists),
+    named by the process, the thread and a counter: ``.<name>-<pid>-<thread>-<n>.tmp``."""
+    while True:
+        tmp = (f"{path.parent}{os.sep}.{path.name[:64]}-{os.getpid()}-"
+               f"{threading.get_ident()}-{next(_temporaries)}.tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC,
+                           0o600), tmp
+        except FileExistsError:  # left by a process of the same pid that was killed
+            continue
+
+
 #: The suffix of a saved array (:func:`save_array`).
 ARRAY_SUFFIX = ".npz"
 #: The name of the one NPY inside a saved array's zip.
 ARRAY_MEMBER = "array.npy"
+#: How a zip file starts (a local file header, PKWARE APPNOTE §4.3.7).
+_ZIP_MAGIC = b"PK\x03\x04"
 
 
 def save_array(path: Path, array: np.ndarray) -> Path:
     """Write ``array`` atomically as an NPZ holding one NPY (:data:`ARRAY_MEMBER`), deflated
     at level 1: a run's float maps are mostly zeros and smooth gradients and shrink about
-    fifteen-fold, at a few milliseconds a megabyte. ``numpy.load`` reads it as it is."""
-    data = np.asarray(array)
-
-    def write(f: IO[bytes]) -> None:
-        with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z, \
-                z.open(ARRAY_MEMBER, "w", force_zip64=True) as member:
-            np.lib.format.write_array(member, data, allow_pickle=False)
-
-    return write_atomic(path, write)
+    fifteen-fold, at a few milliseconds a megabyte. ``numpy.load`` reads it as it is. The
+    zip is made in memory and written in one call (zipfile seeks back to each header it
+    has written: on a file, that is most of the time a run's small arrays take)."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z, \
+            z.open(ARRAY_MEMBER, "w", force_zip64=True) as member:
+        np.lib.format.write_array(member, np.asarray(array), allow_pickle=False)
+    data = buffer.getbuffer()
+    return write_atomic(path, lambda f: f.write(data))
 
 
 def load_array(path: Path) -> np.ndarray:
     """An array :func:`save_array` wrote, or a plain NPY; never unpickles. Raises OSError,
-    ValueError (not an array file, or not one array) or EOFError."""
-    loaded = np.load(path, allow_pickle=False)
-    if not isinstance(loaded, np.lib.npyio.NpzFile):
-        return loaded
-    with loaded:
-        if loaded.files != [ARRAY_MEMBER.removesuffix(".npy")]:
-            raise ValueError(f"{path}: expected one array named {ARRAY_MEMBER!r}, "
-                             f"found {loaded.files}")
-        return loaded[loaded.files[0]]
+    ValueError (not an array file, or not one array), EOFError or
+    ``zipfile.BadZipFile``, as ``numpy.load`` does. The file is read in one call and
+    parsed in memory (``numpy.load`` seeks through the zip: a fifth slower on a run's
+    small arrays, which a report reads thousands of)."""
+    data = Path(path).read_bytes()
+    if not data.startswith(_ZIP_MAGIC):  # a plain NPY, or numpy says what it is not
+        return np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        names = z.namelist()
+        if names != [ARRAY_MEMBER]:
+            raise ValueError(f"{path}: expected one array named {ARRAY_MEMBER!r}, found "
+                             f"{[n.removesuffix('.npy') for n in names]}")
+        member = z.read(ARRAY_MEMBER)
+    return np.lib.format.read_array(io.BytesIO(member), allow_pickle=False)
 
 
 def write_json(path: Path, data: Any) -> None:
     """Write JSON atomically (:func:`write_atomic`). NumPy values are written as plain
     numbers and lists; NaN is refused."""
-    text = json.dumps(data, indent=1, allow_nan=False, default=_plain)
+    text = _indented(data)
     write_atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
+def _indented(data: Any) -> str:
+    """``data`` as indented JSON (NumPy values as numbers, NaN refused)."""
+    return json.dumps(data, indent=1, allow_nan=False, default=_plain)
+
+
+def _compact(data: Any) -> str:
+    """``data`` as compact JSON on one line (NumPy values as numbers, NaN refused)."""
+    return json.dumps(data, allow_nan=False, default=_plain, separators=(",", ":"))
+
+
 def _plain(value: Any) -> Any:
-    """JSON for numpy scalars and arrays that slip into metrics."""
+    """JSON for numpy scalars and arrays that slip into metrics, and for dataclasses
+    (as ``dataclasses.asdict`` gives them)."""
     if hasattr(value, "tolist"):
         return value.tolist()
+    if is_dataclass(value) and not isinstance(value, type):
+        return asdict(value)
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
@@ -274,8 +339,7 @@ def in_run_order(results: list[Result], case_ids: list[str], targets: list[str])
 
 def _json_line(data: Any) -> bytes:
     """``data`` as one compact JSON line (NumPy values as numbers, NaN refused)."""
-    text = json.dumps(data, allow_nan=False, default=_plain, separators=(",", ":"))
-    return (text + "\n").encode("utf-8")
+    return (_compact(data) + "\n").encode("utf-8")
 
 
 class Journal:
@@ -306,7 +370,7 @@ class Journal:
 
     def append(self, result: Result) -> None:
         """Record ``result``."""
-        self._write(result.to_json())
+        self._write(result._serialised())
 
     def close(self) -> None:
         if self._fd is not None:
