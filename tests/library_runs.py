@@ -7,6 +7,12 @@ renderer's tests — and each used to render it again. :func:`library_run` runs 
 diagnosis, into a folder of the session's shared temporary root; a worker that needs a run
 another worker is making waits for it (an exclusive ``flock`` on the run's lock file, held
 while it is made), and one that needs several starts with those nobody is making.
+
+The targets one call makes are made as one run: their workers start together, and one
+diagnosis pool serves them all, so a mistaken reference two targets of the same precision
+both need is rendered once (docs/diagnosis.md, "Matching"; the pool's cache is keyed by
+mistake, case content and precision). Judging and diagnosis are per target, so each
+target's results and findings are what a run of that target alone gives.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import hashlib
 import json
 import os
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +32,8 @@ from renderconf.model.library import load_library
 from renderconf.running import runner
 from renderconf.running.results import Result, Run, safe_name
 
-#: The file a finished run leaves beside its folder: the run is complete.
+#: The file a target's folder holds once its run is complete: the path of the results.json
+#: that holds it (a run of several targets, made together).
 DONE = "done"
 
 
@@ -61,18 +68,35 @@ def _locked(path: Path, block: bool) -> Iterator[bool]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _one(folder: Path, target: str, options: dict[str, Any] | None) -> Run:
-    """The run of ``target`` in ``folder``: made now unless a finished one is there. The
-    caller holds its lock."""
-    if not (folder / DONE).is_file():
-        out = folder / "run"
+def _made(root: Path, folders: dict[str, Path], options: dict[str, dict[str, Any]]
+          ) -> dict[str, Run]:
+    """The runs of the targets of ``folders`` (target → its folder, whose lock the caller
+    holds): those not finished yet made now, together, as one run in a folder of its own."""
+    todo = [t for t, f in folders.items() if not (f / DONE).is_file()]
+    if todo:
+        names = "\0".join(folders[t].name for t in todo)
+        out = root / f"run-{hashlib.sha256(names.encode()).hexdigest()[:16]}"
         runner.run(load_library(), runner.RunOptions(
-            targets=[target], out=out, jobs=2, diagnose=True,
-            target_options={target: options} if options else {}))
-        (folder / DONE).write_text("")
-    done = Run.load(folder / "run" / "results.json")
+            targets=todo, out=out, jobs=2, diagnose=True,
+            target_options={t: options[t] for t in todo if options.get(t)}))
+        for t in todo:
+            (folders[t] / DONE).write_text(str(out / "results.json"))
+    return {t: _target_run(Path((f / DONE).read_text()), t) for t, f in folders.items()}
+
+
+def _target_run(results: Path, target: str) -> Run:
+    """One target's part of the run saved in ``results``."""
+    done = Run.load(results)
     assert "diagnosis_error" not in done.meta, done.meta["diagnosis_error"]
-    return done
+    return Run(done.meta, [r for r in done.results if r.target == target],
+               [f for f in done.findings if f["target"] == target])
+
+
+def merged(runs: list[Run]) -> Run:
+    """One run of the results and findings of ``runs``, in their order, with the metadata
+    of the first."""
+    return Run(runs[0].meta, [r for one in runs for r in one.results],
+               [f for one in runs for f in one.findings])
 
 
 def library_run(factory: pytest.TempPathFactory, targets: list[str],
@@ -80,23 +104,23 @@ def library_run(factory: pytest.TempPathFactory, targets: list[str],
     """Every library case on each of ``targets`` (with ``options[target]`` for its
     adapter), diagnosed, as one run: the results and findings of the targets' runs in the
     order of ``targets``, the metadata of the first. Each target's run is made once per
-    session, whoever needs it first."""
+    session, whoever needs it first; those of ``targets`` nobody else is making are made
+    now, together, and then each of the others is waited for."""
     options = options or {}
     root = _shared_root(factory)
     folders = {t: root / _key(t, options.get(t)) for t in targets}
     for f in folders.values():
         f.mkdir(exist_ok=True)
     runs: dict[str, Run] = {}
-    for block in (False, True):  # first the runs nobody else is making, then the rest
-        for t in targets:
-            if t in runs:
-                continue
-            with _locked(folders[t] / "lock", block) as held:
-                if held:
-                    runs[t] = _one(folders[t], t, options.get(t))
-    ordered = [runs[t] for t in targets]
-    return Run(ordered[0].meta, [r for one in ordered for r in one.results],
-               [f for one in ordered for f in one.findings])
+    with ExitStack() as stack:  # the locks nobody holds, taken without waiting
+        free = {t: f for t, f in folders.items()
+                if stack.enter_context(_locked(f / "lock", block=False))}
+        runs.update(_made(root, free, options))
+    for t in targets:  # then, one at a time, the runs another worker was making
+        if t not in runs:
+            with _locked(folders[t] / "lock", block=True):
+                runs.update(_made(root, {t: folders[t]}, options))
+    return merged([runs[t] for t in targets])
 
 
 def library_results(factory: pytest.TempPathFactory, target: str,

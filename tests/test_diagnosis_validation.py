@@ -26,7 +26,7 @@ from typing import Any
 
 import gltargets
 import pytest
-from library_runs import library_run
+from library_runs import library_run, merged
 from test_example_renderer import CONFIG, programs  # noqa: F401  (the build fixture)
 
 from renderconf.diagnosis.catalogue import CATALOGUE
@@ -114,11 +114,14 @@ def _no_findings(done: Run, targets: list[str]) -> None:
 @pytest.fixture(scope="module")
 def example_run(programs: Path, tmp_path_factory: pytest.TempPathFactory  # noqa: F811
                 ) -> Run:
-    """The correct example renderer and its wrong variants on the whole library, one run
-    (one diagnosis worker pool, shared by the variants)."""
+    """The correct example renderer and its wrong variants on the whole library: the
+    correct one's run first (test_example_renderer.py, on either worker, waits for that
+    one only), then the variants' together (one diagnosis worker pool, shared by them)."""
     config = renderers.load_config(CONFIG)
-    targets = ["minirast", *VARIANT_MISTAKES]
-    return library_run(tmp_path_factory, targets, {t: config[t] for t in targets})
+    correct = library_run(tmp_path_factory, ["minirast"], {"minirast": config["minirast"]})
+    wrong = library_run(tmp_path_factory, list(VARIANT_MISTAKES),
+                        {t: config[t] for t in VARIANT_MISTAKES})
+    return merged([correct, wrong])
 
 
 def _variants() -> list[Any]:

@@ -359,20 +359,29 @@ def test_two_jobs_judge_like_one(tmp_path: Path) -> None:
 # --- an interrupted run ------------------------------------------------------------------
 
 
-def _renderconf_run(args: list[str], cwd: Path) -> subprocess.Popen[str]:
+def _renderconf_run(args: list[str], cwd: Path, gate: Path | None = None
+                    ) -> subprocess.Popen[str]:
     """``renderconf run ARGS`` in a session of its own (so a SIGINT to its process group is
-    a Ctrl-C), with badtargets importable."""
+    a Ctrl-C), with badtargets importable; with ``gate``, its workers wait at the start of
+    their interpreters until :func:`_open_gate` (tests/interrupt_gate/sitecustomize.py)."""
+    first = [str(TESTS / "interrupt_gate")] if gate is not None else []
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])])}
+        [*first, str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    if gate is not None:
+        env["RENDERCONF_TEST_GATE"] = str(gate)
     return subprocess.Popen([sys.executable, "-m", "renderconf", "run", *args], cwd=cwd,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
 
 
-def _interrupt(proc: subprocess.Popen[str]) -> tuple[str, str]:
+def _interrupt(proc: subprocess.Popen[str], then: Callable[[], None] | None = None
+               ) -> tuple[str, str]:
+    """Ctrl-C to ``proc``'s process group (``then()`` once it is sent), and its output."""
     try:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGINT)
+        if then is not None:
+            then()
         return proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -451,6 +460,21 @@ def _spawned_workers(pid: int) -> list[int]:
     return found
 
 
+def _gate(folder: Path) -> Path:
+    """A folder for tests/interrupt_gate/sitecustomize.py: its FIFO ``go``, not opened."""
+    folder.mkdir()
+    os.mkfifo(folder / "go")
+    return folder
+
+
+def _open_gate(folder: Path) -> None:
+    """Let the workers held at the gate go on: open its FIFO for writing and close it
+    (their read ends). A worker the run has killed meanwhile holds no reader: nothing to
+    do."""
+    with contextlib.suppress(OSError):  # ENXIO: no worker is waiting
+        os.close(os.open(folder / "go", os.O_WRONLY | os.O_NONBLOCK))
+
+
 def _log_says(folder: Path, mark: str) -> bool:
     with contextlib.suppress(OSError):
         return any(mark in log.read_text(errors="replace") for log in folder.glob("*.log"))
@@ -462,22 +486,27 @@ def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path
                                                                   moment: str) -> None:
     """Ctrl-C before any case ran: exit status 130 and an empty, interrupted results.json —
     not a traceback, and not the results of an earlier run in the same folder. The Ctrl-C
-    reaches the worker the moment its process exists (it is still importing: the window in
-    which a traceback used to escape), or once the target is inside its own start."""
+    reaches the worker while its interpreter starts, before it has imported anything of
+    its own (held there by tests/interrupt_gate/sitecustomize.py until the Ctrl-C has been
+    sent: the window in which a traceback used to escape, whatever the machine's load), or
+    once the target is inside its own start (it has said so in its log)."""
     out = tmp_path / "report"
     stale = runner.Run({"stale": True}, [Result(case_id="old.case", target="reference",
                                                 stage="rasterization", title="old",
                                                 verdict="pass")])
     stale.save(out / "results.json")
+    held = moment == "while its interpreter starts"
+    gate = _gate(tmp_path / "gate") if held else None
     proc = _renderconf_run([CASE_IDS[0], "--targets", "badtargets:SlowStart", "-o", str(out)],
-                           tmp_path)
-    if moment == "while its interpreter starts":
-        _wait("the worker's start", lambda: bool(_spawned_workers(proc.pid)), proc,
-              poll_s=0.005)
+                           tmp_path, gate)
+    if gate is not None:
+        _wait("the worker's start", lambda: any(gate.glob("*.started")), proc)
+        assert [int(f.stem) for f in gate.glob("*.started")] == _spawned_workers(proc.pid)
+        stdout, stderr = _interrupt(proc, then=lambda: _open_gate(gate))
     else:
         _wait("the target's start", lambda: _log_says(out / "logs", badtargets.START_MARK),
               proc)
-    stdout, stderr = _interrupt(proc)
+        stdout, stderr = _interrupt(proc)
     assert proc.returncode == 130, (stdout, stderr)
     assert "Traceback" not in stderr, stderr
     saved = _valid(out / "results.json")

@@ -27,6 +27,7 @@ from __future__ import annotations
 import itertools
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,9 +70,10 @@ class Failing:
     result: Result
 
 
-#: Renders the expected frames of a case as given (the pool's unchanged reference):
-#: ``(case, precision) → profile → frame``.
-Render = Callable[[Case, Precision], dict[str, ReferenceFrame]]
+#: Starts rendering the expected frames of a case as given (the pool's unchanged
+#: reference) and returns at once: ``(case, precision) → future of profile → frame``, so
+#: that a detector asks for all its renders before it waits for the first.
+Render = Callable[[Case, Precision], Future[dict[str, ReferenceFrame]]]
 
 
 def _half(v: float) -> str:
@@ -113,11 +115,9 @@ def offset(failing: list[Failing], precision: Precision, render: Render) -> Mist
     if not probes:
         return None
     correct = sum(_coverage_errors(f.case, f.frame, f.expected) for f in probes)
-    left: dict[tuple[float, float], int] = {}
-    for s in SHIFTS:
-        left[s] = sum(_coverage_errors(f.case, f.frame,
-                                       render(shifted(f.case, *s), precision)["strict"])
-                      for f in probes)
+    soon = {s: [render(shifted(f.case, *s), precision) for f in probes] for s in SHIFTS}
+    left = {s: sum(_coverage_errors(f.case, f.frame, r.result()["strict"])
+                   for f, r in zip(probes, soon[s], strict=True)) for s in SHIFTS}
     best = min(SHIFTS, key=lambda s: (left[s], abs(s[0]) + abs(s[1])))
     if left[best] > PROPOSE_RATIO * correct:
         return None

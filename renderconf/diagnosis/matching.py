@@ -157,14 +157,16 @@ def score(under_mistake: judge.Verdict, correct: Result) -> float:
 PIXEL_CHECKS = ("coverage", "color", "depth")
 
 
-def _pixel_metrics(case: Case, frame: Frame, ref: ReferenceFrame) -> dict[str, Any]:
+def _pixel_metrics(case: Case, frame: Frame, frame_covered: np.ndarray,
+                   ref: ReferenceFrame) -> dict[str, Any]:
     """The coverage, value and depth metrics of :func:`renderconf.judge.compare.compare`,
-    computed by the same functions, without the perceptual metrics (the costly part)."""
+    computed by the same functions, without the perceptual metrics (the costly part);
+    ``frame_covered`` is ``compare.covered(frame, case)``, the same for every profile."""
     out = case.output
     metrics: dict[str, Any] = {"coverage": None}
     if ref.coverage is not None:
         metrics["coverage"], _ = compare.coverage_metrics(
-            np.asarray(ref.coverage), compare.covered(frame, case), compare.covered(ref, case))
+            np.asarray(ref.coverage), frame_covered, compare.covered(ref, case))
     metrics["value"], _ = compare.value_metrics(ref, frame, out.encoding, out.gamma)
     metrics["depth"], _ = compare.depth_metrics(ref, frame)
     return metrics
@@ -178,7 +180,9 @@ def surely_fails(case: Case, frame: Frame, caps: Capabilities,
     the strict comparison's pixel metrics. Diagnosis then need not compute the perceptual
     metrics: the verdict and the score are what the full judge would give."""
     profile = judge.judged_profile(case, caps)
-    metrics = {p: _pixel_metrics(case, frame, expected[p]) for p in REFERENCE_PROFILES}
+    frame_covered = compare.covered(frame, case)
+    metrics = {p: _pixel_metrics(case, frame, frame_covered, expected[p])
+               for p in REFERENCE_PROFILES}
     pixels = case.output.width * case.output.height
     for tier in PROFILE_TIERS.get(profile, ()):
         tier_metrics = metrics[TIER_REFERENCE[tier]]
@@ -240,6 +244,9 @@ class Matcher:
         self._done: dict[tuple[str, str], Match | None] = {}
         self._images: dict[tuple[str, str], Frame | None] = {}
         self._frames: dict[str, Frame | None] = {}
+        self._correct_of: dict[str, dict[str, ReferenceFrame]] = {}
+        self._unchanged: dict[tuple[str, str], bool] = {}
+        self._contradicted: dict[tuple[str, str], bool] = {}
 
     def frame(self, result: Result) -> Frame | None:
         if result.case_id not in self._frames:
@@ -247,7 +254,18 @@ class Matcher:
         return self._frames[result.case_id]
 
     def _correct(self, case: Case) -> dict[str, ReferenceFrame]:
-        return self.references.expected(case, self.caps)
+        """The correct expected frames of ``case`` (a target's cases have distinct ids),
+        asked of :attr:`references` once."""
+        if case.id not in self._correct_of:
+            self._correct_of[case.id] = self.references.expected(case, self.caps)
+        return self._correct_of[case.id]
+
+    def _unchanged_case(self, c: Candidate, case: Case) -> bool:
+        """:func:`_unchanged_case`, worked out once per (mistake, case)."""
+        key = (c.id, case.id)
+        if key not in self._unchanged:
+            self._unchanged[key] = _unchanged_case(c, case)
+        return self._unchanged[key]
 
     def _failed(self, c: Candidate, case: Case, exc: Exception) -> None:
         self.errors.append(f"{c.id} on {case.id} for {self.target}: "
@@ -275,7 +293,7 @@ class Matcher:
 
     def prefetch_images(self, c: Candidate, cases: Iterable[Case]) -> None:
         for case in cases:
-            if (c.id, case.id) not in self._images and not _unchanged_case(c, case):
+            if (c.id, case.id) not in self._images and not self._unchanged_case(c, case):
                 self._image_soon(c, case)
 
     def image(self, c: Candidate, case: Case) -> Frame | None:
@@ -285,7 +303,7 @@ class Matcher:
         if key not in self._images:
             self._images[key] = None
             try:
-                if not _unchanged_case(c, case):
+                if not self._unchanged_case(c, case):
                     image = self._make_image(c, case)
                     if changes(image, self._correct(case)["strict"]):
                         self._images[key] = image
@@ -320,8 +338,34 @@ class Matcher:
                     self._failed(c, case, exc)
         return self._done[key]
 
-    def _match(self, c: Candidate, case: Case, result: Result, frame: Frame,
-               image: Frame) -> Match:
+    def contradicts(self, c: Candidate, case: Case, result: Result) -> bool:
+        """Whether the target's frame of ``case``, a case it passes, fails against the
+        reference with the mistake ``c`` (False where the mistake does not show, or could
+        not be tried). Only the verdict counts here, not the score: so the pixel counts
+        decide it whenever they can (:func:`surely_fails`), and the judge only otherwise."""
+        key = (c.id, case.id)
+        if key not in self._contradicted:
+            self._contradicted[key] = False
+            image, frame = self.image(c, case), self.frame(result)
+            if image is not None and frame is not None:
+                try:
+                    expected, frame = self._judged_against(c, case, frame)
+                    self._contradicted[key] = self._fails(case, frame, expected)
+                except Exception as exc:  # one mistake on one case; the others go on
+                    self._failed(c, case, exc)
+        return self._contradicted[key]
+
+    def _fails(self, case: Case, frame: Frame, expected: dict[str, ReferenceFrame]
+               ) -> bool:
+        if validate_frame(frame, case) is None and surely_fails(case, frame, self.caps,
+                                                                expected)[0]:
+            return True
+        return judge.judge(case, frame, self.caps, expected).verdict == "fail"
+
+    def _judged_against(self, c: Candidate, case: Case, frame: Frame
+                        ) -> tuple[dict[str, ReferenceFrame], Frame]:
+        """The expected frames the mistake ``c`` gives ``case``, and the target's frame as
+        it is judged against them (its frame step undone, for a mistake with one)."""
         m = c.mistake
         expected = self._expected_soon(c, case).result() if self._needs_expected(c) \
             else self._correct(case)
@@ -329,6 +373,11 @@ class Matcher:
             from .mistaken import undone
 
             frame = undone(m, case, frame)
+        return expected, frame
+
+    def _match(self, c: Candidate, case: Case, result: Result, frame: Frame,
+               image: Frame) -> Match:
+        expected, frame = self._judged_against(c, case, frame)
         color = np.asarray(image.color, dtype=np.float32)
         if validate_frame(frame, case) is None and bad_pixels(result.metrics):
             fails, metrics = surely_fails(case, frame, self.caps, expected)
@@ -430,8 +479,7 @@ def _contradictions(matcher: Matcher, tallies: list[Tally], target: TargetCases,
     counter.done += len(useful) * len(target.passing) - len(shown)
     for t, case, result in shown:
         counter.step(f"{t.candidate.id} on {case.id} @ {matcher.target}")
-        match = matcher.match(t.candidate, case, result)
-        if match is not None and match.verdict == "fail":
+        if matcher.contradicts(t.candidate, case, result):
             t.contradicts.append(case.id)
 
 
@@ -470,8 +518,8 @@ def _candidates(matcher: Matcher, target: TargetCases, catalogue: Iterable[Mista
     out = [Candidate(m, "catalogue", (m.id,)) for m in catalogue
            if m.needs <= target.caps.features]
 
-    def render(case: Case, precision: Any) -> dict[str, ReferenceFrame]:
-        return matcher.pool.expected((), case, precision)
+    def render(case: Case, precision: Any) -> Future[dict[str, ReferenceFrame]]:
+        return matcher.pool.expected_soon((), case, precision)
 
     try:
         found = detectors.detect(_failing_items(matcher, target), target.caps.precision,

@@ -84,6 +84,7 @@ class MistakePool:
         self._closed = False
         self._lock = threading.Lock()
         self._futures: dict[tuple[Any, ...], Future[Any]] = {}
+        self._keys: dict[int, tuple[Case, str]] = {}  # id(case) → (case, its content key)
 
     def __enter__(self) -> MistakePool:
         return self
@@ -106,10 +107,22 @@ class MistakePool:
                 self._futures[key] = future
         return future
 
+    def content_key(self, case: Case) -> str:
+        """``case.content_key``, hashed once per case object: diagnosis asks for the same
+        library case thousands of times, and hashing its whole JSON each time cost more
+        than judging it. A :class:`Case` is frozen, so its key never changes; the pool
+        holds the cases it keyed, so that no other object can take one's ``id``."""
+        hit = self._keys.get(id(case))
+        if hit is not None and hit[0] is case:
+            return hit[1]
+        key = case.content_key
+        self._keys[id(case)] = (case, key)
+        return key
+
     def expected_soon(self, spec: Spec, case: Case, precision: Precision
                       ) -> Future[dict[str, ReferenceFrame]]:
         """:meth:`expected`, started and not waited for (ask for many, then read them)."""
-        key = ("expected", tuple(spec), case.content_key, precision)
+        key = ("expected", tuple(spec), self.content_key(case), precision)
         return self._submit(key, _expected, tuple(spec), case, precision, REFERENCE_PROFILES)
 
     def expected(self, spec: Spec, case: Case, precision: Precision
@@ -121,8 +134,8 @@ class MistakePool:
 
     def frame_soon(self, spec: Spec, case: Case) -> Future[Frame]:
         """:meth:`frame`, started and not waited for."""
-        return self._submit(("frame", tuple(spec), case.content_key), _frame, tuple(spec),
-                            case)
+        return self._submit(("frame", tuple(spec), self.content_key(case)), _frame,
+                            tuple(spec), case)
 
     def frame(self, spec: Spec, case: Case) -> Frame:
         """The frame a renderer with the mistake ``spec`` draws for ``case``
