@@ -67,7 +67,7 @@ $(VENV)/bin/python: | system
 # (c) the package and its dev extras, only when pyproject.toml is newer than the stamp.
 $(STAMP): pyproject.toml | $(VENV)/bin/python
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	$(VENV)/bin/python -m pip install --quiet -e '.[dev,cluster]'
 	$(VENV)/bin/python -m pip install --quiet 'pyrender==0.1.45' && $(VENV)/bin/python -m pip install --quiet 'PyOpenGL==3.1.10'  # README.md's recipe: pyrender pins PyOpenGL 3.1.0 (no EGL devices, no OSMesa); 3.1.10 over it, pip warns harmlessly
 	touch $@
 

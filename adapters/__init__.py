@@ -69,6 +69,23 @@ TARGETS: dict[str, str] = {
 }
 
 
+#: target name → what a machine needs to run it, as the worker resources of a cluster
+#: (docs/scale.md): "gl" an OpenGL driver (EGL/Mesa), "mitsuba" Mitsuba 3; a target not
+#: named here needs nothing but Python. External programs need "sandbox"
+#: (:data:`EXTERNAL_RESOURCE`).
+RESOURCES: dict[str, tuple[str, ...]] = {
+    "pyrender": ("gl",),
+    "pyrender-pbr": ("gl",),
+    "mitsuba": ("mitsuba",),
+    "mitsuba-path": ("mitsuba",),
+    "moderngl": ("gl",),
+    "gl-fixed-function": ("gl",),
+}
+#: what an external program (``external:COMMAND``, a renderer file's table) needs: the
+#: sandbox it runs in (docs/security.md)
+EXTERNAL_RESOURCE = "sandbox"
+
+
 def target_names() -> list[str]:
     return list(TARGETS)
 

@@ -22,7 +22,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from renderconf.cli_options import AliasedOption, output_option
+from renderconf.cli_options import CLUSTER_OPTION, AliasedOption, output_option
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_depth, write_image
 from renderconf.model.case import STAGES, Case, CaseError
@@ -467,7 +467,9 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
 @click.option("-o", "--output", "out", default=Path("out/report"), show_default=True,
               type=click.Path(path_type=Path), help="The report folder.")
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(1, 64),
-              help="Cases rendered at once (each job has its own target processes).")
+              help="Cases run at once: more than 1 runs them in that many worker "
+                   "processes, each with its own target processes.")
+@CLUSTER_OPTION
 @click.option("--timeout", "timeout_s", default=120.0, show_default=True,
               type=click.FloatRange(min=0.1), help="Seconds a target may take for one case.")
 @click.option("--shaders", nargs=2, type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -491,9 +493,9 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
 @CONFIG_OPTION
 @verbosity_options
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
-        out: Path, jobs: int, timeout_s: float, shaders: tuple[Path, Path] | None,
-        diagnose: bool, baseline_path: Path | None, fail_on_fixed: bool, pages: str,
-        config: Path | None) -> None:
+        out: Path, jobs: int, cluster: str | None, timeout_s: float,
+        shaders: tuple[Path, Path] | None, diagnose: bool, baseline_path: Path | None,
+        fail_on_fixed: bool, pages: str, config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
     Every selected case (all of them when none is named) runs on every target; each frame
@@ -513,6 +515,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
       renderconf run
       renderconf run 'raster.*' --targets reference -o out/raster
       renderconf run --stage shading --jobs 2
+      renderconf run --cluster local:2
+      renderconf run --cluster tcp://scheduler:8786 -o /shared/report
       renderconf run 'shade.*' --shaders my.vert my.frag
       renderconf run --targets 'external:./myrenderer {job}'
       renderconf run --config renderers.toml --targets minirast
@@ -539,7 +543,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
                                     only_available=targets_spec is None,
                                     target_options=target_options, folder=folder,
-                                    diagnose=diagnose)
+                                    diagnose=diagnose, cluster=cluster)
         the_run, interrupted = _run_shown([e.case for e in entries], options)
         against = expected.apply_and_save(the_run, the_baseline, out / "results.json") \
             if the_baseline else None

@@ -31,3 +31,14 @@ def output_option(help_text: str, old: Sequence[str] = (), **kwargs: Any) -> Any
     return click.option("-o", "--output", *old, "out", cls=AliasedOption, hidden_aliases=old,
                         type=click.Path(path_type=Path),
                         help=help_text, **kwargs)
+
+
+#: ``--cluster``: run the work on a Dask cluster (docs/scale.md); shared by ``run`` and
+#: ``grade``.
+CLUSTER_OPTION = click.option(
+    "--cluster", metavar="ADDRESS|local:N", default=None,
+    help="Run the cases on a Dask cluster instead of this process: local:N starts N "
+         "worker processes here; ADDRESS (tcp://host:8786) is a running `dask scheduler`, "
+         "whose workers declare the targets they can run as resources (gl, mitsuba, "
+         "sandbox) and are started with DASK_DISTRIBUTED__WORKER__DAEMON=False. Needs "
+         "the cluster extra; see docs/scale.md.")

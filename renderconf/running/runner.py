@@ -26,6 +26,9 @@ worker processes of their own, and written into the results.
 
 from __future__ import annotations
 
+import atexit
+import collections
+import concurrent.futures as cf
 import contextlib
 import datetime as _dt
 import fcntl
@@ -41,8 +44,9 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
+from multiprocessing import util as mp_util
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -55,6 +59,7 @@ from renderconf.judge.verdict import Verdict
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
+from renderconf.running import distribute
 from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
 from renderconf.running.references import ReferenceCache, judged
 from renderconf.running.results import (
@@ -162,6 +167,25 @@ class Outcome:
     seconds: float = 0.0
 
 
+@dataclass
+class TargetState:
+    """What a target's worker said when it started, without the worker: whether the
+    target is available, why not, its capabilities and info, and the options it was
+    started with (what a run records of a target started in another process)."""
+
+    target: str
+    available: bool
+    why: str
+    capabilities: Capabilities | None
+    info: dict[str, str]
+    options: dict[str, Any]
+
+    @classmethod
+    def of(cls, proc: TargetProcess) -> TargetState:
+        return cls(proc.target, proc.available, proc.why, proc.capabilities,
+                   dict(proc.info), dict(proc.options))
+
+
 class TargetProcess:
     """One target's worker process: started lazily, restarted after a crash or a hang."""
 
@@ -181,6 +205,7 @@ class TargetProcess:
         self._conn: Connection | None = None
         self._log: Path | None = None
         self._starts = 0
+        self._kill_lock = threading.Lock()
 
     def _spawn(self) -> Connection:
         """Make the log file and the scratch folder and start the worker process."""
@@ -250,17 +275,22 @@ class TargetProcess:
         return self._log.read_text(errors="replace")[-n:]
 
     def _kill(self) -> None:
-        killed = self._proc is not None and self._proc.is_alive()
+        """Kill the worker and let go of its pipe, scratch folder and box. Safe from any
+        thread and more than once: each thing is taken under the lock and let go by one
+        caller only (two closes of one pipe would close a descriptor reused meanwhile)."""
+        with self._kill_lock:
+            proc, self._proc = self._proc, None
+            conn, self._conn = self._conn, None
+            scratch, self._scratch = self._scratch, None
+        killed = proc is not None and proc.is_alive()
         if killed:
-            self._proc.kill()
-            self._proc.join(60)
-        self._proc = None
-        if self._conn is not None:
-            self._conn.close()
-        self._conn = None
-        if self._scratch is not None:  # what a killed worker could not clean up
-            shutil.rmtree(self._scratch, ignore_errors=True)
-            self._scratch = None
+            proc.kill()
+            proc.join(60)
+        if conn is not None:
+            with contextlib.suppress(OSError):
+                conn.close()
+        if scratch is not None:  # what a killed worker could not clean up
+            shutil.rmtree(scratch, ignore_errors=True)
         if killed:  # its sandboxed program's job folder and cgroup, if it was running one
             from renderconf.running import sandbox
             sandbox.sweep()
@@ -377,16 +407,46 @@ def error_result(case: Case, target: str, reason: str, log: str = "") -> Result:
                   metrics={"case": _case_summary(case)})
 
 
+Arrays = dict[str, np.ndarray | None]
+
+
+def _failed(case: Case, target: str, exc: Exception) -> Result:
+    """The ``error`` result of ``case`` on ``target`` when running it raised ``exc``."""
+    return error_result(case, target, f"the run failed on this case: "
+                        f"{type(exc).__name__}: {exc}", traceback.format_exc())
+
+
+def evaluated(case: Case, target: TargetProcess, references: ReferenceCache
+              ) -> tuple[Result, Arrays]:
+    """Render ``case`` on ``target`` and judge it, the arrays not saved yet (role →
+    array, for :func:`saved`); never raises: what goes wrong on the way (the target, the
+    comparison, an answer from the worker that cannot be read) is this case's ``error``,
+    with the message and the traceback, and no arrays."""
+    try:
+        return _evaluate(case, target, references)
+    except Exception as exc:
+        return _failed(case, target.target, exc), {}
+
+
+def saved(result: Result, arrays: Arrays, run_dir: Path, case: Case) -> Result:
+    """``result`` with ``arrays`` saved into ``run_dir`` (:func:`save_arrays`); a save
+    that fails makes it this case's ``error``."""
+    if not arrays:
+        return result
+    try:
+        return replace(result, arrays=save_arrays(run_dir, case, result.target, arrays))
+    except Exception as exc:
+        return _failed(case, result.target, exc)
+
+
 def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
              run_dir: Path | None = None) -> Result:
-    """Render ``case`` on ``target`` and judge it; never raises. Whatever goes wrong on the
-    way (the target, the comparison, saving the arrays, an answer from the worker that
-    cannot be read) is this case's ``error``, with the message and the traceback."""
-    try:
-        return _evaluate(case, target, references, run_dir)
-    except Exception as exc:
-        return error_result(case, target.target, f"the run failed on this case: "
-                            f"{type(exc).__name__}: {exc}", traceback.format_exc())
+    """Render ``case`` on ``target``, judge it and save its arrays into ``run_dir`` (none
+    when None); never raises. Whatever goes wrong on the way (the target, the
+    comparison, saving the arrays, an answer from the worker that cannot be read) is this
+    case's ``error``, with the message and the traceback."""
+    result, arrays = evaluated(case, target, references)
+    return saved(result, arrays, run_dir, case) if run_dir is not None else result
 
 
 def info_values(meta: dict[str, Any]) -> dict[str, str | float]:
@@ -401,8 +461,8 @@ def info_values(meta: dict[str, Any]) -> dict[str, str | float]:
     return {k: value(v) for k, v in meta.items()}
 
 
-def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
-              run_dir: Path | None) -> Result:
+def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache
+              ) -> tuple[Result, Arrays]:
     base: dict[str, Any] = dict(case_id=case.id, target=target.target, stage=case.stage,
                                 title=case.case.title, metrics={"case": _case_summary(case)})
     available = target.ensure()
@@ -410,11 +470,11 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
     missing = caps.why_not(case) if caps is not None else None
     if not available and not missing:  # what it could not do anyway stays not-supported
         return Result(**base, verdict="error",
-                      reason=f"target {target.target} unavailable: {target.why}")
+                      reason=f"target {target.target} unavailable: {target.why}"), {}
     assert caps is not None
     if missing:
         return Result(**base, verdict="not-supported", reason=missing,
-                      target_info=target.info)
+                      target_info=target.info), {}
     base["emulated"] = caps.emulated_for(case)
     # the checks it is judged on: a check it cannot make (depth, without depth readback)
     # is left out of the verdict, which names it (docs/design.md §4.2)
@@ -424,7 +484,7 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
     if outcome.status != "ok":
         verdict = "not-supported" if outcome.status == "not-supported" else "error"
         return Result(**base, verdict=verdict, reason=outcome.message, log=outcome.log,
-                      seconds=seconds, target_info=target.info)
+                      seconds=seconds, target_info=target.info), {}
     assert outcome.frame is not None
     t0 = time.perf_counter()
     try:
@@ -433,16 +493,12 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
     except Exception as exc:  # a judging crash is this case's error
         return Result(**base, verdict="error", reason=f"comparison failed: "
                       f"{type(exc).__name__}: {exc}", log=traceback.format_exc(),
-                      seconds=seconds, target_info=target.info)
+                      seconds=seconds, target_info=target.info), {}
     seconds["compare"] = time.perf_counter() - t0
     seconds["reference"] = float(ref.meta.get("seconds", 0.0))
-    arrays: dict[str, str] = {}
-    if run_dir is not None:
-        arrays = save_arrays(run_dir, case, target.target,
-                             frame_arrays(ref, outcome.frame, verdict))
     return Result.judged(verdict, **base, seconds=seconds, informative=caps.informative,
-                         target_info={**target.info, **info_values(outcome.frame.meta)},
-                         arrays=arrays)
+                         target_info={**target.info, **info_values(outcome.frame.meta)}
+                         ), frame_arrays(ref, outcome.frame, verdict)
 
 
 # --------------------------------------------------------------------------------------
@@ -479,17 +535,20 @@ def source_checkout(cases_dir: Path) -> Path | None:
 def cases_provenance(cases_dir: Path) -> dict[str, Any]:
     """Where the run's cases come from (docs/design.md §7): ``cases_git`` (commit, and
     whether ``cases/`` has uncommitted changes) for a checkout of renderconf, else
-    ``renderconf_version``, the release whose cases these are."""
-    root = source_checkout(cases_dir)
+    ``renderconf_version``, the release whose cases these are. One git process a run
+    (:mod:`renderconf.running.provenance`): whether the folder is a checkout is asked once
+    per process."""
+    from renderconf.running import provenance
+
+    root = provenance.checkout(cases_dir, source_checkout)
     if root is not None:
-        with contextlib.suppress(OSError, subprocess.SubprocessError):
-            dirty = _git(root, "status", "--porcelain", "--", "cases")
-            return {"cases_git": {"commit": _git(root, "rev-parse", "HEAD"),
-                                  "dirty": "yes" if dirty else "no"}}
+        with contextlib.suppress(OSError, subprocess.SubprocessError, ValueError):
+            return {"cases_git": provenance.cases_git(root, _git)}
     return {"renderconf_version": __version__}
 
 
-def run_metadata(targets: dict[str, TargetProcess], argv: list[str]) -> dict[str, Any]:
+def run_metadata(targets: Mapping[str, TargetProcess | TargetState], argv: list[str]
+                 ) -> dict[str, Any]:
     import importlib.resources
 
     cases_dir = Path(str(importlib.resources.files("renderconf.cases")))
@@ -508,7 +567,7 @@ def run_metadata(targets: dict[str, TargetProcess], argv: list[str]) -> dict[str
     }
 
 
-def _judging(target: TargetProcess) -> dict[str, str]:
+def _judging(target: TargetProcess | TargetState) -> dict[str, str]:
     """How a target is judged when not by each case's own profile: its ``judged_as`` and
     what set it (a renderer file's ``[capabilities]``, or the target itself)."""
     caps = target.capabilities
@@ -547,6 +606,10 @@ class RunOptions:
     #: called once with the targets that will run (those left out as unavailable are
     #: not among them), after their workers have started and before the first case
     ready: Callable[[list[str]], None] | None = None
+    #: run on a Dask cluster (:func:`renderconf.running.distribute.open_pool`:
+    #: ``local:N`` or a scheduler's address); None: on this machine, ``jobs`` at a time
+    #: (in worker processes when more than one; docs/scale.md)
+    cluster: str | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -826,6 +889,8 @@ def _finish(the_run: Run, cases: list[Case], targets: list[str], crashed: list[s
 
 def _run(cases: list[Case], options: RunOptions,
          progress: Callable[[Result], None] | None) -> Run:
+    if options.jobs > 1 or options.cluster is not None:  # in a pool (docs/scale.md)
+        return run_pooled(cases, options, progress)
     out = options.out
     pools, options, skipped = _start(options)
     the_run = Run(run_metadata(pools[0], options.argv))
@@ -890,6 +955,291 @@ def _run(cases: list[Case], options: RunOptions,
     if options.diagnose:
         diagnose_run(the_run, cases, {t: p.capabilities for t, p in pools[0].items()},
                      references, options)
+    return the_run
+
+
+# --------------------------------------------------------------------------------------
+# A run in a pool (docs/scale.md)
+# --------------------------------------------------------------------------------------
+# With ``--jobs N`` (N > 1) a run goes to N worker processes of this machine, with
+# ``--cluster`` to a Dask cluster's workers (:func:`renderconf.running.distribute.open_pool`).
+#
+# The task is a **shard**: one case on a group of targets. Without a cluster the group is
+# every target, so that the case's reference frames are rendered once, in one process. On
+# a cluster the targets are grouped by the worker resources they need
+# (:func:`~renderconf.running.distribute.resources_for`): a case's GL targets go to a
+# worker with ``gl``, its Mitsuba targets to one with ``mitsuba``, so machines need not
+# have every renderer; each group's process renders the references it judges against.
+#
+# A pool process keeps its targets' worker processes (:class:`TargetProcess`) started from
+# one task to the next, and its reference frames, for as long as it lives
+# (:func:`_process_targets`). It renders, judges and — where the run's folder is on its
+# machine (local processes, ``local:N``) — saves the arrays; a worker of an existing
+# scheduler, which may be another machine, sends them back with the results and this
+# process saves them. This process appends each result to the run's journal as it comes:
+# a worker lost mid-run loses nothing that came back, and its task is run again (by Dask,
+# or by the local pool: :class:`~renderconf.running.distribute.ProcessPool`); a task that
+# fails for good gives each of its case × target an ``error`` result saying why.
+
+#: At most this many target worker processes are kept by one pool process (the least
+#: recently used is closed first): a long-lived cluster worker that serves many runs or
+#: submissions does not accumulate them.
+MAX_KEPT_TARGETS = 16
+#: Tasks handed to the pool ahead of those running, per slot: enough that no worker
+#: waits for the next, few enough that "running" means running.
+AHEAD_PER_SLOT = 2
+#: Seconds between checks for a Ctrl-C while waiting for tasks.
+POLL_S = 0.25
+
+
+@dataclass(frozen=True)
+class Shard:
+    """One task of a pooled run: ``case`` on ``targets``, everything the pool process
+    needs to start them (picklable: it may go to another machine)."""
+
+    case: Case
+    targets: tuple[str, ...]
+    timeout_s: float
+    #: per target, its adapter's options
+    target_options: dict[str, dict[str, Any]]
+    #: where the targets' logs go; None: a folder of the pool process's own
+    log_dir: str | None
+    #: where the arrays are saved; None: they are sent back with the results
+    run_dir: str | None
+
+
+# --------------------------------------------------------------------------------------
+# In the pool process
+# --------------------------------------------------------------------------------------
+
+_kept: collections.OrderedDict[tuple[Any, ...], TargetProcess] = collections.OrderedDict()
+_kept_lock = threading.Lock()
+_references = ReferenceCache()
+_closer_registered = False
+
+
+def _close_kept() -> None:
+    """Close every kept target worker (the pool process is ending)."""
+    with _kept_lock:
+        procs = list(_kept.values())
+        _kept.clear()
+    for proc in procs:
+        proc.close()
+
+
+def _register_closer() -> None:
+    """Close the kept targets when this process ends: a multiprocessing finaliser (run
+    before a pool process's daemonic children are stopped) and, for a plain process,
+    atexit."""
+    global _closer_registered
+    if not _closer_registered:
+        _closer_registered = True
+        mp_util.Finalize(None, _close_kept, exitpriority=10)
+        atexit.register(_close_kept)
+
+
+def _process_targets(shard: Shard) -> dict[str, TargetProcess]:
+    """The shard's targets' worker processes in this process, started (together) where
+    new; kept for the next task of this thread (a thread's targets are its own: a Dask
+    worker may run several tasks at once)."""
+    _register_closer()
+    thread = threading.get_ident()
+    procs: dict[str, TargetProcess] = {}
+    evicted: list[TargetProcess] = []
+    with _kept_lock:
+        for name in shard.targets:
+            options = shard.target_options.get(name)
+            key = (thread, name, shard.timeout_s, shard.log_dir,
+                   json.dumps(options, sort_keys=True, default=str))
+            if key not in _kept:
+                _kept[key] = TargetProcess(name, shard.timeout_s,
+                                           Path(shard.log_dir) if shard.log_dir else None,
+                                           options)
+            _kept.move_to_end(key)
+            procs[name] = _kept[key]
+        while len(_kept) > MAX_KEPT_TARGETS:
+            evicted.append(_kept.popitem(last=False)[1])
+    for proc in evicted:
+        proc.close()
+    _start_together([p for p in procs.values() if not p._starts])
+    return procs
+
+
+def probe_targets(shard: Shard) -> dict[str, TargetState]:
+    """Start the shard's targets here (they are kept) and say how they started."""
+    distribute.can_start_processes()
+    return {name: TargetState.of(proc) for name, proc in _process_targets(shard).items()}
+
+
+def run_shard(shard: Shard) -> list[tuple[Result, Arrays]]:
+    """The shard's case on each of its targets, rendered and judged here: each result
+    with its arrays, saved already (and so none sent back) when the shard names the
+    run's folder."""
+    distribute.can_start_processes()
+    procs = _process_targets(shard)
+    out: list[tuple[Result, Arrays]] = []
+    for name in shard.targets:
+        result, arrays = evaluated(shard.case, procs[name], _references)
+        if shard.run_dir is not None:
+            result, arrays = saved(result, arrays, Path(shard.run_dir), shard.case), {}
+        out.append((result, arrays))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# In the run's process
+# --------------------------------------------------------------------------------------
+
+def target_groups(options: RunOptions) -> list[tuple[str, ...]]:
+    """The run's targets in the groups a shard runs together: all of them without a
+    cluster; on one, those that need the same worker resources (in the run's order)."""
+    if options.cluster is None:
+        return [tuple(options.targets)]
+    groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
+    for name in options.targets:
+        needs = distribute.resources_for(name, options.target_options.get(name))
+        groups.setdefault(tuple(sorted(needs.items())), []).append(name)
+    return [tuple(g) for g in groups.values()]
+
+
+def _shard(options: RunOptions, case: Case, targets: tuple[str, ...]) -> Shard:
+    """The shard of ``case`` on ``targets``: logs and arrays into the run's folder when
+    the pool runs on this machine (no cluster, or ``local:N``), else sent back."""
+    here = options.cluster is None or distribute.LOCAL.match(options.cluster.strip())
+    return Shard(case, targets, options.timeout_s,
+                 {t: options.target_options[t] for t in targets
+                  if t in options.target_options},
+                 str(options.out / "logs") if here else None,
+                 str(options.out) if here else None)
+
+
+def _resources(shard: Shard) -> dict[str, float]:
+    needs: dict[str, float] = {}
+    for name in shard.targets:
+        needs.update(distribute.resources_for(name, shard.target_options.get(name)))
+    return needs
+
+
+def _wait(futures: Iterator[cf.Future[Any]] | list[cf.Future[Any]]) -> set[cf.Future[Any]]:
+    """The futures of ``futures`` done after a short wait (so a Ctrl-C gets through)."""
+    done, _ = cf.wait(list(futures), timeout=POLL_S, return_when=cf.FIRST_COMPLETED)
+    return done
+
+
+def _probe(pool: distribute.Pool, options: RunOptions, groups: list[tuple[str, ...]],
+           cases: list[Case]) -> dict[str, TargetState]:
+    """Each group's targets started on a worker, and how they started; a group whose
+    task failed (no worker offers its resources, a daemonic worker) is unavailable, with
+    that reason."""
+    futures = {pool.submit(probe_targets, _shard(options, cases[0], g),
+                           resources=_resources(_shard(options, cases[0], g))): g
+               for g in groups}
+    pending = set(futures)
+    while pending:
+        pending -= _wait(pending)
+    states: dict[str, TargetState] = {}
+    for future, group in futures.items():
+        exc = future.exception()
+        for name in group:
+            states[name] = future.result()[name] if exc is None else TargetState(
+                name, False, _why(exc), None, {}, dict(options.target_options.get(name, {})))
+    return states
+
+
+def _why(exc: BaseException) -> str:
+    """What a failed task's exception says, for its results."""
+    if isinstance(exc, distribute.NoWorker | distribute.WorkerLost):
+        return str(exc)
+    return f"the worker running this case failed: {type(exc).__name__}: {exc}"
+
+
+def _results(shard: Shard, future: cf.Future[list[tuple[Result, Arrays]]],
+             run_dir: Path) -> list[Result]:
+    """A done task's results, its arrays saved here where they came back; an ``error``
+    result for each of its targets when the task failed."""
+    exc = future.exception()
+    if exc is not None:
+        return [error_result(shard.case, t, _why(exc)) for t in shard.targets]
+    return [saved(r, arrays, run_dir, shard.case) if arrays else r
+            for r, arrays in future.result()]
+
+
+def _stream(pool: distribute.Pool, shards: list[Shard], options: RunOptions,
+            record: Callable[[Result], None]) -> None:
+    """Run ``shards`` in ``pool``, a few ahead of those running; each result to
+    ``record`` as its task comes back."""
+    queue = collections.deque(shards)
+    pending: dict[cf.Future[Any], Shard] = {}
+    ahead = AHEAD_PER_SLOT * max(1, pool.slots)
+    while queue or pending:
+        while queue and len(pending) < ahead:
+            shard = queue.popleft()
+            if options.started is not None:
+                for name in shard.targets:
+                    options.started(shard.case.id, name)
+            pending[pool.submit(run_shard, shard, resources=_resources(shard))] = shard
+        for future in _wait(pending):
+            for result in _results(pending.pop(future), future, options.out):
+                record(result)
+
+
+def _run_in(pool: distribute.Pool, cases: list[Case], options: RunOptions,
+            progress: Callable[[Result], None] | None) -> tuple[Run, RunOptions,
+                                                                dict[str, TargetState]]:
+    """The run's shards in ``pool``, journalled as they come; results.json saved when it
+    ends (by diagnosis, when that follows). The run, the options as run (unavailable
+    targets left out with ``only_available``), and how each target started."""
+    groups = target_groups(options)
+    try:
+        states = _probe(pool, options, groups, cases)
+    except KeyboardInterrupt:
+        Run({**run_metadata({}, options.argv), "interrupted": True}).save(
+            options.out / "results.json")
+        raise
+    skipped = {t: s.why for t, s in states.items() if not s.available} \
+        if options.only_available else {}
+    options = replace(options, targets=[t for t in options.targets if t not in skipped])
+    the_run = Run(run_metadata({t: states[t] for t in options.targets}, options.argv))
+    the_run.meta["unavailable_targets"] = skipped
+    the_run.meta["pool"] = {"cluster": options.cluster, "slots": pool.slots}
+    if options.ready is not None:
+        options.ready(list(options.targets))
+    journal = Journal(options.out / JOURNAL, the_run.meta, [c.id for c in cases],
+                      options.targets)
+
+    def record(result: Result) -> None:
+        the_run.results.append(result)
+        journal.append(result)
+        if progress is not None:
+            progress(result)
+
+    shards = [_shard(options, case, g) for case in cases for g in target_groups(options)]
+    ended = False
+    try:
+        _stream(pool, shards, options, record)
+        ended = True
+    except KeyboardInterrupt:
+        the_run.meta["interrupted"] = True
+        raise
+    finally:
+        journal.close()
+        _finish(the_run, cases, options.targets, [])
+        if not (ended and options.diagnose):
+            the_run.save(options.out / "results.json")
+    return the_run, options, states
+
+
+def run_pooled(cases: list[Case], options: RunOptions,
+               progress: Callable[[Result], None] | None) -> Run:
+    """:func:`renderconf.running.runner.run`'s work in a pool (``options.jobs`` local
+    processes, or ``options.cluster``); diagnosis after, here, as for any run."""
+    if not cases:  # nothing to shard: the run in this process says so
+        return _run(cases, replace(options, jobs=1, cluster=None), progress)
+    with distribute.open_pool(options.jobs, options.cluster) as pool:
+        the_run, options, states = _run_in(pool, cases, options, progress)
+    if options.diagnose:
+        diagnose_run(the_run, cases, {t: states[t].capabilities for t in options.targets},
+                     options.references or ReferenceCache(), options)
     return the_run
 
 

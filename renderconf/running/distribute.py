@@ -1,0 +1,214 @@
+"""Where a run's tasks run (docs/scale.md): worker processes on this machine, or a Dask
+cluster — a ``LocalCluster`` started for the run, or an existing scheduler's workers.
+
+:func:`open_pool` gives a :class:`Pool` whatever the kind; a task is a function and its
+arguments (all picklable: a worker may be another machine), and what it needs of a worker
+are its **resources** (:func:`resources_for`): ``gl`` for the OpenGL targets, ``mitsuba``
+for Mitsuba's, ``sandbox`` for external programs. Dask sends a task only to a worker that
+declares them (``dask worker --resources "gl=1,sandbox=1"``); local processes have all.
+
+Dask is imported only when a cluster is asked for: a run without ``--cluster`` never loads
+it. A target's worker process is a child of the task's process, so a Dask worker must not
+be a daemonic process (docs/scale.md, "Workers"): a ``LocalCluster`` is started with
+``distributed.worker.daemon`` off, and an existing cluster's workers are checked.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import multiprocessing as mp
+import re
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any, Protocol, TypeVar
+
+from renderconf.errors import UsageError
+from renderconf.running import dask_pool
+from renderconf.running.dask_pool import (  # re-exported: the API of pools
+    ALL_RESOURCES,
+    CLUSTER_OPTION,
+    DAEMON_MESSAGE,
+    DAEMON_SETTING,
+    NoWorker,
+)
+from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
+
+T = TypeVar("T")
+
+__all__ = ["ALL_RESOURCES", "CLUSTER_OPTION", "CONNECT_TIMEOUT_S", "DAEMON_MESSAGE",
+           "DAEMON_SETTING", "NoWorker", "Pool", "WorkerLost", "can_start_processes",
+           "open_pool", "resources_for"]
+
+#: Seconds to wait for an existing scheduler to answer before giving up.
+CONNECT_TIMEOUT_S = 10.0
+#: How many times a task whose local worker process died is run again (the pool is
+#: started anew each time); the task then fails with :class:`WorkerLost`.
+LOCAL_RETRIES = 2
+#: What a scheduler address looks like (Dask's ``PROTOCOL://HOST:PORT``).
+ADDRESS = re.compile(r"^(tcp|tls|ws|wss|ucx)://[^\s/]+:\d{1,5}$")
+LOCAL = re.compile(r"^local:(\d+)$")
+
+
+class WorkerLost(RuntimeError):
+    """A task's worker process died (a crash, the OOM killer, a kill) more times than it
+    is retried."""
+
+
+class Pool(Protocol):
+    """Tasks run elsewhere, ``slots`` at once."""
+
+    slots: int  # how many tasks run at once
+
+    def submit(self, fn: Callable[..., T], /, *args: Any,
+               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
+        """Run ``fn(*args)`` on a worker that offers ``resources``; its future."""
+        ...
+
+
+def resources_for(target: str, options: Mapping[str, Any] | None = None
+                  ) -> dict[str, float]:
+    """The worker resources ``target`` needs, one unit of each: the built-in targets'
+    from :data:`renderconf.adapters.RESOURCES`; an external program (``external:...``, or
+    ``options`` holding a ``command``: a renderer file's table) the sandbox; anything else
+    (the reference, a ``module:Factory`` adapter) none."""
+    from renderconf import adapters
+
+    if target in adapters.TARGETS:
+        return dict.fromkeys(adapters.RESOURCES.get(target, ()), 1.0)
+    if target.startswith(adapters.EXTERNAL_PREFIX) or "command" in (options or {}):
+        return {adapters.EXTERNAL_RESOURCE: 1.0}
+    return {}
+
+
+def can_start_processes() -> None:
+    """Raise RuntimeError (:data:`DAEMON_MESSAGE`) when this process is daemonic and so
+    cannot start the targets' worker processes; a task calls it first."""
+    if mp.current_process().daemon:
+        raise RuntimeError(DAEMON_MESSAGE)
+
+
+@contextlib.contextmanager
+def open_pool(jobs: int, cluster: str | None = None) -> Iterator[Pool]:
+    """A pool for the ``with`` block, shut down after it.
+
+    ``cluster`` None: ``jobs`` local worker processes (the spawn context; ``jobs == 1``
+    runs tasks in one thread of this process, as a run always did); ``"local:N"``: a Dask
+    ``LocalCluster`` of N worker processes, one thread each, declaring every resource
+    (:data:`ALL_RESOURCES`); anything else: the address of a running Dask scheduler
+    (``tcp://host:port``), whose workers must not be daemonic. A malformed value or a
+    scheduler that does not answer within :data:`CONNECT_TIMEOUT_S` raises
+    :class:`~renderconf.errors.UsageError` naming :data:`CLUSTER_OPTION`."""
+    if cluster is None:
+        pool: ThreadPool | ProcessPool = ThreadPool() if jobs <= 1 else ProcessPool(jobs)
+        try:
+            yield pool
+        except BaseException:
+            pool.shutdown(kill=True)
+            raise
+        pool.shutdown()
+        return
+    local = LOCAL.match(cluster.strip())
+    if local is None and not ADDRESS.match(cluster.strip()):
+        raise UsageError(f"{CLUSTER_OPTION}: expected local:N (N worker processes here) or "
+                         f"the address of a Dask scheduler such as tcp://host:8786, got "
+                         f"{cluster!r}")
+    if local is not None:
+        with dask_pool.local_cluster(int(local.group(1))) as pool_:
+            yield pool_
+    else:
+        with dask_pool.connect(cluster.strip(), CONNECT_TIMEOUT_S) as pool_:
+            yield pool_
+
+
+class ThreadPool:
+    """One task at a time in a thread of this process (``jobs == 1``)."""
+
+    slots = 1
+
+    def __init__(self) -> None:
+        self._executor = cf.ThreadPoolExecutor(1, thread_name_prefix="renderconf-task")
+
+    def submit(self, fn: Callable[..., T], /, *args: Any,
+               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
+        return self._executor.submit(fn, *args)
+
+    def shutdown(self, kill: bool = False) -> None:
+        self._executor.shutdown(wait=not kill, cancel_futures=True)
+
+
+class ProcessPool:
+    """``jobs`` worker processes of this machine (spawned, SIGINT left to this process),
+    which offer every resource. A worker process that dies breaks Python's pool for every
+    task then running: the pool is started anew and those tasks run again, up to
+    :data:`LOCAL_RETRIES` times each; finished tasks are never run again."""
+
+    def __init__(self, jobs: int) -> None:
+        self.slots = jobs
+        self._lock = threading.Lock()
+        self._executor = self._new()
+        self._closed = False
+
+    def _new(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(self.slots, mp_context=mp.get_context("spawn"),
+                                      initializer=leave_sigint_to_parent)
+
+    def submit(self, fn: Callable[..., T], /, *args: Any,
+               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
+        outer: cf.Future[T] = cf.Future()
+        self._attempt(outer, fn, args, 0)
+        return outer
+
+    def _attempt(self, outer: cf.Future[Any], fn: Callable[..., Any], args: tuple[Any, ...],
+                 tries: int) -> None:
+        """Submit ``fn(*args)`` to the current executor; its outcome into ``outer``."""
+        with self._lock:
+            if self._closed:
+                outer.set_exception(cf.CancelledError("the pool was shut down"))
+                return
+            executor = self._executor
+            try:
+                with sigint_blocked():  # a process it spawns ignores a Ctrl-C meant for us
+                    inner = executor.submit(fn, *args)
+            except cf.process.BrokenProcessPool as exc:  # broken before it was renewed
+                inner = cf.Future()
+                inner.set_exception(exc)
+
+        def done(f: cf.Future[Any]) -> None:
+            if f.cancelled():
+                outer.cancel() or outer.set_exception(cf.CancelledError())
+                return
+            exc = f.exception()
+            if isinstance(exc, cf.process.BrokenProcessPool) and not self._closed:
+                if tries < LOCAL_RETRIES:
+                    self._renew(executor)
+                    self._attempt(outer, fn, args, tries + 1)
+                    return
+                exc = WorkerLost(f"its worker process died while running it ({tries + 1} "
+                                 f"tries; {exc})")
+            if exc is not None:
+                outer.set_exception(exc)
+            else:
+                outer.set_result(f.result())
+
+        inner.add_done_callback(done)
+
+    def _renew(self, broken: cf.ProcessPoolExecutor) -> None:
+        """Replace ``broken`` by a new executor, once however many tasks it broke."""
+        with self._lock:
+            if self._executor is broken and not self._closed:
+                self._executor = self._new()
+        broken.shutdown(wait=False)
+
+    def shutdown(self, kill: bool = False) -> None:
+        """Let the worker processes end (each closes what it started), or with ``kill``
+        (an interrupted run) stop them now: tasks not started are cancelled, running
+        ones killed."""
+        with self._lock:
+            self._closed = True
+            executor = self._executor
+        if kill:  # the processes first: shutting down forgets them (Python 3.11)
+            for proc in list((getattr(executor, "_processes", None) or {}).values()):
+                with contextlib.suppress(OSError, ValueError, AttributeError):
+                    proc.kill()
+        executor.shutdown(wait=True, cancel_futures=True)

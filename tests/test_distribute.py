@@ -1,0 +1,341 @@
+"""Runs in a pool (docs/scale.md): ``--jobs N`` as worker processes, ``--cluster local:N``
+(a Dask ``LocalCluster``) and ``--cluster ADDRESS`` (a ``dask scheduler`` and ``dask
+worker`` processes started here). The independent check is the plain run — one process,
+one case at a time, as a run always was: a pooled run must give every case × target the
+same verdict, failures and arrays, whichever process rendered it. A worker killed mid-run
+(SIGKILL) must lose nothing finished and duplicate nothing; the run waits on events (the
+journal's lines, a gate file the held target waits for), never on the clock."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from renderconf.errors import UsageError
+from renderconf.model.case import Case
+from renderconf.model.library import find_entries
+from renderconf.running import distribute, runner
+from renderconf.running.results import JOURNAL, Run, load_array, load_run
+
+distributed = pytest.importorskip("distributed")
+
+TESTS = Path(__file__).resolve().parent
+VENV_BIN = Path(sys.executable).parent
+CASE_IDS = ["raster.fill_rule.fan", "raster.fill_rule.shared_diagonal",
+            "raster.line.axis_aligned"]
+TARGETS = ["reference", "moderngl"]
+GATED = "gated_targets:Gated"
+#: generous: a loaded 2-core machine starts a Dask worker in tens of seconds
+START_TIMEOUT_S = 240.0
+RUN_TIMEOUT_S = 400.0
+
+
+def load_cases(ids: list[str]) -> list[Case]:
+    by_id = {e.id: e.case for e in find_entries(ids)}
+    return [by_id[i] for i in ids]
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _tests_importable() -> Iterator[None]:
+    """Spawned processes inherit sys.path: the gated target must be importable there."""
+    added = str(TESTS) not in sys.path
+    if added:
+        sys.path.insert(0, str(TESTS))
+    yield
+    if added:
+        sys.path.remove(str(TESTS))
+
+
+def _options(out: Path, targets: list[str] = TARGETS, **kw: Any) -> runner.RunOptions:
+    return runner.RunOptions(targets=targets, out=out, argv=["test"], diagnose=False,
+                             timeout_s=120.0, **kw)
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Path]:
+    """The plain run: one process, one case at a time."""
+    out = tmp_path_factory.mktemp("plain")
+    return runner.run(load_cases(CASE_IDS), _options(out)), out
+
+
+def _same(a: tuple[Run, Path], b: tuple[Run, Path], targets: list[str] = TARGETS) -> None:
+    """Every case × target of ``targets`` has one result in each run, with the same
+    verdict, failures and arrays."""
+    def keyed(run: Run) -> dict[tuple[str, str], Any]:
+        mine = [r for r in run.results if r.target in targets]
+        assert len(mine) == len({(r.case_id, r.target) for r in mine}), "a duplicate"
+        return {(r.case_id, r.target): r for r in mine}
+
+    ka, kb = keyed(a[0]), keyed(b[0])
+    assert sorted(ka) == sorted(kb) == sorted((c, t) for c in CASE_IDS for t in targets)
+    for key, ra in ka.items():
+        rb = kb[key]
+        assert (ra.verdict, ra.failures) == (rb.verdict, rb.failures), key
+        assert ra.verdict == "pass", (key, ra.reason)
+        assert sorted(ra.arrays) == sorted(rb.arrays), key
+        for role in ra.arrays:
+            np.testing.assert_array_equal(load_array(a[1] / ra.arrays[role]),
+                                          load_array(b[1] / rb.arrays[role]),
+                                          err_msg=f"{key} {role}")
+
+
+def _journal_lines(out: Path) -> list[dict[str, Any]]:
+    path = out / JOURNAL
+    return [json.loads(line) for line in path.read_bytes().splitlines()] \
+        if path.exists() else []
+
+
+# --------------------------------------------------------------------------------------
+# Local processes
+# --------------------------------------------------------------------------------------
+
+PROCESS_RUN = """
+import json, sys
+from pathlib import Path
+from renderconf.model.library import find_entries
+from renderconf.running import runner
+by_id = {{e.id: e.case for e in find_entries({ids!r})}}
+runner.run([by_id[i] for i in {ids!r}],
+           runner.RunOptions(targets={targets!r}, out=Path({out!r}), argv=["test"],
+                             diagnose=False, timeout_s=120.0, jobs=2))
+print(json.dumps({{m: m in sys.modules for m in ("dask", "distributed")}}))
+"""
+
+
+def test_jobs_2_runs_in_processes_like_one_job_without_importing_dask(
+        plain: tuple[Run, Path], tmp_path: Path) -> None:
+    out = tmp_path / "jobs2"
+    done = subprocess.run([sys.executable, "-c", PROCESS_RUN.format(
+                              ids=CASE_IDS, targets=TARGETS, out=str(out))],
+                          capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == {"dask": False,
+                                                               "distributed": False}
+    the_run = load_run(out)
+    assert the_run.meta["pool"] == {"cluster": None, "slots": 2}
+    _same(plain, (the_run, out))
+
+
+def _killed_mid_run(out: Path, options: runner.RunOptions, kill: Any) -> Run:
+    """Run the gated target on four cases, the last three held: once the first result is
+    journalled, ``kill()`` a worker, open the gate, and return the finished run."""
+    cases = load_cases([*CASE_IDS, "raster.fill_rule.other_diagonal"])
+    gate = out.parent / f"{out.name}.gate"
+    options.target_options = {GATED: {"gate": str(gate), "held": [c.id for c in cases[1:]]}}
+    box: dict[str, Any] = {}
+
+    def go() -> None:
+        try:
+            box["run"] = runner.run(cases, options)
+        except BaseException as exc:  # the test's to raise
+            box["error"] = exc
+
+    thread = threading.Thread(target=go, daemon=True)
+    thread.start()
+    journalled = threading.Event()
+    while thread.is_alive() and not journalled.wait(0.05):
+        if len(_journal_lines(out)) >= 2:  # the header and the first result
+            journalled.set()
+    assert journalled.is_set(), box.get("error")
+    assert len(_journal_lines(out)) == 2  # the held cases cannot have finished
+    kill()
+    gate.touch()
+    thread.join(RUN_TIMEOUT_S)
+    assert not thread.is_alive() and "error" not in box, box.get("error")
+    lines = _journal_lines(out)[1:]
+    assert sorted(r["case_id"] for r in lines) == sorted(c.id for c in cases)  # once each
+    the_run = box["run"]
+    assert [r.verdict for r in the_run.results] == ["pass"] * len(cases), \
+        [r.reason for r in the_run.results]
+    return the_run
+
+
+def test_a_local_worker_process_killed_mid_run_loses_and_repeats_nothing(
+        tmp_path: Path) -> None:
+    import multiprocessing as mp
+
+    def kill() -> None:
+        pool_processes = mp.active_children()  # the pool's; a target's are theirs
+        assert pool_processes
+        os.kill(pool_processes[0].pid, signal.SIGKILL)
+
+    _killed_mid_run(tmp_path / "run", _options(tmp_path / "run", [GATED], jobs=2), kill)
+
+
+INTERRUPTED_RUN = """
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # whatever the shell left
+from pathlib import Path
+from renderconf.model.library import find_entries
+from renderconf.running import runner
+by_id = {{e.id: e.case for e in find_entries({ids!r})}}
+try:
+    runner.run([by_id[i] for i in {ids!r}],
+               runner.RunOptions(targets=[{gated!r}], out=Path({out!r}), argv=["test"],
+                                 diagnose=False, jobs=2, target_options={options!r}))
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+def test_a_ctrl_c_stops_the_worker_processes_and_keeps_what_was_done(tmp_path: Path
+                                                                     ) -> None:
+    out, gate = tmp_path / "run", tmp_path / "gate"  # the gate is never opened
+    # held longer than the run may take to stop: a run that waits for them fails
+    options = {GATED: {"gate": str(gate), "held": CASE_IDS[1:], "timeout_s": 3600.0}}
+    proc = subprocess.Popen([sys.executable, "-c", INTERRUPTED_RUN.format(
+        ids=CASE_IDS, gated=GATED, out=str(out), options=options)],
+        env={**os.environ, "PYTHONPATH": str(TESTS)}, start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while len(_journal_lines(out)) < 2 and proc.poll() is None:
+            threading.Event().wait(0.05)  # for the first result's line
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    the_run = load_run(out)
+    assert the_run.meta["interrupted"] is True
+    assert [(r.case_id, r.verdict) for r in the_run.results] == [(CASE_IDS[0], "pass")]
+
+
+# --------------------------------------------------------------------------------------
+# Dask
+# --------------------------------------------------------------------------------------
+
+def test_a_local_cluster_run_equals_the_plain_run(plain: tuple[Run, Path],
+                                                  tmp_path: Path) -> None:
+    out = tmp_path / "local"
+    the_run = runner.run(load_cases(CASE_IDS), _options(out, cluster="local:2"))
+    assert the_run.meta["pool"] == {"cluster": "local:2", "slots": 2}
+    _same(plain, (the_run, out))
+
+
+def _start_cluster(folder: Path, workers: list[list[str]], daemon: bool = False
+                   ) -> tuple[str, list[subprocess.Popen[bytes]]]:
+    """A ``dask scheduler`` and one ``dask worker`` per entry of ``workers`` (its extra
+    arguments), as processes of their own; the scheduler's address once all have
+    joined."""
+    folder.mkdir(parents=True, exist_ok=True)
+    file = folder / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), *sys.path]),
+           "DASK_DISTRIBUTED__WORKER__DAEMON": str(daemon)}
+    log = open(folder / "cluster.log", "wb")  # noqa: SIM115 (closed with the processes)
+    procs = [subprocess.Popen([str(VENV_BIN / "dask"), "scheduler", "--scheduler-file",
+                               str(file), "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard"], stdout=log, stderr=log, env=env)]
+    for extra in workers:
+        procs.append(subprocess.Popen([str(VENV_BIN / "dask"), "worker", "--scheduler-file",
+                                       str(file), "--nthreads", "1", "--no-dashboard",
+                                       *extra], stdout=log, stderr=log, env=env))
+    with distributed.Client(scheduler_file=str(file), timeout=START_TIMEOUT_S) as client:
+        client.wait_for_workers(len(workers), timeout=START_TIMEOUT_S)
+        return client.scheduler.address, procs
+
+
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for proc in reversed(procs):
+        proc.kill()
+        proc.wait(60)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A scheduler and two workers: one offering the GL and sandbox resources, one none
+    (it runs the reference and Python adapters only); neither offers Mitsuba."""
+    address, procs = _start_cluster(tmp_path_factory.mktemp("cluster"),
+                                    [["--resources", "gl=1,sandbox=1"], []])
+    yield address
+    _stop(procs)
+
+
+def test_a_run_on_a_scheduler_and_its_workers_equals_the_plain_run(
+        plain: tuple[Run, Path], cluster: str, tmp_path: Path) -> None:
+    out = tmp_path / "remote"
+    the_run = runner.run(load_cases(CASE_IDS),
+                         _options(out, [*TARGETS, "mitsuba"], cluster=cluster))
+    _same(plain, (the_run, out))  # the arrays came back and were saved here
+    mitsuba = [r for r in the_run.results if r.target == "mitsuba"]
+    assert len(mitsuba) == len(CASE_IDS)
+    for result in mitsuba:  # no worker has it: an error at once, never a hang
+        assert result.verdict == "error"
+        assert result.reason.startswith("no worker of the cluster offers resource "
+                                        "'mitsuba': start workers with --resources")
+
+
+def test_a_dask_worker_killed_mid_run_loses_and_repeats_nothing(cluster: str,
+                                                                tmp_path: Path) -> None:
+    with distributed.Client(cluster, timeout=START_TIMEOUT_S) as client:
+        pids = client.run(os.getpid)
+
+    def kill() -> None:  # the nanny starts it again; the scheduler reruns its task
+        for pid in pids.values():
+            os.kill(pid, signal.SIGKILL)
+
+    _killed_mid_run(tmp_path / "run", _options(tmp_path / "run", [GATED], cluster=cluster),
+                    kill)
+
+
+def test_daemonic_workers_are_refused_with_the_setting_that_fixes_it(
+        tmp_path: Path) -> None:
+    address, procs = _start_cluster(tmp_path / "daemonic", [[]], daemon=True)
+    try:
+        with pytest.raises(UsageError, match="DASK_DISTRIBUTED__WORKER__DAEMON=False"):
+            runner.run(load_cases(CASE_IDS[:1]),
+                       _options(tmp_path / "out", ["reference"], cluster=address))
+    finally:
+        _stop(procs)
+
+
+# --------------------------------------------------------------------------------------
+# Bad --cluster values
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("value", ["nonsense", "local:0", "local:two", "tcp://host"])
+def test_a_malformed_cluster_is_a_usage_error(value: str, tmp_path: Path) -> None:
+    done = subprocess.run([str(VENV_BIN / "renderconf"), "run", CASE_IDS[0], "--targets",
+                           "reference", "-o", str(tmp_path / "out"), "--cluster", value],
+                          capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert done.returncode == 2, done.stderr
+    assert "--cluster" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_an_unreachable_scheduler_is_a_usage_error_after_a_bounded_wait(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(distribute, "CONNECT_TIMEOUT_S", 2.0)
+    with pytest.raises(UsageError, match=r"--cluster: no Dask scheduler answered at "
+                                         rf"tcp://127\.0\.0\.1:{port} within 2 s"):
+        runner.run(load_cases(CASE_IDS[:1]), _options(tmp_path / "out", ["reference"],
+                                                      cluster=f"tcp://127.0.0.1:{port}"))
+
+
+def test_resources_say_what_each_kind_of_target_needs() -> None:
+    from renderconf import adapters
+
+    assert distribute.resources_for("moderngl") == {"gl": 1.0}
+    assert distribute.resources_for("mitsuba-path") == {"mitsuba": 1.0}
+    assert distribute.resources_for("external:./r {job}") == {"sandbox": 1.0}
+    assert distribute.resources_for("minirast", {"command": "./r"}) == {"sandbox": 1.0}
+    assert distribute.resources_for("reference") == {}
+    assert set(adapters.RESOURCES) <= set(adapters.TARGETS)
+    assert {r for rs in adapters.RESOURCES.values() for r in rs} | {
+        adapters.EXTERNAL_RESOURCE} == set(distribute.ALL_RESOURCES)
