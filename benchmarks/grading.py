@@ -25,7 +25,6 @@ from pathlib import Path
 
 from renderconf import grading
 from renderconf.model.library import load_library
-from renderconf.running import runner
 
 ROOT = Path(__file__).resolve().parents[1]
 MINIRAST = ROOT / "examples" / "renderers" / "build" / "minirast"
@@ -72,6 +71,51 @@ def make_submissions(folder: Path, copies: int) -> str:
             "this is NOT the example renderer")
 
 
+#: The goal (issue "Speed and scale", docs/grading.md "Throughput"): submissions a minute
+#: of the example renderer on 2 cores.
+GOAL_PER_MINUTE = 15.0
+
+
+def _grade_once(subs: Path, out: Path, cache: Path, jobs: int, timeout: float
+                ) -> tuple[float, list[tuple[float, grading.SubmissionScore]]]:
+    """Grade every submission in ``subs`` into ``out`` with the reference store ``cache``;
+    the total seconds and (seconds since the start, score) as each finished."""
+    cases = load_library()
+    rubric = grading.parse_rubric({"rubric": {"not_supported": "exclude"}})
+    options = grading.GradeOptions(out=out, jobs=jobs, timeout_s=timeout,
+                                   reference_cache=cache)
+    done: list[tuple[float, grading.SubmissionScore]] = []
+    t0 = time.perf_counter()
+
+    def finished(score: grading.SubmissionScore) -> None:
+        done.append((time.perf_counter() - t0, score))
+
+    grading.grade_all(grading.find_submissions(subs), cases, [], rubric, options,
+                      done=finished)
+    return time.perf_counter() - t0, done
+
+
+def _verdict(rate: float) -> str:
+    return f"goal >= {GOAL_PER_MINUTE:g}: {'met' if rate >= GOAL_PER_MINUTE else 'NOT met'}"
+
+
+def _report(label: str, total: float, done: list[tuple[float, grading.SubmissionScore]],
+            jobs: int) -> None:
+    """The rates of one grading, each beside the goal."""
+    rate = 60 * len(done) / total
+    per = [s.seconds for _, s in done]
+    print(f"{label}: {total:.1f} s for {len(done)} submissions = {rate:.1f} submissions per "
+          f"minute ({_verdict(rate)})")
+    print(f"  time per submission (its own wall time, {jobs} at once): median "
+          f"{statistics.median(per):.1f} s, min {min(per):.1f} s, max {max(per):.1f} s")
+    if len(done) > jobs:
+        # after the first batch every process has its references in memory: the steady rate
+        t_first, rest = done[jobs - 1][0], len(done) - jobs
+        steady = 60 * rest / (done[-1][0] - t_first)
+        print(f"  steady rate (after the first {jobs}): {steady:.1f} submissions per "
+              f"minute ({_verdict(steady)})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--copies", type=int, default=20)
@@ -81,40 +125,22 @@ def main() -> None:
     args = ap.parse_args()
 
     base = args.keep or Path(tempfile.mkdtemp(prefix="renderconf-bench-grading-"))
-    subs, out = base / "submissions", base / "grades"
-    for p in (subs, out):
+    subs, out, cache = base / "submissions", base / "grades", base / "reference-cache"
+    for p in (subs, out, cache):
         if p.exists():
             shutil.rmtree(p)
     what = make_submissions(subs, args.copies)
-    cases = load_library()
-    rubric = grading.parse_rubric({"rubric": {"not_supported": "exclude"}})
-    options = grading.GradeOptions(out=out, jobs=args.jobs, timeout_s=args.timeout)
-    done: list[tuple[float, grading.SubmissionScore]] = []
-    t0 = time.perf_counter()
-
-    def finished(score: grading.SubmissionScore) -> None:
-        done.append((time.perf_counter() - t0, score))
-
-    scores = grading.grade_all(grading.find_submissions(subs), cases, [], rubric, options,
-                               done=finished, references=runner.ReferenceCache())
-    total = time.perf_counter() - t0
-    per = [s.seconds for s in scores]
     print(f"graded: {what}")
-    print(f"cases: {len(cases)} (the whole library), --jobs {args.jobs}, "
-          f"{os.cpu_count()} CPUs")
-    counts = scores[0].counts()
-    print(f"first submission: {scores[0].score:g} / {scores[0].max_score:g} points; "
-          + ", ".join(f"{n} {v}" for v, n in counts.items() if n))
-    print(f"total: {total:.1f} s for {len(scores)} submissions = "
-          f"{60 * len(scores) / total:.1f} submissions per minute")
-    print(f"time per submission (its own wall time, {args.jobs} at once): median "
-          f"{statistics.median(per):.1f} s, min {min(per):.1f} s, max {max(per):.1f} s")
-    if len(done) > args.jobs:
-        # after the first batch the references are all cached: the steady rate
-        t_first = done[args.jobs - 1][0]
-        rest = len(done) - args.jobs
-        print(f"steady rate (after the first {args.jobs}, references cached): "
-              f"{60 * rest / (done[-1][0] - t_first):.1f} submissions per minute")
+    print(f"cases: {len(load_library())} (the whole library), --jobs {args.jobs} "
+          f"({'processes' if args.jobs > 1 else 'this process'}), {os.cpu_count()} CPUs, "
+          f"load {os.getloadavg()[0]:.1f}")
+    total, done = _grade_once(subs, out, cache, args.jobs, args.timeout)
+    first = done[0][1]
+    print(f"a submission: {first.score:g} / {first.max_score:g} points; "
+          + ", ".join(f"{n} {v}" for v, n in first.counts().items() if n))
+    _report("cold (empty reference cache on disk)", total, done, args.jobs)
+    total, done = _grade_once(subs, out, cache, args.jobs, args.timeout)
+    _report("warm (reference cache on disk filled)", total, done, args.jobs)
     print(f"gradebook: {out / grading.GRADEBOOK}" if args.keep else
           f"outputs in {base} (temporary; --keep DIR to choose)")
 

@@ -17,6 +17,7 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from renderconf.cache_options import reference_cache_folder, reference_cache_options
 from renderconf.cli_options import output_option
 from renderconf.errors import UsageError
 from renderconf.model.case import CaseError
@@ -45,7 +46,18 @@ def _patterns(values: tuple[str, ...]) -> list[str]:
 @output_option("The output folder.", old=("--out",), default=Path("out/grades"),
                show_default=True)
 @click.option("-j", "--jobs", default=1, show_default=True, type=click.IntRange(1, 64),
-              help="Submissions graded at once.")
+              help="Submissions graded at once: more than 1, each in a worker process of "
+                   "its own (the progress then advances a submission at a time).")
+@click.option("--cluster", metavar="ADDRESS|local:N",
+              help="Grade on a Dask cluster, a submission a task: local:N starts N worker "
+                   "processes here; tcp://HOST:PORT uses an existing scheduler's workers, "
+                   "which must see SUBMISSIONS_DIR and the output folder at the same paths "
+                   "(docs/scale.md). Progress advances a submission at a time.")
+@click.option("--only", "only", multiple=True, metavar="NAME",
+              help="Regrade only this submission (its folder's name; repeatable) and merge "
+                   "it into the gradebook: the others keep the scores in their "
+                   "score.json.")
+@reference_cache_options("OUT/_cache/reference")
 @click.option("--timeout", "timeout_s", default=120.0, show_default=True,
               type=click.FloatRange(min=0.1), help="Seconds a submission may take for one "
                                                     "case.")
@@ -57,8 +69,10 @@ def _patterns(values: tuple[str, ...]) -> list[str]:
                    "score sheet links them), or all.")
 @verbosity_options
 def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
-                  case_patterns: tuple[str, ...], out: Path, jobs: int, timeout_s: float,
-                  build_timeout_s: float, pages: str) -> None:
+                  case_patterns: tuple[str, ...], out: Path, jobs: int, cluster: str | None,
+                  only: tuple[str, ...], reference_cache: Path | None,
+                  no_reference_cache: bool, timeout_s: float, build_timeout_s: float,
+                  pages: str) -> None:
     """Grade every submission in SUBMISSIONS_DIR with the rubric.
 
     Each submission is a folder with a submission.toml: a command (and an optional build)
@@ -73,6 +87,7 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
       SUBMISSION/report/       the run's report (index.html, a page per case, images)
       gradebook.csv            one row per submission
       _hidden/SUBMISSION/      the hidden cases' full report (never give it to students)
+      _cache/reference/        the reference frames, reused by the next grading
 
     Exit status: 0 when every submission was graded (whatever its score), 1 when the
     grader itself failed on one (the others are graded), 2 for bad input.
@@ -81,13 +96,17 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
     Examples:
       renderconf grade submissions/ --rubric examples/grading/rubric.toml --jobs 2
       renderconf grade submissions/ --rubric rubric.toml --hidden-cases hidden/ -o grades
+      renderconf grade submissions/ --rubric rubric.toml -o grades --only alice
     """
     from renderconf.model.library import LibraryError
 
     ctx = click.get_current_context()
     try:
+        store = reference_cache_folder(reference_cache, no_reference_cache, out)
         code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
-                      jobs, timeout_s, build_timeout_s, pages)
+                      jobs, timeout_s, build_timeout_s, pages,
+                      extra={"reference_cache": store, "cluster": cluster},
+                      only=list(only))
     except (CaseError, LibraryError) as exc:
         click.echo(printable(exc), err=True)
         ctx.exit(EXIT_USAGE)
@@ -99,7 +118,10 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
 
 def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
            patterns: list[str], out: Path, jobs: int, timeout_s: float,
-           build_timeout_s: float, pages: str = "failing") -> int:
+           build_timeout_s: float, pages: str = "failing",
+           extra: dict[str, Any] | None = None, only: list[str] | None = None) -> int:
+    """Grade as the options say; ``extra``: more :class:`GradeOptions` fields
+    (``reference_cache``, ``cluster``). The exit status."""
     from renderconf import grading
     from renderconf.model.library import load_library
     from renderconf.running.results import VERDICTS, Result
@@ -122,11 +144,12 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
         raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
     per = len(cases) + len(hidden)
     t0 = time.perf_counter()
+    graded = len(set(only)) if only else len(folders)
 
-    with Progress(len(folders) * per, "grading", VERDICTS) as shown:
+    with Progress(graded * per, "grading", VERDICTS) as shown:
         options = grading.GradeOptions(out=out, timeout_s=timeout_s,
                                        build_timeout_s=build_timeout_s, jobs=jobs,
-                                       pages=pages,
+                                       pages=pages, **(extra or {}),
                                        hide=[hidden_dir] if hidden_dir is not None else [],
                                        started=lambda name, case_id: shown.started(
                                            f"{name}: {case_id}"))
@@ -148,7 +171,9 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
                        f"{grading.points_text(score.max_score)}")
 
         scores = grading.grade_all(folders, cases, hidden, rubric, options, progress=step,
-                                   done=done)
+                                   done=done, only=only or ())
+    if only:
+        scores = [s for s in scores if s.name in only]
     _summary(scores, out, time.perf_counter() - t0)
     return EXIT_GRADER_FAILED if any(s.grader_error for s in scores) else 0
 

@@ -536,8 +536,9 @@ def test_a_grader_crash_on_one_submission_does_not_stop_the_others(
     monkeypatch.setattr(grade, "grade_submission", flaky)
     rubric = grading.Rubric()
     cases = _cases([UNLIT])
+    # graded in this process (jobs 1), where the patched grade_submission is
     scores = grading.grade_all(grading.find_submissions(tmp_path / "subs"), cases, [],
-                               rubric, grading.GradeOptions(out=tmp_path / "out", jobs=2))
+                               rubric, grading.GradeOptions(out=tmp_path / "out", jobs=1))
     assert [s.name for s in scores] == ["a", "b", "c"]
     assert "the grader broke" in scores[1].grader_error and not scores[0].grader_error
     assert "no submission.toml" in scores[2].error
@@ -549,6 +550,28 @@ def test_a_grader_crash_on_one_submission_does_not_stop_the_others(
         rows = list(csv.DictReader(f))
     assert [r["submission"] for r in rows] == ["a", "b", "c"]
     assert "grader error" in rows[1]["problem"]
+
+
+def test_a_task_lost_with_its_worker_scores_zero_and_says_why(tmp_path: Path) -> None:
+    """A submission whose worker process died (more often than it is retried) scores 0,
+    its trace is the instructor's, and the student's files do not carry it."""
+    import concurrent.futures as cf
+
+    from renderconf.running.distribute import WorkerLost
+
+    folder = tmp_path / "subs" / "lost"
+    folder.mkdir(parents=True)
+    lost: cf.Future[Any] = cf.Future()
+    lost.set_exception(WorkerLost("the worker process died"))
+    options = grading.GradeOptions(out=tmp_path / "out")
+    score = grade._score_of(lost, folder, _cases([UNLIT]), [], grading.Rubric(), options)
+    assert (score.name, score.score) == ("lost", 0)
+    assert "the worker process died" in score.grader_error
+    assert [c.reason for c in score.cases] == ["the grader failed"]
+    assert "the worker process died" in (tmp_path / "out" / grading.HIDDEN_FOLDER / "lost" /
+                                         "grader-error.txt").read_text()
+    assert "the worker process died" not in (tmp_path / "out" / "lost" /
+                                             "score.json").read_text()
 
 
 # --------------------------------------------------------------------------------------

@@ -229,7 +229,7 @@ def gradebook_rows(scores: Sequence[SubmissionScore]) -> tuple[list[str], list[l
         counts = sc.counts()
         row += [counts[v] for v in VERDICTS] + [
             " ".join(c.case_id for c in sc.failing()), sc.maximum_text(), _causes_cell(sc),
-            _problem(sc), f"{sc.seconds:.1f}"]
+            _problem(sc), f"{round(sc.seconds, 3):.1f}"]  # as score.json has it
         rows.append(row)
     return header, rows
 

@@ -5,13 +5,17 @@ One submission: its optional build (renderconf/grading/build.py), one run of the
 cases into ``OUT/NAME/report/`` and one of the hidden cases into ``OUT/_hidden/NAME/``
 (the instructor's full report), both with the shared reference cache, every case judged
 as the rubric says; then its score and outputs (renderconf/grading/exports.py). A whole
-class: ``jobs`` submissions at a time (threads; each its own
-:func:`renderconf.running.runner.run`), and ``gradebook.csv``. A broken submission, or a
-crash while grading one, never stops the others.
+class: ``jobs`` submissions at a time (each a task of
+:func:`renderconf.running.distribute.open_pool`: worker processes, or a cluster's
+workers, each grading with its own :func:`renderconf.running.runner.run` and a reference
+cache over the shared on-disk store), and ``gradebook.csv``; with ``only``, some
+submissions regraded and merged into the gradebook with the others' scores as they were.
+A broken submission, or a crash while grading one, never stops the others.
 """
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import contextlib
 import datetime as _dt
 import json
@@ -20,7 +24,6 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -61,6 +64,13 @@ class GradeOptions:
     #: which cases of a submission's report get a page (reports.html.PAGES): by default
     #: those a person will look at, the ones that did not pass
     pages: str = "failing"
+    #: the folder of the on-disk reference store shared by every submission, process and
+    #: grading (renderconf/running/reference_store.py); None: references in memory only.
+    #: Hidden from the submissions' programs like the output folder.
+    reference_cache: Path | None = None
+    #: where the submissions are graded: None (``jobs`` processes on this machine, or this
+    #: process for 1), ``local:N`` or a Dask scheduler's address (docs/scale.md)
+    cluster: str | None = None
 
 
 # --- one submission -------------------------------------------------------------------
@@ -165,8 +175,11 @@ def _target_options(sub: Submission, options: GradeOptions) -> dict[str, Any]:
     out = dict(sub.options)
     if sub.kind == "command":
         own = sub.folder.resolve()
-        out["hide"] = [str(p) for p in dict.fromkeys(
-            Path(h).resolve() for h in [options.out, *options.hide]) if p != own]
+        seen = [options.out, *options.hide]
+        if options.reference_cache is not None:
+            seen.append(options.reference_cache)
+        out["hide"] = [str(p) for p in dict.fromkeys(Path(h).resolve() for h in seen)
+                       if p != own]
         # the cases carry the rubric's profiles; the target never overrides them
         out["capabilities"] = {**out.get("capabilities", {}), "judged_as": None,
                                "informative": False}
@@ -248,38 +261,154 @@ def _case_page(case_id: str) -> str:
 def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequence[Case],
               rubric: Rubric, options: GradeOptions, progress: Progress | None = None,
               done: Callable[[SubmissionScore], None] | None = None,
-              references: Any = None) -> list[SubmissionScore]:
-    """Grade every submission folder, ``options.jobs`` at a time, sharing the reference
-    frames; write ``gradebook.csv``. Scores in the order of ``submissions``."""
-    from renderconf.running import runner
+              references: Any = None, only: Sequence[str] = ()) -> list[SubmissionScore]:
+    """Grade every submission folder (with ``only``, those of these names; the others'
+    scores are read back from their ``score.json``), ``options.jobs`` at a time, sharing
+    the reference frames; write ``gradebook.csv``. Scores in the order of
+    ``submissions``; ``done`` is called with each graded one as it is finished.
+    ``references`` (and ``progress``, per case) serve grading in this process (``jobs``
+    1, no cluster); worker processes use their own cache over
+    ``options.reference_cache`` and report a submission at a time."""
     if not cases and not hidden:
         raise UsageError("no case to grade")
-    references = references if references is not None else runner.ReferenceCache()
-    options.out.mkdir(parents=True, exist_ok=True)
-    _remove_stale(options.out, {Path(f).name for f in submissions})
-    lock = threading.Lock()
     folders = [Path(f) for f in submissions]
+    chosen = _chosen(folders, only)
+    options.out.mkdir(parents=True, exist_ok=True)
+    if options.reference_cache is not None:  # there before any program runs: hidden
+        Path(options.reference_cache).mkdir(parents=True, exist_ok=True)
+    _remove_stale(options.out, {f.name for f in folders})
+    kept = {f.name: read_score(options.out, f.name) for f in folders if f not in chosen}
+    graded = _grade_folders(chosen, folders, cases, hidden, rubric, options, progress,
+                            done, references)
+    scores = [graded[f.name] if f.name in graded else kept[f.name] for f in folders]
+    write_gradebook(scores, options.out / GRADEBOOK)
+    return scores
 
-    def one(folder: Path) -> SubmissionScore:
-        sub = load_submission(folder)
-        # every other submission out of this one's sight
-        mine = replace(options, hide=[*options.hide, *(f for f in folders if f != folder)])
-        score = _grade_or_zero(sub, cases, hidden, rubric, mine, references, progress)
-        if done is not None:
-            with lock:
-                done(score)
-        return score
 
-    with ThreadPoolExecutor(max_workers=max(1, options.jobs)) as pool:
-        futures = [pool.submit(one, f) for f in folders]
+def _chosen(folders: Sequence[Path], only: Sequence[str]) -> list[Path]:
+    """The folders to grade: all of them, or those named in ``only`` (a usage error
+    naming the known submissions for a name that is none of them)."""
+    if not only:
+        return list(folders)
+    known = [f.name for f in folders]
+    unknown = [n for n in dict.fromkeys(only) if n not in known]
+    if unknown:
+        raise UsageError(f"--only {', '.join(unknown)}: no such submission; the "
+                         f"submissions are: {', '.join(known)}")
+    return [f for f in folders if f.name in only]
+
+
+def read_score(out: Path, name: str) -> SubmissionScore:
+    """The score an earlier grading wrote for submission ``name`` (``OUT/NAME/score.json``,
+    with the grader's trace from ``_hidden/NAME/grader-error.txt`` where it failed), as
+    the gradebook reads it; a usage error where there is none to read."""
+    path = out / name / "score.json"
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+        score = SubmissionScore.from_json(document)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--only: {path}: no score to keep ({exc}); grade every "
+                         "submission first") from None
+    if score.grader_error:
+        trace = out / HIDDEN_FOLDER / name / "grader-error.txt"
+        with contextlib.suppress(OSError):
+            score.grader_error = trace.read_text(encoding="utf-8")
+    return score
+
+
+def _options_for(folder: Path, folders: Sequence[Path], options: GradeOptions
+                 ) -> GradeOptions:
+    """``options`` for grading ``folder``: every other submission out of its sight."""
+    return replace(options, hide=[*options.hide, *(f for f in folders if f != folder)])
+
+
+def _grade_folders(chosen: Sequence[Path], folders: Sequence[Path], cases: Sequence[Case],
+                   hidden: Sequence[Case], rubric: Rubric, options: GradeOptions,
+                   progress: Progress | None,
+                   done: Callable[[SubmissionScore], None] | None, references: Any
+                   ) -> dict[str, SubmissionScore]:
+    """Grade ``chosen``, name → score. ``jobs`` 1 without a cluster: in this process,
+    one at a time, with ``references`` and per-case progress. Otherwise each submission
+    is a task of :func:`renderconf.running.distribute.open_pool` (worker processes, or a
+    cluster's workers), graded by :func:`grade_folder` there with that process's
+    reference cache over the shared store; what crosses back is its score alone."""
+    from renderconf.running import distribute
+    here = options.jobs <= 1 and options.cluster is None
+    if here and references is None:
+        references = reference_cache(options.reference_cache)
+    scores: dict[str, SubmissionScore] = {}
+    with distribute.open_pool(options.jobs, options.cluster) as pool:
+        futures: dict[Any, Path] = {}
+        for folder in chosen:
+            mine = _options_for(folder, folders, options)
+            if here:
+                future = pool.submit(grade_folder, folder, cases, hidden, rubric, mine,
+                                     references, progress)
+            else:
+                future = pool.submit(grade_folder, folder, cases, hidden, rubric,
+                                     replace(mine, started=None),
+                                     resources=_resources(folder))
+            futures[future] = folder
         try:
-            scores = [f.result() for f in futures]
+            for future in cf.as_completed(futures):
+                score = _score_of(future, futures[future], cases, hidden, rubric, options)
+                scores[score.name] = score
+                if done is not None:
+                    done(score)
         except KeyboardInterrupt:
             for f in futures:
                 f.cancel()
             raise
-    write_gradebook(scores, options.out / GRADEBOOK)
     return scores
+
+
+def _resources(folder: Path) -> dict[str, float]:
+    """What a worker must offer to grade the submission in ``folder``
+    (:func:`renderconf.running.distribute.resources_for` of the target it is run as)."""
+    from renderconf.running import distribute
+    sub = load_submission(folder)
+    return distribute.resources_for(sub.target, sub.options) if sub.target else {}
+
+
+def _score_of(future: Any, folder: Path, cases: Sequence[Case], hidden: Sequence[Case],
+              rubric: Rubric, options: GradeOptions) -> SubmissionScore:
+    """A finished task's score; where the task itself failed (its worker lost, no worker
+    for it), a score of 0 with that trace, as for a failure of the grader."""
+    try:
+        return future.result()  # type: ignore[no-any-return]
+    except Exception:  # the task's failure: that submission scores 0, the others go on
+        trace = traceback.format_exc()
+    return _zero_score(load_submission(folder), cases, hidden, rubric, options, trace, 0.0)
+
+
+#: This process's reference caches, by the folder of the store behind them (None: none),
+#: kept across the submissions a worker process grades.
+_CACHES: dict[Path | None, Any] = {}
+_CACHES_LOCK = threading.Lock()
+
+
+def reference_cache(folder: Path | None) -> Any:
+    """A reference cache (:class:`renderconf.running.references.ReferenceCache`) over the
+    on-disk store in ``folder`` (None: in memory only), one per process and folder."""
+    from renderconf.running.reference_store import ReferenceStore
+    from renderconf.running.references import ReferenceCache
+    key = Path(folder).resolve() if folder is not None else None
+    with _CACHES_LOCK:
+        if key not in _CACHES:
+            _CACHES[key] = ReferenceCache(ReferenceStore(key) if key is not None else None)
+        return _CACHES[key]
+
+
+def grade_folder(folder: Path, cases: Sequence[Case], hidden: Sequence[Case],
+                 rubric: Rubric, options: GradeOptions, references: Any = None,
+                 progress: Progress | None = None) -> SubmissionScore:
+    """The submission in ``folder`` graded (:func:`grade_submission`; a score of 0 where
+    the grader fails on it); ``references`` by default this process's cache over
+    ``options.reference_cache``. A task of its own: everything it takes is picklable."""
+    if references is None:
+        references = reference_cache(options.reference_cache)
+    return _grade_or_zero(load_submission(folder), cases, hidden, rubric, options,
+                          references, progress)
 
 
 def _grade_or_zero(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case],
@@ -292,13 +421,20 @@ def _grade_or_zero(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case
         return grade_submission(sub, cases, hidden, rubric, options, references, progress)
     except Exception:  # the grader's failure on one submission; the others go on
         trace = traceback.format_exc()
+    return _zero_score(sub, cases, hidden, rubric, options, trace, time.perf_counter() - t0)
+
+
+def _zero_score(sub: Submission, cases: Sequence[Case], hidden: Sequence[Case],
+                rubric: Rubric, options: GradeOptions, trace: str, seconds: float
+                ) -> SubmissionScore:
+    """A score of 0 for ``sub``, every case an error "the grader failed", with the
+    grader's ``trace`` written for the instructor alone."""
     zero = score_results(rubric, [*cases, *hidden], {
         c.id: Result(c.id, sub.target, c.stage, c.case.title, "error",
                      reason="the grader failed") for c in (*cases, *hidden)},
         hidden={c.id for c in hidden})
     score = submission_score(rubric, [*cases, *hidden], zero, sub.name, sub.kind,
-                             error=sub.error, grader_error=trace,
-                             seconds=time.perf_counter() - t0)
+                             error=sub.error, grader_error=trace, seconds=seconds)
     with contextlib.suppress(Exception):
         write_submission_outputs(score, options.out / sub.name, rubric)
     secret = options.out / HIDDEN_FOLDER / sub.name

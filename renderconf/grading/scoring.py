@@ -163,6 +163,25 @@ class SubmissionScore:
                 "cases": [c.public() for c in self.cases]}
 
 
+    @classmethod
+    def from_json(cls, document: Mapping[str, Any]) -> SubmissionScore:
+        """The score a ``score.json`` (:meth:`to_json`) was written from, as far as that
+        says it: every number as written, a hidden case by what the student's file keeps
+        of it, the grader's failure as ``"yes"`` (its trace is the instructor's, in the
+        hidden folder). What the gradebook reads of a submission not regraded."""
+        if document.get("schema") != SCORE_SCHEMA:
+            raise ValueError(f"schema: expected {SCORE_SCHEMA!r}, got "
+                             f"{document.get('schema')!r}")
+        return cls(name=document["submission"], kind=document["kind"],
+                   score=document["score"], max_score=document["max_score"],
+                   cases=[CaseScore(**c) for c in document["cases"]],
+                   error=document["error"],
+                   grader_error="yes" if document["grader_error"] else "",
+                   seconds=document["seconds"], judging=document["judging"],
+                   findings=document["findings"], step=document["round_to"],
+                   full_max=document["rubric_max_score"])
+
+
 def score_results(rubric: Rubric, cases: Sequence[Case], results: Mapping[str, Result],
                   hidden: Iterable[str] = (), declined: Iterable[str] = ()
                   ) -> list[CaseScore]:

@@ -1,9 +1,12 @@
 """The expected frames a run judges against (docs/design.md §8): the reference's frames
 and the statistical expectation of each case, made on first use and shared by every
-target (and every submission, when grading) that asks for them."""
+target (and every submission, when grading) that asks for them; kept on disk too where
+the cache has a :class:`~renderconf.running.reference_store.ReferenceStore`, so that
+other runs and other processes read them instead of rendering them again."""
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -15,6 +18,8 @@ from renderconf.model.case import Case
 from renderconf.model.frame import Expectation, Frame, ReferenceFrame
 from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
 
+from .reference_store import ReferenceStore
+
 __all__ = ["ReferenceCache", "judged"]
 
 
@@ -24,9 +29,11 @@ class ReferenceCache:
 
     Thread-safe, and shareable between runs (grading many submissions renders each
     reference once): a frame that one thread is rendering is waited for by the others
-    asking for it, not rendered twice."""
+    asking for it, not rendered twice. With a ``store``, a frame not in memory is read
+    from it, and one rendered is written to it (shared across runs and processes)."""
 
-    def __init__(self) -> None:
+    def __init__(self, store: ReferenceStore | None = None) -> None:
+        self.store = store
         self._frames: dict[tuple[Any, ...], Any] = {}
         self._lock = threading.Lock()
         self._pending: dict[tuple[Any, ...], threading.Lock] = {}
@@ -43,7 +50,8 @@ class ReferenceCache:
                 hit = self._frames.get(key)
             if hit is not None:
                 return hit
-            value = make()
+            value = make() if self.store is None else \
+                self.store.fetch([str(k) for k in key], make)
             with self._lock:
                 self._frames[key] = value
                 self._pending.pop(key, None)
@@ -56,7 +64,8 @@ class ReferenceCache:
 
         def make() -> ReferenceFrame:
             return expected_frame(case, caps.precision, profile)
-        return self._cached((case.content_key, caps.precision, profile), make)
+        precision = json.dumps(caps.precision.as_dict(), sort_keys=True)
+        return self._cached((case.content_key, precision, profile), make)
 
     def expected(self, case: Case, caps: Capabilities) -> dict[str, ReferenceFrame]:
         """Reference profile → the reference frame, for each profile the judge reads."""

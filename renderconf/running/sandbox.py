@@ -704,6 +704,15 @@ def _describe(kind: str, own_uid: bool, tree: str, disk: str) -> str:
 
 def _bwrap_base(bwrap: str) -> list[str]:
     """The namespaces and the system folders: the part of every box that is the same."""
+    return list(_bwrap_base_once(bwrap))
+
+
+@functools.cache
+def _bwrap_base_once(bwrap: str) -> tuple[str, ...]:
+    """:func:`_bwrap_base`, worked out once a process like :func:`grader_paths` (the
+    system folders and renderconf's installation do not move while it runs): it was the
+    largest part of the Python work of starting a box, and a graded submission starts a
+    box per case."""
     argv = [bwrap, "--unshare-all", "--unshare-user", "--disable-userns", "--die-with-parent",
             "--new-session", "--cap-drop", "ALL"]
     for p in SYSTEM_PATHS:
@@ -715,7 +724,7 @@ def _bwrap_base(bwrap: str) -> list[str]:
     for g in grader_paths():
         if in_system(g):
             argv += ["--tmpfs", str(g)] if g.is_dir() else ["--ro-bind", "/dev/null", str(g)]
-    return argv
+    return tuple(argv)
 
 
 def _link_chain(path: Path) -> list[Path]:

@@ -1,0 +1,45 @@
+"""The reference cache's options, shared by the commands that judge frames (``grade``;
+``run`` may take the same): ``--reference-cache DIR`` and ``--no-reference-cache``
+(renderconf/running/reference_store.py, docs/grading.md "The reference cache")."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from renderconf.errors import UsageError
+
+#: Where a command keeps the cache by default, inside its output folder.
+DEFAULT_FOLDER = Path("_cache") / "reference"
+
+
+def reference_cache_options(default_text: str) -> Callable[[Any], Any]:
+    """``--reference-cache DIR`` (into ``reference_cache``) and ``--no-reference-cache``
+    (into ``no_reference_cache``); ``default_text`` says where it is without either."""
+    def decorate(f: Any) -> Any:
+        f = click.option("--no-reference-cache", "no_reference_cache", is_flag=True,
+                         help="Keep the reference frames in memory only: render them "
+                              "again in every process and every run.")(f)
+        return click.option(
+            "--reference-cache", "reference_cache", metavar="DIR",
+            type=click.Path(path_type=Path, file_okay=False),
+            help="The folder of the reference frames kept on disk, keyed by a hash of the "
+                 "case, the precision, the profile and the reference's code, shared by "
+                 f"every run and process that names it [default: {default_text}]. Programs "
+                 "under test never see it.")(f)
+    return decorate
+
+
+def reference_cache_folder(reference_cache: Path | None, no_reference_cache: bool,
+                           out: Path) -> Path | None:
+    """The store's folder the options say: ``--reference-cache DIR``, none with
+    ``--no-reference-cache``, else ``OUT/_cache/reference``; both at once is a usage
+    error."""
+    if no_reference_cache and reference_cache is not None:
+        raise UsageError("--reference-cache and --no-reference-cache: give one of them")
+    if no_reference_cache:
+        return None
+    return reference_cache if reference_cache is not None else out / DEFAULT_FOLDER
