@@ -1142,11 +1142,12 @@ def _probe(pool: distribute.Pool, options: RunOptions, groups: list[tuple[str, .
         exc = future.exception()
         for name in group:
             states[name] = future.result()[name] if exc is None else TargetState(
-                name, False, _why(exc), None, {}, dict(options.target_options.get(name, {})))
+                name, False, _task_failure(exc), None, {},
+                dict(options.target_options.get(name, {})))
     return states
 
 
-def _why(exc: BaseException) -> str:
+def _task_failure(exc: BaseException) -> str:
     """What a failed task's exception says, for its results."""
     if isinstance(exc, distribute.NoWorker | distribute.WorkerLost):
         return str(exc)
@@ -1159,7 +1160,7 @@ def _results(shard: Shard, future: cf.Future[list[tuple[Result, Arrays]]],
     result for each of its targets when the task failed."""
     exc = future.exception()
     if exc is not None:
-        return [error_result(shard.case, t, _why(exc)) for t in shard.targets]
+        return [error_result(shard.case, t, _task_failure(exc)) for t in shard.targets]
     return [saved(r, arrays, run_dir, shard.case) if arrays else r
             for r, arrays in future.result()]
 
