@@ -12,6 +12,7 @@ saving, the journal, results.json, the report) is the overhead, whose goal is â‰
 the run. The machine's load average is printed beside it.
 
     python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*'] [--report]
+                                  [--warm]
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 # this folder holds scripts named as packages are (pyrender.py, mitsuba.py): the targets'
@@ -43,13 +45,20 @@ def main() -> None:
     ap.add_argument("--targets", default=TARGETS, help=f"comma-separated (default {TARGETS})")
     ap.add_argument("--cases", default="*", help="a case pattern (default: all)")
     ap.add_argument("--report", action="store_true", help="also write the HTML report")
+    ap.add_argument("--warm", action="store_true",
+                    help="judge against an on-disk reference store (run --reference-cache) "
+                         "filled by an untimed run first: a second run of the same cases")
     args = ap.parse_args()
     cases = [e.case for e in find_entries([args.cases])]
-    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="renderconf-full-") as tmp:
         out = Path(tmp) / "run"
+        store = Path(tmp) / "store" if args.warm else None
         options = runner.RunOptions(targets=args.targets.split(","), out=out, jobs=args.jobs,
-                                    only_available=True, diagnose=False, argv=["benchmark"])
+                                    only_available=True, diagnose=False, argv=["benchmark"],
+                                    reference_store=store)
+        if args.warm:
+            runner.run(cases, replace(options, out=Path(tmp) / "prime"))
+        load = os.getloadavg()[0]
         start = time.perf_counter()
         the_run = runner.run(cases, options)
         run_s = time.perf_counter() - start
@@ -71,7 +80,8 @@ def main() -> None:
     busy = sum(parts.values()) / max(args.jobs, 1)
     overhead = max(0.0, wall - busy) / wall if wall else 0.0
     print(f"{len(cases)} cases Ã— {len(targets)} targets ({', '.join(targets)}), "
-          f"--jobs {args.jobs}, load average {load:.2f} at the start")
+          f"--jobs {args.jobs}, load average {load:.2f} at the start"
+          + (", references from a warm on-disk store" if args.warm else ""))
     print(f"  run           {run_s:7.1f} s" + (f"  + report {report_s:.1f} s" if args.report
                                                 else ""))
     print(f"  goal          {GOAL_S:7.1f} s  {'met' if wall <= GOAL_S else 'NOT met'}")

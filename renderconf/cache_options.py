@@ -1,5 +1,5 @@
-"""The reference cache's options, shared by the commands that judge frames (``grade``;
-``run`` may take the same): ``--reference-cache DIR`` and ``--no-reference-cache``
+"""The reference cache's options, shared by the commands that judge frames (``grade``,
+``run``): ``--reference-cache DIR`` and ``--no-reference-cache``
 (renderconf/running/reference_store.py, docs/grading.md "The reference cache")."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from typing import Any
 import click
 
 from renderconf.errors import UsageError
+from renderconf.running.results import make_folder
 
 #: Where a command keeps the cache by default, inside its output folder.
 DEFAULT_FOLDER = Path("_cache") / "reference"
@@ -34,12 +35,21 @@ def reference_cache_options(default_text: str) -> Callable[[Any], Any]:
 
 
 def reference_cache_folder(reference_cache: Path | None, no_reference_cache: bool,
-                           out: Path) -> Path | None:
+                           default: Path | None) -> Path | None:
     """The store's folder the options say: ``--reference-cache DIR``, none with
-    ``--no-reference-cache``, else ``OUT/_cache/reference``; both at once is a usage
-    error."""
+    ``--no-reference-cache``, else the command's ``default`` (grade:
+    ``OUT/_cache/reference``; run: None, in memory); both at once is a usage error. The
+    folder is made now, before any program runs, so that it is there to be hidden from
+    it; one that cannot be made is a usage error naming the option."""
     if no_reference_cache and reference_cache is not None:
         raise UsageError("--reference-cache and --no-reference-cache: give one of them")
     if no_reference_cache:
         return None
-    return reference_cache if reference_cache is not None else out / DEFAULT_FOLDER
+    folder = reference_cache if reference_cache is not None else default
+    if folder is not None:
+        try:
+            make_folder(folder)
+        except OSError as exc:
+            raise UsageError(f"--reference-cache {folder}: cannot make the folder "
+                             f"({exc.strerror or exc})") from None
+    return folder

@@ -22,6 +22,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from renderconf.cache_options import reference_cache_folder, reference_cache_options
 from renderconf.cli_options import CLUSTER_OPTION, AliasedOption, output_option
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_depth, write_image
@@ -490,12 +491,14 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
               show_default=True,
               help="Which cases get a page in the report: all, or those that did not pass "
                    "(the others are listed in the index, unlinked).")
+@reference_cache_options("none: the references are kept in memory for this run")
 @CONFIG_OPTION
 @verbosity_options
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
         out: Path, jobs: int, cluster: str | None, timeout_s: float,
         shaders: tuple[Path, Path] | None, diagnose: bool, baseline_path: Path | None,
-        fail_on_fixed: bool, pages: str, config: Path | None) -> None:
+        fail_on_fixed: bool, pages: str, reference_cache: Path | None,
+        no_reference_cache: bool, config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
 
     Every selected case (all of them when none is named) runs on every target; each frame
@@ -527,7 +530,9 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     the_baseline = expected.load_baseline(baseline_path) if baseline_path else None
     if shaders and targets_spec is None:
         targets_spec = "moderngl"
-    targets, target_options = _targets(targets_spec, config, hide=(out,))
+    store = reference_cache_folder(reference_cache, no_reference_cache, None)
+    targets, target_options = _targets(targets_spec, config,
+                                       hide=(out,) if store is None else (out, store))
     if shaders:
         if "moderngl" not in targets:
             raise UsageError("--shaders grades shaders on the moderngl target; add it to "
@@ -543,7 +548,8 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         options = runner.RunOptions(targets=targets, out=out, jobs=jobs, timeout_s=timeout_s,
                                     only_available=targets_spec is None,
                                     target_options=target_options, folder=folder,
-                                    diagnose=diagnose, cluster=cluster)
+                                    diagnose=diagnose, cluster=cluster,
+                                    reference_store=store)
         the_run, interrupted = _run_shown([e.case for e in entries], options)
         against = expected.apply_and_save(the_run, the_baseline, out / "results.json") \
             if the_baseline else None

@@ -17,7 +17,11 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from renderconf.cache_options import reference_cache_folder, reference_cache_options
+from renderconf.cache_options import (
+    DEFAULT_FOLDER,
+    reference_cache_folder,
+    reference_cache_options,
+)
 from renderconf.cli_options import output_option
 from renderconf.errors import UsageError
 from renderconf.model.case import CaseError
@@ -102,7 +106,8 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
 
     ctx = click.get_current_context()
     try:
-        store = reference_cache_folder(reference_cache, no_reference_cache, out)
+        store = reference_cache_folder(reference_cache, no_reference_cache,
+                                       out / DEFAULT_FOLDER)
         code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
                       jobs, timeout_s, build_timeout_s, pages,
                       extra={"reference_cache": store, "cluster": cluster},

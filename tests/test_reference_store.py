@@ -306,3 +306,58 @@ def test_a_program_under_test_cannot_see_the_reference_store(
     with pytest.raises(adapters.RenderError, match="status 6") as err:
         adapters.create("peek-seen", seen).render(case)
     assert "the reference's frame" in err.value.log
+
+
+def _renderconf_run(*args: str, cwd: Path) -> Any:
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "renderconf", "run", *args, "-q"],
+                          cwd=cwd, capture_output=True, text=True, timeout=600, check=False)
+
+
+def _verdicts(run_dir: Path) -> list[str]:
+    import json
+
+    document = json.loads((run_dir / "results.json").read_text())
+    return [r["verdict"] for r in document["results"]]
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_run_judges_against_the_store_it_is_given(tmp_path: Path, jobs: str) -> None:
+    """``run --reference-cache DIR`` keeps its references in DIR and a later run, in this
+    process or in pool processes, judges against what DIR holds: with every stored
+    frame's colours and intervals turned upside down (1 - x), the reference target's own
+    exact frame fails where it passed."""
+    store = tmp_path / "store"
+    case = "raster.fill_rule.fan"
+    first = _renderconf_run(case, "--targets", "reference", "-o", "a", "--reference-cache",
+                            str(store), cwd=tmp_path)
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert _verdicts(tmp_path / "a") == ["pass"]
+    entries = sorted(store.rglob("*.npz"))
+    assert entries, "the run stored no reference"
+    for entry in entries:
+        with np.load(entry) as z:
+            arrays = {k: z[k] for k in z.files}
+        for key in ("color", "lo", "hi"):
+            arrays[key] = 1.0 - arrays[key]
+        np.savez(entry, **arrays)
+    again = _renderconf_run(case, "--targets", "reference", "-o", "b", "--jobs", jobs,
+                            "--reference-cache", str(store), cwd=tmp_path)
+    assert again.returncode == 1, again.stdout + again.stderr
+    assert _verdicts(tmp_path / "b") == ["fail"]
+    # without the store the same case passes: the fail came from what the store held
+    plain = _renderconf_run(case, "--targets", "reference", "-o", "c", "--jobs", jobs,
+                            cwd=tmp_path)
+    assert plain.returncode == 0 and _verdicts(tmp_path / "c") == ["pass"]
+
+
+def test_a_reference_cache_that_cannot_be_made_is_a_usage_error(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("x")
+    done = _renderconf_run("raster.fill_rule.fan", "--targets", "reference", "-o", "a",
+                           "--reference-cache", str(tmp_path / "file" / "store"),
+                           cwd=tmp_path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert f"--reference-cache {tmp_path / 'file' / 'store'}: cannot make the folder" \
+        in done.stderr

@@ -20,7 +20,6 @@ import contextlib
 import datetime as _dt
 import json
 import shutil
-import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -335,7 +334,8 @@ def _grade_folders(chosen: Sequence[Path], folders: Sequence[Path], cases: Seque
     from renderconf.running import distribute
     here = options.jobs <= 1 and options.cluster is None
     if here and references is None:
-        references = reference_cache(options.reference_cache)
+        from renderconf.running.references import shared_cache
+        references = shared_cache(options.reference_cache)
     scores: dict[str, SubmissionScore] = {}
     with distribute.open_pool(options.jobs, options.cluster) as pool:
         futures: dict[Any, Path] = {}
@@ -381,24 +381,6 @@ def _score_of(future: Any, folder: Path, cases: Sequence[Case], hidden: Sequence
     return _zero_score(load_submission(folder), cases, hidden, rubric, options, trace, 0.0)
 
 
-#: This process's reference caches, by the folder of the store behind them (None: none),
-#: kept across the submissions a worker process grades.
-_CACHES: dict[Path | None, Any] = {}
-_CACHES_LOCK = threading.Lock()
-
-
-def reference_cache(folder: Path | None) -> Any:
-    """A reference cache (:class:`renderconf.running.references.ReferenceCache`) over the
-    on-disk store in ``folder`` (None: in memory only), one per process and folder."""
-    from renderconf.running.reference_store import ReferenceStore
-    from renderconf.running.references import ReferenceCache
-    key = Path(folder).resolve() if folder is not None else None
-    with _CACHES_LOCK:
-        if key not in _CACHES:
-            _CACHES[key] = ReferenceCache(ReferenceStore(key) if key is not None else None)
-        return _CACHES[key]
-
-
 def grade_folder(folder: Path, cases: Sequence[Case], hidden: Sequence[Case],
                  rubric: Rubric, options: GradeOptions, references: Any = None,
                  progress: Progress | None = None) -> SubmissionScore:
@@ -406,7 +388,8 @@ def grade_folder(folder: Path, cases: Sequence[Case], hidden: Sequence[Case],
     the grader fails on it); ``references`` by default this process's cache over
     ``options.reference_cache``. A task of its own: everything it takes is picklable."""
     if references is None:
-        references = reference_cache(options.reference_cache)
+        from renderconf.running.references import shared_cache
+        references = shared_cache(options.reference_cache)
     return _grade_or_zero(load_submission(folder), cases, hidden, rubric, options,
                           references, progress)
 

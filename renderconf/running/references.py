@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from renderconf import judge
@@ -20,7 +21,7 @@ from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
 
 from .reference_store import ReferenceStore
 
-__all__ = ["ReferenceCache", "judged"]
+__all__ = ["ReferenceCache", "judged", "shared_cache"]
 
 
 class ReferenceCache:
@@ -91,3 +92,20 @@ def judged(case: Case, frame: Frame, caps: Capabilities, references: ReferenceCa
     expectation = references.statistical(case) \
         if judge.needs_expectation(case, caps, frame) else None
     return judge.judge(case, frame, caps, references.expected(case, caps), expectation)
+
+
+#: This process's reference caches, by the folder of the store behind them (None: in
+#: memory only), kept across the runs and submissions a worker process serves.
+_SHARED: dict[Path | None, ReferenceCache] = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_cache(folder: Path | str | None) -> ReferenceCache:
+    """This process's reference cache over the on-disk store in ``folder`` (None: in
+    memory only): one per process and folder, so that a pool process renders each
+    reference once for every task it is given."""
+    key = Path(folder).resolve() if folder is not None else None
+    with _SHARED_LOCK:
+        if key not in _SHARED:
+            _SHARED[key] = ReferenceCache(ReferenceStore(key) if key is not None else None)
+        return _SHARED[key]

@@ -61,7 +61,7 @@ from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
 from renderconf.running import distribute
 from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
-from renderconf.running.references import ReferenceCache, judged
+from renderconf.running.references import ReferenceCache, judged, shared_cache
 from renderconf.running.results import (
     ARRAY_SUFFIX,
     FILE_MODE,
@@ -206,6 +206,7 @@ class TargetProcess:
         self._log: Path | None = None
         self._starts = 0
         self._kill_lock = threading.Lock()
+        self._stop_sent: Connection | None = None  # the pipe "stop" was sent on
 
     def _spawn(self) -> Connection:
         """Make the log file and the scratch folder and start the worker process."""
@@ -330,11 +331,23 @@ class TargetProcess:
             if proc is not None and proc.is_alive():
                 proc.kill()
 
-    def close(self) -> None:
-        if self._conn is not None and self._proc is not None and self._proc.is_alive():
+    def stop(self) -> None:
+        """Ask the worker to end, without waiting: it closes its renderer and exits.
+        Stopping several workers first and then closing them waits for the slowest, not
+        for their sum (:func:`close_all`)."""
+        conn, proc = self._conn, self._proc
+        if conn is not None and proc is not None and proc.is_alive() and \
+                self._stop_sent is not conn:
+            self._stop_sent = conn
             with contextlib.suppress(OSError, BrokenPipeError):
-                self._conn.send(("stop",))
-            self._proc.join(5)
+                conn.send(("stop",))
+
+    def close(self) -> None:
+        """Stop the worker, wait for it a few seconds, then kill what is left."""
+        self.stop()
+        proc = self._proc
+        if proc is not None and proc.is_alive():
+            proc.join(5)
         self._kill()
         if self._own_logs:
             shutil.rmtree(self.log_dir, ignore_errors=True)
@@ -592,6 +605,10 @@ class RunOptions:
     #: reference frames to judge against, shared with other runs (e.g. grading many
     #: submissions on the same cases); a new cache for this run when None
     references: ReferenceCache | None = None
+    #: the folder of an on-disk reference store (renderconf/running/reference_store.py)
+    #: that this run's references (and its pool processes') are kept in and read from,
+    #: shared with other runs; None: in memory, for this run only
+    reference_store: Path | None = None
     #: ``out``, claimed already by the caller, who holds it for longer than the run (the
     #: command line writes the report into it afterwards); claimed by the run when None
     folder: RunFolder | None = None
@@ -870,10 +887,17 @@ def _start_together(procs: list[TargetProcess]) -> None:
         raise raised[0]
 
 
+def close_all(procs: Iterable[TargetProcess]) -> None:
+    """Close target workers: every one asked to stop first, then each waited for."""
+    procs = list(procs)
+    for proc in procs:
+        proc.stop()
+    for proc in procs:
+        proc.close()
+
+
 def _close(pools: Pools) -> None:
-    for pool in pools:
-        for proc in pool.values():
-            proc.close()
+    close_all(proc for pool in pools for proc in pool.values())
 
 
 def _finish(the_run: Run, cases: list[Case], targets: list[str], crashed: list[str]) -> None:
@@ -887,6 +911,14 @@ def _finish(the_run: Run, cases: list[Case], targets: list[str], crashed: list[s
     the_run.meta["finished"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
+def _references(store: Path | None) -> ReferenceCache:
+    """A run's own reference cache, over the on-disk store in ``store`` where one is
+    named (:class:`~renderconf.running.reference_store.ReferenceStore`)."""
+    from renderconf.running.reference_store import ReferenceStore
+
+    return ReferenceCache(ReferenceStore(store) if store is not None else None)
+
+
 def _run(cases: list[Case], options: RunOptions,
          progress: Callable[[Result], None] | None) -> Run:
     if options.jobs > 1 or options.cluster is not None:  # in a pool (docs/scale.md)
@@ -898,7 +930,7 @@ def _run(cases: list[Case], options: RunOptions,
     if options.ready is not None:
         options.ready(list(options.targets))
     references = options.references if options.references is not None \
-        else ReferenceCache()
+        else _references(options.reference_store)
     lock = threading.Lock()
     results_path = out / "results.json"
     journal = Journal(out / JOURNAL, the_run.meta, [c.id for c in cases], options.targets)
@@ -1006,6 +1038,8 @@ class Shard:
     log_dir: str | None
     #: where the arrays are saved; None: they are sent back with the results
     run_dir: str | None
+    #: the on-disk reference store's folder, where the pool process can reach it
+    reference_store: str | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -1014,7 +1048,6 @@ class Shard:
 
 _kept: collections.OrderedDict[tuple[Any, ...], TargetProcess] = collections.OrderedDict()
 _kept_lock = threading.Lock()
-_references = ReferenceCache()
 _closer_registered = False
 
 
@@ -1023,8 +1056,7 @@ def _close_kept() -> None:
     with _kept_lock:
         procs = list(_kept.values())
         _kept.clear()
-    for proc in procs:
-        proc.close()
+    close_all(procs)
 
 
 def _register_closer() -> None:
@@ -1079,7 +1111,8 @@ def run_shard(shard: Shard) -> list[tuple[Result, Arrays]]:
     procs = _process_targets(shard)
     out: list[tuple[Result, Arrays]] = []
     for name in shard.targets:
-        result, arrays = evaluated(shard.case, procs[name], _references)
+        result, arrays = evaluated(shard.case, procs[name],
+                                   shared_cache(shard.reference_store))
         if shard.run_dir is not None:
             result, arrays = saved(result, arrays, Path(shard.run_dir), shard.case), {}
         out.append((result, arrays))
@@ -1110,7 +1143,8 @@ def _shard(options: RunOptions, case: Case, targets: tuple[str, ...]) -> Shard:
                  {t: options.target_options[t] for t in targets
                   if t in options.target_options},
                  str(options.out / "logs") if here else None,
-                 str(options.out) if here else None)
+                 str(options.out) if here else None,
+                 str(options.reference_store) if here and options.reference_store else None)
 
 
 def _resources(shard: Shard) -> dict[str, float]:
