@@ -20,12 +20,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from test_runner import _badtargets_importable, load_cases  # the gated target importable
 
 from renderconf.errors import UsageError
-from renderconf.model.case import Case
-from renderconf.model.library import find_entries
 from renderconf.running import distribute, runner
 from renderconf.running.results import JOURNAL, Run, load_array, load_run
+
+__all__ = ["_badtargets_importable"]  # an autouse fixture, used by being here
 
 distributed = pytest.importorskip("distributed")
 
@@ -38,22 +39,6 @@ GATED = "gated_targets:Gated"
 #: generous: a loaded 2-core machine starts a Dask worker in tens of seconds
 START_TIMEOUT_S = 240.0
 RUN_TIMEOUT_S = 400.0
-
-
-def load_cases(ids: list[str]) -> list[Case]:
-    by_id = {e.id: e.case for e in find_entries(ids)}
-    return [by_id[i] for i in ids]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _tests_importable() -> Iterator[None]:
-    """Spawned processes inherit sys.path: the gated target must be importable there."""
-    added = str(TESTS) not in sys.path
-    if added:
-        sys.path.insert(0, str(TESTS))
-    yield
-    if added:
-        sys.path.remove(str(TESTS))
 
 
 def _options(out: Path, targets: list[str] = TARGETS, **kw: Any) -> runner.RunOptions:
