@@ -23,16 +23,16 @@ from rich.table import Table
 from rich.text import Text
 
 from renderconf.cache_options import reference_cache_folder, reference_cache_options
+from renderconf.cli_errors import user_errors
 from renderconf.cli_options import CLUSTER_OPTION, AliasedOption, output_option
 from renderconf.errors import UsageError
 from renderconf.imageio import FORMATS, write_depth, write_image
-from renderconf.model.case import STAGES, Case, CaseError
-from renderconf.model.library import Entry, LibraryError, find_entries
+from renderconf.model.case import STAGES, Case
+from renderconf.model.library import Entry, find_entries
 from renderconf.progress import QUIET, VERBOSE, Progress, verbosity, verbosity_options
 from renderconf.running import renderers
 from renderconf.text import json_text, printable
 
-EXIT_USAGE = 2
 EXIT_RENDER_FAILED = 1
 
 
@@ -40,14 +40,8 @@ class _Group(click.Group):
     """A click group that turns the errors a user can fix into a message and exit status 2."""
 
     def invoke(self, ctx: click.Context) -> Any:
-        try:
+        with user_errors(ctx):
             return super().invoke(ctx)
-        except (CaseError, LibraryError) as exc:
-            click.echo(printable(exc), err=True)  # one "file: key: expected" line per problem
-            ctx.exit(EXIT_USAGE)
-        except UsageError as exc:
-            click.echo(printable(f"Error: {exc}"), err=True)
-            ctx.exit(EXIT_USAGE)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import click
 
+from renderconf.cli_errors import user_errors
 from renderconf.errors import UsageError
 from renderconf.progress import verbosity_options
 from renderconf.text import json_text, printable
@@ -21,19 +22,15 @@ from renderconf.text import json_text, printable
 if TYPE_CHECKING:
     from renderconf.running.baseline import RunDiff
 
-EXIT_USAGE = 2
 EXIT_REGRESSED = 1
 
 
 def _guarded(work: Callable[[], int]) -> None:
-    """Run ``work`` and exit with its status; a :class:`UsageError` is a message and 2."""
-    ctx = click.get_current_context()
-    try:
+    """Run ``work`` and exit with its status; a user's error is its message and 2
+    (:func:`~renderconf.cli_errors.user_errors`)."""
+    with user_errors():
         code = work()
-    except UsageError as exc:
-        click.echo(f"Error: {printable(exc)}", err=True)
-        ctx.exit(EXIT_USAGE)
-    ctx.exit(code)
+    click.get_current_context().exit(code)
 
 
 @click.command("diff", context_settings={"help_option_names": ["-h", "--help"]})

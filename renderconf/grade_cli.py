@@ -22,13 +22,12 @@ from renderconf.cache_options import (
     reference_cache_folder,
     reference_cache_options,
 )
+from renderconf.cli_errors import user_errors
 from renderconf.cli_options import output_option
 from renderconf.errors import UsageError
-from renderconf.model.case import CaseError
 from renderconf.progress import Progress, verbosity_options
 from renderconf.text import printable
 
-EXIT_USAGE = 2
 #: the grader itself failed on some submission (a bug, not a student's doing)
 EXIT_GRADER_FAILED = 1
 
@@ -102,23 +101,14 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
       renderconf grade submissions/ --rubric rubric.toml --hidden-cases hidden/ -o grades
       renderconf grade submissions/ --rubric rubric.toml -o grades --only alice
     """
-    from renderconf.model.library import LibraryError
-
-    ctx = click.get_current_context()
-    try:
+    with user_errors():
         store = reference_cache_folder(reference_cache, no_reference_cache,
                                        out / DEFAULT_FOLDER)
         code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
                       jobs, timeout_s, build_timeout_s, pages,
                       extra={"reference_cache": store, "cluster": cluster},
                       only=list(only))
-    except (CaseError, LibraryError) as exc:
-        click.echo(printable(exc), err=True)
-        ctx.exit(EXIT_USAGE)
-    except UsageError as exc:
-        click.echo(f"Error: {printable(exc)}", err=True)
-        ctx.exit(EXIT_USAGE)
-    ctx.exit(code)
+    click.get_current_context().exit(code)
 
 
 def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
