@@ -111,6 +111,16 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
     click.get_current_context().exit(code)
 
 
+def _absolute(options: Any) -> Any:
+    """``options`` (:class:`~renderconf.grading.GradeOptions`) with every folder absolute."""
+    from dataclasses import replace
+
+    cache = options.reference_cache
+    return replace(options, out=options.out.resolve(),
+                   hide=[Path(h).resolve() for h in options.hide],
+                   reference_cache=Path(cache).resolve() if cache is not None else None)
+
+
 def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
            patterns: list[str], out: Path, jobs: int, timeout_s: float,
            build_timeout_s: float, pages: str = "failing",
@@ -165,6 +175,9 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
             shown.note(f"{score.name}: {grading.points_text(score.score)} / "
                        f"{grading.points_text(score.max_score)}")
 
+        if options.cluster is not None:  # a worker elsewhere resolves relative paths
+            options = _absolute(options)  # against its own folder: send absolute ones
+            folders = [f.resolve() for f in folders]
         scores = grading.grade_all(folders, cases, hidden, rubric, options, progress=step,
                                    done=done, only=only or ())
     if only:

@@ -324,3 +324,27 @@ def test_resources_say_what_each_kind_of_target_needs() -> None:
     assert set(adapters.RESOURCES) <= set(adapters.TARGETS)
     assert {r for rs in adapters.RESOURCES.values() for r in rs} | {
         adapters.EXTERNAL_RESOURCE} == set(distribute.ALL_RESOURCES)
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _die() -> None:
+    os.kill(os.getpid(), signal.SIGKILL)  # the worker process dies, as under the OOM killer
+
+
+def test_a_task_that_kills_its_worker_uses_up_only_its_own_tries() -> None:
+    """A task that kills its worker process every time breaks Python's process pool
+    LOCAL_RETRIES + 1 times. Only it ends as WorkerLost: the tasks waiting behind it (one
+    slot: they wait while it runs) are not handed to a pool that will break, so they lose
+    no try and all finish."""
+    pool = distribute.ProcessPool(1)
+    try:
+        doomed = pool.submit(_die)
+        others = [pool.submit(_square, x) for x in range(4)]
+        with pytest.raises(distribute.WorkerLost):
+            doomed.result(timeout=RUN_TIMEOUT_S)
+        assert [f.result(timeout=RUN_TIMEOUT_S) for f in others] == [x * x for x in range(4)]
+    finally:
+        pool.shutdown(kill=True)

@@ -122,3 +122,19 @@ def test_no_reference_cache_writes_none(tmp_path: Path, regraded: dict) -> None:
     assert res.exit_code == 0, res.output + repr(res.exception)
     assert (tmp_path / "o" / "gradebook.csv").is_file()
     assert not (tmp_path / "o" / "_cache").exists()
+
+
+@pytest.mark.parametrize("kind", ["bwrap", "unshare", "none"])
+def test_the_store_is_used_only_where_bubblewrap_hides_it(monkeypatch: pytest.MonkeyPatch,
+                                                           tmp_path: Path, kind: str) -> None:
+    """Under a box weaker than bubblewrap a program can read the files of the grader's
+    user: the store would show it the expected frames and take frames it planted, so
+    grading keeps the references in memory instead."""
+    from renderconf.grading import grade as grade_module
+    from renderconf.running import sandbox
+
+    weak = sandbox.Isolation(kind, "as probed", False, "rlimit", "rlimit")
+    monkeypatch.setattr(sandbox, "isolation", lambda: weak)
+    options = grade_module.GradeOptions(out=tmp_path, reference_cache=tmp_path / "store")
+    kept = grade_module._store_if_hidden(options).reference_cache
+    assert kept == (tmp_path / "store" if kind == "bwrap" else None)

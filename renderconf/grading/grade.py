@@ -272,6 +272,7 @@ def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequen
         raise UsageError("no case to grade")
     folders = [Path(f) for f in submissions]
     chosen = _chosen(folders, only)
+    options = _store_if_hidden(options)
     options.out.mkdir(parents=True, exist_ok=True)
     if options.reference_cache is not None:  # there before any program runs: hidden
         Path(options.reference_cache).mkdir(parents=True, exist_ok=True)
@@ -282,6 +283,19 @@ def grade_all(submissions: Sequence[Path], cases: Sequence[Case], hidden: Sequen
     scores = [graded[f.name] if f.name in graded else kept[f.name] for f in folders]
     write_gradebook(scores, options.out / GRADEBOOK)
     return scores
+
+
+def _store_if_hidden(options: GradeOptions) -> GradeOptions:
+    """``options``, without the on-disk reference store where a program could reach it:
+    only bubblewrap hides a folder from the programs (docs/security.md); under a weaker
+    box a program could read the expected frames there, or plant frames that later
+    gradings, in a stronger box, would be judged against. The references are then kept
+    in memory for this grading alone."""
+    from renderconf.running import sandbox
+
+    if options.reference_cache is None or sandbox.isolation().kind == "bwrap":
+        return options
+    return replace(options, reference_cache=None)
 
 
 def _chosen(folders: Sequence[Path], only: Sequence[str]) -> list[Path]:
@@ -351,8 +365,9 @@ def _grade_folders(chosen: Sequence[Path], folders: Sequence[Path], cases: Seque
             futures[future] = folder
         try:
             for future in cf.as_completed(futures):
-                score = _score_of(future, futures[future], cases, hidden, rubric, options)
-                scores[score.name] = score
+                folder = futures[future]
+                score = _score_of(future, folder, cases, hidden, rubric, options)
+                scores[folder.name] = score  # by the folder sent, not the name sent back
                 if done is not None:
                     done(score)
         except KeyboardInterrupt:

@@ -100,12 +100,16 @@ class DaskPool:
         inner = self.client.submit(fn, *args, resources=wanted or None, pure=False)
 
         def done(f: Any) -> None:
-            if f.status == "finished":
-                outer.set_result(f.result())
-            elif f.status == "cancelled":
-                outer.set_exception(cf.CancelledError(f"task {f.key} was cancelled"))
-            else:
-                outer.set_exception(f.exception())
+            try:  # whatever fetching the outcome raises is the task's outcome, never a hang
+                if f.status == "finished":
+                    outer.set_result(f.result())
+                elif f.status == "cancelled":
+                    outer.set_exception(cf.CancelledError(f"task {f.key} was cancelled"))
+                else:
+                    outer.set_exception(f.exception())
+            except BaseException as exc:
+                if not outer.done():
+                    outer.set_exception(exc)
 
         inner.add_done_callback(done)
         return outer

@@ -15,6 +15,7 @@ be a daemonic process (docs/scale.md, "Workers"): a ``LocalCluster`` is started 
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import contextlib
 import multiprocessing as mp
@@ -139,15 +140,22 @@ class ThreadPool:
 
 class ProcessPool:
     """``jobs`` worker processes of this machine (spawned, SIGINT left to this process),
-    which offer every resource. A worker process that dies breaks Python's pool for every
-    task then running: the pool is started anew and those tasks run again, up to
-    :data:`LOCAL_RETRIES` times each; finished tasks are never run again."""
+    which offer every resource. At most ``jobs`` tasks are handed to Python's pool at a
+    time, the rest wait here: a worker process that dies breaks that pool for every task
+    it holds, so only the tasks then running are affected. The pool is started anew and
+    those tasks run again, up to :data:`LOCAL_RETRIES` times each; finished tasks are
+    never run again, and a task that kills its worker cannot use up the tries of tasks
+    still waiting."""
 
     def __init__(self, jobs: int) -> None:
         self.slots = jobs
         self._lock = threading.Lock()
         self._executor = self._new()
         self._closed = False
+        #: tasks waiting for a slot: (outcome, function, arguments, tries so far)
+        self._waiting: collections.deque[tuple[cf.Future[Any], Callable[..., Any],
+                                               tuple[Any, ...], int]] = collections.deque()
+        self._running = 0
 
     def _new(self) -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(self.slots, mp_context=mp.get_context("spawn"),
@@ -156,14 +164,27 @@ class ProcessPool:
     def submit(self, fn: Callable[..., T], /, *args: Any,
                resources: Mapping[str, float] | None = None) -> cf.Future[T]:
         outer: cf.Future[T] = cf.Future()
-        self._attempt(outer, fn, args, 0)
+        with self._lock:
+            self._waiting.append((outer, fn, args, 0))
+        self._pump()
         return outer
+
+    def _pump(self) -> None:
+        """Hand waiting tasks to Python's pool while a slot is free."""
+        while True:
+            with self._lock:
+                if self._closed or not self._waiting or self._running >= self.slots:
+                    return
+                task = self._waiting.popleft()
+                self._running += 1
+            self._attempt(*task)
 
     def _attempt(self, outer: cf.Future[Any], fn: Callable[..., Any], args: tuple[Any, ...],
                  tries: int) -> None:
         """Submit ``fn(*args)`` to the current executor; its outcome into ``outer``."""
         with self._lock:
             if self._closed:
+                self._running -= 1
                 outer.set_exception(cf.CancelledError("the pool was shut down"))
                 return
             executor = self._executor
@@ -175,6 +196,8 @@ class ProcessPool:
                 inner.set_exception(exc)
 
         def done(f: cf.Future[Any]) -> None:
+            with self._lock:
+                self._running -= 1
             if f.cancelled():
                 outer.cancel() or outer.set_exception(cf.CancelledError())
                 return
@@ -182,7 +205,9 @@ class ProcessPool:
             if isinstance(exc, cf.process.BrokenProcessPool) and not self._closed:
                 if tries < LOCAL_RETRIES:
                     self._renew(executor)
-                    self._attempt(outer, fn, args, tries + 1)
+                    with self._lock:  # first in line: it was running
+                        self._waiting.appendleft((outer, fn, args, tries + 1))
+                    self._pump()
                     return
                 exc = WorkerLost(f"its worker process died while running it ({tries + 1} "
                                  f"tries; {exc})")
@@ -190,6 +215,7 @@ class ProcessPool:
                 outer.set_exception(exc)
             else:
                 outer.set_result(f.result())
+            self._pump()
 
         inner.add_done_callback(done)
 
@@ -207,6 +233,9 @@ class ProcessPool:
         with self._lock:
             self._closed = True
             executor = self._executor
+            waiting, self._waiting = list(self._waiting), collections.deque()
+        for outer, *_ in waiting:
+            outer.cancel() or outer.set_exception(cf.CancelledError("the pool was shut down"))
         if kill:  # the processes first: shutting down forgets them (Python 3.11)
             for proc in list((getattr(executor, "_processes", None) or {}).values()):
                 with contextlib.suppress(OSError, ValueError, AttributeError):

@@ -60,7 +60,11 @@ def _package_folder(name: str) -> Path:
 
 #: The packages whose source is part of every key: the reference pipeline and the
 #: expectation made from it.
-CODE_PACKAGES: tuple[str, ...] = ("renderconf.reference_impl", "renderconf.expectation")
+CODE_PACKAGES: tuple[str, ...] = ("renderconf.reference_impl", "renderconf.expectation",
+                                  "renderconf.model")
+#: The libraries whose versions are part of every key: the arithmetic (NumPy) and the
+#: mesh reader (trimesh) the reference's frames depend on.
+CODE_LIBRARIES: tuple[str, ...] = ("numpy", "trimesh")
 #: The kinds of value a store holds, by the name its files give them.
 KINDS: dict[str, type] = {"reference-frame": ReferenceFrame, "expectation": Expectation}
 META = "__meta__"
@@ -68,13 +72,16 @@ T = TypeVar("T")
 
 
 def reference_code_hash() -> str:
-    """SHA-256 of renderconf's version and of every ``.py`` file of the packages
-    :data:`CODE_PACKAGES` (its path relative to its package and its bytes, in sorted
-    order): what changes whenever the reference could render differently. Read afresh
-    each call (a few milliseconds; a store reads it once)."""
+    """SHA-256 of renderconf's version, the versions of :data:`CODE_LIBRARIES`, and every
+    ``.py`` file of the packages :data:`CODE_PACKAGES` (its path relative to its package
+    and its bytes, in sorted order): what changes whenever the reference could render
+    differently. Read afresh each call (a few milliseconds; a store reads it once)."""
+    from importlib.metadata import version
+
     from renderconf import __version__
 
-    return _code_hash(tuple(_package_folder(p) for p in CODE_PACKAGES), __version__)
+    versions = ";".join([__version__, *(f"{lib}={version(lib)}" for lib in CODE_LIBRARIES)])
+    return _code_hash(tuple(_package_folder(p) for p in CODE_PACKAGES), versions)
 
 
 def _code_hash(folders: tuple[Path, ...], version: str) -> str:
