@@ -527,6 +527,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     store = reference_cache_folder(reference_cache, no_reference_cache, None)
     targets, target_options = _targets(targets_spec, config,
                                        hide=(out,) if store is None else (out, store))
+    store = _store_if_hidden(store, targets, target_options)
     if shaders:
         if "moderngl" not in targets:
             raise UsageError("--shaders grades shaders on the moderngl target; add it to "
@@ -573,6 +574,24 @@ def _baseline_summary(against: Any, path: str) -> None:
         click.echo(printable(line))
     for line in expected.stale_lines(against, path):
         click.echo(printable(line), err=True)
+
+
+def _store_if_hidden(store: Path | None, targets: list[str],
+                     target_options: dict[str, dict[str, Any]]) -> Path | None:
+    """``store``, unless a target is an external program and the box cannot hide the
+    store from it (:func:`renderconf.running.sandbox.hides_folders`): the program could
+    read the expected frames there, or plant frames later runs would be judged against.
+    Said on stderr when it is left unused."""
+    from renderconf.running import distribute, sandbox
+
+    programs = [t for t in targets
+                if "sandbox" in distribute.resources_for(t, target_options.get(t))]
+    if store is None or not programs or sandbox.hides_folders():
+        return store
+    click.echo(printable(f"--reference-cache {store}: not used: {programs[0]} is a program "
+                         "and the box here cannot hide the folder from it (no bubblewrap); "
+                         "the references are kept in memory"), err=True)
+    return None
 
 
 def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:

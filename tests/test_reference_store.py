@@ -361,3 +361,21 @@ def test_a_reference_cache_that_cannot_be_made_is_a_usage_error(tmp_path: Path) 
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert f"--reference-cache {tmp_path / 'file' / 'store'}: cannot make the folder" \
         in done.stderr
+
+
+@pytest.mark.parametrize("kind", ["bwrap", "unshare", "none"])
+def test_run_keeps_the_store_from_programs_a_weak_box_cannot_hide_it_from(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path, kind: str) -> None:
+    """``run --reference-cache`` with an external program among the targets uses the
+    store only where bubblewrap hides it; built-in targets run no program and keep it."""
+    from renderconf import cli
+
+    probed = sandbox.Isolation(kind, "as probed", False, "rlimit", "rlimit")
+    monkeypatch.setattr(sandbox, "isolation", lambda: probed)
+    store = tmp_path / "store"
+    program = "external:./renderer {job}"
+    assert cli._store_if_hidden(store, ["reference", "moderngl"], {}) == store
+    assert cli._store_if_hidden(store, ["reference", program], {}) == \
+        (store if kind == "bwrap" else None)
+    assert cli._store_if_hidden(store, ["minirast"], {"minirast": {"command": "x"}}) == \
+        (store if kind == "bwrap" else None)

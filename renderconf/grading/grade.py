@@ -293,7 +293,7 @@ def _store_if_hidden(options: GradeOptions) -> GradeOptions:
     in memory for this grading alone."""
     from renderconf.running import sandbox
 
-    if options.reference_cache is None or sandbox.isolation().kind == "bwrap":
+    if options.reference_cache is None or sandbox.hides_folders():
         return options
     return replace(options, reference_cache=None)
 

@@ -673,6 +673,13 @@ def isolation() -> Isolation:
     return Isolation(kind, _describe(kind, own_uid, tree, disk), own_uid, tree, disk)
 
 
+def hides_folders() -> bool:
+    """Whether a box hides the grader's folders from its program (the output, the
+    reference store): only bubblewrap's does. Under a weaker box a program can read, and
+    where it runs as renderconf's user write, whatever renderconf's user can."""
+    return isolation().kind == "bwrap"
+
+
 _BOX_WORDS = {
     "bwrap": "bubblewrap: only system folders (read-only), its own files (read-only) and "
              "its job directory (writable) visible; no network, no host sockets; new PID "
