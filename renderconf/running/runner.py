@@ -822,32 +822,30 @@ def run(cases: Iterable[Case], options: RunOptions,
         return _run(cases, replace(options, folder=folder), progress)
 
 
-Pools = list[dict[str, TargetProcess]]
+Targets = dict[str, TargetProcess]
 
 
-def _start(options: RunOptions) -> tuple[Pools, RunOptions, dict[str, str]]:
-    """The targets' worker pools, one per job, the first started; with
-    ``only_available``, the targets unavailable here are left out (the options say which
-    remain) and returned with why. A Ctrl-C while they start closes them and saves an
-    empty run (not an earlier run's file) before it propagates."""
-    pools = [{t: TargetProcess(t, options.timeout_s, options.out / "logs",
-                               options.target_options.get(t)) for t in options.targets}
-             for _ in range(max(1, options.jobs))]
+def _start(options: RunOptions) -> tuple[Targets, RunOptions, dict[str, str]]:
+    """The targets' worker processes, started; with ``only_available``, the targets
+    unavailable here are left out (the options say which remain) and returned with why.
+    A Ctrl-C while they start closes them and saves an empty run (not an earlier run's
+    file) before it propagates."""
+    pool = {t: TargetProcess(t, options.timeout_s, options.out / "logs",
+                             options.target_options.get(t)) for t in options.targets}
     try:
-        _start_together(list(pools[0].values()))
+        _start_together(list(pool.values()))
     except KeyboardInterrupt:
-        _close(pools)
-        Run({**run_metadata(pools[0], options.argv), "interrupted": True}).save(
+        close_all(pool.values())
+        Run({**run_metadata(pool, options.argv), "interrupted": True}).save(
             options.out / "results.json")
         raise
     skipped: dict[str, str] = {}
     if options.only_available:
-        skipped = {t: p.why for t, p in pools[0].items() if not p.available}
+        skipped = {t: p.why for t, p in pool.items() if not p.available}
         options = replace(options, targets=[t for t in options.targets if t not in skipped])
-        for pool in pools:
-            for t in skipped:
-                pool.pop(t).close()
-    return pools, options, skipped
+        for t in skipped:
+            pool.pop(t).close()
+    return pool, options, skipped
 
 
 def _join(threads: list[threading.Thread]) -> None:
@@ -896,10 +894,6 @@ def close_all(procs: Iterable[TargetProcess]) -> None:
         proc.close()
 
 
-def _close(pools: Pools) -> None:
-    close_all(proc for pool in pools for proc in pool.values())
-
-
 def _finish(the_run: Run, cases: list[Case], targets: list[str], crashed: list[str]) -> None:
     """Complete the run (every case × target a result, unless it was interrupted), sort its
     results by case then target, and stamp its end."""
@@ -924,8 +918,8 @@ def _run(cases: list[Case], options: RunOptions,
     if options.jobs > 1 or options.cluster is not None:  # in a pool (docs/scale.md)
         return run_pooled(cases, options, progress)
     out = options.out
-    pools, options, skipped = _start(options)
-    the_run = Run(run_metadata(pools[0], options.argv))
+    pool, options, skipped = _start(options)
+    the_run = Run(run_metadata(pool, options.argv))
     the_run.meta["unavailable_targets"] = skipped
     if options.ready is not None:
         options.ready(list(options.targets))
@@ -934,18 +928,11 @@ def _run(cases: list[Case], options: RunOptions,
     lock = threading.Lock()
     results_path = out / "results.json"
     journal = Journal(out / JOURNAL, the_run.meta, [c.id for c in cases], options.targets)
-    todo = list(range(len(cases)))
-    todo_lock = threading.Lock()
     stop = threading.Event()
-    crashed: list[str] = []  # why a job stopped before its cases were done
+    crashed: list[str] = []  # why the run stopped before its cases were done
 
-    def work(pool: dict[str, TargetProcess]) -> None:
-        while not stop.is_set():
-            with todo_lock:
-                if not todo:
-                    return
-                i = todo.pop(0)
-            case = cases[i]
+    def work() -> None:
+        for case in cases:
             for name in options.targets:
                 if stop.is_set():
                     return
@@ -960,32 +947,32 @@ def _run(cases: list[Case], options: RunOptions,
                 if progress is not None:
                     progress(result)
 
-    def worker(pool: dict[str, TargetProcess]) -> None:
+    def worker() -> None:
         try:
-            work(pool)
-        except BaseException as exc:  # its cases get error results, saying this
+            work()
+        except BaseException as exc:  # the cases left get error results, saying this
             crashed.append(f"{type(exc).__name__}: {exc}")
 
-    threads = [threading.Thread(target=worker, args=(pool,), daemon=True) for pool in pools]
+    # the cases run in a thread of their own, so that a Ctrl-C reaches this one at once
+    thread = threading.Thread(target=worker, daemon=True)
     ended = False
     try:
-        for th in threads:
-            th.start()
-        _join(threads)
+        thread.start()
+        _join([thread])
         ended = True
     except KeyboardInterrupt:
         stop.set()
         the_run.meta["interrupted"] = True
         raise
     finally:
-        _close(pools)
+        close_all(pool.values())
         with lock:
             journal.close()
             _finish(the_run, cases, options.targets, crashed)
             if not (ended and options.diagnose):  # else written once diagnosis is done
                 the_run.save(results_path)
     if options.diagnose:
-        diagnose_run(the_run, cases, {t: p.capabilities for t, p in pools[0].items()},
+        diagnose_run(the_run, cases, {t: p.capabilities for t, p in pool.items()},
                      references, options)
     return the_run
 
@@ -1165,8 +1152,8 @@ def _probe(pool: distribute.Pool, options: RunOptions, groups: list[tuple[str, .
     """Each group's targets started on a worker, and how they started; a group whose
     task failed (no worker offers its resources, a daemonic worker) is unavailable, with
     that reason."""
-    futures = {pool.submit(probe_targets, _shard(options, cases[0], g),
-                           resources=_resources(_shard(options, cases[0], g))): g
+    shards = {g: _shard(options, cases[0], g) for g in groups}
+    futures = {pool.submit(probe_targets, shards[g], resources=_resources(shards[g])): g
                for g in groups}
     pending = set(futures)
     while pending:
@@ -1248,7 +1235,8 @@ def _run_in(pool: distribute.Pool, cases: list[Case], options: RunOptions,
         if progress is not None:
             progress(result)
 
-    shards = [_shard(options, case, g) for case in cases for g in target_groups(options)]
+    groups = target_groups(options)  # the targets left, once the unavailable are dropped
+    shards = [_shard(options, case, g) for case in cases for g in groups]
     ended = False
     try:
         _stream(pool, shards, options, record)
