@@ -96,6 +96,16 @@ def test_an_expectation_and_odd_arrays_come_back_exactly(tmp_path: Path) -> None
     assert calls == [1]
 
 
+def test_a_fetch_leaves_only_its_entry(tmp_path: Path) -> None:
+    """The lock a value is made under is removed once the value is stored: a store
+    holds its ``.npz`` entries and nothing else."""
+    frame = ReferenceFrame(color=np.ones((1, 1, 4), np.float32))
+    store = ReferenceStore(tmp_path)
+    store.fetch(PARTS, _counting(frame)[0])
+    assert [p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()] == [
+        store.path(PARTS).relative_to(tmp_path)]
+
+
 def test_what_cannot_be_stored_exactly_is_made_each_time(tmp_path: Path) -> None:
     """Metadata JSON would not give back (a tuple) is never written: no file, no error."""
     frame = ReferenceFrame(color=np.zeros((1, 1, 4), np.float32), meta={"t": (1, 2)})
@@ -131,6 +141,28 @@ def test_a_broken_entry_is_made_again_and_rewritten(tmp_path: Path, damage: str)
     _assert_same(frame, store.fetch(PARTS, make))
     assert calls == [1]
     _assert_same(frame, load_entry(path))  # rewritten whole
+
+
+def test_a_link_in_place_of_an_entry_is_not_followed(tmp_path: Path) -> None:
+    """A symbolic link at an entry's path, to a well-formed entry elsewhere, is not read
+    (the value is made anew and written in the link's place); nor is a link at the lock's
+    path followed to create or lock the file it names."""
+    planted = ReferenceFrame(color=np.zeros((1, 1, 4), np.float32))
+    elsewhere = tmp_path / "elsewhere.npz"
+    assert save_entry(elsewhere, planted)
+    store = ReferenceStore(tmp_path / "store")
+    path = store.path(PARTS)
+    path.parent.mkdir(parents=True)
+    path.symlink_to(elsewhere)
+    victim = tmp_path / "victim"
+    path.with_suffix(".lock").symlink_to(victim)
+    true = ReferenceFrame(color=np.ones((1, 1, 4), np.float32))
+    make, calls = _counting(true)
+    _assert_same(true, store.fetch(PARTS, make))
+    assert calls == [1] and not victim.exists()
+    assert not path.is_symlink()
+    _assert_same(true, load_entry(path))
+    _assert_same(planted, load_entry(elsewhere))  # the link's target untouched
 
 
 def test_a_planted_pickle_runs_nothing(tmp_path: Path) -> None:

@@ -19,8 +19,9 @@ file can run code. A file is written to a temporary name beside it and renamed i
 key at once leave one whole file, and a reader never sees half of one. A file that cannot
 be read as such an entry (truncated, planted, from another version) is ignored: the value
 is made again and the file rewritten. While one process makes a value, the others asking
-for it wait on a lock beside its file (``KEY.lock``, ``flock``) and then read it: each
-value is made once, however many processes grade at once.
+for it wait on a lock beside its file (``KEY.lock``, ``flock``, removed once the value is
+stored) and then read it: each value is made once, however many processes grade at once.
+Entry and lock files are opened without following symbolic links.
 
 The store judges submissions: a program under test must never read it (it would see the
 reference) nor write it (it would plant the frame it is judged against), so graders hide
@@ -123,11 +124,16 @@ class ReferenceStore:
         if value is not None:
             return value  # type: ignore[no-any-return]
         # one process makes it; the others asking at once wait here, then read it
-        with _exclusive(path.with_suffix(".lock")):
+        lock = path.with_suffix(".lock")
+        with _exclusive(lock):
             value = load_entry(path)
             if value is None:
                 value = make()
                 save_entry(path, value)
+            # the lock's work is done (a process that waited on it finds the entry); one
+            # that comes later and finds no entry, the save having failed, makes it again
+            with contextlib.suppress(OSError):
+                lock.unlink()
         return value  # type: ignore[no-any-return]
 
 
@@ -139,7 +145,7 @@ def _exclusive(lock: Path) -> Iterator[None]:
     and the atomic rename keeps the file whole."""
     try:
         lock.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
     except OSError:
         yield
         return
@@ -208,8 +214,9 @@ def save_entry(path: Path, value: Any) -> bool:
 def load_entry(path: Path) -> Any:
     """The value stored at ``path``, or None where there is none or it is not a whole,
     well-formed entry (never an exception: the caller makes the value again)."""
-    try:
-        with np.load(path, allow_pickle=False) as npz:
+    try:  # the file itself, never where a link planted in its place points
+        with (os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW), "rb") as f,
+              np.load(f, allow_pickle=False) as npz):
             meta = json.loads(str(npz[META][()]))
             arrays = {name: npz[name] for name in npz.files if name != META}
         return _rebuilt(meta, arrays)
