@@ -102,6 +102,7 @@ def grade_command(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | N
       renderconf grade submissions/ --rubric rubric.toml -o grades --only alice
     """
     with user_errors():
+        _folders_apart(submissions_dir, hidden_dir, out, reference_cache)
         store = reference_cache_folder(reference_cache, no_reference_cache,
                                        out / DEFAULT_FOLDER)
         code = _grade(submissions_dir, rubric_path, hidden_dir, _patterns(case_patterns), out,
@@ -119,6 +120,31 @@ def _absolute(options: Any) -> Any:
     return replace(options, out=options.out.resolve(),
                    hide=[Path(h).resolve() for h in options.hide],
                    reference_cache=Path(cache).resolve() if cache is not None else None)
+
+
+def _folders_apart(submissions_dir: Path, hidden_dir: Path | None, out: Path,
+                   cache: Path | None) -> None:
+    """Refuse, before any folder is made, an output folder inside the submissions or the
+    hidden cases (students' folders would be graded as submissions; the report would sit
+    among the cases), and a reference cache inside or holding either (a student's folder
+    would hold the frames its program is judged against)."""
+    subs = submissions_dir.resolve()
+    hidden = hidden_dir.resolve() if hidden_dir is not None else None
+    resolved_out = out.resolve()
+    if subs in (resolved_out, *resolved_out.parents):
+        raise UsageError(f"-o {out}: the output folder may not be inside the submissions "
+                         "folder (students' folders would be graded as submissions)")
+    if hidden is not None and hidden in (resolved_out, *resolved_out.parents):
+        raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
+    if cache is None:
+        return
+    folder = cache.resolve()
+    for option, other in (("SUBMISSIONS_DIR", subs), ("--hidden-cases", hidden)):
+        if other is not None and (other in (folder, *folder.parents)
+                                  or folder in other.parents):
+            raise UsageError(f"--reference-cache {cache}: the reference cache may not be "
+                             f"inside {option} ({other}), nor hold it; expected a folder "
+                             "of its own")
 
 
 def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
@@ -139,14 +165,6 @@ def _grade(submissions_dir: Path, rubric_path: Path, hidden_dir: Path | None,
     cases, hidden = grading.select_cases(rubric, load_library(), hidden, patterns)
     if not cases and not hidden:
         raise UsageError("no case to grade: the selection is empty")
-    resolved_out = out.resolve()
-    if resolved_out == submissions_dir.resolve() or \
-            submissions_dir.resolve() in resolved_out.parents:
-        raise UsageError(f"-o {out}: the output folder may not be inside the submissions "
-                         "folder (students' folders would be graded as submissions)")
-    if hidden_dir is not None and hidden_dir.resolve() in (resolved_out,
-                                                             *resolved_out.parents):
-        raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
     per = len(cases) + len(hidden)
     t0 = time.perf_counter()
     graded = len(set(only)) if only else len(folders)

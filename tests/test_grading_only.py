@@ -138,3 +138,30 @@ def test_the_store_is_used_only_where_bubblewrap_hides_it(monkeypatch: pytest.Mo
     options = grade_module.GradeOptions(out=tmp_path, reference_cache=tmp_path / "store")
     kept = grade_module._store_if_hidden(options).reference_cache
     assert kept == (tmp_path / "store" if kind == "bwrap" else None)
+
+
+@pytest.mark.parametrize("where", ["cache-in-submission", "cache-holds-submissions",
+                                   "out-in-submissions"])
+def test_folders_among_the_submissions_are_refused_before_any_is_made(
+        tmp_path: Path, where: str) -> None:
+    """A reference cache inside a student's folder would give its program the frames it
+    is judged against; one holding the submissions, or an output folder among them,
+    would have its folders graded as submissions. Each is exit 2, naming the option,
+    with nothing made."""
+    subs = tmp_path / "subs"
+    _image_submission(subs / "a", {c: _reference_rgb(c) for c in (XYZ, HALF_GREY)})
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    if where == "cache-in-submission":
+        res = _grade(subs, tmp_path / "o", "--reference-cache", str(subs / "a" / "cache"))
+        option = "--reference-cache"
+    elif where == "cache-holds-submissions":
+        res = _grade(subs, tmp_path / "o", "--reference-cache", str(tmp_path))
+        option = "--reference-cache"
+    else:
+        res = _grade(subs, subs / "grades")
+        option = "-o"
+    assert res.exit_code == 2, res.output
+    assert option in res.output and "may not be inside" in res.output
+    assert "Traceback" not in res.output
+    made = {p.relative_to(tmp_path) for p in tmp_path.rglob("*")} - set(before)
+    assert {p.name for p in made} <= {"rubric.toml"}, made  # the test's own rubric only
