@@ -348,3 +348,35 @@ def test_a_task_that_kills_its_worker_uses_up_only_its_own_tries() -> None:
         assert [f.result(timeout=RUN_TIMEOUT_S) for f in others] == [x * x for x in range(4)]
     finally:
         pool.shutdown(kill=True)
+
+
+def test_a_free_slot_takes_its_own_then_an_unclaimed_then_the_oldest_task() -> None:
+    """distribute.choose, the local pool's placement: (free slot, waiting task)."""
+    choose = distribute.choose
+    assert choose([{"A"}], {"A", "B"}, ["B", "A"]) == (0, 1)  # its own, though younger
+    assert choose([{"B"}, {"A"}], {"A", "B"}, ["A"]) == (1, 0)  # the slot that ran it
+    # an affinity no slot ran goes to the free slot that ran the fewest
+    assert choose([{"A"}, set()], {"A", "C"}, ["C", "B"]) == (1, 1)
+    # nothing of its own or unclaimed: the oldest task, rather than idle
+    assert choose([{"B"}], {"A", "B"}, ["A", "A"]) == (0, 0)
+    assert choose([set()], set(), [None, None]) == (0, 0)  # no affinity: first come
+
+
+def _pid() -> int:
+    return os.getpid()
+
+
+def test_tasks_of_one_affinity_run_in_the_process_that_ran_it_before() -> None:
+    """Two slots, tasks of affinity A and B sent a pair at a time in either order (each
+    pair done before the next): every A runs in one process and every B in the other, so a process keeps
+    what its own tasks started (a run's shards: their group's targets)."""
+    pool = distribute.ProcessPool(2)
+    try:
+        pids: dict[str, set[int]] = {"A": set(), "B": set()}
+        for order in ("BA", "AB", "AB", "BA", "AB"):  # first come would mix them
+            pair = {a: pool.submit(_pid, affinity=a) for a in order}
+            for a, f in pair.items():
+                pids[a].add(f.result(timeout=RUN_TIMEOUT_S))
+        assert len(pids["A"]) == 1 and len(pids["B"]) == 1 and pids["A"] != pids["B"], pids
+    finally:
+        pool.shutdown()

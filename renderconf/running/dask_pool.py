@@ -15,17 +15,20 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Hashable, Iterator, Mapping
 from typing import Any, TypeVar
 
+from renderconf import adapters
 from renderconf.errors import UsageError
 
 T = TypeVar("T")
 
 #: The option whose value names the cluster (named in the errors).
 CLUSTER_OPTION = "--cluster"
-#: The resources a ``local:N`` cluster's workers declare: every kind, one each.
-ALL_RESOURCES = ("gl", "mitsuba", "sandbox")
+#: The resources a ``local:N`` cluster's workers declare: every kind a target needs
+#: (:data:`renderconf.adapters.RESOURCES`, the sandbox of external programs), one each.
+ALL_RESOURCES: tuple[str, ...] = (*dict.fromkeys(
+    r for needs in adapters.RESOURCES.values() for r in needs), adapters.EXTERNAL_RESOURCE)
 #: The environment setting that lets ``dask worker``'s tasks start processes.
 DAEMON_SETTING = "DASK_DISTRIBUTED__WORKER__DAEMON=False"
 DAEMON_MESSAGE = (
@@ -87,7 +90,10 @@ class DaskPool:
         return missing[0]
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
-               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
+               resources: Mapping[str, float] | None = None,
+               affinity: Hashable = None) -> cf.Future[T]:
+        """``fn(*args)`` on a worker offering ``resources``; the ``affinity`` is left to
+        the scheduler (it places a task by its inputs and the workers' load)."""
         outer: cf.Future[T] = cf.Future()
         wanted = dict(resources or {})
         missing = self._offered(wanted) if wanted else None

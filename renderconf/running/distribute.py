@@ -21,7 +21,8 @@ import contextlib
 import multiprocessing as mp
 import re
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
 from renderconf.errors import UsageError
@@ -62,8 +63,10 @@ class Pool(Protocol):
     slots: int  # how many tasks run at once
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
-               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
-        """Run ``fn(*args)`` on a worker that offers ``resources``; its future."""
+               resources: Mapping[str, float] | None = None,
+               affinity: Hashable = None) -> cf.Future[T]:
+        """Run ``fn(*args)`` on a worker that offers ``resources`` (where it can, one that
+        ran tasks of the same ``affinity``); its future."""
         ...
 
 
@@ -131,99 +134,155 @@ class ThreadPool:
         self._executor = cf.ThreadPoolExecutor(1, thread_name_prefix="renderconf-task")
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
-               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
+               resources: Mapping[str, float] | None = None,
+               affinity: Hashable = None) -> cf.Future[T]:
         return self._executor.submit(fn, *args)
 
     def shutdown(self, kill: bool = False) -> None:
         self._executor.shutdown(wait=not kill, cancel_futures=True)
 
 
+@dataclass
+class _Task:
+    """A task waiting for a slot: its outcome, what to run, its affinity, its tries."""
+
+    outcome: cf.Future[Any]
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    affinity: Hashable
+    tries: int = 0
+
+
+@dataclass
+class _Slot:
+    """One worker process (an executor of one), whether it runs a task now, and the
+    affinities of the tasks it ran: the state its process keeps (started targets)."""
+
+    executor: cf.ProcessPoolExecutor
+    busy: bool = False
+    ran: set[Hashable] = field(default_factory=set)
+
+
+def choose(free: Sequence[set[Hashable]], claimed: set[Hashable],
+           waiting: Sequence[Hashable]) -> tuple[int, int]:
+    """Which free slot runs which waiting task: (index in ``free``, index in ``waiting``).
+
+    ``free`` holds, for each free slot, the affinities it ran; ``claimed`` those some slot
+    ran; ``waiting`` the waiting tasks' affinities, oldest first. In order of preference:
+    a task a free slot ran the like of (its process holds what the task needs); a task of
+    an affinity no slot has run yet, claimed by the free slot that ran the fewest; and
+    else the oldest task (a free slot takes over another's work rather than stand idle)."""
+    for i, ran in enumerate(free):
+        for j, affinity in enumerate(waiting):
+            if affinity in ran:
+                return i, j
+    least = min(range(len(free)), key=lambda i: len(free[i]))
+    for j, affinity in enumerate(waiting):
+        if affinity not in claimed:
+            return least, j
+    return least, 0
+
+
 class ProcessPool:
     """``jobs`` worker processes of this machine (spawned, SIGINT left to this process),
-    which offer every resource. At most ``jobs`` tasks are handed to Python's pool at a
-    time, the rest wait here: a worker process that dies breaks that pool for every task
-    it holds, so only the tasks then running are affected. The pool is started anew and
-    those tasks run again, up to :data:`LOCAL_RETRIES` times each; finished tasks are
-    never run again, and a task that kills its worker cannot use up the tries of tasks
-    still waiting."""
+    which offer every resource, a task each at a time; the other tasks wait here.
+
+    A task's **affinity** (any hashable: a run's shards give their group of targets)
+    sends it, where it can, to the process that ran tasks of the same affinity before and
+    so keeps what they started (:func:`choose`): each process starts only the targets of
+    the groups it takes.
+
+    A worker process that dies breaks only the task it ran: the process is started anew
+    and the task runs again, up to :data:`LOCAL_RETRIES` times; finished tasks are never
+    run again, and a task that kills its worker cannot use up the tries of others."""
 
     def __init__(self, jobs: int) -> None:
         self.slots = jobs
         self._lock = threading.Lock()
-        self._executor = self._new()
+        self._slots = [_Slot(self._new()) for _ in range(jobs)]
         self._closed = False
-        #: tasks waiting for a slot: (outcome, function, arguments, tries so far)
-        self._waiting: collections.deque[tuple[cf.Future[Any], Callable[..., Any],
-                                               tuple[Any, ...], int]] = collections.deque()
-        self._running = 0
+        self._waiting: collections.deque[_Task] = collections.deque()
 
-    def _new(self) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(self.slots, mp_context=mp.get_context("spawn"),
+    @staticmethod
+    def _new() -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
                                       initializer=leave_sigint_to_parent)
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
-               resources: Mapping[str, float] | None = None) -> cf.Future[T]:
+               resources: Mapping[str, float] | None = None,
+               affinity: Hashable = None) -> cf.Future[T]:
         outer: cf.Future[T] = cf.Future()
         with self._lock:
-            self._waiting.append((outer, fn, args, 0))
+            self._waiting.append(_Task(outer, fn, args, affinity))
         self._pump()
         return outer
 
     def _pump(self) -> None:
-        """Hand waiting tasks to Python's pool while a slot is free."""
+        """Hand waiting tasks to free slots (:func:`choose`)."""
         while True:
             with self._lock:
-                if self._closed or not self._waiting or self._running >= self.slots:
+                free = [s for s in self._slots if not s.busy]
+                if self._closed or not self._waiting or not free:
                     return
-                task = self._waiting.popleft()
-                self._running += 1
-            self._attempt(*task)
+                claimed = set().union(*(s.ran for s in self._slots))
+                i, j = choose([s.ran for s in free], claimed,
+                              [t.affinity for t in self._waiting])
+                slot, task = free[i], self._waiting[j]
+                del self._waiting[j]
+                slot.busy = True
+                slot.ran.add(task.affinity)
+            self._attempt(slot, task)
 
-    def _attempt(self, outer: cf.Future[Any], fn: Callable[..., Any], args: tuple[Any, ...],
-                 tries: int) -> None:
-        """Submit ``fn(*args)`` to the current executor; its outcome into ``outer``."""
+    def _attempt(self, slot: _Slot, task: _Task) -> None:
+        """Submit the task to the slot's process; its outcome into ``task.outcome``."""
         with self._lock:
+            executor = slot.executor
             if self._closed:
-                self._running -= 1
-                outer.set_exception(cf.CancelledError("the pool was shut down"))
+                slot.busy = False
+                task.outcome.set_exception(cf.CancelledError("the pool was shut down"))
                 return
-            executor = self._executor
             try:
                 with sigint_blocked():  # a process it spawns ignores a Ctrl-C meant for us
-                    inner = executor.submit(fn, *args)
+                    inner = executor.submit(task.fn, *task.args)
             except cf.process.BrokenProcessPool as exc:  # broken before it was renewed
                 inner = cf.Future()
                 inner.set_exception(exc)
+        inner.add_done_callback(lambda f: self._done(slot, executor, task, f))
 
-        def done(f: cf.Future[Any]) -> None:
-            with self._lock:
-                self._running -= 1
-            if f.cancelled():
-                outer.cancel() or outer.set_exception(cf.CancelledError())
-                return
-            exc = f.exception()
-            if isinstance(exc, cf.process.BrokenProcessPool) and not self._closed:
-                if tries < LOCAL_RETRIES:
-                    self._renew(executor)
-                    with self._lock:  # first in line: it was running
-                        self._waiting.appendleft((outer, fn, args, tries + 1))
-                    self._pump()
-                    return
-                exc = WorkerLost(f"its worker process died while running it ({tries + 1} "
-                                 f"tries; {exc})")
+    def _done(self, slot: _Slot, executor: cf.ProcessPoolExecutor, task: _Task,
+              f: cf.Future[Any]) -> None:
+        """The slot's task came back: its outcome set, or the task queued again first in
+        line where its process died and it has tries left (the process renewed)."""
+        outer = task.outcome
+        exc = None if f.cancelled() else f.exception()
+        broken = isinstance(exc, cf.process.BrokenProcessPool) and not self._closed
+        if broken:
+            self._renew(slot, executor)
+        with self._lock:
+            slot.busy = False
+            if broken and task.tries < LOCAL_RETRIES:
+                task.tries += 1
+                self._waiting.appendleft(task)
+                exc = None
+                outer = None
+        if f.cancelled() and outer is not None:
+            outer.cancel() or outer.set_exception(cf.CancelledError())
+        elif broken and outer is not None:
+            outer.set_exception(WorkerLost(f"its worker process died while running it "
+                                           f"({task.tries + 1} tries; {exc})"))
+        elif outer is not None:
             if exc is not None:
                 outer.set_exception(exc)
             else:
                 outer.set_result(f.result())
-            self._pump()
+        self._pump()
 
-        inner.add_done_callback(done)
-
-    def _renew(self, broken: cf.ProcessPoolExecutor) -> None:
-        """Replace ``broken`` by a new executor, once however many tasks it broke."""
+    def _renew(self, slot: _Slot, broken: cf.ProcessPoolExecutor) -> None:
+        """A new process for the slot whose process died; it has run nothing yet."""
         with self._lock:
-            if self._executor is broken and not self._closed:
-                self._executor = self._new()
+            if slot.executor is broken and not self._closed:
+                slot.executor = self._new()
+                slot.ran = set()
         broken.shutdown(wait=False)
 
     def shutdown(self, kill: bool = False) -> None:
@@ -232,12 +291,15 @@ class ProcessPool:
         ones killed."""
         with self._lock:
             self._closed = True
-            executor = self._executor
+            executors = [s.executor for s in self._slots]
             waiting, self._waiting = list(self._waiting), collections.deque()
-        for outer, *_ in waiting:
-            outer.cancel() or outer.set_exception(cf.CancelledError("the pool was shut down"))
+        for task in waiting:
+            task.outcome.cancel() or task.outcome.set_exception(
+                cf.CancelledError("the pool was shut down"))
         if kill:  # the processes first: shutting down forgets them (Python 3.11)
-            for proc in list((getattr(executor, "_processes", None) or {}).values()):
-                with contextlib.suppress(OSError, ValueError, AttributeError):
-                    proc.kill()
-        executor.shutdown(wait=True, cancel_futures=True)
+            for executor in executors:
+                for proc in list((getattr(executor, "_processes", None) or {}).values()):
+                    with contextlib.suppress(OSError, ValueError, AttributeError):
+                        proc.kill()
+        for executor in executors:
+            executor.shutdown(wait=True, cancel_futures=True)

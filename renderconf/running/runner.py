@@ -983,12 +983,14 @@ def _run(cases: list[Case], options: RunOptions,
 # With ``--jobs N`` (N > 1) a run goes to N worker processes of this machine, with
 # ``--cluster`` to a Dask cluster's workers (:func:`renderconf.running.distribute.open_pool`).
 #
-# The task is a **shard**: one case on a group of targets. Without a cluster the group is
-# every target, so that the case's reference frames are rendered once, in one process. On
-# a cluster the targets are grouped by the worker resources they need
-# (:func:`~renderconf.running.distribute.resources_for`): a case's GL targets go to a
-# worker with ``gl``, its Mitsuba targets to one with ``mitsuba``, so machines need not
-# have every renderer; each group's process renders the references it judges against.
+# The task is a **shard**: one case on a group of targets, those that need the same worker
+# resources (:func:`~renderconf.running.distribute.resources_for`): a case's GL targets go
+# to a worker with ``gl``, its Mitsuba targets to one with ``mitsuba``, so machines need
+# not have every renderer; each group's process renders the references it judges against.
+# A shard's affinity is its group: the local pool sends it to the process that ran the
+# group before (:class:`~renderconf.running.distribute.ProcessPool`), so that each
+# process starts the targets of its own groups only, and a group's targets are started
+# once, not once per process.
 #
 # A pool process keeps its targets' worker processes (:class:`TargetProcess`) started from
 # one task to the next, and its reference frames, for as long as it lives
@@ -1111,10 +1113,8 @@ def run_shard(shard: Shard) -> list[tuple[Result, Arrays]]:
 # --------------------------------------------------------------------------------------
 
 def target_groups(options: RunOptions) -> list[tuple[str, ...]]:
-    """The run's targets in the groups a shard runs together: all of them without a
-    cluster; on one, those that need the same worker resources (in the run's order)."""
-    if options.cluster is None:
-        return [tuple(options.targets)]
+    """The run's targets in the groups a shard runs together: those that need the same
+    worker resources (in the run's order)."""
     groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
     for name in options.targets:
         needs = distribute.resources_for(name, options.target_options.get(name))
@@ -1153,8 +1153,8 @@ def _probe(pool: distribute.Pool, options: RunOptions, groups: list[tuple[str, .
     task failed (no worker offers its resources, a daemonic worker) is unavailable, with
     that reason."""
     shards = {g: _shard(options, cases[0], g) for g in groups}
-    futures = {pool.submit(probe_targets, shards[g], resources=_resources(shards[g])): g
-               for g in groups}
+    futures = {pool.submit(probe_targets, shards[g], resources=_resources(shards[g]),
+                           affinity=g): g for g in groups}
     pending = set(futures)
     while pending:
         pending -= _wait(pending)
@@ -1192,14 +1192,16 @@ def _stream(pool: distribute.Pool, shards: list[Shard], options: RunOptions,
     ``record`` as its task comes back."""
     queue = collections.deque(shards)
     pending: dict[cf.Future[Any], Shard] = {}
-    ahead = AHEAD_PER_SLOT * max(1, pool.slots)
+    groups = len({shard.targets for shard in shards})  # so that each slot finds its own
+    ahead = AHEAD_PER_SLOT * max(1, pool.slots) * max(1, groups)
     while queue or pending:
         while queue and len(pending) < ahead:
             shard = queue.popleft()
             if options.started is not None:
                 for name in shard.targets:
                     options.started(shard.case.id, name)
-            pending[pool.submit(run_shard, shard, resources=_resources(shard))] = shard
+            pending[pool.submit(run_shard, shard, resources=_resources(shard),
+                                affinity=shard.targets)] = shard
         for future in _wait(pending):
             for result in _results(pending.pop(future), future, options.out):
                 record(result)
