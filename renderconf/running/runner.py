@@ -1006,8 +1006,8 @@ def _run(cases: list[Case], options: RunOptions,
 #: recently used is closed first): a long-lived cluster worker that serves many runs or
 #: submissions does not accumulate them.
 MAX_KEPT_TARGETS = 16
-#: Tasks handed to the pool ahead of those running, per slot: enough that no worker
-#: waits for the next, few enough that "running" means running.
+#: Tasks of each group handed to the pool ahead of those running, per slot: enough that
+#: no worker waits for its group's next, few enough that "running" means running.
 AHEAD_PER_SLOT = 2
 #: Seconds between checks for a Ctrl-C while waiting for tasks.
 POLL_S = 0.25
@@ -1188,20 +1188,24 @@ def _results(shard: Shard, future: cf.Future[list[tuple[Result, Arrays]]],
 
 def _stream(pool: distribute.Pool, shards: list[Shard], options: RunOptions,
             record: Callable[[Result], None]) -> None:
-    """Run ``shards`` in ``pool``, a few ahead of those running; each result to
-    ``record`` as its task comes back."""
-    queue = collections.deque(shards)
+    """Run ``shards`` in ``pool``, each group's a few ahead of those running (so that a
+    slot finds its own group's next shard until the group has none left); each result
+    to ``record`` as its task comes back."""
+    queues: dict[tuple[str, ...], collections.deque[Shard]] = {}
+    for shard in shards:
+        queues.setdefault(shard.targets, collections.deque()).append(shard)
     pending: dict[cf.Future[Any], Shard] = {}
-    groups = len({shard.targets for shard in shards})  # so that each slot finds its own
-    ahead = AHEAD_PER_SLOT * max(1, pool.slots) * max(1, groups)
-    while queue or pending:
-        while queue and len(pending) < ahead:
-            shard = queue.popleft()
-            if options.started is not None:
-                for name in shard.targets:
-                    options.started(shard.case.id, name)
-            pending[pool.submit(run_shard, shard, resources=_resources(shard),
-                                affinity=shard.targets)] = shard
+    ahead = AHEAD_PER_SLOT * max(1, pool.slots)
+    while any(queues.values()) or pending:
+        for group, queue in queues.items():
+            running = sum(1 for s in pending.values() if s.targets == group)
+            for _ in range(min(len(queue), ahead - running)):
+                shard = queue.popleft()
+                if options.started is not None:
+                    for name in shard.targets:
+                        options.started(shard.case.id, name)
+                pending[pool.submit(run_shard, shard, resources=_resources(shard),
+                                    affinity=group)] = shard
         for future in _wait(pending):
             for result in _results(pending.pop(future), future, options.out):
                 record(result)
