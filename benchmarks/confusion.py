@@ -10,11 +10,14 @@ mistake diagnosis names first. The diagonal is what should happen; an entry off 
 pair of mistakes the library cannot tell apart (no case's image separates them), and a
 planted mistake with no failing case is one the library does not see at all.
 
-Two shortcuts keep it affordable, neither of which changes an answer: planted frames (and
+Four shortcuts keep it affordable, none of which changes an answer: planted frames (and
 the mistaken references diagnosis asks for) are rendered once, in diagnosis worker
-processes, and shared by every planted mistake; a planted frame equal to the reference's,
-array for array, gets the reference's own result instead of being judged again (the judge
-would say the same).
+processes, and shared by every planted mistake; a case a transform-only mistake leaves as
+it is is not rendered again (its renderer draws the reference's frame); a planted frame
+equal to the reference's, array for array, gets the reference's own result instead of
+being judged again (the judge would say the same); and a planted frame whose pixel counts
+alone make it fail is not given the perceptual metrics, which neither its verdict nor
+diagnosis reads (:func:`planted_result`).
 
     python benchmarks/confusion.py                    # every mistake of the catalogue
     python benchmarks/confusion.py --mistakes y-flip,blinn-for-phong --cases 'shade.*'
@@ -36,8 +39,10 @@ from typing import Any
 
 from renderconf.adapters.reference import ReferenceAdapter
 from renderconf.diagnosis import matching
-from renderconf.diagnosis.catalogue import CATALOGUE
+from renderconf.diagnosis.catalogue import CATALOGUE, by_id
 from renderconf.diagnosis.worker import MistakePool
+from renderconf.judge import needs_expectation
+from renderconf.judge.validation import validate_frame
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, identical
@@ -94,6 +99,24 @@ def judge_result(case: Case, target: str, frame: Frame, references: ReferenceCac
                          target=target, stage=case.stage, title=case.case.title)
 
 
+def planted_result(case: Case, target: str, frame: Frame, references: ReferenceCache
+                   ) -> Result:
+    """:func:`judge_result`, except where the pixel counts alone make the frame fail
+    (:func:`renderconf.diagnosis.matching.surely_fails`, as diagnosis decides its own
+    verdicts) with failing pixels: the verdict is then ``fail``, the judge's, and the
+    metrics are the strict comparison's pixel metrics, the only ones diagnosis reads of
+    such a result (:func:`~renderconf.diagnosis.matching.bad_pixels`; the mean ΔE2000
+    only where no pixel fails), without the perceptual metrics, the costly part."""
+    if validate_frame(frame, case) is None and not needs_expectation(case, CAPS, frame):
+        fails, metrics = matching.surely_fails(case, frame, CAPS,
+                                               references.expected(case, CAPS))
+        if fails and matching.bad_pixels(metrics):
+            return Result(case_id=case.id, target=target, stage=case.stage,
+                          title=case.case.title, verdict="fail",
+                          reason="fails on its pixel counts alone", metrics=metrics)
+    return judge_result(case, target, frame, references)
+
+
 class Planter:
     """Plants mistakes into the reference and diagnoses them, sharing the worker pool,
     the reference cache and the reference's own frames and results between mistakes."""
@@ -113,19 +136,26 @@ class Planter:
         return self._reference[case.id]
 
     def results(self, mistake_id: str) -> tuple[list[Result], dict[str, Frame]]:
-        """Every case's result and frame for the reference with ``mistake_id`` planted."""
+        """Every case's result and frame for the reference with ``mistake_id`` planted.
+        A case the mistake leaves as it is (a transform-only mistake whose transform
+        changes nothing in it: :func:`renderconf.diagnosis.matching.unchanged_case`) is
+        drawn as the reference draws it — the same case rendered at the same precision,
+        nothing else changed — so it gets the reference's frame and result unrendered."""
         spec = (mistake_id,)
-        soon = {c.id: self.pool.frame_soon(spec, c) for c in self.cases}
+        candidate = matching.Candidate(by_id(mistake_id), "catalogue", spec)
+        unchanged = {c.id for c in self.cases if matching.unchanged_case(candidate, c)}
+        soon = {c.id: self.pool.frame_soon(spec, c) for c in self.cases
+                if c.id not in unchanged}
         results, frames = [], {}
         for case in self.cases:
             if CAPS.why_not(case):  # the planted targets claim what the reference does
                 continue
-            frame = soon[case.id].result()
             ref_frame, ref_result = self.reference(case)
+            frame = ref_frame if case.id in unchanged else soon[case.id].result()
             if identical(frame, ref_frame):
                 result = dataclasses.replace(ref_result, target=mistake_id)
             else:
-                result = judge_result(case, mistake_id, frame, self.references)
+                result = planted_result(case, mistake_id, frame, self.references)
             results.append(result)
             frames[case.id] = frame
         return results, frames

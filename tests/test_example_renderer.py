@@ -129,7 +129,10 @@ def config() -> dict[str, dict[str, Any]]:
 
 
 def _run(cases: list[Any], target: str, options: dict[str, Any], out: Path) -> list[Result]:
-    run = runner.run(cases, runner.RunOptions(targets=[target], out=out,
+    """``target`` on ``cases``, judged and not diagnosed: these tests read verdicts, reasons
+    and checks, and diagnosis of the variants is tested on the whole library
+    (tests/test_diagnosis_validation.py), so no diagnosis worker is started here."""
+    run = runner.run(cases, runner.RunOptions(targets=[target], out=out, diagnose=False,
                                               target_options={target: options}))
     assert len(run.results) == len(cases)
     return run.results

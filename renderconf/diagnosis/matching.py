@@ -220,7 +220,7 @@ def _as_frame(ref: ReferenceFrame) -> Frame:
                  stencil=ref.stencil, meta=dict(ref.meta))
 
 
-def _unchanged_case(c: Candidate, case: Case) -> bool:
+def unchanged_case(c: Candidate, case: Case) -> bool:
     """A transform-only catalogue mistake that leaves this case as it is (nothing to
     render: the mistake cannot show here)."""
     m = c.mistake
@@ -261,10 +261,10 @@ class Matcher:
         return self._correct_of[case.id]
 
     def _unchanged_case(self, c: Candidate, case: Case) -> bool:
-        """:func:`_unchanged_case`, worked out once per (mistake, case)."""
+        """:func:`unchanged_case`, worked out once per (mistake, case)."""
         key = (c.id, case.id)
         if key not in self._unchanged:
-            self._unchanged[key] = _unchanged_case(c, case)
+            self._unchanged[key] = unchanged_case(c, case)
         return self._unchanged[key]
 
     def _failed(self, c: Candidate, case: Case, exc: Exception) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import select
 import signal
 import socket
 import sys
@@ -58,26 +59,34 @@ def whoami() -> dict:
 
 
 def children(count: int, mb: int) -> dict:
-    """``count`` children each touching ``mb`` MiB and holding it until all have it."""
-    ready_r, ready_w = os.pipe()
-    pids = []
+    """``count`` children each touching ``mb`` MiB and holding it until all have it. Each
+    child says it holds its block on a pipe of its own, whose write end only that child
+    keeps: reading ``x`` means it holds its block, reading nothing means it ended first
+    (killed), and then not all of them can hold theirs at once, so the parent stops there
+    instead of waiting for the others' hold to run out."""
+    readers, pids = [], []
     for _ in range(count):
+        ready_r, ready_w = os.pipe()
         pid = os.fork()
         if pid == 0:
+            os.close(ready_r)
             block = bytearray(mb * 1024 * 1024)
             for i in range(0, len(block), 4096):
                 block[i] = 1
             os.write(ready_w, b"x")
             time.sleep(60)  # held until the parent ends it (or the box kills it)
             os._exit(0)
+        os.close(ready_w)
+        readers.append(ready_r)
         pids.append(pid)
-    os.close(ready_w)
     holding, deadline = 0, time.monotonic() + 120
-    while holding < count and time.monotonic() < deadline:
-        got = os.read(ready_r, 64)
-        if not got:
-            break  # every child has ended (the write end closed with them)
-        holding += len(got)
+    for ready_r in readers:
+        left = deadline - time.monotonic()
+        if left <= 0 or not select.select([ready_r], [], [], left)[0]:
+            break  # out of time: count what holds now
+        if not os.read(ready_r, 1):
+            break  # this child ended before it held its block
+        holding += 1
     for pid in pids:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
