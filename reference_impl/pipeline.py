@@ -184,15 +184,15 @@ VARYINGS = np.r_[np.arange(4, 8), np.arange(8, 14)]
 
 def _interpolate(mode: str, weights: Array, inv_w: Array, values: Array,
                  flat_color: Array | None) -> Array:
-    """Varyings at the fragments from F×k weights, F×k 1/w and F×k×A vertex values; with
-    ``flat`` the colour is the provoking vertex's (``flat_color``, F×4), position and
-    normal stay smooth."""
+    """Varyings at the fragments from F×k weights (or S×F×k: S sample positions), F×k
+    1/w and F×k×A vertex values; with ``flat`` the colour is the provoking vertex's
+    (``flat_color``, F×4), position and normal stay smooth."""
     if mode == "noperspective":
         return raster.interpolate_noperspective(weights, values)
     out = raster.interpolate_smooth(weights, inv_w, values)
     if mode == "flat":
         assert flat_color is not None
-        out[:, 0:4] = flat_color
+        out[..., 0:4] = flat_color
     return out
 
 
@@ -428,28 +428,44 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     Depth is affine in window space and clamped to the depth range (:class:`_Depth`);
     colours and the lighting varyings are interpolated as the case's interpolation mode
     says, at the centre moved by the variant's offset: ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy``. The
-    fragment stage depends on the sample position alone, so variants at the same position
-    (the depth and colour variants sit at the centre) share one evaluation of it; a
-    variant's ``color`` is applied to its copy."""
+    fragment stage depends on the sample position alone, so it runs once for the S
+    distinct positions of the variants (the depth and colour variants sit at the centre),
+    in one pass over S×F fragments (:func:`_fragments_at`); a variant's ``color`` is
+    applied to its copy."""
     prim = chunk.prim
-    # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
-    values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
-    inv_w = prims.inv_w[prim]
-    flat_color = prims.flat[prim, COLOR] if scene.shading.interpolation == "flat" else None
-    back = None if prims.back_facing is None else prims.back_facing[prim]
+    positions = list(dict.fromkeys((v.dx, v.dy) for v in variants))
+    offset = np.array(positions, dtype=np.float64)[:, None, None, :]  # S×1×1×2
+    # S×F×k: the weights at each sample position
+    w = chunk.weights + chunk.dw_dx * offset[..., 0] + chunk.dw_dy * offset[..., 1]
+    colours = _fragments_at(scene, draw, prims, prim, w, hdr_max)
     depth = _Depth(prims, chunk, sorted(draw.state.depth_range))
+    zs = [depth.at(w[j], dx, dy) for j, (dx, dy) in enumerate(positions)]
     rgba = np.empty((len(variants), len(prim), 4))
     z = np.empty((len(variants), len(prim)))
-    at: dict[tuple[float, float], tuple[Array, Array]] = {}
     for i, v in enumerate(variants):
-        if (v.dx, v.dy) not in at:
-            w = chunk.weights + chunk.dw_dx * v.dx + chunk.dw_dy * v.dy
-            varyings = _interpolate(scene.shading.interpolation, w, inv_w, values, flat_color)
-            at[v.dx, v.dy] = (_fragment_stage(scene, draw, varyings, hdr_max, back),
-                              depth.at(w, v.dx, v.dy))
-        colour, z[i] = at[v.dx, v.dy]
-        rgba[i] = colour if v.color is None else v.color(colour.copy())
+        j = positions.index((v.dx, v.dy))
+        z[i] = zs[j]
+        rgba[i] = colours[j] if v.color is None else v.color(colours[j].copy())
     return rgba, z
+
+
+def _fragments_at(scene: Scene, draw: Draw, prims: _Primitives, prim: Array, w: Array,
+                  hdr_max: float) -> Array:
+    """The fragment stage (:func:`_fragment_stage`) of fragments of the primitives ``prim``
+    (F) with their vertices' weights ``w`` at S sample positions (S×F×k): S×F×4 colours.
+    Each fragment's colour depends on its own row alone, so the S·F rows go through the
+    interpolation and the lighting as one array."""
+    s, f = w.shape[:2]
+    # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
+    values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
+    flat_color = prims.flat[prim, COLOR] if scene.shading.interpolation == "flat" else None
+    varyings = _interpolate(scene.shading.interpolation, w, prims.inv_w[prim], values,
+                            flat_color)
+    two_sided = scene.shading.two_sided and prims.back_facing is not None
+    back = np.tile(prims.back_facing[prim], s) if two_sided else None
+    rows = varyings.reshape(s * f, varyings.shape[-1])  # sample-major: row j·F + i
+    rgba = _fragment_stage(scene, draw, rows, hdr_max, back)
+    return rgba.reshape(s, f, 4)
 
 
 class _Depth:

@@ -511,18 +511,20 @@ def interpolate_smooth(weights: Array, inv_w: Array, values: Array) -> Array:
 
     ``f = Σ λᵢ·fᵢ/wᵢ / Σ λᵢ/wᵢ`` — attributes are affine in eye space, not on the screen;
     what is affine on the screen is ``f/w`` and ``1/w``.
-    ``weights`` F×k (screen-space λ), ``inv_w`` F×k, ``values`` F×k×A.
+    ``weights`` F×k (screen-space λ), ``inv_w`` F×k, ``values`` F×k×A; ``weights`` may
+    carry leading axes (S×F×k: the fragments at S sample positions), and the result then
+    does too (S×F×A).
     """
     q = weights * inv_w
-    return weighted_sum(q / vertex_sum(q)[:, None], values)
+    return weighted_sum(q / vertex_sum(q)[..., None], values)
 
 
 def vertex_sum(q: Array) -> Array:
-    """``Σₖ q[:, k]`` over the k vertices of F×k ``q``, added in vertex order:
-    ``(q₀ + q₁) + q₂``."""
-    out = q[:, 0].copy()
-    for k in range(1, q.shape[1]):
-        out += q[:, k]
+    """``Σₖ q[…, k]`` over the k vertices of …×k ``q`` (the last axis), added in vertex
+    order: ``(q₀ + q₁) + q₂``."""
+    out = q[..., 0].copy()
+    for k in range(1, q.shape[-1]):
+        out += q[..., k]
     return out
 
 
@@ -532,10 +534,13 @@ def interpolate_noperspective(weights: Array, values: Array) -> Array:
 
 
 def weighted_sum(weights: Array, values: Array) -> Array:
-    """``Σₖ weights[:, k]·values[:, k]`` for F×k weights and F×k×A values."""
-    out = weights[:, 0, None] * values[:, 0]
-    for k in range(1, weights.shape[1]):
-        out += weights[:, k, None] * values[:, k]
+    """``Σₖ weights[…, k]·values[:, k]`` for F×k weights and F×k×A values, added in
+    vertex order. Weights with leading axes (S×F×k) give S×F×A: each leading index is
+    one set of weights for the same values."""
+    out = weights[..., 0, None] * values[:, 0]
+    term = np.empty_like(out)  # one buffer for every vertex's term
+    for k in range(1, weights.shape[-1]):
+        out += np.multiply(weights[..., k, None], values[:, k], out=term)
     return out
 
 

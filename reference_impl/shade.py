@@ -91,7 +91,7 @@ def view_vectors(positions: Array, eye: Array, viewer_direction: Array, viewer: 
     axis in world space), ``normalize(eye − p)`` for ``"local"`` (GL_LIGHT_MODEL_LOCAL_VIEWER)."""
     if viewer == "infinite":
         v = normalize(np.asarray(viewer_direction, dtype=np.float64))
-        return np.broadcast_to(v, positions.shape).copy()
+        return np.broadcast_to(v, positions.shape)  # one vector for all: a read-only view
     if viewer == "local":
         return normalize(np.asarray(eye, dtype=np.float64) - positions)
     raise ValueError(f"unknown viewer {viewer!r} (expected infinite or local)")
@@ -109,7 +109,8 @@ def light_vectors(light: Light, positions: Array) -> tuple[Array, Array]:
     if light.type == "directional":
         assert light.direction is not None
         l = -normalize(np.asarray(light.direction, dtype=np.float64))
-        return np.broadcast_to(l, positions.shape).copy(), np.full(len(positions), np.inf)
+        # one vector for all points: a read-only view
+        return np.broadcast_to(l, positions.shape), np.full(len(positions), np.inf)
     assert light.position is not None
     to_light = np.asarray(light.position, dtype=np.float64) - positions
     return normalize(to_light), np.linalg.norm(to_light, axis=-1)

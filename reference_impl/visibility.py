@@ -25,6 +25,7 @@ through the tests side by side, since a moved sample can change a depth test's o
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,29 +69,32 @@ def stencil_op(op: str, s: Array, ref: int) -> Array:
 
 
 def blend_factor(name: str, src: Array, dst: Array, constant: Array) -> Array:
-    """The RGBA blend factor called ``name`` (OpenGL 4.6 Table 17.2)."""
-    one = np.ones_like(src)
-    a_s, a_d = src[..., 3:4], dst[..., 3:4]
-    table = {
-        "zero": 0 * one,
-        "one": one,
-        "src_color": src,
-        "one_minus_src_color": 1 - src,
-        "dst_color": dst,
-        "one_minus_dst_color": 1 - dst,
-        "src_alpha": a_s * one,
-        "one_minus_src_alpha": (1 - a_s) * one,
-        "dst_alpha": a_d * one,
-        "one_minus_dst_alpha": (1 - a_d) * one,
-        "constant_color": constant * one,
-        "one_minus_constant_color": (1 - constant) * one,
-        "constant_alpha": constant[3] * one,
-        "one_minus_constant_alpha": (1 - constant[3]) * one,
-    }
+    """The RGBA blend factor called ``name`` (OpenGL 4.6 Table 17.2); only the factor
+    asked for is computed."""
     if name == "src_alpha_saturate":
-        f = np.minimum(a_s, 1 - a_d)
+        f = np.minimum(src[..., 3:4], 1 - dst[..., 3:4])
         return np.concatenate([f, f, f, np.ones_like(f)], axis=-1)
-    return table[name]
+    return _BLEND_FACTORS[name](src, dst, constant, np.ones_like(src))
+
+
+#: name → ``(src, dst, constant, one) ↦`` the factor of OpenGL 4.6 Table 17.2, RGBA
+#: (``one``: ones shaped like ``src``, so that every factor has its shape).
+_BLEND_FACTORS: dict[str, Callable[[Array, Array, Array, Array], Array]] = {
+    "zero": lambda s, d, c, one: 0 * one,
+    "one": lambda s, d, c, one: one,
+    "src_color": lambda s, d, c, one: s,
+    "one_minus_src_color": lambda s, d, c, one: 1 - s,
+    "dst_color": lambda s, d, c, one: d,
+    "one_minus_dst_color": lambda s, d, c, one: 1 - d,
+    "src_alpha": lambda s, d, c, one: s[..., 3:4] * one,
+    "one_minus_src_alpha": lambda s, d, c, one: (1 - s[..., 3:4]) * one,
+    "dst_alpha": lambda s, d, c, one: d[..., 3:4] * one,
+    "one_minus_dst_alpha": lambda s, d, c, one: (1 - d[..., 3:4]) * one,
+    "constant_color": lambda s, d, c, one: c * one,
+    "one_minus_constant_color": lambda s, d, c, one: (1 - c) * one,
+    "constant_alpha": lambda s, d, c, one: c[3] * one,
+    "one_minus_constant_alpha": lambda s, d, c, one: (1 - c[3]) * one,
+}
 
 
 def blend_equation(name: str, s: Array, d: Array, fs: Array, fd: Array) -> Array:
@@ -194,9 +198,9 @@ class Framebuffer:
         clear = color.encode(np.asarray(output.clear_color, dtype=np.float64)[None],
                              output.encoding, output.gamma)
         clear_depth = store_depth(np.float64(output.clear_depth), output.depth_format)
-        fb = cls(np.zeros((variants, n, 4)), np.full((variants, n), clear_depth),
+        fb = cls(np.empty((variants, n, 4)), np.full((variants, n), clear_depth),
                  np.full((variants, n), output.clear_stencil, dtype=np.int64), output)
-        fb.color[:] = fb.store(clear)
+        fb.color[:] = fb.store(clear)  # every pixel of every variant: the clear colour
         return fb
 
     def store(self, encoded: Array) -> Array:
@@ -276,16 +280,27 @@ def _write_layer(fb: Framebuffer, p: Array, src: Array, zf: Array, state: DrawSt
                                 stencil_op(st.pass_, s_buf, st.ref)))
         fb.stencil[:, p] = (s_buf & ~st.write_mask & 255) | (new & st.write_mask)
     passed = s_ok & d_ok
-    v, i = np.nonzero(passed)  # the (variant, fragment) pairs that write
     if state.depth.test and state.depth.write:
-        fb.depth[v, p[i]] = zf[v, i]
-    result = _shade_into(fb, p, src, state.blend)
+        _store_passed(fb.depth, p, passed, zf)
     mask = np.asarray(state.color_mask)
-    if mask.all():
-        fb.color[v, p[i]] = result[v, i]
-    else:
-        fb.color[v, p[i]] = np.where(mask, result[v, i], fb.color[v, p[i]])
+    _store_passed(fb.color, p, passed, _shade_into(fb, p, src, state.blend),
+                  None if mask.all() else mask)
     return passed
+
+
+def _store_passed(buf: Array, p: Array, passed: Array, values: Array,
+                  mask: Array | None = None) -> None:
+    """``buf[v, p[i]] ← values[v, i]`` for every (variant, fragment) pair that ``passed``
+    (V×n; ``p`` holds no pixel twice), one variant at a time; with a colour ``mask`` (4
+    bool) only the enabled channels change (glColorMask, GL 2.1 §4.2.2)."""
+    if passed.all():  # every fragment writes, at every variant
+        buf[:, p] = values if mask is None else np.where(mask, values, buf[:, p])
+        return
+    for v in range(len(buf)):
+        i = np.flatnonzero(passed[v])
+        target = p[i]
+        new = values[v][i]
+        buf[v][target] = new if mask is None else np.where(mask, new, buf[v][target])
 
 
 def _shade_into(fb: Framebuffer, p: Array, src_linear: Array, state: BlendState) -> Array:

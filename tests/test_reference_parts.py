@@ -5,11 +5,13 @@ stage per sample position, and coverage doubt examined only where a target can d
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from renderconf.expectation import coverage
-from renderconf.model.case import parse_case
+from renderconf.model.case import load_case, parse_case
 from renderconf.model.precision import GL
 from renderconf.reference_impl import clip, pipeline, raster, visibility
 from renderconf.reference_impl.pipeline import Variant, render
@@ -138,11 +140,13 @@ def _triangle_case(width: int = 16) -> object:
 
 def test_variants_at_one_sample_position_share_one_fragment_stage(
         monkeypatch: pytest.MonkeyPatch) -> None:
+    # one pass of the fragment stage over the fragments at each distinct sample position:
+    # the triangle's F fragments at the centre and at (0.25, 0), 2·F rows
     calls: list[int] = []
     stage = pipeline._fragment_stage
 
     def counted(*args: object, **kwargs: object) -> np.ndarray:
-        calls.append(1)
+        calls.append(len(args[2]))  # type: ignore[arg-type]
         return stage(*args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(pipeline, "_fragment_stage", counted)
@@ -150,10 +154,30 @@ def test_variants_at_one_sample_position_share_one_fragment_stage(
     variants = (Variant(), Variant(0.25, 0.0), Variant(depth_slack=0.1), brighter,
                 Variant(0.25, 0.0, depth_slack=-0.1))
     r = render(_triangle_case(), GL, variants)  # type: ignore[arg-type]
-    assert len(calls) == 2  # the centre and (0.25, 0)
     inside = r.written
+    assert calls == [2 * int(inside.sum())]  # the centre and (0.25, 0), in one pass
     assert np.array_equal(r.color[3][inside], r.color[0][inside] + 0.25)
     assert np.array_equal(r.color[2], r.color[0]) and np.array_equal(r.color[4], r.color[1])
+
+
+CASES = Path(__file__).resolve().parent.parent / "cases"
+
+
+@pytest.mark.parametrize("name", ["spot_exponent_falloff", "two_sided_lambert_physical",
+                                  "phong_highlight_perspective_local"])
+def test_a_sample_position_shaded_in_one_pass_with_others_is_shaded_as_alone(
+        name: str) -> None:
+    # the fragment stage runs once over the fragments at every sample position (S×F rows):
+    # each position's colours and depths are those of a render at that position alone (a
+    # spot light's cut-off, a local viewer's highlight; two-sided lighting, where each row
+    # keeps its own polygon's facing and material)
+    case = load_case(CASES / "shading" / f"{name}.toml")
+    offsets = [(0.0, 0.0), (0.2, 0.0), (-0.2, 0.0), (0.0, 0.2), (0.0, -0.2)]
+    together = render(case, GL, tuple(Variant(dx, dy) for dx, dy in offsets))
+    for i, (dx, dy) in enumerate(offsets):
+        alone = render(case, GL, (Variant(dx, dy),))
+        assert np.array_equal(alone.color[0], together.color[i]), (dx, dy)
+        assert np.array_equal(alone.depth[0], together.depth[i]), (dx, dy)
 
 
 def test_the_image_does_not_depend_on_the_chunk_size(monkeypatch: pytest.MonkeyPatch) -> None:
