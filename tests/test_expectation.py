@@ -99,11 +99,55 @@ def test_coverage_classes_on_edge_centres() -> None:
 
 
 def test_other_tie_rule_makes_exactly_the_edge_centres_may() -> None:
+    """Under GL's rasterization, a target of another tie rule may or may not cover each
+    centre on an edge (the frames a mistake of tie rule is judged by, in diagnosis)."""
     c = centred_case()
-    cov = yup(expected_frame(c, Precision(8, "right-top"), "strict").coverage)
+    cov = yup(expected_frame(c, Precision(8, "right-top"), "strict", reference=GL).coverage)
     on_edges = {(i, 1) for i in range(1, 7)} | {(1, j) for j in range(1, 7)} | {
         (i, 7 - i) for i in range(1, 7)}
     assert {(i, j) for j, i in zip(*np.nonzero(cov == MAY), strict=True)} == on_edges
+
+
+def test_a_declared_tie_rule_is_the_reference_s_own() -> None:
+    """A target declaring its grid and tie rule is judged against the reference
+    rasterized by that rule: under ``right-top`` (right and top edges in) the centres on
+    the bottom edge y = 1.5 and on the left edge x = 1.5 are out, those on the hypotenuse
+    x + y = 8 in (the corners are on an edge that is out), so the lit pixels are
+    i ≥ 2, j ≥ 2, i + j ≤ 7 — with no doubt left on any edge. Unknown rules, and unsnapped
+    targets, keep GL's rasterization."""
+    c = centred_case()
+    exp = expected_frame(c, Precision(8, "right-top"), "strict")
+    assert lit(exp.color) == {(i, j) for i in range(8) for j in range(8)
+                              if i >= 2 and j >= 2 and i + j <= 7}
+    assert not np.any(exp.coverage == MAY)
+    assert exp.meta["tie_rule"] == "right-top"
+    for undeclared in (Precision(8, None), Precision(None, None)):
+        assert expected_frame(c, undeclared, "strict").meta["tie_rule"] == "left-bottom"
+
+
+def test_the_position_step_is_at_least_one_step_of_the_target_s_grid() -> None:
+    """A target snapping to 2^-4 pixel interpolates at vertices up to 1/32 pixel from the
+    exact ones: its position variants move by one of its steps, 1/16 pixel, where the
+    strict profile's own 1/256 (one 8-bit step) is less; a finer or unsnapped grid keeps
+    the profile's."""
+    from renderconf.expectation.intervals import on_grid
+
+    strict = PROFILES["strict"]
+    assert on_grid(strict, Precision(4, None)).position_px == 1 / 16
+    assert on_grid(strict, Precision(8, "left-bottom")) == strict
+    assert on_grid(strict, Precision(12, "left-bottom")) == strict
+    assert on_grid(strict, Precision(None, None)) == strict
+    assert on_grid(PROFILES["perceptual"], Precision(4, None)) == PROFILES["perceptual"]
+    # a red→green ramp across x: over 1/16 pixel its red channel moves by Δr = (1/16)/W
+    ramp = make_case(win_mesh([(0, 0), (8, 0), (8, 8), (0, 0), (8, 8), (0, 8)], 8, 8,
+                              colors=[[1, 0, 0], [0, 1, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0],
+                                     [1, 0, 0]]),
+                     width=8, height=8, checks=("coverage", "color"))
+    coarse = expected_frame(ramp, Precision(4, "left-bottom"), "strict")
+    fine = expected_frame(ramp, GL, "strict")
+    inner = (slice(2, 6), slice(2, 6))
+    assert np.all(coarse.hi[inner][..., 0] - coarse.lo[inner][..., 0] >= 2 * (1 / 16) / 8)
+    assert np.all(fine.hi[inner][..., 0] - fine.lo[inner][..., 0] < 2 * (1 / 16) / 8)
 
 
 def test_vertex_uncertainty() -> None:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from renderconf.diagnosis.model import Mistake
-from renderconf.expectation import expected_frame
+from renderconf.expectation import expected_frame, reference_precision
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
 from renderconf.model.precision import GL, Precision
@@ -93,10 +93,11 @@ def mistaken_case(mistake: Mistake, case: Case) -> Case:
 
 def _precisions(mistake: Mistake, target: Precision) -> tuple[Precision, Precision]:
     """(what the coverage classes are worked out for, how the reference rasterizes): the
-    target's own and GL's, or with the mistake's tie rule in both, at the target's subpixel
-    bits (GL's where the target does not snap: the reference always does)."""
+    target's own and the reference's for it (:func:`reference_precision`), or with the
+    mistake's tie rule in both, at the target's subpixel bits (GL's where the target does
+    not snap: the reference always does)."""
     if mistake.precision is None:
-        return target, GL
+        return target, reference_precision(target)
     tie = mistake.precision.tie_rule
     bits = target.subpixel_bits if target.subpixel_bits is not None else GL.subpixel_bits
     return Precision(target.subpixel_bits, tie), Precision(bits, tie)

@@ -5,6 +5,6 @@ one public entry point) and adds what a verdict needs beyond the image: coverage
 for the target's precision (:mod:`.coverage`) and tolerance intervals of colour and depth
 (:mod:`.intervals`), put together by :func:`expected_frame` (:mod:`.expected`)."""
 
-from renderconf.expectation.expected import expected_frame
+from renderconf.expectation.expected import expected_frame, reference_precision
 
-__all__ = ["expected_frame"]
+__all__ = ["expected_frame", "reference_precision"]

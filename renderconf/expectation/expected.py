@@ -22,17 +22,33 @@ def with_profile(case: Case, profile: str) -> Case:
         update={"profile": profile})})
 
 
+def reference_precision(target: Precision) -> Precision:
+    """How the reference rasterizes for a target declaring ``target``: as the target
+    declares where it declares both a grid and a tie rule — the exact frame of that
+    rasterizer, so that a pixel centre on an edge two triangles share goes to the owner
+    the declared rule names — and GL's precision (8 bits, ``left-bottom``) where it
+    declares either as unknown or does not snap (the coverage classes then hold what the
+    declaration leaves open: docs/design.md §5.2)."""
+    if target.subpixel_bits is None or target.tie_rule is None:
+        return GL
+    return target
+
+
 def expected_frame(case: Case, precision: Precision, profile: str, *,
-                   reference: Precision = GL, tolerances: bool = True) -> ReferenceFrame:
+                   reference: Precision | None = None, tolerances: bool = True
+                   ) -> ReferenceFrame:
     """What a target declaring ``precision`` is expected to render for ``case`` under the
     tolerance profile ``profile``: the reference's image (rasterized with ``reference``,
-    GL's precision by default), coverage classes for ``precision``, and ``[lo, hi]``
-    intervals of colour and depth from the profile's variants (with ``tolerances=False``
-    the centre alone: the intervals then hold the arithmetic widening only). Values are
+    by default :func:`reference_precision` of ``precision``), coverage classes for
+    ``precision``, and ``[lo, hi]`` intervals of colour and depth from the profile's
+    variants, its position step at least one step of the target's grid
+    (:func:`~renderconf.expectation.intervals.on_grid`; with ``tolerances=False`` the
+    centre alone: the intervals then hold the arithmetic widening only). Values are
     checked (``value_mask``) wherever coverage is sure."""
     t0 = time.perf_counter()
+    reference = reference_precision(precision) if reference is None else reference
     case = with_profile(case, profile)
-    model = intervals.precision_model(case.tolerance)
+    model = intervals.on_grid(intervals.precision_model(case.tolerance), precision)
     out = case.output
     unorm8 = out.format == "unorm8"
     depth_tested = any(m.state.depth.test for m in case.mesh)

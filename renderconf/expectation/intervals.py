@@ -28,11 +28,12 @@ in its ``[tolerance]`` table, with the reason.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from renderconf.model.case import Tolerance
+from renderconf.model.precision import Precision
 from renderconf.model.profiles import CASE_PROFILES
 from renderconf.reference_impl.pipeline import CENTRE, Variant
 
@@ -67,6 +68,19 @@ def precision_model(tolerance: Tolerance) -> PrecisionModel:
         *(getattr(tolerance, k) if getattr(tolerance, k) is not None else getattr(base, k)
           for k in ("color_abs", "color_rel", "position_px", "depth_abs"))
     )
+
+
+def on_grid(model: PrecisionModel, precision: Precision) -> PrecisionModel:
+    """``model`` with its position step at least one subpixel step of the target's grid,
+    ``2^-b`` pixel for ``b`` declared bits (unchanged for an unsnapped target). The
+    reference interpolates colour and depth at the exact vertex positions; a target
+    interpolates at its snapped ones, up to half a step away, which moves every value as a
+    sample moved that far would. The strict profile's 1/256 pixel is one step of GL's
+    8-bit grid (twice that bound); a coarser grid gets one step of its own."""
+    if precision.subpixel_bits is None:
+        return model
+    step = 2.0 ** -precision.subpixel_bits
+    return model if model.position_px >= step else replace(model, position_px=step)
 
 
 def variants(model: PrecisionModel, unorm8: bool, depth_test: bool = True
