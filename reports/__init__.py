@@ -20,19 +20,20 @@ from .json_schema import load_schema, validate_results
 from .junit import write_junit
 
 
-def write_all(run_dir: Path, pages: str = "all", run: Run | None = None) -> Path:
+def write_all(run_dir: Path, pages: str = "all", run: Run | None = None,
+              jobs: int = 1) -> Path:
     """The HTML report and ``junit.xml`` of the run in ``run_dir`` (from its
     ``results.json``, or its journal where the run stopped before writing that:
     :func:`~renderconf.running.results.load_run`), with case pages for the cases ``pages``
     picks (:func:`~renderconf.reports.html.page_cases`); returns the path of
     ``index.html``. ``run``: the run when the caller holds it already (it is read from
-    the folder otherwise)."""
+    the folder otherwise); ``jobs``: processes writing the case pages."""
     from renderconf.running.results import load_run
 
     run_dir = Path(run_dir)
     the_run = run if run is not None else load_run(run_dir)
     write_junit(the_run, run_dir / "junit.xml")
-    return write_report(run_dir, the_run, pages)
+    return write_report(run_dir, the_run, pages, jobs)
 
 __all__ = [
     "case_filename",

@@ -819,19 +819,19 @@ def page_cases(run: Run, pages: str = "all") -> list[str]:
     return list(ids)
 
 
-def write_report(run_dir: str | Path, run: Run | None = None, pages: str = "all") -> Path:
+def write_report(run_dir: str | Path, run: Run | None = None, pages: str = "all",
+                 jobs: int = 1) -> Path:
     """Write the HTML report of the run folder ``run_dir`` (``index.html`` and
     ``cases/*.html`` for the cases :func:`page_cases` picks) from ``run`` or, by default,
     from the folder (:func:`~renderconf.running.results.load_run`); returns the path of
     ``index.html``. A page of a case left out that an earlier report wrote is removed: the
-    index never links a stale page."""
+    index never links a stale page. ``jobs`` above 1 writes the case pages in that many
+    processes (this one among them)."""
     run_dir = Path(run_dir)
     if run is None:
         run = load_run(run_dir)
     present = page_cases(run, pages)
-    thumbs: Thumbs = {}
-    for case_id in present:
-        _write_case_page(run_dir, run, case_id, thumbs)
+    thumbs = _write_case_pages(run_dir, run, present, jobs)
     keep = {case_filename(c) for c in present}
     folder = run_dir / "cases"
     if folder.is_dir():
@@ -839,6 +839,42 @@ def write_report(run_dir: str | Path, run: Run | None = None, pages: str = "all"
             if old.name not in keep:
                 old.unlink()
     return write_index(run_dir, run, set(present), thumbs)
+
+
+#: Fewer case pages than this are written in this process whatever ``jobs`` says: a
+#: worker process's start (its imports) costs about as much as this many pages.
+PAGES_PER_PROCESS = 24
+
+
+def _write_case_pages(run_dir: Path, run: Run, case_ids: list[str], jobs: int) -> Thumbs:
+    """Write the case pages of ``case_ids``; their index thumbnails. With ``jobs`` above 1
+    the cases are dealt round-robin to ``jobs`` shares (no more than one for every
+    :data:`PAGES_PER_PROCESS` pages), one written here and the others in spawned
+    processes, each sent the run."""
+    shares = min(jobs, len(case_ids) // PAGES_PER_PROCESS)
+    if shares <= 1:
+        thumbs: Thumbs = {}
+        for case_id in case_ids:
+            _write_case_page(run_dir, run, case_id, thumbs)
+        return thumbs
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    parts = [case_ids[i::shares] for i in range(shares)]
+    with cf.ProcessPoolExecutor(shares - 1, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(_pages_of, run_dir, run, part) for part in parts[1:]]
+        thumbs = _pages_of(run_dir, run, parts[0])
+        for future in futures:
+            thumbs.update(future.result())
+    return thumbs
+
+
+def _pages_of(run_dir: Path, run: Run, case_ids: list[str]) -> Thumbs:
+    """The case pages of ``case_ids`` written; their thumbnails (a task of its own)."""
+    thumbs: Thumbs = {}
+    for case_id in case_ids:
+        _write_case_page(run_dir, run, case_id, thumbs)
+    return thumbs
 
 
 def _write(path: Path, text: str) -> Path:

@@ -1133,3 +1133,24 @@ def test_each_cells_thumbnails_are_its_own_results_frames(report: tuple[Path, Ru
             assert np.abs(shown["target"] - want["reference"]).max() > 1
         checked += 1
     assert checked >= 5
+
+
+def test_pages_written_by_several_processes_are_those_one_writes(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``write_report(..., jobs=3)`` deals the case pages to three processes (two of them
+    spawned); every page and the index are those of ``jobs=1`` (up to the folder names)."""
+    from renderconf.reports import html as html_module
+
+    one, three = tmp_path / "one", tmp_path / "three"
+    run = build_run_folder(one)
+    shutil.copytree(one, three)
+    write_report(one, run)
+    monkeypatch.setattr(html_module, "PAGES_PER_PROCESS", 1)
+    assert len(html_module.page_cases(run)) >= 3
+    write_report(three, run, jobs=3)
+    pages = sorted(p.relative_to(one) for p in one.rglob("*.html"))
+    assert pages == sorted(p.relative_to(three) for p in three.rglob("*.html"))
+    assert len(pages) > 3
+    for page in pages:  # a missing array's message names its folder
+        assert (one / page).read_text().replace(str(one), "RUN") == (
+            three / page).read_text().replace(str(three), "RUN"), page
