@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, NoReturn
 
 import gl_sided_scenes as scenes
 import numpy as np
@@ -22,15 +22,20 @@ def library() -> list[Case]:
     return [e.case for e in find_entries(["*"])]
 
 
+def unavailable(target: str, why: str) -> NoReturn:
+    """Skip the test (fail it, under CI) because ``target`` cannot run here, for ``why``."""
+    message = f"{target} is not available here: {why}"
+    if os.environ.get("CI"):
+        pytest.fail(message)
+    pytest.skip(message)
+
+
 def start(target: str, options: dict[str, Any] | None = None) -> Iterator[runner.TargetProcess]:
     proc = runner.TargetProcess(target, timeout_s=120, options=options)
     proc.ensure()
     if not proc.available:
         proc.close()
-        message = f"{target} is not available here: {proc.why}"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+        unavailable(target, proc.why)
     yield proc
     proc.close()
 
@@ -42,13 +47,14 @@ def check_pass(result: Result) -> None:
                                       + "\n".join(result.failures) + "\n" + result.log[-3000:])
 
 
-def library_fixtures(target: str) -> tuple[Any, Any, Any]:
+def library_fixtures(target: str, diagnose: bool = True) -> tuple[Any, Any, Any]:
     """The module-scoped fixtures of a GL target's test module — ``target`` (its worker
     process), ``references`` (a reference cache) and ``results`` (every library case
     evaluated on it) — to be bound to those names there:
     ``target, references, results = library_fixtures("moderngl")``. The module should
     run on one xdist worker (``pytest.mark.xdist_group``): the library run is made once
-    per session (:func:`library_runs.library_results`)."""
+    per session (:func:`library_runs.library_results`); ``diagnose=False`` where the
+    module checks verdicts only (no findings are made)."""
 
     @pytest.fixture(scope="module", name="target")
     def target_fixture() -> Iterator[runner.TargetProcess]:
@@ -63,7 +69,7 @@ def library_fixtures(target: str) -> tuple[Any, Any, Any]:
                         tmp_path_factory: pytest.TempPathFactory) -> dict[str, Result]:
         # the target's worker is up (``target`` skips or fails where it cannot run); the
         # library run is the session's, shared with the diagnosis validation
-        return library_results(tmp_path_factory, target.target)
+        return library_results(tmp_path_factory, target.target, diagnose=diagnose)
 
     return target_fixture, references_fixture, results_fixture
 

@@ -47,8 +47,9 @@ def _shared_root(factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
-def _key(target: str, options: dict[str, Any] | None) -> str:
-    text = json.dumps([target, options or {}], sort_keys=True)
+def _key(target: str, options: dict[str, Any] | None, diagnose: bool = True) -> str:
+    text = json.dumps([target, options or {}] + ([] if diagnose else ["undiagnosed"]),
+                      sort_keys=True)
     return f"{safe_name(target)}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
@@ -68,8 +69,8 @@ def _locked(path: Path, block: bool) -> Iterator[bool]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _made(root: Path, folders: dict[str, Path], options: dict[str, dict[str, Any]]
-          ) -> dict[str, Run]:
+def _made(root: Path, folders: dict[str, Path], options: dict[str, dict[str, Any]],
+          diagnose: bool = True) -> dict[str, Run]:
     """The runs of the targets of ``folders`` (target → its folder, whose lock the caller
     holds): those not finished yet made now, together, as one run in a folder of its own."""
     todo = [t for t, f in folders.items() if not (f / DONE).is_file()]
@@ -77,7 +78,7 @@ def _made(root: Path, folders: dict[str, Path], options: dict[str, dict[str, Any
         names = "\0".join(folders[t].name for t in todo)
         out = root / f"run-{hashlib.sha256(names.encode()).hexdigest()[:16]}"
         runner.run(load_library(), runner.RunOptions(
-            targets=todo, out=out, jobs=2, diagnose=True,
+            targets=todo, out=out, jobs=2, diagnose=diagnose,
             target_options={t: options[t] for t in todo if options.get(t)}))
         for t in todo:
             (folders[t] / DONE).write_text(str(out / "results.json"))
@@ -100,31 +101,35 @@ def merged(runs: list[Run]) -> Run:
 
 
 def library_run(factory: pytest.TempPathFactory, targets: list[str],
-                options: dict[str, dict[str, Any]] | None = None) -> Run:
+                options: dict[str, dict[str, Any]] | None = None, diagnose: bool = True
+                ) -> Run:
     """Every library case on each of ``targets`` (with ``options[target]`` for its
     adapter), diagnosed, as one run: the results and findings of the targets' runs in the
     order of ``targets``, the metadata of the first. Each target's run is made once per
     session, whoever needs it first; those of ``targets`` nobody else is making are made
-    now, together, and then each of the others is waited for."""
+    now, together, and then each of the others is waited for. ``diagnose=False``: a run
+    without diagnosis (no findings), for a module that checks verdicts only; it is a run
+    of its own, not shared with the diagnosed one."""
     options = options or {}
     root = _shared_root(factory)
-    folders = {t: root / _key(t, options.get(t)) for t in targets}
+    folders = {t: root / _key(t, options.get(t), diagnose) for t in targets}
     for f in folders.values():
         f.mkdir(exist_ok=True)
     runs: dict[str, Run] = {}
     with ExitStack() as stack:  # the locks nobody holds, taken without waiting
         free = {t: f for t, f in folders.items()
                 if stack.enter_context(_locked(f / "lock", block=False))}
-        runs.update(_made(root, free, options))
+        runs.update(_made(root, free, options, diagnose))
     for t in targets:  # then, one at a time, the runs another worker was making
         if t not in runs:
             with _locked(folders[t] / "lock", block=True):
-                runs.update(_made(root, {t: folders[t]}, options))
+                runs.update(_made(root, {t: folders[t]}, options, diagnose))
     return merged([runs[t] for t in targets])
 
 
 def library_results(factory: pytest.TempPathFactory, target: str,
-                    options: dict[str, Any] | None = None) -> dict[str, Result]:
+                    options: dict[str, Any] | None = None, diagnose: bool = True
+                    ) -> dict[str, Result]:
     """:func:`library_run` of one target, its results by case id."""
-    done = library_run(factory, [target], {target: options} if options else None)
+    done = library_run(factory, [target], {target: options} if options else None, diagnose)
     return {r.case_id: r for r in done.results}

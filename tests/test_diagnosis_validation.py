@@ -93,11 +93,15 @@ def _verdicts(done: Run, target: str) -> dict[str, str]:
     return {r.case_id: r.verdict for r in done.results if r.target == target}
 
 
-def _available(targets: list[str]) -> None:
-    """Skip (fail, under CI) unless every target can run here."""
+def _available(done: Run, targets: list[str]) -> None:
+    """Skip (fail, under CI) unless every target could run in ``done``: a target the run
+    found unavailable has every result an ``error`` that says so (the run's own probe
+    answers; no target is started only to ask)."""
     for name in targets:
-        for _proc in gltargets.start(name):  # started, found available, closed
-            pass
+        prefix = f"target {name} unavailable: "
+        for r in done.results:
+            if r.target == name and r.verdict == "error" and r.reason.startswith(prefix):
+                gltargets.unavailable(name, r.reason[len(prefix):])
 
 
 def _no_findings(done: Run, targets: list[str]) -> None:
@@ -167,8 +171,8 @@ def test_correct_example_renderer_gets_no_finding(example_run: Run) -> None:
 
 @pytest.mark.xdist_group("diagnosis-validation-correct")
 def test_correct_targets_get_no_finding(tmp_path_factory: pytest.TempPathFactory) -> None:
-    _available(CORRECT)
     done = library_run(tmp_path_factory, CORRECT)
+    _available(done, CORRECT)
     _no_findings(done, CORRECT)
 
 
@@ -176,8 +180,8 @@ def test_correct_targets_get_no_finding(tmp_path_factory: pytest.TempPathFactory
 @pytest.mark.xdist_group("diagnosis-validation-correct-gl")
 def test_correct_gl_targets_get_no_finding(tmp_path_factory: pytest.TempPathFactory
                                            ) -> None:
-    _available(CORRECT_GL)
     done = library_run(tmp_path_factory, CORRECT_GL)
+    _available(done, CORRECT_GL)
     _no_findings(done, CORRECT_GL)
 
 
@@ -193,10 +197,10 @@ def _pair(folder: Path, stem: str) -> dict[str, dict[str, Any]]:
 def test_mutated_shader_is_named_first(tmp_path: Path) -> None:
     """The cases the correct pair passes (per-fragment Phong; the per-vertex ones are
     another model), graded on the pair with one line changed."""
-    _available(["moderngl"])
     shading = find_cases(["shade.*"])
     correct = _run(shading, ["moderngl"], tmp_path / "correct",
                    _pair(EXAMPLE_SHADERS, "phong_per_fragment"), diagnose=False)
+    _available(correct, ["moderngl"])
     passed = {c for c, v in _verdicts(correct, "moderngl").items() if v == "pass"}
     cases = [c for c in shading if c.id in passed]
     assert len(cases) >= 8
