@@ -124,6 +124,90 @@ class _ProgramKey:
     encode_out: bool
 
 
+def builtin_sources(key: _ProgramKey) -> tuple[str, str]:
+    """The built-in GLSL 330 pair for ``key``: the defines, the course lighting
+    (``lighting.glsl``), then ``builtin.vert`` / ``builtin.frag``."""
+    color_q = key.interpolation
+    attr_q = "noperspective" if key.interpolation == "noperspective" else "smooth"
+    head = ["#version 330 core", f"#define COLOR_Q {color_q}", f"#define ATTR_Q {attr_q}",
+            f"#define LIT_VERTEX {int(key.lit_vertex)}",
+            f"#define LIT_FRAGMENT {int(key.lit_fragment)}",
+            f"#define ENCODE_OUT {int(key.encode_out)}"]
+    if key.model:
+        head.append(f"#define MODEL {key.model}")
+    common = "\n".join(head) + "\n" + glsl_source("lighting.glsl") + "\n"
+    return common + glsl_source("builtin.vert"), common + glsl_source("builtin.frag")
+
+
+def converter_sources(to_encoded: bool) -> tuple[str, str]:
+    """The GLSL 330 pair of the full-screen re-encoding pass (``DIRECTION`` 1: linear →
+    encoded, 0: encoded → linear)."""
+    head = f"#version 330 core\n#define DIRECTION {int(to_encoded)}\n"
+    return ("#version 330 core\n" + glsl_source("convert.vert"),
+            head + glsl_source("lighting.glsl") + glsl_source("convert.frag"))
+
+
+def program_key(scene: Scene, draw: Draw, encode_out: bool) -> _ProgramKey:
+    """The built-in program a draw needs: its lighting model, where it is lit (per vertex
+    only for triangles: lines and points are lit per fragment), the interpolation, and
+    whether the fragments are written encoded."""
+    sh = scene.shading
+    lit = sh.model != "unlit"
+    tri = draw.primitive == "triangles"
+    return _ProgramKey(MODELS.get(sh.model, 0), lit and sh.frequency == "per-vertex" and tri,
+                       lit and (sh.frequency == "per-fragment" or not tri),
+                       sh.interpolation, encode_out)
+
+
+def plan(case: Case, scene: Scene, student: bool) -> tuple[str, list[str]]:
+    """The colour storage (:func:`~renderconf.adapters.gl.color_storage`) and, per draw,
+    the space its fragments are written in (``linear`` or ``encoded``); NotSupported
+    for what GL cannot do exactly (``student``: a student's shader writes linear light)."""
+    from renderconf.adapters import NotSupported
+
+    out = case.output
+    enc = out.encoding
+    storage = glcore.color_storage(case)
+    spaces = []
+    current = "linear"
+    for d in scene.draws:
+        b = d.state.blend
+        space = (b.space if b.enabled and enc != "linear" else current)
+        if enc == "linear":
+            space = "linear"
+        elif out.format == "unorm8" and enc == "gamma":
+            if b.enabled and b.space == "linear":
+                raise NotSupported("blending in linear light on a gamma-encoded 8-bit "
+                                   "buffer: GL has no gamma framebuffer (only sRGB), and "
+                                   "blending the stored 8-bit codes is not the same")
+            space = "encoded"
+        elif out.format == "unorm8" and not b.enabled:
+            space = "linear"  # an sRGB framebuffer encodes
+        if space == "encoded" and student and enc != "linear":
+            raise NotSupported("blending in encoded space needs the fragment shader to "
+                               "encode its output; a student's shader writes linear light")
+        spaces.append(space)
+        current = space
+    return storage, spaces
+
+
+def student_pair(shaders: Sequence[str | os.PathLike[str]] | None) -> list[Path] | None:
+    """A student's ``[vertex, fragment]`` pair as paths (None: the built-in shaders);
+    ValueError for anything but two."""
+    if shaders is not None and len(shaders) != 2:
+        raise ValueError(f"shaders: expected [vertex, fragment], got {list(shaders)!r}")
+    return None if shaders is None else [Path(s) for s in shaders]
+
+
+def student_refusals(models: Sequence[str]) -> dict[str, str]:
+    """Feature → reason for what a student's pair is not graded on: the lighting models
+    other than ``models``, and unlit cases."""
+    reasons = {m: f"the student's shaders are graded as {'/'.join(models)}"
+               for m in set(MODELS) - set(models)}
+    reasons["unlit"] = "the student's shaders are graded on lighting"
+    return reasons
+
+
 class ModernGLAdapter:
     """moderngl + EGL, core profile, GLSL 330 (see the module docstring)."""
 
@@ -131,9 +215,7 @@ class ModernGLAdapter:
 
     def __init__(self, shaders: Sequence[str | os.PathLike[str]] | None = None,
                  models: Sequence[str] = ("phong",)) -> None:
-        if shaders is not None and len(shaders) != 2:
-            raise ValueError(f"shaders: expected [vertex, fragment], got {list(shaders)!r}")
-        self.shaders = None if shaders is None else [Path(s) for s in shaders]
+        self.shaders = student_pair(shaders)
         self.student_models = tuple(models)
         self._ctx: Any = None
         self._gl: Any = None
@@ -196,15 +278,8 @@ class ModernGLAdapter:
 
     @property
     def capabilities(self) -> Capabilities:
-        features = set(FEATURES)
-        reasons: dict[str, str] = {}
-        if self.shaders is not None:
-            others = set(MODELS) - set(self.student_models)
-            features -= others | {"unlit"}
-            for m in others:
-                reasons[m] = (f"the student's shaders are graded as "
-                              f"{'/'.join(self.student_models)}")
-            reasons["unlit"] = "the student's shaders are graded on lighting"
+        reasons = {} if self.shaders is None else student_refusals(self.student_models)
+        features = set(FEATURES) - set(reasons)
         return Capabilities(features=frozenset(features),
                             precision=Precision(self._subpixel_bits), output="float32",
                             reasons=reasons)
@@ -235,17 +310,7 @@ class ModernGLAdapter:
         return program
 
     def _builtin(self, key: _ProgramKey) -> Any:
-        color_q = key.interpolation
-        attr_q = "noperspective" if key.interpolation == "noperspective" else "smooth"
-        head = ["#version 330 core", f"#define COLOR_Q {color_q}", f"#define ATTR_Q {attr_q}",
-                f"#define LIT_VERTEX {int(key.lit_vertex)}",
-                f"#define LIT_FRAGMENT {int(key.lit_fragment)}",
-                f"#define ENCODE_OUT {int(key.encode_out)}"]
-        if key.model:
-            head.append(f"#define MODEL {key.model}")
-        common = "\n".join(head) + "\n" + glsl_source("lighting.glsl") + "\n"
-        return self._compile(key, common + glsl_source("builtin.vert"),
-                             common + glsl_source("builtin.frag"))
+        return self._compile(key, *builtin_sources(key))
 
     def _student(self) -> Any:
         assert self.shaders is not None
@@ -253,10 +318,7 @@ class ModernGLAdapter:
         return self._compile(("student", *self.shaders), vert, frag)
 
     def _converter(self, to_encoded: bool) -> Any:
-        head = f"#version 330 core\n#define DIRECTION {int(to_encoded)}\n"
-        return self._compile(("convert", to_encoded),
-                             "#version 330 core\n" + glsl_source("convert.vert"),
-                             head + glsl_source("lighting.glsl") + glsl_source("convert.frag"))
+        return self._compile(("convert", to_encoded), *converter_sources(to_encoded))
 
     # --- framebuffers -------------------------------------------------------------------
 
@@ -276,35 +338,7 @@ class ModernGLAdapter:
     # --- rendering ----------------------------------------------------------------------
 
     def _plan(self, case: Case, scene: Scene) -> tuple[str, list[str]]:
-        """The colour storage (:func:`~renderconf.adapters.gl.color_storage`) and, per draw,
-        the space its fragments are written in (``linear`` or ``encoded``); NotSupported
-        for what GL cannot do exactly."""
-        from renderconf.adapters import NotSupported
-
-        out = case.output
-        enc = out.encoding
-        storage = glcore.color_storage(case)
-        spaces = []
-        current = "linear"
-        for d in scene.draws:
-            b = d.state.blend
-            space = (b.space if b.enabled and enc != "linear" else current)
-            if enc == "linear":
-                space = "linear"
-            elif out.format == "unorm8" and enc == "gamma":
-                if b.enabled and b.space == "linear":
-                    raise NotSupported("blending in linear light on a gamma-encoded 8-bit "
-                                       "buffer: GL has no gamma framebuffer (only sRGB), and "
-                                       "blending the stored 8-bit codes is not the same")
-                space = "encoded"
-            elif out.format == "unorm8" and not b.enabled:
-                space = "linear"  # an sRGB framebuffer encodes
-            if space == "encoded" and self.shaders is not None and enc != "linear":
-                raise NotSupported("blending in encoded space needs the fragment shader to "
-                                   "encode its output; a student's shader writes linear light")
-            spaces.append(space)
-            current = space
-        return storage, spaces
+        return plan(case, scene, student=self.shaders is not None)
 
     def render(self, case: Case) -> Frame:
         from renderconf.adapters import NotSupported
@@ -390,18 +424,11 @@ class ModernGLAdapter:
         import moderngl
 
         ctx = self._ctx
-        sh = scene.shading
-        lit = sh.model != "unlit"
-        tri = draw.primitive == "triangles"
         if self.shaders is not None:
             prog = self._student()
-            _check_student(prog, sh)
+            _check_student(prog, scene.shading)
         else:
-            key = _ProgramKey(MODELS.get(sh.model, 0),
-                              lit and sh.frequency == "per-vertex" and tri,
-                              lit and (sh.frequency == "per-fragment" or not tri),
-                              sh.interpolation, encode_out)
-            prog = self._builtin(key)
+            prog = self._builtin(program_key(scene, draw, encode_out))
         if len(draw.indices) == 0:
             return
         set_uniforms(prog, scene_uniforms(scene, draw))

@@ -45,6 +45,23 @@ class ShaderSubmission(Strict):
         and all(isinstance(s, str) and s for s in v), tuple)]
 
 
+class WebGLShaderSubmission(Strict):
+    """``webgl_shaders = [VERTEX, FRAGMENT]``: two GLSL ES 3.00 files of the submission
+    folder, graded on the webgl target."""
+
+    webgl_shaders: Annotated[tuple[str, str], LIST_AS_TUPLE, rule(
+        "expected [\"VERTEX.vert\", \"FRAGMENT.frag\"], two file names",
+        lambda v: isinstance(v, list) and len(v) == 2
+        and all(isinstance(s, str) and s for s in v), tuple)]
+
+
+#: a shader submission's key → the model that reads it and the target it is graded on
+SHADER_KEYS: dict[str, tuple[type[Strict], str]] = {
+    "shaders": (ShaderSubmission, "moderngl"),
+    "webgl_shaders": (WebGLShaderSubmission, "webgl"),
+}
+
+
 class CommandSubmission(RendererSpec):
     """A program run on every case (docs/external.md), with the ``build`` that makes it
     (run once, in the sandbox, in a copy of the folder)."""
@@ -54,7 +71,7 @@ class CommandSubmission(RendererSpec):
 
 
 #: every key a submission.toml may have
-SUBMISSION_KEYS = (*CommandSubmission.model_fields, *ShaderSubmission.model_fields)
+SUBMISSION_KEYS = (*CommandSubmission.model_fields, *SHADER_KEYS)
 
 
 @dataclass
@@ -108,14 +125,15 @@ def parse_submission(sub: Submission, data: dict[str, Any], path: Path) -> Submi
     problems += [(k, f"unknown key (not part of {SUBMISSION_DOC})")
                  for k in data if k not in SUBMISSION_KEYS]
     problems += judging_claims(data)
-    if ("command" in data) == ("shaders" in data):
-        given = "both are given" if "command" in data else "neither is given"
-        problems.append(("", "expected either command = \"…\" or shaders = [VERT, FRAG] "
-                             f"({given})"))
+    kinds = [k for k in ("command", *SHADER_KEYS) if k in data]
+    if len(kinds) != 1:
+        given = ("neither is given", "", "both are given", "all three are given")[len(kinds)]
+        problems.append(("", "expected one of command = \"…\", shaders = [VERT, FRAG] or "
+                             f"webgl_shaders = [VERT, FRAG] ({given})"))
     if problems:
         raise CaseError(path, problems)
-    if "shaders" in data:
-        return _shader_submission(sub, data, path)
+    if kinds[0] in SHADER_KEYS:
+        return _shader_submission(sub, data, path, kinds[0])
     return _command_submission(sub, data, path)
 
 
@@ -127,25 +145,28 @@ def _validated(model: type[Strict] | type[RendererSpec], data: Mapping[str, Any]
         raise CaseError(path, validation_problems(exc, "", SUBMISSION_DOC)) from None
 
 
-def _shader_submission(sub: Submission, data: Mapping[str, Any], path: Path) -> Submission:
-    """A shader submission: its two files, inside its folder (never through a link out)."""
-    extra = sorted(k for k in data if k != "shaders")
+def _shader_submission(sub: Submission, data: Mapping[str, Any], path: Path,
+                       key: str = "shaders") -> Submission:
+    """A shader submission (``key``: ``shaders`` for the moderngl target, ``webgl_shaders``
+    for webgl): its two files, inside its folder (never through a link out)."""
+    model, target = SHADER_KEYS[key]
+    extra = sorted(k for k in data if k != key)
     if extra:
-        raise CaseError(path, [(k, "not used with shaders (a shader submission is graded "
-                                   "on the moderngl target)") for k in extra])
-    spec: ShaderSubmission = _validated(ShaderSubmission, data, path)
+        raise CaseError(path, [(k, f"not used with {key} (a shader submission is graded "
+                                   f"on the {target} target)") for k in extra])
+    spec = _validated(model, data, path)
     files = []
     root = sub.folder.resolve()
-    for i, name in enumerate(spec.shaders):
+    for i, name in enumerate(getattr(spec, key)):
         f = (sub.folder / name).resolve()
         if not f.is_relative_to(root):
-            raise CaseError(path, [(f"shaders[{i}]", "expected a file inside the "
+            raise CaseError(path, [(f"{key}[{i}]", "expected a file inside the "
                                     f"submission folder, got {name!r}")])
         if not f.is_file():
-            raise CaseError(path, [(f"shaders[{i}]", f"expected a file; {name!r} does "
+            raise CaseError(path, [(f"{key}[{i}]", f"expected a file; {name!r} does "
                                     "not exist")])
         files.append(str(f))
-    sub.kind, sub.target, sub.options = "shaders", "moderngl", {"shaders": files}
+    sub.kind, sub.target, sub.options = "shaders", target, {"shaders": files}
     return sub
 
 
