@@ -66,6 +66,15 @@ def farthest_depth(scene: Scene) -> float:
     return depth
 
 
+def require_rigid(V: Array) -> None:
+    """NotSupported unless V is a rigid motion: R·Rᵀ = I, det R > 0, last row (0, 0, 0, 1)."""
+    R = V[:3, :3]
+    if not (np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
+            and np.allclose(V[3], [0, 0, 0, 1])):
+        raise NotSupported("the view matrix is not a rigid motion (rotation and translation): "
+                           "a camera cannot express it")
+
+
 def camera_spec(scene: Scene) -> CameraSpec:
     """Recognise P as a GL perspective (centred frustum, square pixels) or orthographic
     projection and V as a rigid transform; anything else is not expressible. The camera's
@@ -74,11 +83,7 @@ def camera_spec(scene: Scene) -> CameraSpec:
     if isinstance(scene.case.camera, ClipCamera):
         raise NotSupported("clip-space input: un-project the case first (world_case)")
     P, V = scene.projection, scene.view
-    R = V[:3, :3]
-    if not (np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
-            and np.allclose(V[3], [0, 0, 0, 1])):
-        raise NotSupported("the view matrix is not a rigid motion (rotation and translation): "
-                           "a camera cannot express it")
+    require_rigid(V)
     cam_to_world = np.linalg.inv(V) @ GL_TO_MITSUBA_CAMERA
     if not np.allclose([P[0, 1], P[1, 0], P[2, 0], P[2, 1]], 0.0, atol=ZERO):
         raise NotSupported("the projection matrix is neither a centred perspective nor an "
@@ -111,6 +116,15 @@ def _perspective(P: Array, cam_to_world: Array, aspect: float, reach: float) -> 
     if not _close(b / a, aspect):
         raise NotSupported(f"the projection's aspect {b / a:.6g} differs from the "
                            f"output's {aspect:.6g}: Mitsuba's pixels are square")
+    near, far = near_far(A, B, reach)
+    fovy = float(np.degrees(2.0 * np.arctan(1.0 / b)))
+    return CameraSpec("perspective", cam_to_world, fovy, near, far)
+
+
+def near_far(A: float, B: float, reach: float) -> tuple[float, float]:
+    """The near and far distances of a GL perspective P with P[2, 2] = A, P[2, 3] = B:
+    near = B/(A − 1), far = B/(A + 1). With −1 ≤ A < 1 the plane z_ndc = 1 is at or beyond
+    infinity: the far plane is put beyond ``reach`` (the farthest vertex) instead."""
     if _close(A, 1.0):
         raise NotSupported("a perspective projection whose near plane is at infinity")
     near = B / (A - 1.0)
@@ -118,8 +132,7 @@ def _perspective(P: Array, cam_to_world: Array, aspect: float, reach: float) -> 
     if not 0 < near < far:
         raise NotSupported("a perspective projection whose near and far are not "
                            "0 < near < far")
-    fovy = float(np.degrees(2.0 * np.arctan(1.0 / b)))
-    return CameraSpec("perspective", cam_to_world, fovy, near, far)
+    return near, far
 
 
 def _orthographic(P: Array, cam_to_world: Array, aspect: float) -> CameraSpec:
