@@ -17,11 +17,13 @@ STAMP := $(VENV)/.installed
 OUT := out/report
 
 # EGL/Mesa (llvmpipe) for the OpenGL cross-checks; python3-venv so that `python3 -m venv`
-# works on a fresh Debian 12; chromium for the report's browser tests (Playwright drives it);
+# works on a fresh Debian 12; chromium for the report's browser tests and the webgl target (Playwright drives it);
 # a C compiler, cJSON and libpng for the example renderer in examples/renderers/; bubblewrap
-# to sandbox external renderers (without it they run with weaker, reported isolation).
+# to sandbox external renderers (without it they run with weaker, reported isolation);
+# the Vulkan loader and Mesa's lavapipe for the wgpu target.
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 libosmesa6 python3-venv chromium libllvm19 \
-	gcc libc6-dev make libcjson-dev libpng-dev pkg-config bubblewrap
+	gcc libc6-dev make libcjson-dev libpng-dev pkg-config bubblewrap \
+	libvulkan1 mesa-vulkan-drivers
 
 # Private caches: Mesa, Chromium and Blender write there, never to $HOME.
 CACHE := $(CURDIR)/.cache
@@ -37,7 +39,7 @@ help:
 	@echo "make test   set up and run ruff and the tests"
 	@echo "make bench  run the reference benchmark"
 
-setup: system $(STAMP) examples | dirs
+setup: system $(STAMP) examples blender | dirs
 
 # (a) system packages: checked with dpkg every time (fast); apt-get only when one is missing.
 system:
@@ -75,6 +77,29 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 # is out of date.
 examples: | system
 	@$(MAKE) --no-print-directory -C examples/renderers
+
+# (e) Blender (bpy 5.0.1) in an environment of its own: bpy needs Python 3.11 and numpy < 2,
+# the suite's .venv has numpy 2. The Blender targets run it as a worker process; when it
+# cannot be built they are unavailable and say why (renderconf doctor).
+BLENDER_VENV := .venv-blender
+BLENDER_STAMP := $(BLENDER_VENV)/.installed
+BLENDER_PYTHON ?= $(PYTHON)
+
+.PHONY: blender
+blender: $(BLENDER_STAMP)
+
+$(BLENDER_STAMP):
+	@if ! $(BLENDER_PYTHON) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then \
+	  echo "make: bpy 5.0.1 needs Python 3.11 ($(BLENDER_PYTHON) is not); set" \
+	       "BLENDER_PYTHON=python3.11 to build $(BLENDER_VENV); the Blender targets stay" \
+	       "unavailable" >&2; exit 0; \
+	fi; \
+	if $(BLENDER_PYTHON) -m venv $(BLENDER_VENV) \
+	   && $(BLENDER_VENV)/bin/python -m pip install --quiet 'bpy==5.0.1' 'numpy<2'; then \
+	  touch $@; \
+	else \
+	  echo "make: could not build $(BLENDER_VENV); the Blender targets are unavailable" >&2; \
+	fi
 
 .PHONY: dirs
 dirs:

@@ -66,11 +66,17 @@ TARGETS: dict[str, str] = {
     "mitsuba-path": "renderconf.adapters.mitsuba.path:MitsubaPath",
     "moderngl": "renderconf.adapters.moderngl_target:ModernGLAdapter",
     "gl-fixed-function": "renderconf.adapters.gl_fixed_function:FixedFunctionAdapter",
+    "wgpu": "renderconf.adapters.wgpu_target:WgpuAdapter",
+    "webgl": "renderconf.adapters.webgl:WebGLAdapter",
+    "blender-cycles": "renderconf.adapters.blender.target:BlenderCycles",
+    "blender-eevee": "renderconf.adapters.blender.target:BlenderEevee",
 }
 
 
 #: target name → what a machine needs to run it, as the worker resources of a cluster
-#: (docs/scale.md): "gl" an OpenGL driver (EGL/Mesa), "mitsuba" Mitsuba 3; a target not
+#: (docs/scale.md): "gl" an OpenGL driver (EGL/Mesa), "mitsuba" Mitsuba 3, "vulkan" a
+#: Vulkan driver (Mesa's lavapipe) with wgpu-py, "browser" a headless Chromium with
+#: Playwright (WebGL 2), "blender" the Blender environment (.venv-blender); a target not
 #: named here needs nothing but Python. External programs need "sandbox"
 #: (:data:`EXTERNAL_RESOURCE`).
 RESOURCES: dict[str, tuple[str, ...]] = {
@@ -80,14 +86,30 @@ RESOURCES: dict[str, tuple[str, ...]] = {
     "mitsuba-path": ("mitsuba",),
     "moderngl": ("gl",),
     "gl-fixed-function": ("gl",),
+    "wgpu": ("vulkan",),
+    "webgl": ("browser",),
+    "blender-cycles": ("blender",),
+    "blender-eevee": ("blender", "gl"),
 }
 #: what an external program (``external:COMMAND``, a renderer file's table) needs: the
 #: sandbox it runs in (docs/security.md)
 EXTERNAL_RESOURCE = "sandbox"
 
 
+#: built-in targets that a run uses only when named (``--targets``): each case costs them
+#: seconds, so the default run (every target available here) leaves them out; ``doctor``
+#: still lists them
+OPT_IN: frozenset[str] = frozenset({"blender-cycles", "blender-eevee"})
+
+
 def target_names() -> list[str]:
+    """Every built-in target, in the order ``doctor`` lists them."""
     return list(TARGETS)
+
+
+def default_targets() -> list[str]:
+    """The built-in targets a run uses when none are named: all but :data:`OPT_IN`."""
+    return [name for name in TARGETS if name not in OPT_IN]
 
 
 #: ``external:COMMAND`` — any program, run through the job protocol (docs/external.md).

@@ -175,11 +175,13 @@ CONFIG_OPTION = click.option(
 
 
 def _targets(spec: str | None, config: Path | None, option: str = "--targets",
-             hide: tuple[Path, ...] = ()) -> tuple[list[str], dict[str, dict[str, Any]]]:
+             hide: tuple[Path, ...] = (), every: bool = False,
+             ) -> tuple[list[str], dict[str, dict[str, Any]]]:
     """The targets named by the comma-separated ``spec`` and their adapter options
-    (:func:`renderconf.running.renderers.resolve_targets`)."""
+    (:func:`renderconf.running.renderers.resolve_targets`; ``every``: with no ``spec``,
+    the opt-in targets too)."""
     names = [t.strip() for t in spec.split(",") if t.strip()] if spec else None
-    return renderers.resolve_targets(names, config, hide=hide, option=option)
+    return renderers.resolve_targets(names, config, hide=hide, option=option, every=every)
 
 
 def _adapter(target: str, options: dict[str, Any]) -> Any:
@@ -456,7 +458,8 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
 @click.argument("cases", nargs=-1, metavar="[CASE]...")
 @click.option("--targets", "targets_spec", metavar="A,B",
               help="Targets to run, comma-separated [default: every target available "
-                   "here].")
+                   "here, but for the opt-in ones that take seconds a case (doctor marks "
+                   "them)].")
 @click.option("--stage", type=click.Choice(STAGES), help="Only cases of this stage.")
 @click.option("--tag", help="Only cases with this tag.")
 @click.option("-o", "--output", "out", default=Path("out/report"), show_default=True,
@@ -471,6 +474,11 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
               metavar="VERT FRAG", default=None,
               help="Grade your own GLSL vertex and fragment shaders on the moderngl target "
                    "(interface: docs/shaders.md).")
+@click.option("--webgl-shaders", nargs=2,
+              type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              metavar="VERT FRAG", default=None,
+              help="Grade your own GLSL ES 3.00 (WebGL 2) vertex and fragment shaders on the "
+                   "webgl target (interface: docs/shaders.md).")
 @click.option("--diagnose/--no-diagnose", default=True, show_default=True,
               help="After the cases, name the known mistakes that the failing targets' "
                    "frames match (docs/diagnosis.md).")
@@ -490,7 +498,8 @@ def _unique_ids(entries: list[Entry]) -> list[Entry]:
 @verbosity_options
 def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag: str | None,
         out: Path, jobs: int, cluster: str | None, timeout_s: float,
-        shaders: tuple[Path, Path] | None, diagnose: bool, baseline_path: Path | None,
+        shaders: tuple[Path, Path] | None, webgl_shaders: tuple[Path, Path] | None,
+        diagnose: bool, baseline_path: Path | None,
         fail_on_fixed: bool, pages: str, reference_cache: Path | None,
         no_reference_cache: bool, config: Path | None) -> None:
     """Render cases on targets, compare each with the reference, write the report.
@@ -515,6 +524,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
       renderconf run --cluster local:2
       renderconf run --cluster tcp://scheduler:8786 -o /shared/report
       renderconf run 'shade.*' --shaders my.vert my.frag
+      renderconf run 'shade.*' --webgl-shaders my_es.vert my_es.frag
       renderconf run --targets 'external:./myrenderer {job}'
       renderconf run --config renderers.toml --targets minirast
     """
@@ -522,8 +532,9 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
     from renderconf.running import runner
 
     the_baseline = expected.load_baseline(baseline_path) if baseline_path else None
-    if shaders and targets_spec is None:
-        targets_spec = "moderngl"
+    if (shaders or webgl_shaders) and targets_spec is None:
+        targets_spec = ",".join(t for t, given in (("moderngl", shaders),
+                                                   ("webgl", webgl_shaders)) if given)
     store = reference_cache_folder(reference_cache, no_reference_cache, None)
     targets, target_options = _targets(targets_spec, config,
                                        hide=(out,) if store is None else (out, store))
@@ -533,6 +544,11 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
             raise UsageError("--shaders grades shaders on the moderngl target; add it to "
                              "--targets")
         target_options["moderngl"] = {"shaders": [str(p.resolve()) for p in shaders]}
+    if webgl_shaders:
+        if "webgl" not in targets:
+            raise UsageError("--webgl-shaders grades shaders on the webgl target; add it to "
+                             "--targets")
+        target_options["webgl"] = {"shaders": [str(p.resolve()) for p in webgl_shaders]}
     entries = find_entries(cases, stage=stage, tag=tag) if (cases or stage or tag) \
         else find_entries(["*"])
     if not entries:
@@ -548,7 +564,7 @@ def run(cases: tuple[str, ...], targets_spec: str | None, stage: str | None, tag
         the_run, interrupted = _run_shown([e.case for e in entries], options)
         against = expected.apply_and_save(the_run, the_baseline, out / "results.json") \
             if the_baseline else None
-        _write_reports(out, the_run, pages)
+        _write_reports(out, the_run, pages, jobs)
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
         click.echo(printable(f"skipped target {name}: not available here ({why})"), err=True)
     _run_summary(the_run, [t for t in targets if t not in
@@ -621,14 +637,14 @@ def _run_shown(cases: list[Case], options: Any) -> tuple[Any, bool]:
             return load_run(options.out), True
 
 
-def _write_reports(out: Path, the_run: Any, pages: str = "all") -> None:
-    """index.html with its case pages (those ``pages`` picks) and junit.xml, of the run
-    just made (the one results.json holds)."""
+def _write_reports(out: Path, the_run: Any, pages: str = "all", jobs: int = 1) -> None:
+    """index.html with its case pages (those ``pages`` picks, written by ``jobs``
+    processes) and junit.xml, of the run just made (the one results.json holds)."""
     try:
         from renderconf import reports
     except ImportError:  # the report writers are an optional part of the package
         return
-    reports.write_all(out, pages, the_run)
+    reports.write_all(out, pages, the_run, jobs)
 
 
 def _run_summary(the_run: Any, targets: list[str], out: Path) -> None:
@@ -783,7 +799,7 @@ def doctor(as_json: bool, config: Path | None) -> None:
     whether it is available; its versions and renderer strings are listed. Each target is
     shown on stderr as it is probed (a line per target where stderr is not a terminal).
     """
-    names, options = _targets(None, config)
+    names, options = _targets(None, config, every=True)
     with Progress(len(names), "probing targets", ("available", "unavailable")) as shown:
         rows = []
         for name in names:
@@ -804,7 +820,8 @@ def doctor(as_json: bool, config: Path | None) -> None:
         prec = (f"{r['subpixel_bits'] if r['subpixel_bits'] is not None else 'float'} "
                 f"subpixel bits, ties {r['tie_rule'] or 'unknown'}, {r['output']} output"
                 + (", stochastic" if r["stochastic"] else ""))
-        table.add_row(printable(r["target"], markup=True),
+        opt_in = " (opt-in: run when named)" if r["opt_in"] else ""
+        table.add_row(printable(r["target"], markup=True) + opt_in,
                       "[green]yes[/]" if r["available"] else "[red]no[/]",
                       printable(info if r["available"] else r["why"], markup=True),
                       prec if r["output"] else "as the program declares")
@@ -814,6 +831,7 @@ def doctor(as_json: bool, config: Path | None) -> None:
 def _probe(name: str, options: dict[str, Any] | None) -> dict[str, Any]:
     """Start target ``name`` in a process of its own, as a run would, and say what it
     answers: available or why not, its versions, precision and output."""
+    from renderconf import adapters
     from renderconf.running.runner import TargetProcess
 
     proc = TargetProcess(name, timeout_s=120, options=options)
@@ -824,6 +842,7 @@ def _probe(name: str, options: dict[str, Any] | None) -> dict[str, Any]:
     caps = proc.capabilities
     return {
         "target": name, "available": proc.available, "why": proc.why, "info": proc.info,
+        "opt_in": name in adapters.OPT_IN,
         **(dict.fromkeys(("subpixel_bits", "tie_rule")) if caps is None
            else caps.precision.as_dict()),
         "output": None if caps is None else caps.output,
@@ -839,7 +858,7 @@ def _external_row() -> dict[str, Any]:
     iso = sandbox.isolation()
     return {"target": "external:COMMAND", "available": True,
             "why": "any program, through the job protocol (docs/external.md)",
-            "info": {"isolation": f"{iso.kind} ({iso.description})"},
+            "info": {"isolation": f"{iso.kind} ({iso.description})"}, "opt_in": False,
             "subpixel_bits": None, "tie_rule": None, "output": None, "stochastic": None,
             "features": None}
 

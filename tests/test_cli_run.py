@@ -221,7 +221,7 @@ def test_doctor_lists_the_reference_as_available(doctor: DoctorProbe,
         assert [m.group(1) for m in probed if m] == names, stderr
         ref_line = next(line for line in stderr.splitlines() if "] available" in line
                         and " reference: " in line)
-        assert ref_line.startswith(f"[1/{len(names)}]")
+        assert re.match(rf"^\[ *1/{len(names)}\]", ref_line), ref_line
     row = next(line for line in table.stdout.splitlines()
                if line.strip("│ ").startswith("reference"))
     assert "yes" in row
@@ -269,3 +269,22 @@ def test_the_summary_puts_what_fails_the_run_first_and_words_the_rest_apart(
                      "FAIL  b.informative @ pbr (informative): b.informative wrong",
                      "FAIL  c.known @ gl (known: expected by the baseline): c.known wrong"]
     assert "1 case fails the run; 2 failures that do not count" in out
+
+
+def test_opt_in_targets_run_only_when_named(doctor: DoctorProbe) -> None:
+    """The targets whose cases take seconds each (adapters.OPT_IN: the Blender ones) are
+    left out of a run that names no targets, kept when named, and listed by doctor,
+    marked (its probe covers every target)."""
+    from renderconf import adapters
+    from renderconf.running.renderers import resolve_targets
+
+    assert adapters.OPT_IN == {"blender-cycles", "blender-eevee"}
+    assert adapters.OPT_IN <= set(adapters.TARGETS)
+    default, _ = resolve_targets(None)
+    assert not adapters.OPT_IN & set(default)
+    assert set(default) == set(adapters.TARGETS) - adapters.OPT_IN
+    named, _ = resolve_targets(["blender-cycles", "reference"])
+    assert named == ["blender-cycles", "reference"]
+    rows = doctor.rows
+    assert set(adapters.TARGETS) <= set(rows)
+    assert {t for t, r in rows.items() if r["opt_in"]} == adapters.OPT_IN

@@ -368,8 +368,8 @@ def _pid() -> int:
 
 def test_tasks_of_one_affinity_run_in_the_process_that_ran_it_before() -> None:
     """Two slots, tasks of affinity A and B sent a pair at a time in either order (each
-    pair done before the next): every A runs in one process and every B in the other, so a process keeps
-    what its own tasks started (a run's shards: their group's targets)."""
+    pair done before the next): every A runs in one process and every B in the other, so
+    a process keeps what its own tasks started (a run's shards: their group's targets)."""
     pool = distribute.ProcessPool(2)
     try:
         pids: dict[str, set[int]] = {"A": set(), "B": set()}

@@ -240,9 +240,10 @@ def load_config(path: str | Path) -> dict[str, dict[str, Any]]:
 
 def resolve_targets(names: list[str] | None, config: Path | None = None, *,
                     hide: tuple[Path, ...] | list[Path] = (), option: str = "--targets",
-                    ) -> tuple[list[str], dict[str, dict[str, Any]]]:
-    """The targets ``names`` asks for (every built-in one and every renderer of the config
-    when None), and the adapter options of the external ones: their renderer table, and
+                    every: bool = False) -> tuple[list[str], dict[str, dict[str, Any]]]:
+    """The targets ``names`` asks for (when None: the default built-in ones — all of them
+    with ``every``, all but :data:`renderconf.adapters.OPT_IN` without — and every renderer
+    of the config), and the adapter options of the external ones: their renderer table, and
     ``hide`` — folders they must never see (the report being written, hidden cases).
     The config is the file ``config`` (which must exist), or :data:`DEFAULT_CONFIG` when it
     exists. Unknown names and renderers named like built-in targets raise
@@ -258,7 +259,8 @@ def resolve_targets(names: list[str] | None, config: Path | None = None, *,
             raise UsageError(f"{config}: renderers.{clash[0]}: the name of a built-in "
                              "target; expected another name")
     if names is None:
-        names = adapters.target_names() + list(renderers)
+        names = ((adapters.target_names() if every else adapters.default_targets())
+                 + list(renderers))
     names = list(dict.fromkeys(names))
     unknown = [t for t in names if not (adapters.is_target(t) or t in renderers)]
     if unknown or not names:
