@@ -72,6 +72,9 @@ ADAPTER_NAME = "llvmpipe"
 #: subpixel bits of Mesa's rasterizer (lavapipe shares llvmpipe's: Vulkan's
 #: ``subPixelPrecisionBits`` = 8); WebGPU exposes no such limit
 LAVAPIPE_SUBPIXEL_BITS = 8
+#: the coarsest grid Vulkan allows (``subPixelPrecisionBits`` ≥ 4, Vulkan 1.3, "Required
+#: Limits"): what another adapter is judged as, its own limit being unknown to WebGPU
+VULKAN_MIN_SUBPIXEL_BITS = 4
 #: Mesa's Vulkan vendor id (``VK_VENDOR_ID_MESA``), which lavapipe reports
 MESA_VENDOR_ID = 0x10005
 #: the tie rule Mesa's rasterizer applies to a Vulkan framebuffer, in the suite's y-up
@@ -424,11 +427,12 @@ class WgpuAdapter:
         (hence ``left-bottom`` on the GL targets), top-left for FBOs, D3D and Vulkan. A
         Vulkan/WebGPU framebuffer's y points down, so the edges Mesa calls top are, in the
         suite's y-up window space (docs/design.md §4.2, §5.1), the ones of
-        largest y: left and top edges own a centre on them. On any other adapter both are
-        unknown: unsnapped, no tie rule (None)."""
+        largest y: left and top edges own a centre on them. On any other adapter the grid
+        is the coarsest Vulkan allows (``subPixelPrecisionBits`` ≥ 4, Vulkan 1.3
+        "Required Limits", :data:`VULKAN_MIN_SUBPIXEL_BITS`) and the tie rule unknown."""
         if self.on_lavapipe():
             return Precision(LAVAPIPE_SUBPIXEL_BITS, LAVAPIPE_TIE_RULE)
-        return Precision(None, None)
+        return Precision(VULKAN_MIN_SUBPIXEL_BITS, None)
 
     @property
     def capabilities(self) -> Capabilities:

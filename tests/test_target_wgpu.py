@@ -34,12 +34,12 @@ pytestmark = [pytest.mark.xdist_group("target-wgpu")]
 CASES = library()
 IDS = [c.id for c in CASES]
 
-#: cases lavapipe fails. The lines (two cases, and the line of interp.flat.provoking_last
-#: on window y = 29) lie along a pixel edge: GL's diamond exit taken with y measured
-#: downwards draws the row above, and the reference's lines follow no declared tie rule.
-#: The fans' spokes go to the owner of the declared rule, ``left-top``
-#: (test_tie_cases_follow_the_declared_rule), but the expected frame checks the colour of
-#: a centre on an edge two triangles share against the owner under GL's rule.
+#: cases whose frames on lavapipe differ from GL's because WebGPU rasterizes in a y-down
+#: framebuffer. The lines (two cases, and the line of interp.flat.provoking_last on window
+#: y = 29) lie along a pixel edge: GL's diamond exit taken with y measured downwards draws
+#: the row above, and the reference's lines follow no declared tie rule: they fail. The
+#: fans' spokes go to the owner of the declared rule, ``left-top``, which the reference
+#: then follows (test_tie_cases_follow_the_declared_rule): they pass.
 #: test_lavapipe_rules_are_y_down explains all five.
 Y_DOWN = ("raster.tie.fan_forward", "raster.tie.fan_reverse", "raster.line.pixel_edge_forward",
           "raster.line.pixel_edge_reverse", "interp.flat.provoking_last")
@@ -210,8 +210,9 @@ LAVAPIPE_INFO = {"backend_type": "Vulkan", "vendor_id": 0x10005,
                                     {"description": "NVIDIA 550.54"}])
 def test_precision_is_lavapipe_s_only_on_lavapipe(change: dict[str, object]) -> None:
     """Mesa's 8 bits and ``left-top`` are declared from the adapter info of lavapipe alone
-    (Mesa's vendor id, device and driver); any other adapter declares both unknown."""
-    expected = Precision(8, "left-top") if not change else Precision(None, None)
+    (Mesa's vendor id, device and driver); any other adapter declares the coarsest grid
+    Vulkan allows (4 bits) and an unknown tie rule."""
+    expected = Precision(8, "left-top") if not change else Precision(4, None)
     assert _adapter_with({**LAVAPIPE_INFO, **change}).precision() == expected
 
 
