@@ -126,8 +126,9 @@ def _folders_apart(submissions_dir: Path, hidden_dir: Path | None, out: Path,
                    cache: Path | None) -> None:
     """Refuse, before any folder is made, an output folder inside the submissions or the
     hidden cases (students' folders would be graded as submissions; the report would sit
-    among the cases), and a reference cache inside or holding either (a student's folder
-    would hold the frames its program is judged against)."""
+    among the cases), a reference cache inside or holding either (a student's folder
+    would hold the frames its program is judged against), and one in the output folder
+    anywhere but under ``OUT/_cache`` (a submission's report folder is its student's)."""
     subs = submissions_dir.resolve()
     hidden = hidden_dir.resolve() if hidden_dir is not None else None
     resolved_out = out.resolve()
@@ -139,6 +140,11 @@ def _folders_apart(submissions_dir: Path, hidden_dir: Path | None, out: Path,
     if cache is None:
         return
     folder = cache.resolve()
+    own = resolved_out / DEFAULT_FOLDER.parts[0]  # OUT/_cache: no submission's name
+    if resolved_out in (folder, *folder.parents) and own not in (folder, *folder.parents):
+        raise UsageError(f"--reference-cache {cache}: the reference cache may not be the "
+                         f"output folder or another folder inside it than {own} (each "
+                         "submission's folder there is handed to its student)")
     for option, other in (("SUBMISSIONS_DIR", subs), ("--hidden-cases", hidden)):
         if other is not None and (other in (folder, *folder.parents)
                                   or folder in other.parents):

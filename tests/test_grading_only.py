@@ -141,7 +141,8 @@ def test_the_store_is_used_only_where_bubblewrap_hides_it(monkeypatch: pytest.Mo
 
 
 @pytest.mark.parametrize("where", ["cache-in-submission", "cache-holds-submissions",
-                                   "out-in-submissions"])
+                                   "out-in-submissions", "cache-is-out",
+                                   "cache-in-a-report-folder"])
 def test_folders_among_the_submissions_are_refused_before_any_is_made(
         tmp_path: Path, where: str) -> None:
     """A reference cache inside a student's folder would give its program the frames it
@@ -157,11 +158,17 @@ def test_folders_among_the_submissions_are_refused_before_any_is_made(
     elif where == "cache-holds-submissions":
         res = _grade(subs, tmp_path / "o", "--reference-cache", str(tmp_path))
         option = "--reference-cache"
+    elif where == "cache-is-out":
+        res = _grade(subs, tmp_path / "o", "--reference-cache", str(tmp_path / "o"))
+        option = "--reference-cache"
+    elif where == "cache-in-a-report-folder":  # OUT/a is the report handed to student a
+        res = _grade(subs, tmp_path / "o", "--reference-cache", str(tmp_path / "o" / "a"))
+        option = "--reference-cache"
     else:
         res = _grade(subs, subs / "grades")
         option = "-o"
     assert res.exit_code == 2, res.output
-    assert option in res.output and "may not be inside" in res.output
+    assert option in res.output and "may not be" in res.output
     assert "Traceback" not in res.output
     made = {p.relative_to(tmp_path) for p in tmp_path.rglob("*")} - set(before)
     assert {p.name for p in made} <= {"rubric.toml"}, made  # the test's own rubric only
