@@ -861,8 +861,13 @@ def _write_case_pages(run_dir: Path, run: Run, case_ids: list[str], jobs: int) -
     import multiprocessing as mp
 
     parts = [case_ids[i::shares] for i in range(shares)]
-    with cf.ProcessPoolExecutor(shares - 1, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(_pages_of, run_dir, run, part) for part in parts[1:]]
+    from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
+
+    # a Ctrl-C is this process's to handle: the page writers ignore it (as target workers)
+    with cf.ProcessPoolExecutor(shares - 1, mp_context=mp.get_context("spawn"),
+                                initializer=leave_sigint_to_parent) as pool:
+        with sigint_blocked():
+            futures = [pool.submit(_pages_of, run_dir, run, part) for part in parts[1:]]
         thumbs = _pages_of(run_dir, run, parts[0])
         for future in futures:
             thumbs.update(future.result())
