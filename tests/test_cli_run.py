@@ -278,8 +278,9 @@ def test_opt_in_targets_run_only_when_named(doctor: DoctorProbe) -> None:
     from renderconf import adapters
     from renderconf.running.renderers import resolve_targets
 
-    assert adapters.OPT_IN == {"blender-cycles", "blender-eevee"}
-    assert adapters.OPT_IN <= set(adapters.TARGETS)
+    opt_in = set(adapters.OPT_IN)
+    assert opt_in == {"blender-cycles", "blender-eevee"}
+    assert opt_in <= set(adapters.TARGETS)
     default, _ = resolve_targets(None)
     assert not adapters.OPT_IN & set(default)
     assert set(default) == set(adapters.TARGETS) - adapters.OPT_IN
