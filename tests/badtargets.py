@@ -70,6 +70,24 @@ class Hang(_Base):
         raise AssertionError("unreachable")
 
 
+#: Written to stderr by :class:`HangWithChild`, followed by its child's process id.
+CHILD_MARK = "badtargets: started child"
+
+
+class HangWithChild(_Base):
+    """On the victim case, starts a child process (a real one, sleeping) and then never
+    returns, as a renderer waiting on a helper program it started would: a timeout must
+    take the child down with the worker."""
+
+    def misbehave(self, case: Case) -> Frame:
+        import subprocess
+
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(10**6)"])
+        print(f"{CHILD_MARK} {child.pid}", file=sys.stderr, flush=True)
+        child.wait()
+        raise AssertionError("unreachable")
+
+
 class Raise(_Base):
     """A Python exception on the victim case."""
 

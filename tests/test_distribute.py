@@ -380,3 +380,21 @@ def test_tasks_of_one_affinity_run_in_the_process_that_ran_it_before() -> None:
         assert len(pids["A"]) == 1 and len(pids["B"]) == 1 and pids["A"] != pids["B"], pids
     finally:
         pool.shutdown()
+
+
+def test_a_shard_holds_the_targets_of_one_kind_of_worker(tmp_path: Path) -> None:
+    """Targets are grouped by the worker resources they need; on this machine's pool the
+    ones that need none join the GL group (they judge against the same reference frames,
+    made once there), on a remote cluster they are a group of their own (any worker)."""
+    targets = ["reference", "mitsuba", "moderngl", "pyrender", "mitsuba-path"]
+    groups = {None: [("reference", "moderngl", "pyrender"), ("mitsuba", "mitsuba-path")],
+              "local:2": [("reference", "moderngl", "pyrender"), ("mitsuba", "mitsuba-path")],
+              "tcp://scheduler:8786": [("reference",), ("mitsuba", "mitsuba-path"),
+                                       ("moderngl", "pyrender")]}
+    for cluster, expected in groups.items():
+        options = runner.RunOptions(targets=targets, out=tmp_path, jobs=2, cluster=cluster)
+        assert runner.target_groups(options) == expected, cluster
+    alone = runner.RunOptions(targets=["reference"], out=tmp_path, jobs=2)
+    assert runner.target_groups(alone) == [("reference",)]
+    no_gl = runner.RunOptions(targets=["mitsuba", "reference"], out=tmp_path, jobs=2)
+    assert runner.target_groups(no_gl) == [("reference", "mitsuba")]

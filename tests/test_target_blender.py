@@ -271,6 +271,46 @@ def test_case_level_refusals(case_id: str, words: str) -> None:
         describe(BY_ID[case_id])
 
 
+def _vertex_alpha(alpha: float, color_material: str) -> Case:
+    """shade.color_material.diffuse_no_ambient made lambert, its vertex colours of
+    ``alpha``, its ``color_material`` as given (its diffuse material alpha stays 1)."""
+    case = BY_ID["shade.color_material.diffuse_no_ambient"]
+    mesh = case.mesh[0].model_copy(update={
+        "colors": [(*c[:3], alpha) for c in case.mesh[0].colors]})
+    shading = case.shading.model_copy(update={"model": "lambert",
+                                              "color_material": color_material})
+    return case.model_copy(update={"mesh": [mesh], "shading": shading})
+
+
+@pytest.mark.parametrize("color_material", ["diffuse", "ambient_and_diffuse"])
+def test_a_lit_vertex_alpha_tracked_as_diffuse_is_refused(color_material: str) -> None:
+    """GL's lit alpha is the diffuse alpha, the vertex colour's where color_material
+    tracks the diffuse colour (GL 2.1 §2.14.1, §2.14.3); Blender's film alpha is the
+    coverage: a vertex alpha of 0.5 tracked so has no counterpart."""
+    describe(_vertex_alpha(1.0, color_material))
+    with pytest.raises(NotSupported, match="surface alpha"):
+        describe(_vertex_alpha(0.5, color_material))
+
+
+@pytest.mark.parametrize("color_material", ["none", "ambient"])
+def test_a_lit_vertex_alpha_not_tracked_as_diffuse_is_rendered(color_material: str) -> None:
+    """Without the diffuse colour tracking it, the vertex alpha is not GL's alpha (the
+    material's diffuse alpha, 1, is): nothing to refuse."""
+    describe(_vertex_alpha(0.5, color_material))
+
+
+def test_render_timeout_is_below_the_runners_and_startup_keeps_its_allowance() -> None:
+    """Blender's own limit per render fires before the runner's per case (adapters are
+    not told the runner's): its timeout, Blender's log, a fresh worker — not the whole
+    target's worker killed; the start (bpy, EEVEE's shaders) keeps the runner's start-up
+    allowance."""
+    from renderconf.running.runner import DEFAULT_TIMEOUT_S, STARTUP_TIMEOUT_S
+
+    for target in (BlenderCycles(), BlenderEevee()):
+        assert target.worker.timeout_s < DEFAULT_TIMEOUT_S
+    assert process.STARTUP_TIMEOUT_S <= STARTUP_TIMEOUT_S
+
+
 def test_a_skewed_projection_is_refused() -> None:
     skewed = _frustum(-0.3, 0.3, -0.3, 0.3, 1.0, 10.0)
     skewed[0][1] = 0.1
@@ -288,7 +328,7 @@ def test_a_worker_past_its_timeout_is_stopped_and_restarted() -> None:
         with pytest.raises(RenderError, match=r"^timeout: Blender gave no answer"):
             target.render(BY_ID["shade.lambert.directional_physical"])
         assert target.worker._proc is None  # stopped
-        target.worker.timeout_s = 300.0
+        target.worker.timeout_s = process.RENDER_TIMEOUT_S
         frame = target.render(BY_ID["shade.lambert.directional_physical"])
         assert frame.color.shape == (32, 32, 4)
     finally:

@@ -29,6 +29,13 @@ ENV_VARIABLE = "RENDERCONF_BLENDER_ENV"
 WORKER = Path(__file__).with_name("worker.py")
 #: how much of Blender's log an error carries
 LOG_TAIL = 4000
+#: How long one render may take (s): below the runner's default limit per case (120 s),
+#: which adapters are not told, so that a render past it is stopped here, with Blender's
+#: log, rather than by the runner killing the whole worker.
+RENDER_TIMEOUT_S = 100.0
+#: How long the worker may take to answer its first request (s): importing bpy, and
+#: EEVEE's shader compilation on its first render, may take minutes on llvmpipe.
+STARTUP_TIMEOUT_S = 300.0
 
 
 def blender_env() -> Path:
@@ -46,9 +53,10 @@ def blender_python() -> Path:
 
 class Worker:
     """One Blender worker process, started on the first request and again after a crash
-    or a timeout."""
+    or a timeout. ``timeout_s`` bounds each request unless the request names its own
+    (the first ones, with their start-up allowance)."""
 
-    def __init__(self, timeout_s: float = 300.0) -> None:
+    def __init__(self, timeout_s: float = RENDER_TIMEOUT_S) -> None:
         self.timeout_s = float(timeout_s)
         self._proc: subprocess.Popen[str] | None = None
         self._replies: IO[str] | None = None
@@ -86,7 +94,8 @@ class Worker:
         self._log = self.folder / "blender.log"
         with open(self._log, "w") as log:
             self._proc = subprocess.Popen(
-                [str(python), str(WORKER), str(write_end)], stdin=subprocess.PIPE,
+                [str(python), str(WORKER), str(write_end), str(os.getpid())],
+                stdin=subprocess.PIPE,
                 stdout=log, stderr=subprocess.STDOUT, pass_fds=(write_end,), text=True,
                 env=self._environment(), cwd=self.folder)
         os.close(write_end)
@@ -98,10 +107,13 @@ class Worker:
             return ""
         return self._log.read_text(errors="replace")[-LOG_TAIL:]
 
-    def request(self, message: dict[str, Any]) -> dict[str, Any]:
-        """Send one request and wait for its answer; a dead worker or one past the timeout
-        is stopped and reported as :class:`RenderError` (``crash: ...``, ``timeout:
-        ...``) with Blender's log. An answer ``ok: false`` is a RenderError too."""
+    def request(self, message: dict[str, Any], timeout_s: float | None = None
+                ) -> dict[str, Any]:
+        """Send one request and wait for its answer, ``timeout_s`` at most (default the
+        worker's); a dead worker or one past the timeout is stopped and reported as
+        :class:`RenderError` (``crash: ...``, ``timeout: ...``) with Blender's log. An
+        answer ``ok: false`` is a RenderError too."""
+        limit = self.timeout_s if timeout_s is None else float(timeout_s)
         self.start()
         assert self._proc is not None and self._proc.stdin is not None
         assert self._replies is not None
@@ -110,10 +122,10 @@ class Worker:
             self._proc.stdin.flush()
         except BrokenPipeError:
             raise self._failed("crash: the Blender worker exited") from None
-        ready, _, _ = select.select([self._replies], [], [], self.timeout_s)
+        ready, _, _ = select.select([self._replies], [], [], limit)
         line = self._replies.readline() if ready else None
         if line is None:
-            raise self._failed(f"timeout: Blender gave no answer in {self.timeout_s:g} s",
+            raise self._failed(f"timeout: Blender gave no answer in {limit:g} s",
                                kill=True)
         if not line:
             raise self._failed(f"crash: the Blender worker exited "

@@ -235,9 +235,12 @@ def _refuse_coplanar(scene: Scene) -> None:
 
 def _refuse_alpha(scene: Scene, lit: bool) -> None:
     """Blender's film alpha is the covered fraction of the pixel: a surface alpha other
-    than 1 (a vertex colour unlit, the diffuse colour lit) has no counterpart."""
+    than 1 has no counterpart. GL's surface alpha is the vertex colour's unlit, and lit
+    the diffuse alpha — the vertex colour's where ``color_material`` tracks the diffuse
+    colour (GL 2.1 §2.14.3, §2.14.1: the lit colour's alpha is the diffuse material's)."""
+    vertex = not lit or "diffuse" in COLOR_MATERIAL_TRACKS[scene.shading.color_material]
     for draw in scene.draws:
-        alpha = np.asarray(draw.material.diffuse)[3:] if lit else draw.colors[:, 3]
+        alpha = draw.colors[:, 3] if vertex else np.asarray(draw.material.diffuse)[3:]
         if np.any(np.asarray(alpha) != 1.0):
             raise NotSupported("a surface alpha other than 1: Blender's film alpha is the "
                                "covered fraction of the pixel")

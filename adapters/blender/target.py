@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 
 from renderconf.adapters import output
-from renderconf.adapters.blender.process import Worker, blender_env, blender_python
+from renderconf.adapters.blender.process import (
+    RENDER_TIMEOUT_S,
+    STARTUP_TIMEOUT_S,
+    Worker,
+    blender_env,
+    blender_python,
+)
 from renderconf.adapters.blender.scene import camera, lights, meshes, refuse
 from renderconf.adapters.mitsuba.camera import world_case
 from renderconf.adapters.mitsuba.output_stage import clamp_hdr
@@ -130,14 +136,16 @@ def composite(case: Case, stack: Array) -> tuple[Array, Array]:
 
 class BlenderTarget:
     """What both Blender targets share: the worker, availability, versions, rendering a
-    description with the engine's settings."""
+    description with the engine's settings. ``timeout_s`` bounds each render (Blender's
+    own limit, below the runner's per case: :data:`~.process.RENDER_TIMEOUT_S`); the
+    worker's start keeps :data:`~.process.STARTUP_TIMEOUT_S`."""
 
     name = "blender"
     engine = "CYCLES"
     capabilities = _capabilities()
 
     def __init__(self, samples: int, renders: int, seed: int = 0,
-                 timeout_s: float = 300.0) -> None:
+                 timeout_s: float = RENDER_TIMEOUT_S) -> None:
         self.samples, self.renders, self.seed = int(samples), int(renders), int(seed)
         self.worker = Worker(timeout_s)
         self._info: dict[str, Any] | None = None
@@ -159,7 +167,7 @@ class BlenderTarget:
 
     def _versions(self) -> dict[str, Any]:
         if self._info is None:
-            self._info = self.worker.request({"op": "info"})
+            self._info = self.worker.request({"op": "info"}, STARTUP_TIMEOUT_S)
         return self._info
 
     def info(self) -> dict[str, str]:
@@ -170,13 +178,15 @@ class BlenderTarget:
                 "environment": str(blender_env()),
                 "samples": f"{self.samples} per render, {self.renders} renders"}
 
-    def films(self, description: dict[str, Any]) -> tuple[Array, float]:
+    def films(self, description: dict[str, Any], timeout_s: float | None = None
+              ) -> tuple[Array, float]:
         """The worker's K×H×W×4 premultiplied linear films of a description, and the
-        seconds Blender took."""
+        seconds Blender took; ``timeout_s`` at most (default the worker's)."""
         out = self.worker.folder / "films.npy"
         spec = {**description, "engine": self.engine, "samples": self.samples,
                 "renders": self.renders, "seed": self.seed}
-        answer = self.worker.request({"op": "render", "scene": spec, "out": str(out)})
+        answer = self.worker.request({"op": "render", "scene": spec, "out": str(out)},
+                                     timeout_s)
         stack = np.load(out)
         out.unlink()
         return stack, float(answer["seconds"])
@@ -209,7 +219,7 @@ class BlenderCycles(BlenderTarget):
     capabilities = _capabilities(stochastic=True, judged_as="statistical")
 
     def __init__(self, spp: int = 128, renders: int = 8, seed: int = 0,
-                 timeout_s: float = 300.0) -> None:
+                 timeout_s: float = RENDER_TIMEOUT_S) -> None:
         if int(renders) < 2 or int(spp) < int(renders):
             raise ValueError(f"blender-cycles: renders must be at least 2 and spp at least "
                              f"renders (got spp={spp}, renders={renders})")
@@ -227,7 +237,8 @@ class BlenderEevee(BlenderTarget):
     engine = "BLENDER_EEVEE"
     capabilities = _capabilities()
 
-    def __init__(self, samples: int = 1, seed: int = 0, timeout_s: float = 300.0) -> None:
+    def __init__(self, samples: int = 1, seed: int = 0,
+                 timeout_s: float = RENDER_TIMEOUT_S) -> None:
         super().__init__(samples, 1, seed, timeout_s)
         self._warm = False
 
@@ -238,7 +249,7 @@ class BlenderEevee(BlenderTarget):
         ok, why = super().available()
         if ok and not self._warm:
             try:
-                self.films(WARM_UP)
+                self.films(WARM_UP, STARTUP_TIMEOUT_S)
             except Exception as exc:
                 return False, f"EEVEE does not render: {exc}"
             self._warm = True

@@ -3,7 +3,8 @@ it imports only ``bpy``, ``numpy`` and the standard library — never renderconf
 
 Protocol (docs/targets/blender.md, "The worker"): one request per line of JSON on stdin;
 the answer, one line of JSON, goes to the file descriptor given as the first argument
-(Blender prints its own log on stdout and stderr, which the adapter keeps for errors).
+(Blender prints its own log on stdout and stderr, which the adapter keeps for errors); the
+second argument, the suite's process id, is the process the worker dies with.
 
 - ``{"op": "info"}`` → ``{"ok": true, "blender": ..., "python": ..., "numpy": ...,
   "cycles_device": ...}``;
@@ -240,5 +241,23 @@ def serve(reply_fd: int) -> None:
             replies.flush()
 
 
+def die_with_parent(parent: int) -> None:
+    """Ask Linux to SIGKILL this process when the thread that started it ends
+    (``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a render in progress does not outlive
+    a suite killed in the middle of it; a parent already gone (its pid no longer ours)
+    ends the worker now. Elsewhere nothing is asked (stdin's end still stops the worker)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 if __name__ == "__main__":
+    if len(sys.argv) > 2:
+        die_with_parent(int(sys.argv[2]))
     serve(int(sys.argv[1]))

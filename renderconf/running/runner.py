@@ -38,6 +38,7 @@ import multiprocessing as mp
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -102,7 +103,12 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
 
     A Ctrl-C is the parent's to handle (it stops its workers itself): the process was
     started with SIGINT blocked (:func:`~renderconf.running.processes.sigint_blocked`), and
-    ignoring it here drops one that came while the interpreter was still starting."""
+    ignoring it here drops one that came while the interpreter was still starting.
+
+    The worker leads a session of its own (``setsid``), so its process group is the
+    worker and everything it starts (a Blender, a browser): the parent kills that group
+    (:func:`_kill_tree`), and a terminal's Ctrl-C reaches the parent alone."""
+    os.setsid()
     leave_sigint_to_parent()
     os.environ["TMPDIR"] = scratch
     tempfile.tempdir = None
@@ -138,6 +144,18 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
         except Exception as exc:  # one case's failure is that case's error
             conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
     adapter.close()
+
+
+def _kill_tree(proc: Any) -> None:
+    """SIGKILL to the worker's process group — the worker and what it started — then to
+    the worker itself, in case it had not yet made its group (:func:`_worker_main`); a
+    group or process already gone is no error."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        if proc.pid is not None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        if proc.is_alive():
+            proc.kill()
 
 
 def _new_log(path: Path) -> None:
@@ -284,8 +302,8 @@ class TargetProcess:
             conn, self._conn = self._conn, None
             scratch, self._scratch = self._scratch, None
         killed = proc is not None and proc.is_alive()
-        if killed:
-            proc.kill()
+        if proc is not None:  # a worker that ended may leave children in its group
+            _kill_tree(proc)
             proc.join(60)
         if conn is not None:
             with contextlib.suppress(OSError):
@@ -327,9 +345,8 @@ class TargetProcess:
         """Kill the worker process now, from any thread: a start waiting for its hello
         then ends at once (the worker is gone) and cleans up after it."""
         proc = self._proc
-        with contextlib.suppress(OSError, ValueError, AttributeError):
-            if proc is not None and proc.is_alive():
-                proc.kill()
+        if proc is not None:
+            _kill_tree(proc)
 
     def stop(self) -> None:
         """Ask the worker to end, without waiting: it closes its renderer and exits.
@@ -1114,12 +1131,22 @@ def run_shard(shard: Shard) -> list[tuple[Result, Arrays]]:
 
 def target_groups(options: RunOptions) -> list[tuple[str, ...]]:
     """The run's targets in the groups a shard runs together: those that need the same
-    worker resources (in the run's order)."""
+    worker resources (in the run's order). Where the pool is this machine's (no cluster,
+    or ``local:N``, whose workers offer every resource) the targets that need none (the
+    reference, a ``module:Factory`` adapter) join the group of the GL targets, or else
+    the first: they judge against the same reference frames, rendered once there."""
     groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
     for name in options.targets:
         needs = distribute.resources_for(name, options.target_options.get(name))
         groups.setdefault(tuple(sorted(needs.items())), []).append(name)
-    return [tuple(g) for g in groups.values()]
+    local = options.cluster is None or distribute.LOCAL.match(options.cluster.strip())
+    free = groups.get(())
+    if local and free is not None and len(groups) > 1:
+        del groups[()]
+        host = next((g for k, g in groups.items() if ("gl", 1.0) in k), next(iter(groups.values())))
+        host[:0] = free
+    order = {name: i for i, name in enumerate(options.targets)}
+    return sorted((tuple(g) for g in groups.values()), key=lambda g: order[g[0]])
 
 
 def _shard(options: RunOptions, case: Case, targets: tuple[str, ...]) -> Shard:
