@@ -8,8 +8,11 @@ Skipped, with the reason, where Chromium or Playwright is missing."""
 
 from __future__ import annotations
 
+import functools
 import json
-from collections.abc import Iterator
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -456,3 +459,164 @@ def test_doctor_lists_webgl(target: runner.TargetProcess, doctor: DoctorProbe) -
     row = doctor.rows["webgl"]
     assert row["available"], row["why"]
     assert row["info"]["UNMASKED_RENDERER"] == target.info["UNMASKED_RENDERER"]
+
+
+# --- robustness: a hung or crashed page, sizes beyond the context, oversized files -----------
+
+#: a fragment shader that never finishes above window row 20 (2·10¹⁵ iterations a fragment):
+#: the cases 4 or 16 rows high never reach it, the 64-row ones do
+LOOP = """
+  if (gl_FragCoord.y > 20.0) {
+    float s = 0.0;
+    for (int j = 0; j < 1000000; j++) {
+      for (int i = 0; i < 2000000000; i++) { s += sin(float(i) * float(j)); }
+    }
+    frag_color = vec4(s);
+    return;
+  }
+"""
+
+
+def test_a_shader_that_never_ends_is_bounded(tmp_path: Path,
+                                             references: runner.ReferenceCache) -> None:
+    """A student's fragment shader that loops on the tall cases: the page call is bounded
+    (Chromium killed after ``call_timeout_s``), the case is an error saying so, and the
+    next case, one the loop never reaches, passes against the reference in a new browser."""
+    vert, frag = _es_pair(tmp_path, "phong_per_fragment")
+    source = Path(frag).read_text()
+    head, sep, body = source.partition("void main(void) {")
+    assert sep
+    Path(frag).write_text(head + sep + LOOP + body)
+    cases = {c.id: c for c in _phong_cases()}
+    tall, short = cases["shade.phong.highlight_sphere"], cases["shade.hdr.clamp"]
+    assert tall.output.height == 64 and short.output.height == 16
+    for proc in start("webgl", {"shaders": [vert, frag], "call_timeout_s": 8.0}):
+        hung = runner.evaluate(tall, proc, references)
+        assert hung.verdict == "error" and "did not answer within 8 s" in hung.reason, hung
+        check_pass(runner.evaluate(short, proc, references))
+
+
+def apart(test: Callable[..., None]) -> Callable[..., None]:
+    """Run ``test`` in a thread of its own: Playwright's sync API allows one instance per
+    thread, and this module's ``page`` fixture holds the main thread's."""
+    @functools.wraps(test)
+    def run(*args: object, **kwargs: object) -> None:
+        with ThreadPoolExecutor(1) as pool:
+            pool.submit(test, *args, **kwargs).result(timeout=600)
+    return run
+
+
+def _small_case() -> Case:
+    return next(c for c in CASES if c.id == "shade.hdr.clamp")
+
+
+@apart
+def test_a_crashed_page_is_an_error_and_the_next_case_renders() -> None:
+    """The page crashed (Chromium's own chrome://crash: "Target crashed"): that case is a
+    RenderError saying so, the programs of the dead page are forgotten, and the next case
+    renders in a new browser, the same pixels as before the crash."""
+    from playwright.sync_api import Error
+
+    from renderconf.adapters import RenderError
+
+    adapter = WebGLAdapter()
+    try:
+        before = adapter.render(_small_case())
+        assert adapter._browser is not None and adapter._programs
+        with pytest.raises(Error):
+            adapter._browser._page.goto("chrome://crash", timeout=30_000)
+        with pytest.raises(RenderError, match="page crashed"):
+            adapter.render(_small_case())
+        assert adapter._browser is None and not adapter._programs
+        after = adapter.render(_small_case())
+    finally:
+        adapter.close()
+    assert np.array_equal(before.color, after.color) and np.array_equal(before.depth,
+                                                                        after.depth)
+
+
+@apart
+def test_points_beyond_the_size_range_are_refused(tmp_path: Path) -> None:
+    """A point size above ALIASED_POINT_SIZE_RANGE's maximum is not-supported with the
+    range (GL ES 3.0 §3.4 clamps it): a context whose range ends at 1.5 refuses the size-2
+    points of raster.point.sizes and draws the size-1 ones. A student's vertex shader
+    that names gl_PointSize only in comments does not write it: points are refused."""
+    from renderconf.adapters import NotSupported
+
+    case = next(c for c in CASES if c.id == "raster.point.sizes"
+                and any(d.state.point_size == 2 for d in resolve(c).draws))
+    adapter = WebGLAdapter()
+    try:
+        adapter._session()
+        assert adapter._init["info"]["ALIASED_POINT_SIZE_RANGE"][1] >= 64
+        adapter._init["info"]["ALIASED_POINT_SIZE_RANGE"] = [1, 1.5]
+        with pytest.raises(NotSupported, match=r"point_size = 2: ALIASED_POINT_SIZE_RANGE"):
+            adapter.render(case)
+    finally:
+        adapter.close()
+    vert = tmp_path / "p.vert"
+    vert.write_text("#version 300 es\n// gl_PointSize = 4.0;\n/* gl_PointSize\n*/\n"
+                    "in vec4 in_position;\nvoid main() { gl_Position = in_position; }\n")
+    student = WebGLAdapter(shaders=[vert, vert])
+    student._init = {"info": {"ALIASED_POINT_SIZE_RANGE": [1, 1023]}}
+    draw = next(d for d in resolve(case).draws if d.primitive == "points")
+    with pytest.raises(NotSupported, match="does not write"):
+        student._refuse_points(draw)
+
+
+@apart
+def test_an_oversized_shader_file_is_refused_naming_it(tmp_path: Path) -> None:
+    """A student's shader file over 1 MiB: the target is unavailable, the reason naming
+    the file and the bound; the file is read at most once and never past the bound."""
+    vert, _ = _es_pair(tmp_path, "phong_per_fragment")
+    big = tmp_path / "big.frag"
+    big.write_text("// " + "x" * (1 << 20) + "\n")
+    adapter = WebGLAdapter(shaders=[vert, big])
+    try:
+        ok, why = adapter.available()
+    finally:
+        adapter.close()
+    assert not ok and str(big) in why and f"over {1 << 20} bytes" in why, why
+
+
+def _drivers() -> set[int]:
+    """The pids of this process's children running Playwright's driver (``run-driver``)."""
+    me, found = os.getpid(), set()
+    for entry in Path("/proc").iterdir():
+        try:
+            stat = (entry / "stat").read_text()
+            cmd = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rpartition(")")[2].split()[1]) == me and b"run-driver" in cmd:
+            found.add(int(entry.name))
+    return found
+
+
+class _FailingClose:
+    """A browser context whose ``close`` closes it and then raises, as Playwright's does
+    when the browser is already gone."""
+
+    def __init__(self, context: object) -> None:
+        self.context = context
+
+    def close(self) -> None:
+        self.context.close()  # type: ignore[attr-defined]
+        raise RuntimeError("Target page, context or browser has been closed")
+
+
+@apart
+def test_close_stops_the_driver_when_the_context_fails() -> None:
+    """Browser.close stops Playwright's node driver and removes the profile folder even
+    when closing the context raises."""
+    before = _drivers()
+    session = Browser()
+    ours = _drivers() - before
+    assert ours
+    session._context = _FailingClose(session._context)
+    with pytest.raises(RuntimeError, match="has been closed"):
+        session.close()
+    gone = [pid for pid in ours if not Path(f"/proc/{pid}").exists()
+            or (Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] == "Z")]
+    assert sorted(gone) == sorted(ours)
+    assert not Path(session._folder).exists()

@@ -4,7 +4,10 @@ The browser runs with ANGLE on SwiftShader (the flags of :data:`FLAGS`), a priva
 folder (and XDG cache and runtime folders, where unset) removed at :meth:`Browser.close`,
 and no network: the page (``page.html`` and
 ``page.js`` of this package) is loaded with ``page.set_content``. Every call is one
-``page.evaluate`` with JSON in and out.
+``page.evaluate`` with JSON in and out, bounded by :data:`CALL_TIMEOUT_S`: Playwright's
+``evaluate`` takes no timeout and a shader that loops blocks the page, so a watchdog kills
+Chromium's process group (the browser's pid is the one its profile's ``SingletonLock`` link
+names) and the call raises :class:`PageError`, as it does when the page crashes.
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ from __future__ import annotations
 import importlib.resources
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from typing import Any
 
 #: where Debian installs Chromium; ``RENDERCONF_CHROMIUM`` names another executable
@@ -27,6 +32,14 @@ EXTENSIONS = ("EXT_color_buffer_float", "EXT_float_blend", "NV_shader_noperspect
               "WEBGL_debug_renderer_info")
 #: generous: a busy machine starts Chromium in seconds, not minutes
 TIMEOUT_MS = 120_000
+#: the longest one page call may take: a case's draws take milliseconds to seconds on
+#: SwiftShader, and the runner gives a whole case 120 s
+CALL_TIMEOUT_S = 60.0
+
+
+class PageError(Exception):
+    """The page did not answer: it crashed, Chromium exited, or a call outran its bound
+    (and Chromium was killed). The browser is unusable after it."""
 
 
 def executable() -> str:
@@ -45,7 +58,9 @@ def _page_source() -> str:
 class Browser:
     """Chromium with the target's page loaded; :meth:`call` runs ``RC.<name>(arg)``."""
 
-    def __init__(self) -> None:
+    def __init__(self, call_timeout_s: float = CALL_TIMEOUT_S) -> None:
+        self.call_timeout_s = call_timeout_s
+        self._timed_out = False
         self._folder = tempfile.mkdtemp(prefix="renderconf-webgl-")
         self._env = self._environment()
         self._playwright: Any = None
@@ -80,16 +95,58 @@ class Browser:
         self._page.set_content(_page_source())
 
     def call(self, name: str, arg: Any) -> Any:
-        """``RC[name](arg)`` in the page; the JSON value it returns."""
-        return self._page.evaluate(f"(arg) => window.RC.{name}(arg)", arg)
+        """``RC[name](arg)`` in the page; the JSON value it returns. PageError when the page
+        crashed or Chromium exited, or after :attr:`call_timeout_s` (Chromium killed)."""
+        from playwright.sync_api import Error
+
+        watchdog = threading.Timer(self.call_timeout_s, self._kill)
+        watchdog.start()
+        try:
+            return self._page.evaluate(f"(arg) => window.RC.{name}(arg)", arg)
+        except Error as exc:
+            if self._timed_out:
+                raise PageError(f"the page did not answer within {self.call_timeout_s:g} s "
+                                "(a shader that does not finish?); Chromium was killed") from exc
+            if "crash" in str(exc).lower():
+                raise PageError(f"the page crashed ({exc.message})") from exc
+            raise PageError(f"the browser failed: {exc.message}") from exc
+        finally:
+            watchdog.cancel()
+
+    def _browser_pid(self) -> int | None:
+        """Chromium's browser process: the pid its ``SingletonLock`` link names
+        (``HOST-PID``), None where there is none."""
+        try:
+            target = os.readlink(os.path.join(self._folder, "profile", "SingletonLock"))
+            return int(target.rpartition("-")[2])
+        except (OSError, ValueError):
+            return None
+
+    def _kill(self) -> None:
+        """The watchdog: SIGKILL to Chromium's process group (Playwright starts it as a
+        group leader; the GPU process running the shader is in it), else to the browser."""
+        self._timed_out = True
+        pid = self._browser_pid()
+        if pid is None:
+            return
+        try:
+            if os.getpgid(pid) == pid:
+                os.killpg(pid, signal.SIGKILL)
+            else:
+                os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass  # already gone
 
     def close(self) -> None:
-        """Close the page, the browser and Playwright; remove the profile folder."""
+        """Close the page, the browser and Playwright (each even when the one before it
+        raises); remove the profile folder."""
         try:
             if self._context is not None:
                 self._context.close()
-            if self._playwright is not None:
-                self._playwright.stop()
         finally:
-            self._context = self._playwright = None
-            shutil.rmtree(self._folder, ignore_errors=True)
+            try:
+                if self._playwright is not None:
+                    self._playwright.stop()
+            finally:
+                self._context = self._playwright = None
+                shutil.rmtree(self._folder, ignore_errors=True)

@@ -280,6 +280,8 @@ const RC = (() => {
   }
 
   const OPS = {target: bindTarget, calls, draw, convert};
+  // the answer once the context is lost (GPU reset, out of memory): Python starts afresh
+  const LOST = {ok: false, lost: true, error: "the WebGL context was lost"};
 
   // a job: {ops: [...], depth: bool}; returns the colour (and depth) bottom-up, base64
   function run(job) {
@@ -288,17 +290,21 @@ const RC = (() => {
       for (const op of job.ops) OPS[op.op](op);
       const color = readColor();
       const depth = job.depth ? readDepth() : null;
+      // a lost context answers CONTEXT_LOST_WEBGL to getError: ask isContextLost first
+      if (gl.isContextLost()) return LOST;
       const err = gl.getError();
       if (err !== gl.NO_ERROR) return {ok: false, error: "WebGL error 0x" + err.toString(16)};
-      if (gl.isContextLost()) return {ok: false, error: "the WebGL context was lost"};
       return {ok: true, color, depth};
     } catch (e) {
-      return {ok: false, error: String(e.message || e)};
+      return gl.isContextLost() ? LOST : {ok: false, error: String(e.message || e)};
     }
   }
 
   function program(op) {
-    try { return {ok: true, ...compile(op)}; } catch (e) { return {ok: false, error: String(e.message || e)}; }
+    if (gl.isContextLost()) return LOST;
+    try { return {ok: true, ...compile(op)}; } catch (e) {
+      return gl.isContextLost() ? LOST : {ok: false, error: String(e.message || e)};
+    }
   }
 
   return {init, run, program};

@@ -11,7 +11,9 @@ implicit conversions and only ES 3.00 built-ins.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 #: the first line of the GL targets' sources
@@ -97,3 +99,35 @@ class Recorder:
         op = {"op": "calls", "calls": self.calls}
         self.calls = []
         return op
+
+
+#: the largest student shader file read: a course shader is a few KiB
+MAX_SHADER_BYTES = 1 << 20
+
+
+def read_shader(path: Path, limit: int = MAX_SHADER_BYTES) -> str:
+    """A student's shader file as text, at most ``limit`` bytes read (a longer file is
+    refused, not truncated). RenderError naming the file when it is longer, unreadable or
+    not UTF-8."""
+    from renderconf.adapters import RenderError
+
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+        if len(data) > limit:
+            raise RenderError(f"the student's shader {path} is over {limit} bytes")
+        return data.decode("utf-8")
+    except OSError as exc:
+        raise RenderError(f"the student's shader {path} cannot be read: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise RenderError(f"the student's shader {path} is not UTF-8 text: {exc}") from exc
+
+
+_COMMENT = re.compile(r"/\*.*?(?:\*/|\Z)|//[^\n]*", re.S)
+
+
+def strip_comments(source: str) -> str:
+    """``source`` with its comments — ``/* … */`` (an unterminated one to the end) and
+    ``// …`` to the line's end — each replaced by one space, as GLSL ES 3.00 §3.4's
+    preprocessor does before anything reads the tokens."""
+    return _COMMENT.sub(" ", source)

@@ -40,7 +40,13 @@ from renderconf.adapters.moderngl_target import (
 )
 from renderconf.adapters.output import encode
 from renderconf.adapters.webgl import browser
-from renderconf.adapters.webgl.shaders import NOPERSPECTIVE, Recorder, es_pair
+from renderconf.adapters.webgl.shaders import (
+    NOPERSPECTIVE,
+    Recorder,
+    es_pair,
+    read_shader,
+    strip_comments,
+)
 from renderconf.model.capabilities import FEATURES, Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame
@@ -73,9 +79,12 @@ class WebGLAdapter:
     name = "webgl"
 
     def __init__(self, shaders: Sequence[str | os.PathLike[str]] | None = None,
-                 models: Sequence[str] = ("phong",)) -> None:
+                 models: Sequence[str] = ("phong",),
+                 call_timeout_s: float = browser.CALL_TIMEOUT_S) -> None:
         self.shaders = student_pair(shaders)
         self.student_models = tuple(models)
+        self.call_timeout_s = call_timeout_s
+        self._sources: tuple[str, str] | None = None
         self._browser: browser.Browser | None = None
         self._error: str | None = None
         self._init: dict[str, Any] = {}
@@ -91,7 +100,7 @@ class WebGLAdapter:
         self._error = self._missing()
         if self._error is None:
             try:
-                self._browser = browser.Browser()
+                self._browser = browser.Browser(self.call_timeout_s)
                 self._init = self._browser.call("init", list(browser.EXTENSIONS))
                 if not self._init.get("ok"):
                     self._error = f"Chromium {self._browser.version}: {self._init.get('why')}"
@@ -102,6 +111,21 @@ class WebGLAdapter:
             raise RuntimeError(self._error)
         assert self._browser is not None
         return self._browser
+
+    def _call(self, name: str, arg: Any) -> Any:
+        """``RC[name](arg)`` in the page. When the page crashed, outran its bound or lost
+        its WebGL context, the browser is closed and the programs forgotten, so the next
+        case starts afresh, and this one is a RenderError saying what happened."""
+        try:
+            got = self._session().call(name, arg)
+        except browser.PageError as exc:
+            self.close()
+            raise RenderError(f"webgl: {exc}; the next case starts a new browser") from exc
+        if isinstance(got, dict) and got.get("lost"):
+            self.close()
+            raise RenderError(f"webgl: {got['error']} (a shader that ran too long, or out "
+                              "of memory); the next case starts a new browser")
+        return got
 
     @staticmethod
     def _missing() -> str | None:
@@ -125,9 +149,7 @@ class WebGLAdapter:
             try:
                 self._student()
             except RenderError as exc:
-                return False, f"{exc}\n{exc.log}"
-            except OSError as exc:
-                return False, f"the student's shaders cannot be read: {exc}"
+                return False, f"{exc}\n{exc.log}".rstrip()
         info = self._init["info"]
         return True, f"Chromium {session.version}, {info['VERSION']} on {info['UNMASKED_RENDERER']}"
 
@@ -143,6 +165,7 @@ class WebGLAdapter:
                "SHADING_LANGUAGE_VERSION": str(info["SHADING_LANGUAGE_VERSION"]),
                "SUBPIXEL_BITS": str(info["SUBPIXEL_BITS"]),
                "ALIASED_LINE_WIDTH_RANGE": str(info["ALIASED_LINE_WIDTH_RANGE"]),
+               "ALIASED_POINT_SIZE_RANGE": str(info["ALIASED_POINT_SIZE_RANGE"]),
                "extensions": ", ".join(k for k, v in self._init["extensions"].items() if v)}
         if self.shaders is not None:
             out["shaders"] = ", ".join(str(s) for s in self.shaders)
@@ -180,10 +203,15 @@ class WebGLAdapter:
         return out
 
     def close(self) -> None:
-        if self._browser is not None:
-            self._browser.close()
+        """Close the browser and forget what lived in its page (programs, the context's
+        answers to ``init``); the next call starts a new one."""
+        try:
+            if self._browser is not None:
+                self._browser.close()
+        finally:
             self._browser = None
-        self._programs.clear()
+            self._init = {}
+            self._programs.clear()
 
     # --- programs ------------------------------------------------------------------------
 
@@ -192,7 +220,7 @@ class WebGLAdapter:
         """Compile and link a program in the page once; its active uniform names.
         RenderError naming the files of a student's pair, with the compiler's log."""
         if key not in self._programs:
-            got = self._session().call("program", {"key": key, "vertex": vertex,
+            got = self._call("program", {"key": key, "vertex": vertex,
                                                    "fragment": fragment})
             if got["ok"]:
                 self._programs[key] = list(got["uniforms"])
@@ -210,10 +238,18 @@ class WebGLAdapter:
             raise value
         return value
 
+    def _student_sources(self) -> tuple[str, str]:
+        """The student's vertex and fragment sources, read once (each at most
+        :data:`~.shaders.MAX_SHADER_BYTES`; RenderError naming the file otherwise)."""
+        assert self.shaders is not None
+        if self._sources is None:
+            vert, frag = (read_shader(p) for p in self.shaders)
+            self._sources = (vert, frag)
+        return self._sources
+
     def _student(self) -> list[str]:
         assert self.shaders is not None
-        vert, frag = (p.read_text() for p in self.shaders)
-        return self._compile("student", vert, frag, self.shaders)
+        return self._compile("student", *self._student_sources(), self.shaders)
 
     def _program(self, scene: Scene, draw: Draw, encode_out: bool) -> tuple[str, list[str]]:
         """The program key and its active uniforms for one draw."""
@@ -253,14 +289,28 @@ class WebGLAdapter:
             if b.enabled and {"constant_color", "constant_alpha"} <= kinds:
                 raise NotSupported("a constant-colour and a constant-alpha factor in one "
                                    "blend function: WebGL forbids it (WebGL 1.0 §6.13)")
-            if (d.primitive == "points" and self.shaders is not None
-                    and "gl_PointSize" not in self.shaders[0].read_text()):
-                raise NotSupported("points: GLSL ES sizes points only by gl_PointSize, which "
-                                   "the student's vertex shader does not write")
+            if d.primitive == "points":
+                self._refuse_points(d)
+
+    def _refuse_points(self, draw: Draw) -> None:
+        """NotSupported for a point size beyond ALIASED_POINT_SIZE_RANGE (GL ES 3.0 §3.4:
+        the size is clamped to it, which is not the case's size), and for a student's
+        vertex shader that does not write gl_PointSize (GLSL ES has no glPointSize; a
+        mention in a comment does not count)."""
+        from renderconf.adapters import NotSupported
+
+        low, high = self._init["info"]["ALIASED_POINT_SIZE_RANGE"]
+        if draw.state.point_size > high:
+            raise NotSupported(f"point_size = {draw.state.point_size:g}: "
+                               f"ALIASED_POINT_SIZE_RANGE is [{low:g}, {high:g}] here")
+        if (self.shaders is not None
+                and "gl_PointSize" not in strip_comments(self._student_sources()[0])):
+            raise NotSupported("points: GLSL ES sizes points only by gl_PointSize, which "
+                               "the student's vertex shader does not write")
 
     def render(self, case: Case) -> Frame:
         t0 = time.perf_counter()
-        session = self._session()
+        self._session()
         scene = resolve(case)
         out = case.output
         storage, spaces = plan(case, scene, student=self.shaders is not None)
@@ -272,7 +322,7 @@ class WebGLAdapter:
         glcore.reset_state(rec)
         rec.glViewport(0, 0, out.width, out.height)
         space = self._draw_all(scene, storage, spaces, rec, ops)
-        got = session.call("run", {"ops": ops, "depth": True})
+        got = self._call("run", {"ops": ops, "depth": True})
         if not got["ok"]:
             raise RenderError(f"webgl: {got['error']} while drawing {case.id}")
         H, W = out.height, out.width
