@@ -27,6 +27,29 @@ def scaled(case: Case, size: int | None) -> Case:
     return case.model_copy(update={"output": out, "mesh": meshes})
 
 
+def case_times(proc: runner.TargetProcess, cases: list[Case], repeat: int,
+               verdicts: runner.ReferenceCache | None = None) -> list[float]:
+    """Each case rendered once to warm the caches, then ``repeat`` times: a line per case
+    with its median (ms), and the verdict where ``verdicts`` (a reference cache) is given;
+    the medians of the cases that rendered."""
+    times: list[float] = []
+    for case in cases:
+        verdict = runner.evaluate(case, proc, verdicts).verdict if verdicts is not None else ""
+        first = proc.render(case)
+        if first.status != "ok":
+            print(f"  {case.id:48} {first.status}")
+            continue
+        t = statistics.median(proc.render(case).seconds for _ in range(repeat)) * 1000
+        times.append(t)
+        w, h = case.output.width, case.output.height
+        print(f"  {case.id:48} {w:4}×{h:<4} {t:7.2f} ms {'ok ' if t < 10 else 'SLOW'} "
+              f"{verdict}")
+    if times:
+        print(f"  {len(times)} cases: median {statistics.median(times):.2f} ms, "
+              f"max {max(times):.2f} ms, {sum(t >= 10 for t in times)} over 10 ms")
+    return times
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", default="moderngl,gl-fixed-function")
@@ -39,24 +62,9 @@ def main() -> None:
         if not proc.ensure():
             print(f"{name}: not available ({proc.why})")
             continue
-        refs = runner.ReferenceCache()
         print(f"\n{name}: {proc.info.get('GL_RENDERER', '')} — {proc.info.get('GL_VERSION', '')}")
-        times: list[float] = []
-        for case in cases:
-            verdict = runner.evaluate(case, proc, refs).verdict if args.size == 0 else "-"
-            first = proc.render(case)
-            if first.status != "ok":
-                print(f"  {case.id:48} {first.status}")
-                continue
-            runs = [proc.render(case).seconds for _ in range(args.repeat)]
-            t = statistics.median(runs) * 1000
-            times.append(t)
-            w, h = case.output.width, case.output.height
-            flag = "ok " if t < 10 else "SLOW"
-            print(f"  {case.id:48} {w:4}×{h:<4} {t:7.2f} ms {flag} {verdict}")
-        if times:
-            print(f"  {len(times)} cases: median {statistics.median(times):.2f} ms, "
-                  f"max {max(times):.2f} ms, {sum(t >= 10 for t in times)} over 10 ms")
+        case_times(proc, cases, args.repeat,
+                   runner.ReferenceCache() if args.size == 0 else None)
         proc.close()
 
 

@@ -12,7 +12,6 @@ case's size. ``--size N`` renders every case at N×N (0: as the case gives it).
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -21,7 +20,7 @@ from renderconf.model.library import find_entries
 from renderconf.running import runner
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from gl_targets import scaled  # the other GL benchmark's case scaling
+from gl_targets import case_times, scaled  # the GL benchmark's scaling and timing
 
 
 def main() -> None:
@@ -38,20 +37,7 @@ def main() -> None:
     start = time.perf_counter() - t0
     print(f"webgl: Chromium {proc.info.get('chromium')} — {proc.info.get('UNMASKED_RENDERER')}")
     print(f"  start (worker, Chromium, page, WebGL 2 probe): {start:.2f} s")
-    times: list[float] = []
-    skipped = 0
-    for case in cases:
-        first = proc.render(case)
-        if first.status != "ok":
-            skipped += 1
-            continue
-        t = statistics.median(proc.render(case).seconds for _ in range(args.repeat)) * 1000
-        times.append(t)
-        w, h = case.output.width, case.output.height
-        print(f"  {case.id:48} {w:4}×{h:<4} {t:7.2f} ms")
-    if times:
-        print(f"  {len(times)} cases: median {statistics.median(times):.2f} ms, "
-              f"max {max(times):.2f} ms ({skipped} not rendered: not supported)")
+    case_times(proc, cases, args.repeat)
     proc.close()
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -44,18 +43,7 @@ def main() -> None:
         return
     print(f"wgpu: ready in {time.perf_counter() - t0:.2f} s — {proc.info.get('device', '')}, "
           f"{proc.info.get('driver', '')}, wgpu {proc.info.get('wgpu', '')}")
-    times: list[float] = []
-    for case in cases:
-        first = proc.render(case)
-        if first.status != "ok":
-            print(f"  {case.id:48} {first.status}")
-            continue
-        t = statistics.median(proc.render(case).seconds for _ in range(args.repeat)) * 1000
-        times.append(t)
-        print(f"  {case.id:48} {case.output.width:4}×{case.output.height:<4} {t:7.2f} ms")
-    if times:
-        print(f"  {len(times)} cases: median {statistics.median(times):.2f} ms, "
-              f"max {max(times):.2f} ms")
+    gl_targets.case_times(proc, cases, args.repeat)
     proc.close()
 
 
