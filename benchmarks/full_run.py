@@ -65,7 +65,7 @@ def main() -> None:
         report_s = 0.0
         if args.report:
             t0 = time.perf_counter()
-            reports.write_all(out)
+            reports.write_all(out, jobs=args.jobs)  # as `renderconf run --jobs` writes it
             report_s = time.perf_counter() - t0
     parts = {k: sum(r.seconds.get(k, 0.0) for r in the_run.results)
              for k in ("target", "compare")}

@@ -9,7 +9,9 @@ import os
 import re
 import select
 import signal
+import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -93,3 +95,56 @@ def test_the_worker_leads_a_process_group_of_its_own(tmp_path: Path) -> None:
     finally:
         proc.close()
     assert proc._proc is None
+
+
+#: a run's process in small: start the target, print its worker's pid, render the victim
+#: (which hangs); the test kills this process outright
+_RUN = """
+import sys
+sys.path.insert(0, {tests!r})
+from pathlib import Path
+from renderconf.model.library import find_entries
+from renderconf.running import runner
+import badtargets
+def main():
+    victim = next(e.case for e in find_entries([badtargets.VICTIM]))
+    proc = runner.TargetProcess("badtargets:HangWithChild", 3600.0, Path({logs!r}))
+    assert proc.ensure(), proc.why
+    print(proc._proc.pid, flush=True)
+    proc.render(victim)
+if __name__ == "__main__":
+    main()
+"""
+
+
+def _wait_for_child(log_dir: Path, run: subprocess.Popen[str]) -> int:
+    """The child's pid, once the worker has written it to its log (the render has begun),
+    the log read again every 50 ms for at most GONE_WITHIN_S."""
+    deadline = time.monotonic() + GONE_WITHIN_S
+    while time.monotonic() < deadline:
+        text = "".join(p.read_text() for p in log_dir.glob("badtargets_HangWithChild-*.log"))
+        found = re.search(re.escape(badtargets.CHILD_MARK) + r" (\d+)", text)
+        if found:
+            return int(found.group(1))
+        assert run.poll() is None, "the run ended before its render began"
+        select.select([], [], [], 0.05)
+    raise AssertionError("the worker never started its child")
+
+
+def test_a_worker_ends_with_a_run_killed_outright(tmp_path: Path, subreaper: None) -> None:
+    """SIGKILL to the run's process alone (no ``finally`` runs, nothing closes its
+    workers) while a render hangs: the worker, out of the run's process group, sees its
+    parent end and takes its own group down, the child it started with it."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    run = subprocess.Popen([sys.executable, "-c", _RUN.format(tests=str(TESTS),
+                                                              logs=str(logs))],
+                           stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        worker = int(run.stdout.readline())
+        child = _wait_for_child(logs, run)
+    finally:
+        run.kill()
+        run.wait(timeout=GONE_WITHIN_S)
+    assert _ended(worker, GONE_WITHIN_S), "the worker outlived the run"
+    assert _ended(child, GONE_WITHIN_S), "the worker's child outlived the run"

@@ -107,8 +107,12 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
 
     The worker leads a session of its own (``setsid``), so its process group is the
     worker and everything it starts (a Blender, a browser): the parent kills that group
-    (:func:`_kill_tree`), and a terminal's Ctrl-C reaches the parent alone."""
+    (:func:`_kill_tree`), and a terminal's Ctrl-C reaches the parent alone. Being out of
+    the parent's group, it would outlive a parent killed outright (``kill -9`` of the
+    run's group, a CI job's timeout) in the middle of a render: so it ends its group
+    itself when the parent ends (:func:`_end_with_parent`)."""
     os.setsid()
+    _end_with_parent()
     leave_sigint_to_parent()
     os.environ["TMPDIR"] = scratch
     tempfile.tempdir = None
@@ -144,6 +148,20 @@ def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_pat
         except Exception as exc:  # one case's failure is that case's error
             conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
     adapter.close()
+
+
+def _end_with_parent() -> None:
+    """In a worker: a daemon thread waits on the parent process's sentinel (a pipe that
+    becomes readable when the parent ends, however it ends) and then SIGKILLs the worker's
+    own process group — the worker and what it started."""
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        parent.join()
+        os.killpg(os.getpgid(0), signal.SIGKILL)
+    threading.Thread(target=watch, name="renderconf-parent-watch", daemon=True).start()
 
 
 def _kill_tree(proc: Any) -> None:
