@@ -4,6 +4,7 @@ process group of its own, and the runner kills the group)."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import re
@@ -55,15 +56,20 @@ def _child_pid(log_dir: Path) -> int:
 
 def _ended(pid: int, within_s: float) -> bool:
     """Whether process ``pid`` ends within ``within_s`` seconds (its pidfd turns readable
-    when it exits); killed and reaped either way, so that no test leaves it behind."""
-    fd = os.pidfd_open(pid)
+    when it exits; one already gone and reaped, by us or by PID 1, has ended); killed and
+    reaped either way where it is ours, so that no test leaves it behind."""
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return True
     try:
         ready, _, _ = select.select([fd], [], [], within_s)
     finally:
         os.close(fd)
     if not ready:
         os.kill(pid, signal.SIGKILL)
-    os.waitpid(pid, 0)
+    with contextlib.suppress(ChildProcessError):  # reparented to PID 1, not to us
+        os.waitpid(pid, 0)
     return bool(ready)
 
 
