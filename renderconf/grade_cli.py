@@ -132,22 +132,22 @@ def _folders_apart(submissions_dir: Path, hidden_dir: Path | None, out: Path,
     subs = submissions_dir.resolve()
     hidden = hidden_dir.resolve() if hidden_dir is not None else None
     resolved_out = out.resolve()
-    if subs in (resolved_out, *resolved_out.parents):
+    if resolved_out.is_relative_to(subs):
         raise UsageError(f"-o {out}: the output folder may not be inside the submissions "
                          "folder (students' folders would be graded as submissions)")
-    if hidden is not None and hidden in (resolved_out, *resolved_out.parents):
+    if hidden is not None and resolved_out.is_relative_to(hidden):
         raise UsageError(f"-o {out}: the output folder may not be inside --hidden-cases")
     if cache is None:
         return
     folder = cache.resolve()
     own = resolved_out / DEFAULT_FOLDER.parts[0]  # OUT/_cache: no submission's name
-    if resolved_out in (folder, *folder.parents) and own not in (folder, *folder.parents):
+    if folder.is_relative_to(resolved_out) and not folder.is_relative_to(own):
         raise UsageError(f"--reference-cache {cache}: the reference cache may not be the "
                          f"output folder or another folder inside it than {own} (each "
                          "submission's folder there is handed to its student)")
     for option, other in (("SUBMISSIONS_DIR", subs), ("--hidden-cases", hidden)):
-        if other is not None and (other in (folder, *folder.parents)
-                                  or folder in other.parents):
+        if other is not None and (folder.is_relative_to(other)
+                                  or other.is_relative_to(folder)):
             raise UsageError(f"--reference-cache {cache}: the reference cache may not be "
                              f"inside {option} ({other}), nor hold it; expected a folder "
                              "of its own")

@@ -853,10 +853,7 @@ def _write_case_pages(run_dir: Path, run: Run, case_ids: list[str], jobs: int) -
     processes, each sent the run."""
     shares = min(jobs, len(case_ids) // PAGES_PER_PROCESS)
     if shares <= 1:
-        thumbs: Thumbs = {}
-        for case_id in case_ids:
-            _write_case_page(run_dir, run, case_id, thumbs)
-        return thumbs
+        return _pages_of(run_dir, run, case_ids)
     import concurrent.futures as cf
     import multiprocessing as mp
 

@@ -253,28 +253,28 @@ class ProcessPool:
               f: cf.Future[Any]) -> None:
         """The slot's task came back: its outcome set, or the task queued again first in
         line where its process died and it has tries left (the process renewed)."""
-        outer = task.outcome
         exc = None if f.cancelled() else f.exception()
         broken = isinstance(exc, cf.process.BrokenProcessPool) and not self._closed
         if broken:
             self._renew(slot, executor)
         with self._lock:
             slot.busy = False
-            if broken and task.tries < LOCAL_RETRIES:
+            retry = broken and task.tries < LOCAL_RETRIES
+            if retry:
                 task.tries += 1
                 self._waiting.appendleft(task)
-                exc = None
-                outer = None
-        if f.cancelled() and outer is not None:
+        outer = task.outcome
+        if retry:
+            pass  # its outcome comes from the next try
+        elif f.cancelled():
             outer.cancel() or outer.set_exception(cf.CancelledError())
-        elif broken and outer is not None:
+        elif broken:
             outer.set_exception(WorkerLost(f"its worker process died while running it "
                                            f"({task.tries + 1} tries; {exc})"))
-        elif outer is not None:
-            if exc is not None:
-                outer.set_exception(exc)
-            else:
-                outer.set_result(f.result())
+        elif exc is not None:
+            outer.set_exception(exc)
+        else:
+            outer.set_result(f.result())
         self._pump()
 
     def _renew(self, slot: _Slot, broken: cf.ProcessPoolExecutor) -> None:
