@@ -91,9 +91,10 @@ class DaskPool:
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
                resources: Mapping[str, float] | None = None,
-               affinity: Hashable = None) -> cf.Future[T]:
-        """``fn(*args)`` on a worker offering ``resources``; the ``affinity`` is left to
-        the scheduler (it places a task by its inputs and the workers' load)."""
+               affinity: Hashable = None, later: int = 0) -> cf.Future[T]:
+        """``fn(*args)`` on a worker offering ``resources``; the ``affinity`` (and the
+        work still to come, ``later``) is left to the scheduler (it places a task by its
+        inputs and the workers' load)."""
         outer: cf.Future[T] = cf.Future()
         wanted = dict(resources or {})
         missing = self._offered(wanted) if wanted else None

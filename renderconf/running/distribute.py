@@ -18,9 +18,11 @@ from __future__ import annotations
 import collections
 import concurrent.futures as cf
 import contextlib
+import functools
 import multiprocessing as mp
 import re
 import threading
+import time
 from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
@@ -64,9 +66,11 @@ class Pool(Protocol):
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
                resources: Mapping[str, float] | None = None,
-               affinity: Hashable = None) -> cf.Future[T]:
+               affinity: Hashable = None, later: int = 0) -> cf.Future[T]:
         """Run ``fn(*args)`` on a worker that offers ``resources`` (where it can, one that
-        ran tasks of the same ``affinity``); its future."""
+        ran tasks of the same ``affinity``); its future. ``later``: how many more tasks of
+        that affinity the caller holds back, to submit after this one (a hint of the work
+        still to come, which a pool may weigh when it places tasks)."""
         ...
 
 
@@ -135,7 +139,7 @@ class ThreadPool:
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
                resources: Mapping[str, float] | None = None,
-               affinity: Hashable = None) -> cf.Future[T]:
+               affinity: Hashable = None, later: int = 0) -> cf.Future[T]:
         return self._executor.submit(fn, *args)
 
     def shutdown(self, kill: bool = False) -> None:
@@ -144,13 +148,55 @@ class ThreadPool:
 
 @dataclass
 class _Task:
-    """A task waiting for a slot: its outcome, what to run, its affinity, its tries."""
+    """A task waiting for a slot: its outcome, what to run, its affinity, its tries; once
+    handed to a slot, when, and whether that slot had run its affinity before."""
 
     outcome: cf.Future[Any]
     fn: Callable[..., Any]
     args: tuple[Any, ...]
     affinity: Hashable
     tries: int = 0
+    began: float = 0.0
+    warm: bool = False
+
+
+@dataclass
+class _Cost:
+    """What the tasks of one affinity took: in slots that had run it before (``warm``) and
+    in slots that had not (``cold``: the task and starting what it needs), summed with
+    their counts; and how many more the caller holds back (:meth:`ProcessPool.submit`'s
+    ``later``)."""
+
+    warm_s: float = 0.0
+    warm_n: int = 0
+    cold_s: float = 0.0
+    cold_n: int = 0
+    later: int = 0
+
+    def add(self, seconds: float, warm: bool) -> None:
+        if warm:
+            self.warm_s, self.warm_n = self.warm_s + seconds, self.warm_n + 1
+        else:
+            self.cold_s, self.cold_n = self.cold_s + seconds, self.cold_n + 1
+
+    def worth_taking_over(self, waiting: int, owners: int) -> bool:
+        """Whether one more slot should start on this affinity's remaining work.
+
+        With ``k`` slots on it, remaining work ``R`` (the waiting tasks and those held
+        back, times the mean warm task) and the cost ``s`` of starting it in a new slot
+        (the mean cold task less the mean warm one), the work ends at ``R / k`` as it is
+        and at ``(R + s) / (k + 1)`` with one more slot: sooner exactly when ``R > k·s``.
+        With nothing known of a start yet, yes (a free slot rather than an idle one);
+        with a start known but no warm task yet, not before one tells what a task takes
+        (a slot free while the first tasks are being handed out does not start a group
+        of targets for work whose size it cannot tell)."""
+        if not self.cold_n:
+            return True
+        if not self.warm_n:
+            return False
+        mean = self.warm_s / self.warm_n
+        start = max(0.0, self.cold_s / self.cold_n - mean)
+        return (waiting + self.later) * mean > owners * start
 
 
 @dataclass
@@ -164,14 +210,19 @@ class _Slot:
 
 
 def choose(free: Sequence[set[Hashable]], claimed: set[Hashable],
-           waiting: Sequence[Hashable]) -> tuple[int, int]:
-    """Which free slot runs which waiting task: (index in ``free``, index in ``waiting``).
+           waiting: Sequence[Hashable],
+           worth: Callable[[Hashable], bool] = lambda affinity: True
+           ) -> tuple[int, int] | None:
+    """Which free slot runs which waiting task: (index in ``free``, index in ``waiting``),
+    or None: no free slot should take any of them now.
 
     ``free`` holds, for each free slot, the affinities it ran; ``claimed`` those some slot
     ran; ``waiting`` the waiting tasks' affinities, oldest first. In order of preference:
     a task a free slot ran the like of (its process holds what the task needs); a task of
     an affinity no slot has run yet, claimed by the free slot that ran the fewest; and
-    else the oldest task (a free slot takes over another's work rather than stand idle)."""
+    else the oldest task whose affinity is ``worth`` taking over (a free slot takes over
+    another's work rather than stand idle, where what it must start first does not cost
+    more than it saves: :meth:`_Cost.worth_taking_over`)."""
     for i, ran in enumerate(free):
         for j, affinity in enumerate(waiting):
             if affinity in ran:
@@ -180,7 +231,13 @@ def choose(free: Sequence[set[Hashable]], claimed: set[Hashable],
     for j, affinity in enumerate(waiting):
         if affinity not in claimed:
             return least, j
-    return least, 0
+    verdicts: dict[Hashable, bool] = {}
+    for j, affinity in enumerate(waiting):
+        if affinity not in verdicts:
+            verdicts[affinity] = worth(affinity)
+        if verdicts[affinity]:
+            return least, j
+    return None
 
 
 class ProcessPool:
@@ -190,7 +247,10 @@ class ProcessPool:
     A task's **affinity** (any hashable: a run's shards give their group of targets)
     sends it, where it can, to the process that ran tasks of the same affinity before and
     so keeps what they started (:func:`choose`): each process starts only the targets of
-    the groups it takes.
+    the groups it takes. A free slot takes over another's affinity only where that is
+    worth what the slot must start first (:meth:`_Cost.worth_taking_over`, from what the
+    affinity's tasks took, cold and warm, and the work still to come): at the end of a
+    run, a slot would otherwise start a whole group of targets for its last few cases.
 
     A worker process that dies breaks only the task it ran: the process is started anew
     and the task runs again, up to :data:`LOCAL_RETRIES` times; finished tasks are never
@@ -202,6 +262,8 @@ class ProcessPool:
         self._slots = [_Slot(self._new()) for _ in range(jobs)]
         self._closed = False
         self._waiting: collections.deque[_Task] = collections.deque()
+        self._costs: collections.defaultdict[Hashable, _Cost] = \
+            collections.defaultdict(_Cost)
 
     @staticmethod
     def _new() -> cf.ProcessPoolExecutor:
@@ -210,10 +272,11 @@ class ProcessPool:
 
     def submit(self, fn: Callable[..., T], /, *args: Any,
                resources: Mapping[str, float] | None = None,
-               affinity: Hashable = None) -> cf.Future[T]:
+               affinity: Hashable = None, later: int = 0) -> cf.Future[T]:
         outer: cf.Future[T] = cf.Future()
         with self._lock:
             self._waiting.append(_Task(outer, fn, args, affinity))
+            self._costs[affinity].later = later
         self._pump()
         return outer
 
@@ -225,13 +288,23 @@ class ProcessPool:
                 if self._closed or not self._waiting or not free:
                     return
                 claimed = set().union(*(s.ran for s in self._slots))
-                i, j = choose([s.ran for s in free], claimed,
-                              [t.affinity for t in self._waiting])
-                slot, task = free[i], self._waiting[j]
-                del self._waiting[j]
+                waiting = [t.affinity for t in self._waiting]
+                placed = choose([s.ran for s in free], claimed, waiting,
+                                functools.partial(self._worth, collections.Counter(waiting)))
+                if placed is None:
+                    return  # the slots that own the waiting tasks take them as they free
+                slot, task = free[placed[0]], self._waiting[placed[1]]
+                del self._waiting[placed[1]]
                 slot.busy = True
+                task.began, task.warm = time.monotonic(), task.affinity in slot.ran
                 slot.ran.add(task.affinity)
             self._attempt(slot, task)
+
+    def _worth(self, waiting: collections.Counter[Hashable], affinity: Hashable) -> bool:
+        """Whether a free slot should take over ``affinity``'s work, of which ``waiting``
+        tasks wait here (the lock held)."""
+        owners = sum(affinity in s.ran for s in self._slots)
+        return self._costs[affinity].worth_taking_over(waiting[affinity], owners)
 
     def _attempt(self, slot: _Slot, task: _Task) -> None:
         """Submit the task to the slot's process; its outcome into ``task.outcome``."""
@@ -260,6 +333,8 @@ class ProcessPool:
         with self._lock:
             slot.busy = False
             retry = broken and task.tries < LOCAL_RETRIES
+            if exc is None and not f.cancelled():
+                self._costs[task.affinity].add(time.monotonic() - task.began, task.warm)
             if retry:
                 task.tries += 1
                 self._waiting.appendleft(task)
