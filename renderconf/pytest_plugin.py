@@ -243,7 +243,7 @@ def _diagnose(config: pytest.Config, case: Case, result: Any, target: Any, refer
     image = found.images.get(key)
     if image is not None:
         result.arrays.update(runner.save_arrays(out, case, target.target,
-                                                {"mistaken_reference": image}))
+                                                {"mistaken_reference": image}, "diagnosis"))
 
 
 class CaseItem(pytest.Item):

@@ -49,7 +49,8 @@ from renderconf.running.results import (
     VERDICTS,
     Result,
     Run,
-    load_array,
+    array_of,
+    load_array_file,
     load_run,
     safe_name,
     write_atomic,
@@ -145,15 +146,7 @@ def paragraphs(text: str) -> list[str]:
 # --- reading arrays ----------------------------------------------------------------------
 
 
-def _load_array(run_dir: Path, rel: str | None, notes: list[str], role: str) -> np.ndarray | None:
-    if not rel:
-        return None
-    path = (run_dir / rel)
-    try:
-        arr = load_array(path)
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
-        notes.append(f"{role}: cannot read {rel} ({type(exc).__name__}: {exc})")
-        return None
+def _checked(arr: np.ndarray, rel: str, notes: list[str], role: str) -> np.ndarray | None:
     if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiub":
         notes.append(f"{role}: {rel} is not a numeric array")
         return None
@@ -161,31 +154,44 @@ def _load_array(run_dir: Path, rel: str | None, notes: list[str], role: str) -> 
 
 
 class PageLoads:
-    """The arrays one page reads, each file read once: the targets judged at the same
-    precision share their reference's files (``arrays/<case>/reference-arrays/``), so a
-    page with seven targets would otherwise read the same reference seven times. The
-    arrays are read-only (they are shared between the page's sections); a file that cannot
-    be read gives its note to every section that names it."""
+    """The arrays one page reads, each file read once: a result's arrays are one file,
+    and the targets judged at the same precision share their reference's files
+    (``arrays/<case>/reference-arrays/``), so a page with seven targets would otherwise
+    read the same reference seven times. The arrays are read-only (they are shared
+    between the page's sections); a file that cannot be read, or holds no array of the
+    role, gives its note to every section that names it."""
 
     def __init__(self, run_dir: Path) -> None:
         self.run_dir = run_dir
-        self._loaded: dict[str, tuple[np.ndarray | None, str]] = {}
+        self._files: dict[str, dict[str, np.ndarray] | str] = {}
+
+    def _file(self, rel: str) -> dict[str, np.ndarray] | str:
+        """The arrays of the file at ``rel``, or why it cannot be read."""
+        if rel not in self._files:
+            try:
+                arrays = load_array_file(self.run_dir / rel)
+                for arr in arrays.values():
+                    arr.flags.writeable = False
+                self._files[rel] = arrays
+            except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+                self._files[rel] = f"cannot read {rel} ({type(exc).__name__}: {exc})"
+        return self._files[rel]
 
     def load(self, rel: str | None, notes: list[str], role: str) -> np.ndarray | None:
-        """The array at ``rel`` (relative to the run folder), as :func:`_load_array` reads
-        it; its note, if any, is added to ``notes`` under ``role``."""
+        """The array of ``role`` in the file at ``rel`` (relative to the run folder); a
+        note under ``role`` in ``notes`` when it cannot be read or is not numeric."""
         if not rel:
             return None
-        if rel not in self._loaded:
-            found: list[str] = []
-            arr = _load_array(self.run_dir, rel, found, "\0")
-            if arr is not None:
-                arr.flags.writeable = False
-            self._loaded[rel] = arr, found[0] if found else ""
-        arr, note = self._loaded[rel]
-        if note:
-            notes.append(note.replace("\0", role, 1))
-        return arr
+        arrays = self._file(rel)
+        if isinstance(arrays, str):
+            notes.append(f"{role}: {arrays}")
+            return None
+        try:
+            arr = array_of(arrays, role, rel)
+        except ValueError as exc:
+            notes.append(f"{role}: {exc}")
+            return None
+        return _checked(arr, rel, notes, role)
 
 
 def _hw(arr: np.ndarray | None) -> tuple[int, int] | None:

@@ -69,8 +69,8 @@ def _same(a: tuple[Run, Path], b: tuple[Run, Path], targets: list[str] = TARGETS
         assert ra.verdict == "pass", (key, ra.reason)
         assert sorted(ra.arrays) == sorted(rb.arrays), key
         for role in ra.arrays:
-            np.testing.assert_array_equal(load_array(a[1] / ra.arrays[role]),
-                                          load_array(b[1] / rb.arrays[role]),
+            np.testing.assert_array_equal(load_array(a[1] / ra.arrays[role], role),
+                                          load_array(b[1] / rb.arrays[role], role),
                                           err_msg=f"{key} {role}")
 
 
@@ -360,6 +360,32 @@ def test_a_free_slot_takes_its_own_then_an_unclaimed_then_the_oldest_task() -> N
     # nothing of its own or unclaimed: the oldest task, rather than idle
     assert choose([{"B"}], {"A", "B"}, ["A", "A"]) == (0, 0)
     assert choose([set()], set(), [None, None]) == (0, 0)  # no affinity: first come
+    # ... the oldest whose affinity is worth taking over; none: the slot stays free
+    assert choose([{"B"}], {"A", "B", "C"}, ["A", "C", "A"], lambda a: a == "C") == (0, 1)
+    assert choose([{"B"}], {"A", "B"}, ["A", "A"], lambda a: False) is None
+    # its own work and unclaimed work are taken whatever the costs say
+    assert choose([{"A"}], {"A"}, ["A"], lambda a: False) == (0, 0)
+    assert choose([set()], {"A"}, ["A", "B"], lambda a: False) == (0, 1)
+
+
+def test_a_slot_takes_over_work_when_what_it_saves_exceeds_its_start() -> None:
+    """_Cost.worth_taking_over, by hand: warm tasks of 0.5 s, cold ones of 4.5 s (a start
+    of s = 4 s). With k slots on R seconds of work left, one more ends it at (R + s)/(k+1)
+    instead of R/k: sooner exactly when R > k·s."""
+    cost = distribute._Cost()
+    assert cost.worth_taking_over(1, 1)  # nothing known of a start: rather than idle
+    cost.add(4.5, warm=False)
+    assert not cost.worth_taking_over(100, 1)  # a start known, a task's size not yet
+    cost.add(0.5, warm=True)
+    cost.add(0.4, warm=True)
+    cost.add(0.6, warm=True)  # mean 0.5: s = 4.5 − 0.5 = 4
+    assert not cost.worth_taking_over(8, 1)  # R = 4 = 1·s: (4 + 4)/2 = 4, no sooner
+    assert cost.worth_taking_over(9, 1)  # R = 4.5 > 4: (4.5 + 4)/2 = 4.25 < 4.5
+    assert not cost.worth_taking_over(16, 2)  # two slots on it: R = 8 = 2·s
+    assert cost.worth_taking_over(17, 2)  # R = 8.5 > 8
+    cost.later = 10  # work the caller holds back counts as well
+    assert cost.worth_taking_over(0, 1)  # R = 5 > 4
+    assert not cost.worth_taking_over(0, 2)  # R = 5 ≤ 8
 
 
 def _pid() -> int:

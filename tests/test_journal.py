@@ -243,6 +243,27 @@ def test_a_saved_array_reads_back_as_numpy_reads_it(tmp_path: Path, array: np.nd
     assert [p.name for p in (tmp_path / "a").iterdir()] == ["x.npz"]  # no temporary left
 
 
+def test_a_results_arrays_are_one_file_that_numpy_reads_by_role(tmp_path: Path) -> None:
+    """Several arrays saved together are one NPZ, a deflated NPY per role: ``numpy.load``
+    gives each under its role, and so does ``load_array`` with the role; a role the file
+    does not hold is refused, naming the file and what it holds."""
+    target = np.arange(24, dtype=np.float32).reshape(2, 3, 4)
+    mask = np.array([[True, False, True]])
+    path = results_module.save_array_file(tmp_path / "r.npz", {"target": target,
+                                                               "errors": mask})
+    with np.load(path) as z:
+        assert sorted(z.files) == ["errors", "target"]
+        assert z["target"].tobytes() == target.tobytes() and z["errors"].dtype == bool
+    assert results_module.load_array(path, "target").tobytes() == target.tobytes()
+    assert results_module.load_array(path, "errors").tolist() == mask.tolist()
+    with pytest.raises(ValueError, match=r"r\.npz: expected the array 'diff' or one array "
+                                         r"named 'array\.npy', found \['errors', 'target'\]"):
+        results_module.load_array(path, "diff")
+    # a file of one array answers for any role (the reference's, shared by content)
+    one = results_module.save_array(tmp_path / "one.npz", mask)
+    assert results_module.load_array(one, "coverage").tolist() == mask.tolist()
+
+
 def test_a_file_that_is_not_one_saved_array_is_refused(tmp_path: Path) -> None:
     np.savez(tmp_path / "two.npz", a=np.arange(2), b=np.arange(3))
     with pytest.raises(ValueError, match=r"expected one array named 'array.npy', found "

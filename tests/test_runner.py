@@ -128,20 +128,28 @@ def test_the_reference_passes_every_case_and_its_arrays_are_saved(
 
 def test_the_reference_side_arrays_are_saved_once_per_case_by_content(
         bad_run: tuple[Run, Path, list[Result], float]) -> None:
-    """Targets judged against the same reference point at one file of it; every saved array
-    is a deflated zip of one NPY that numpy itself reads back (the reference's at the
-    case's size)."""
+    """Targets judged against the same reference point at one file of it, a deflated zip
+    of one NPY (``array``); a target's own arrays are one file of the result, an NPY per
+    role, named by the role; numpy itself reads each back (the reference's at the case's
+    size)."""
     the_run, out, _, _ = bad_run
     for case_id in CASE_IDS:
         mine = [r for r in the_run.results if r.case_id == case_id and r.arrays]
         contents: dict[str, bytes] = {}
         for r in mine:
+            own = {rel for role, rel in r.arrays.items()
+                   if role not in runner.REFERENCE_ROLES | {"mistaken_reference"}}
+            assert len(own) == 1, (r.target, r.arrays)  # one file of the frame's own
+            assert all(p.endswith("/frame.npz") for p in own), own
             for role, rel in r.arrays.items():
+                member = "array" if role in runner.REFERENCE_ROLES else role
                 with zipfile.ZipFile(out / rel) as z:
-                    assert [(i.filename, i.compress_type) for i in z.infolist()] == \
-                        [("array.npy", zipfile.ZIP_DEFLATED)]
+                    infos = {i.filename: i.compress_type for i in z.infolist()}
+                    assert infos[f"{member}.npy"] == zipfile.ZIP_DEFLATED, (rel, infos)
+                    if role in runner.REFERENCE_ROLES:
+                        assert list(infos) == ["array.npy"], (rel, infos)
                 with np.load(out / rel, allow_pickle=False) as loaded:
-                    array = loaded["array"]
+                    array = loaded[member]
                 if role in runner.REFERENCE_ROLES:  # (a target's frame may be the wrong size)
                     assert array.shape[:2] == (r.metrics["case"]["height"],
                                                r.metrics["case"]["width"]), (r.target, role)

@@ -6,11 +6,14 @@ other runs and other processes read them instead of rendering them again."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from renderconf import judge
 from renderconf.judge.verdict import Verdict
@@ -53,6 +56,7 @@ class ReferenceCache:
                 return hit
             value = make() if self.store is None else \
                 self.store.fetch([str(k) for k in key], make)
+            _read_only(value)
             with self._lock:
                 self._frames[key] = value
                 self._pending.pop(key, None)
@@ -83,6 +87,16 @@ class ReferenceCache:
     def __len__(self) -> int:
         with self._lock:
             return len(self._frames)
+
+
+def _read_only(value: Any) -> None:
+    """Make the arrays of a cached frame or expectation read-only: every target judged
+    against it shares them, so none may change them (and what is derived from them, a
+    content name, holds for as long as they are cached)."""
+    for f in dataclasses.fields(value):
+        array = getattr(value, f.name)
+        if isinstance(array, np.ndarray):
+            array.flags.writeable = False
 
 
 def judged(case: Case, frame: Frame, caps: Capabilities, references: ReferenceCache

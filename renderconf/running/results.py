@@ -17,7 +17,7 @@ import os
 import re
 import threading
 import zipfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -251,44 +251,74 @@ def _temporary(path: Path) -> tuple[int, str]:
             continue
 
 
-#: The suffix of a saved array (:func:`save_array`).
+#: The suffix of a saved array file (:func:`save_array_file`).
 ARRAY_SUFFIX = ".npz"
-#: The name of the one NPY inside a saved array's zip.
+#: The name of the one NPY inside a file of one array (:func:`save_array`).
 ARRAY_MEMBER = "array.npy"
 #: How a zip file starts (a local file header, PKWARE APPNOTE §4.3.7).
 _ZIP_MAGIC = b"PK\x03\x04"
 
 
-def save_array(path: Path, array: np.ndarray) -> Path:
-    """Write ``array`` atomically as an NPZ holding one NPY (:data:`ARRAY_MEMBER`), deflated
-    at level 1: a run's float maps are mostly zeros and smooth gradients and shrink about
-    fifteen-fold, at a few milliseconds a megabyte. ``numpy.load`` reads it as it is. The
-    zip is made in memory and written in one call (zipfile seeks back to each header it
-    has written: on a file, that is most of the time a run's small arrays take)."""
+def save_array_file(path: Path, arrays: Mapping[str, np.ndarray]) -> Path:
+    """Write ``arrays`` atomically as one NPZ, each a deflated NPY named ``<name>.npy``
+    (level 1: a run's float maps are mostly zeros and smooth gradients and shrink about
+    fifteen-fold, at a few milliseconds a megabyte): ``numpy.load(path)[name]`` reads
+    one. The zip is made in memory and written in one call (zipfile seeks back to each
+    header it has written: on a file, that is most of the time small arrays take); the
+    arrays of one result go in one file, not a file each (a file costs more to make
+    than a small array to compress)."""
     buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z, \
-            z.open(ARRAY_MEMBER, "w", force_zip64=True) as member:
-        np.lib.format.write_array(member, np.asarray(array), allow_pickle=False)
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        for name, array in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asarray(array), allow_pickle=False)
     data = buffer.getbuffer()
     return write_atomic(path, lambda f: f.write(data))
 
 
-def load_array(path: Path) -> np.ndarray:
-    """An array :func:`save_array` wrote, or a plain NPY; never unpickles. Raises OSError,
-    ValueError (not an array file, or not one array), EOFError or
-    ``zipfile.BadZipFile``, as ``numpy.load`` does. The file is read in one call and
-    parsed in memory (``numpy.load`` seeks through the zip: a fifth slower on a run's
-    small arrays, which a report reads thousands of)."""
+def save_array(path: Path, array: np.ndarray) -> Path:
+    """Write ``array`` alone (:func:`save_array_file`), as the NPY :data:`ARRAY_MEMBER`."""
+    return save_array_file(path, {ARRAY_MEMBER.removesuffix(".npy"): array})
+
+
+def load_array_file(path: Path) -> dict[str, np.ndarray]:
+    """Every array of a file :func:`save_array_file` wrote, by name (``array`` for one
+    :func:`save_array` wrote; a plain NPY is the one array ``array``); never unpickles.
+    Raises OSError, ValueError (not an array file, or a member that is not ``.npy``),
+    EOFError or ``zipfile.BadZipFile``, as ``numpy.load`` does. The file is read in one
+    call and parsed in memory (``numpy.load`` seeks through the zip: a fifth slower on a
+    run's small arrays, which a report reads thousands of)."""
     data = Path(path).read_bytes()
     if not data.startswith(_ZIP_MAGIC):  # a plain NPY, or numpy says what it is not
-        return np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)
+        return {"array": np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)}
+    out = {}
     with zipfile.ZipFile(io.BytesIO(data)) as z:
-        names = z.namelist()
-        if names != [ARRAY_MEMBER]:
-            raise ValueError(f"{path}: expected one array named {ARRAY_MEMBER!r}, found "
-                             f"{[n.removesuffix('.npy') for n in names]}")
-        member = z.read(ARRAY_MEMBER)
-    return np.lib.format.read_array(io.BytesIO(member), allow_pickle=False)
+        for member in z.namelist():
+            if not member.endswith(".npy"):
+                raise ValueError(f"{path}: {member!r} is not an array (.npy)")
+            out[member.removesuffix(".npy")] = np.lib.format.read_array(
+                io.BytesIO(z.read(member)), allow_pickle=False)
+    return out
+
+
+def array_of(arrays: Mapping[str, np.ndarray], role: str | None, path: Path | str
+             ) -> np.ndarray:
+    """The array of ``role`` among a file's ``arrays`` (:func:`load_array_file`): the one
+    named so, or the file's only array where it holds one (:func:`save_array`'s). Raises
+    ValueError naming ``path`` and what it holds."""
+    if role is not None and role in arrays:
+        return arrays[role]
+    if list(arrays) == [ARRAY_MEMBER.removesuffix(".npy")]:
+        return arrays["array"]
+    wanted = f"the array {role!r} or " if role is not None else ""
+    raise ValueError(f"{path}: expected {wanted}one array named {ARRAY_MEMBER!r}, found "
+                     f"{sorted(arrays)}")
+
+
+def load_array(path: Path, role: str | None = None) -> np.ndarray:
+    """The array of ``role`` in the file at ``path`` (:func:`array_of`,
+    :func:`load_array_file`): what a result's ``arrays[role]`` names."""
+    return array_of(load_array_file(path), role, path)
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -76,6 +76,7 @@ from renderconf.running.results import (
     make_folder,
     safe_name,
     save_array,
+    save_array_file,
 )
 
 DEFAULT_TIMEOUT_S = 120.0
@@ -407,34 +408,60 @@ REFERENCE_ROLES = frozenset({"reference", "lo", "hi", "coverage", "value_mask",
 SHARED_ARRAYS = "reference-arrays"
 
 
-def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.ndarray | None]
-                ) -> dict[str, str]:
-    """Write the arrays of one case × target as NPY; return role → relative path.
+def save_arrays(run_dir: Path, case: Case, target: str, arrays: dict[str, np.ndarray | None],
+                name: str = "frame") -> dict[str, str]:
+    """Write the arrays of one case × target; return role → path relative to ``run_dir``.
 
-    The target's own arrays go to ``arrays/<case>/<target>/<role>.npz``; the reference's
-    (:data:`REFERENCE_ROLES`) to ``arrays/<case>/reference-arrays/<sha256>.npz``, named by
-    their content, so targets judged against the same reference share one file (names
-    through :func:`~renderconf.running.results.safe_name`; the format is
-    :func:`~renderconf.running.results.save_array`'s)."""
+    The target's own arrays go together into ``arrays/<case>/<target>/<name>.npz``, each
+    the member named by its role (``numpy.load(path)[role]``); a later call for the same
+    result (a diagnosis' arrays) names a file of its own. The reference's
+    (:data:`REFERENCE_ROLES`) go to ``arrays/<case>/reference-arrays/<sha256>.npz``, one
+    array each, named by its content, so targets judged against the same reference share
+    one file (names through :func:`~renderconf.running.results.safe_name`; the format is
+    :func:`~renderconf.running.results.save_array_file`'s, read by
+    :func:`~renderconf.running.results.load_array`)."""
     case_folder = Path("arrays") / safe_name(case.id)
-    out = {}
+    out: dict[str, str] = {}
+    own: dict[str, np.ndarray] = {}
     for role, array in arrays.items():
         if array is None:
             continue
-        data = np.ascontiguousarray(array)
-        if role in REFERENCE_ROLES:
-            digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode())
-            digest.update(memoryview(data).cast("B"))  # the bytes, not a copy of them
-            name = digest.hexdigest()[:24]
-            rel = case_folder / SHARED_ARRAYS / f"{name}{ARRAY_SUFFIX}"
-            if (run_dir / rel).is_file():
-                out[role] = rel.as_posix()
-                continue
-        else:
-            rel = case_folder / safe_name(target) / f"{safe_name(role)}{ARRAY_SUFFIX}"
-        save_array(run_dir / rel, data)
+        if role not in REFERENCE_ROLES:
+            own[role] = array
+            continue
+        rel = case_folder / SHARED_ARRAYS / f"{_content_name(array)}{ARRAY_SUFFIX}"
+        if not (run_dir / rel).is_file():
+            save_array(run_dir / rel, np.ascontiguousarray(array))
         out[role] = rel.as_posix()
+    if own:
+        rel = case_folder / safe_name(target) / f"{safe_name(name)}{ARRAY_SUFFIX}"
+        save_array_file(run_dir / rel, own)
+        out.update(dict.fromkeys(own, rel.as_posix()))
     return out
+
+
+#: The content names of the arrays named last, by the array (kept, so that its ``id``
+#: is not reused): the targets of a case are judged against the same reference arrays.
+_named: collections.OrderedDict[int, tuple[np.ndarray, str]] = collections.OrderedDict()
+_named_lock = threading.Lock()
+
+
+def _content_name(array: np.ndarray) -> str:
+    """The first 24 hex digits of the SHA-256 of ``array``'s dtype, shape and bytes (C
+    order), remembered for the last few arrays named (they are read-only in a frame)."""
+    with _named_lock:
+        known = _named.get(id(array))
+        if known is not None and known[0] is array and not array.flags.writeable:
+            return known[1]
+    data = np.ascontiguousarray(array)
+    digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode())
+    digest.update(memoryview(data).cast("B"))  # the bytes, not a copy of them
+    name = digest.hexdigest()[:24]
+    with _named_lock:
+        _named[id(array)] = array, name
+        while len(_named) > 64:
+            _named.popitem(last=False)
+    return name
 
 
 def frame_arrays(ref: ReferenceFrame, test: Frame, verdict: Verdict
@@ -1250,7 +1277,7 @@ def _stream(pool: distribute.Pool, shards: list[Shard], options: RunOptions,
                     for name in shard.targets:
                         options.started(shard.case.id, name)
                 pending[pool.submit(run_shard, shard, resources=_resources(shard),
-                                    affinity=group)] = shard
+                                    affinity=group, later=len(queue))] = shard
         for future in _wait(pending):
             for result in _results(pending.pop(future), future, options.out):
                 record(result)
@@ -1328,8 +1355,9 @@ def saved_frame(run_dir: Path, case: Case, result: Result) -> Frame | None:
     if rel is None:
         return None
     depth = result.arrays.get("target_depth")
-    return Frame(color=load_array(run_dir / rel), encoding=case.output.encoding,
-                 depth=load_array(run_dir / depth) if depth is not None else None)
+    return Frame(color=load_array(run_dir / rel, "target"), encoding=case.output.encoding,
+                 depth=load_array(run_dir / depth, "target_depth") if depth is not None
+                 else None)
 
 
 def diagnose_run(the_run: Run, cases: list[Case], caps: dict[str, Capabilities | None],
@@ -1375,5 +1403,5 @@ def _record_diagnosis(the_run: Run, by_id: dict[str, Case], found: Any, run_dir:
         image = found.images.get(key)
         if image is not None:
             r.arrays.update(save_arrays(run_dir, by_id[r.case_id], r.target,
-                                        {"mistaken_reference": image}))
+                                        {"mistaken_reference": image}, "diagnosis"))
     the_run.findings = [f.as_dict() for f in found.findings]
