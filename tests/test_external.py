@@ -41,6 +41,10 @@ from renderconf.running.renderers import load_config, parse_renderer
 from renderconf.running.results import Run
 from renderconf.running.sandbox import isolation
 
+#: the module's tests on one xdist worker: its module-scoped ``misbehaving_run`` (a run of
+#: its own) is made once, not once per worker that draws one of them
+pytestmark = pytest.mark.xdist_group("external")
+
 PROGRAM = Path(__file__).resolve().parent / "external_programs" / "behave.py"
 SCHEMA = resources.files("renderconf") / "schema" / "job-1.json"
 CLEAR = (0.25, 0.5, 0.75, 1.0)

@@ -33,6 +33,10 @@ from renderconf.model.library import find_entries
 from renderconf.running import runner, sandbox
 from renderconf.running.results import Check, Result, Run
 
+#: the module's tests on one xdist worker: its module-scoped ``graded`` (a run of
+#: its own) is made once, not once per worker that draws one of them
+pytestmark = pytest.mark.xdist_group("grading")
+
 ROOT = Path(__file__).resolve().parents[1]
 SHADERS = ROOT / "examples" / "shaders"
 PHONG = [e.id for e in find_entries(["shade.phong.*"])]

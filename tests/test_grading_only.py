@@ -14,6 +14,10 @@ from test_grading import HALF_GREY, XYZ, _image_submission, _off, _reference_rgb
 
 from renderconf.grade_cli import grade_command
 
+#: the module's tests on one xdist worker: its module-scoped ``regraded`` (a run of
+#: its own) is made once, not once per worker that draws one of them
+pytestmark = pytest.mark.xdist_group("grading-only")
+
 RUBRIC = '[rubric]\ntitle = "t"\n[stages]\ncolor = 2\n'
 #: Off by 0.05 in every channel: far outside every profile's interval (the strict one is
 #: 2^-12 arithmetic, the weak 2^-8; test_grading.py's premise test shows 0.006 fails).

@@ -27,6 +27,10 @@ from renderconf.model.library import find_entries
 from renderconf.running import runner
 from renderconf.running.results import VERDICTS, Result, Run
 
+#: the module's tests on one xdist worker: its module-scoped ``bad_run`` (a run of
+#: its own) is made once, not once per worker that draws one of them
+pytestmark = pytest.mark.xdist_group("runner")
+
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
 #: Before, at and after the victim case, and a case with lines (for NoLines).
