@@ -9,7 +9,9 @@ each case and precision that asked for them; its ``reference`` is the time that 
 took, the same number on every result judged against it, so it is shown once per case
 and precision and is not added again. What is left of the wall time (starting targets,
 saving, the journal, results.json, the report) is the overhead, whose goal is ≤ 20 % of
-the run. The machine's load average is printed beside it.
+the run. The machine's load average is printed beside it, and the CPU time of every
+process of the run with how many times each target's worker was started (a target
+started in both pool processes shows 2).
 
     python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*'] [--report]
                                   [--warm]
@@ -18,7 +20,9 @@ the run. The machine's load average is printed beside it.
 from __future__ import annotations
 
 import argparse
+import collections
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -30,13 +34,23 @@ from pathlib import Path
 HERE = Path(__file__).parent.resolve()
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
 
-from renderconf import reports  # noqa: E402  (after the path is set)
+from renderconf import adapters, reports  # noqa: E402  (after the path is set)
 from renderconf.model.library import find_entries  # noqa: E402
 from renderconf.running import runner  # noqa: E402
 
-TARGETS = "reference,moderngl,gl-fixed-function,pyrender,pyrender-pbr,mitsuba,mitsuba-path"
+#: what `renderconf run` runs when no target is named: every built-in target but the opt-in
+#: ones (the Blender targets, seconds a case); --targets names others
+TARGETS = ",".join(adapters.default_targets())
 GOAL_S = 30.0
 GOAL_OVERHEAD = 0.20
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of the processes it has waited for (a run's pool
+    processes, which wait for their targets' workers: theirs are in it too)."""
+    own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                      resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def main() -> None:
@@ -59,9 +73,13 @@ def main() -> None:
         if args.warm:
             runner.run(cases, replace(options, out=Path(tmp) / "prime"))
         load = os.getloadavg()[0]
+        cpu0 = _cpu_s()
         start = time.perf_counter()
         the_run = runner.run(cases, options)
         run_s = time.perf_counter() - start
+        cpu_s = _cpu_s() - cpu0
+        starts = collections.Counter(log.name.rsplit("-", 3)[0]
+                                     for log in (out / "logs").glob("*.log"))
         report_s = 0.0
         if args.report:
             t0 = time.perf_counter()
@@ -91,6 +109,10 @@ def main() -> None:
           f"({len(renders)}, one per case and precision)")
     print(f"  overhead      {overhead:7.0%}  (goal ≤ {GOAL_OVERHEAD:.0%}: "
           f"{'met' if overhead <= GOAL_OVERHEAD else 'NOT met'})")
+    print(f"  CPU           {cpu_s:7.1f} s  of every process of the run (the report's not "
+          f"counted), {cpu_s - sum(parts.values()):.1f} s of it outside the parts above")
+    print(f"  target starts {sum(starts.values()):7d}    "
+          + ", ".join(f"{t} {n}" for t, n in sorted(starts.items())))
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
         print(f"  not available here: {name} ({why})")
 
