@@ -10,6 +10,7 @@ of a failing render instead.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import os
 import time
@@ -34,6 +35,8 @@ from renderconf.running import renderers
 from renderconf.text import json_text, printable
 
 EXIT_RENDER_FAILED = 1
+#: Targets ``doctor`` starts at once.
+DOCTOR_PROBES = 3
 
 
 class _Group(click.Group):
@@ -796,18 +799,23 @@ def doctor(as_json: bool, config: Path | None) -> None:
     """Say which targets work on this machine, and why not where they do not.
 
     Each target is started in a process of its own, as a run would start it, and asked
-    whether it is available; its versions and renderer strings are listed. Each target is
-    shown on stderr as it is probed (a line per target where stderr is not a terminal).
+    whether it is available; its versions and renderer strings are listed. Targets are
+    probed a few at a time (a start mostly waits: for a browser, a GL context, LLVM) and
+    listed in their order. Each is shown on stderr as it is probed (a line per target
+    where stderr is not a terminal).
     """
     names, options = _targets(None, config, every=True)
     with Progress(len(names), "probing targets", ("available", "unavailable")) as shown:
-        rows = []
-        for name in names:
+
+        def probe(name: str) -> dict[str, Any]:
             shown.started(name)
-            rows.append(_probe(name, options.get(name)))
-            ok, why = rows[-1]["available"], rows[-1]["why"]
-            shown.finished(name, "available" if ok else "unavailable", why,
-                           shown_as=f"{name}: {why}")
+            row = _probe(name, options.get(name))
+            shown.finished(name, "available" if row["available"] else "unavailable",
+                           row["why"], shown_as=f"{name}: {row['why']}")
+            return row
+
+        with cf.ThreadPoolExecutor(DOCTOR_PROBES, thread_name_prefix="doctor") as probes:
+            rows = list(probes.map(probe, names))
     rows.append(_external_row())
     if as_json:
         click.echo(json.dumps(rows, indent=2))

@@ -213,15 +213,19 @@ def test_doctor_lists_the_reference_as_available(doctor: DoctorProbe,
     monkeypatch.setattr("renderconf.cli._probe", lambda name, options: rows[name])
     table = CliRunner().invoke(cli, ["doctor"], env={"COLUMNS": "200"})
     assert table.exit_code == 0, table.output + table.stderr
-    # each target as it is probed: a line per target on stderr (no terminal), in order
+    # each target as it is probed: a line per target on stderr (no terminal), as each
+    # answers (a few are probed at once); the rows in the targets' order
+    from renderconf import adapters
+
     names = list(rows)[:-1]  # not external:COMMAND
+    assert names == adapters.target_names(), names
     for stderr in (table.stderr, doctor.stderr):
         probed = [re.match(r"^\[ *\d+/\d+\] (?:available|unavailable) +(.+?): ", line)
                   for line in stderr.splitlines()]
-        assert [m.group(1) for m in probed if m] == names, stderr
+        assert sorted(m.group(1) for m in probed if m) == sorted(names), stderr
         ref_line = next(line for line in stderr.splitlines() if "] available" in line
                         and " reference: " in line)
-        assert re.match(rf"^\[ *1/{len(names)}\]", ref_line), ref_line
+        assert re.match(rf"^\[ *\d+/{len(names)}\]", ref_line), ref_line
     row = next(line for line in table.stdout.splitlines()
                if line.strip("│ ").startswith("reference"))
     assert "yes" in row
