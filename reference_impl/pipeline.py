@@ -14,6 +14,12 @@ For every draw (mesh), in order:
 5. visibility tests and blending (:mod:`.visibility`) into buffers that store what the
    output says (:mod:`.color`).
 
+Where a draw's triangles must overlap and nothing blends, stages 4 and 5 run the other way
+round (deferred shading, :func:`_deferred`): no visibility test reads a colour, so the
+tests run on depths (and stencil) first, and only the fragment each pixel keeps — the last
+one to pass — is shaded. The frame is the same, bit for bit; the hidden and overdrawn
+fragments are never shaded.
+
 The frame comes back with row 0 at the *top* (window space has row 0 at the bottom).
 
 :func:`render` can run the framebuffer pass at several :class:`Variant` s at once — the
@@ -28,6 +34,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -36,7 +43,12 @@ from renderconf.model.frame import Frame
 from renderconf.model.precision import GL, Precision
 from renderconf.model.scene import Draw, Scene, resolve
 from renderconf.reference_impl import clip, color, raster, shade, transform
-from renderconf.reference_impl.visibility import DrawState, Framebuffer, write_fragments
+from renderconf.reference_impl.visibility import (
+    DrawState,
+    Framebuffer,
+    last_fragments,
+    write_fragments,
+)
 
 Array = np.ndarray
 
@@ -204,8 +216,17 @@ class _Chunk:
     x: Array
     y: Array
     weights: Array  # F×k screen-space weights of the primitive's vertices
-    dw_dx: Array  # F×k their change per pixel along x
-    dw_dy: Array
+    dw: tuple[Array, Array]  # P×k each: their change per pixel along x and y, per primitive
+
+    @cached_property
+    def dw_dx(self) -> Array:
+        """F×k: the change of each fragment's weights per pixel along x (its primitive's)."""
+        return self.dw[0][self.prim]
+
+    @cached_property
+    def dw_dy(self) -> Array:
+        """F×k: the same along y."""
+        return self.dw[1][self.prim]
 
 
 def _window(verts: Array, viewport: tuple[int, int, int, int],
@@ -250,14 +271,18 @@ def depth_gradients(clip_verts: Array, viewport: tuple[int, int, int, int],
 @dataclass
 class _Primitives:
     """A draw after clipping and culling: P×k×A vertex values, P×k×3 window positions,
-    the provoking vertex's values, and the rasterized fragment chunks; for triangles also
-    the depth plane's window-space gradient (P×2) and where it exists (P), and which
+    the provoking vertex's values, the rasterized fragment chunks, the change of the
+    vertices' weights per pixel (``dw``: along x and along y, P×k each) and the overdraw
+    they must have (:func:`overdraw`; 0 for lines and points); for triangles also the
+    depth plane's window-space gradient (P×2) and where it exists (P), and which
     triangles are back-facing (P)."""
 
     verts: Array
     win: Array
     flat: Array
     chunks: Iterator[_Chunk]
+    dw: tuple[Array, Array]
+    overdraw: float
     depth_grad: Array | None = None
     depth_ok: Array | None = None
     back_facing: Array | None = None
@@ -345,12 +370,19 @@ def _clip_stage(scene: Scene, draw: Draw, viewport: tuple[int, int, int, int],
     return _Clipped(verts, win, flat, clipped.generated, grad, grad_ok)
 
 
+#: What stage 3 hands on: the fragment chunks, the snapped vertices (P×k×2 fixed units),
+#: the change of the vertices' weights per pixel along x and along y, per primitive (P×k
+#: each; the same at every fragment of a primitive), and the overdraw the primitives must
+#: have (:func:`overdraw`; 0 for lines and points).
+_Rasterized = tuple[Iterator[_Chunk], Array, tuple[Array, Array], float]
+
+
 def _triangles(c: _Clipped, draw: Draw, width: int, height: int, precision: Precision
-               ) -> tuple[Iterator[_Chunk], Array]:
+               ) -> _Rasterized:
     """Stage 3 for triangles: snapping, back-face culling on the exact signed area
     (:func:`clip.signed_area2`; zero-area triangles go too), each polygon's facing for
     two-sided lighting from the same area (GL 2.1 §2.14.1, §3.5.1) and the edge-function
-    loop. Returns the fragment chunks and the snapped vertices of the triangles kept."""
+    loop, for the triangles kept."""
     bits, st = precision.subpixel_bits, draw.state
     assert bits is not None and precision.tie_rule is not None
     fixed = raster.snap(c.win[..., :2], bits)
@@ -366,37 +398,49 @@ def _triangles(c: _Clipped, draw: Draw, width: int, height: int, precision: Prec
     def chunks() -> Iterator[_Chunk]:
         for f in raster.triangle_fragment_chunks(setup, width, height, bits,
                                                  precision.tie_rule):
-            yield _Chunk(f.prim, f.x, f.y, f.bary, setup.dbary_dx[f.prim],
-                         setup.dbary_dy[f.prim])
+            yield _Chunk(f.prim, f.x, f.y, f.bary, (setup.dbary_dx, setup.dbary_dy))
 
-    return chunks(), fixed
+    return chunks(), fixed, (setup.dbary_dx, setup.dbary_dy), overdraw(fixed, area2)
 
 
-def _lines(c: _Clipped, draw: Draw, width: int, height: int, bits: int
-           ) -> tuple[Iterator[_Chunk], Array]:
+def overdraw(fixed: Array, area2: Array) -> float:
+    """How many times over the triangles (P×3×2 fixed units) cover their bounding box, at
+    least: their total area ``Σ|A₂|/2`` (``A₂`` twice the signed area, fixed units²) over
+    the box's area (in the same units). Above 1 the triangles overlap somewhere,
+    whatever their layout (pigeonhole): some pixels get several fragments. (The clipper
+    has kept them inside the viewport.)"""
+    if len(fixed) == 0:
+        return 0.0
+    lo, hi = raster.vertex_extremes(fixed)
+    box = np.prod((hi.max(axis=0) - lo.min(axis=0)).astype(np.float64))
+    return float(np.abs(area2).sum()) / 2 / box if box > 0 else 0.0
+
+
+def _lines(c: _Clipped, draw: Draw, width: int, height: int, bits: int) -> _Rasterized:
     """Stage 3 for lines: snapping and the diamond-exit rule; the weights of the two ends
     are ``(1 − t, t)`` and change by ``∂t/∂(x, y) = d / |d|²`` per pixel."""
     fixed = raster.snap(c.win[..., :2], bits)
     lf = raster.rasterize_lines(fixed, width, height, draw.state.line_width, bits)
     snapped = fixed / raster.fixed_scale(bits)
-    d = snapped[lf.prim, 1] - snapped[lf.prim, 0]
+    d = snapped[:, 1] - snapped[:, 0]
     dt = d / np.maximum((d * d).sum(axis=1, keepdims=True), 1e-300)  # ∂t/∂(x, y)
-    chunk = _Chunk(lf.prim, lf.x, lf.y, raster.line_weights(lf.t),
-                   np.stack([-dt[:, 0], dt[:, 0]], axis=1),
-                   np.stack([-dt[:, 1], dt[:, 1]], axis=1))
-    return iter([chunk]), fixed
+    dw_dx = np.stack([-dt[:, 0], dt[:, 0]], axis=1)
+    dw_dy = np.stack([-dt[:, 1], dt[:, 1]], axis=1)
+    chunk = _Chunk(lf.prim, lf.x, lf.y, raster.line_weights(lf.t), (dw_dx, dw_dy))
+    return iter([chunk]), fixed, (dw_dx, dw_dy), 0.0
 
 
 def _points(c: _Clipped, draw: Draw, width: int, height: int, precision: Precision
-            ) -> tuple[Iterator[_Chunk], Array]:
+            ) -> _Rasterized:
     """Stage 3 for points: the square rule; every fragment takes the point's values."""
     bits = precision.subpixel_bits
     assert bits is not None and precision.tie_rule is not None
     pf = raster.rasterize_points(c.win[:, 0, :2], draw.state.point_size, width, height, bits,
                                  precision.tie_rule)
-    ones, zeros = np.ones((len(pf.prim), 1)), np.zeros((len(pf.prim), 1))
-    return iter([_Chunk(pf.prim, pf.x, pf.y, ones, zeros, zeros)]), raster.snap(
-        c.win[..., :2], bits)
+    ones = np.ones((len(pf.prim), 1))
+    still = np.zeros((len(c.win), 1))  # a point's one weight does not change
+    return (iter([_Chunk(pf.prim, pf.x, pf.y, ones, (still, still))]),
+            raster.snap(c.win[..., :2], bits), (still, still), 0.0)
 
 
 def _geometry(scene: Scene, draw: Draw, precision: Precision, hdr_max: float
@@ -410,14 +454,14 @@ def _geometry(scene: Scene, draw: Draw, precision: Precision, hdr_max: float
     bits = precision.subpixel_bits
     assert bits is not None
     if draw.primitive == "triangles":
-        chunks, fixed = _triangles(c, draw, W, H, precision)
+        chunks, fixed, dw, over = _triangles(c, draw, W, H, precision)
     elif draw.primitive == "lines":
-        chunks, fixed = _lines(c, draw, W, H, bits)
+        chunks, fixed, dw, over = _lines(c, draw, W, H, bits)
     else:
-        chunks, fixed = _points(c, draw, W, H, precision)
+        chunks, fixed, dw, over = _points(c, draw, W, H, precision)
     seen = Primitives(draw.primitive, c.win[..., :2], fixed, c.generated, st.line_width,
                       st.point_size, viewport)
-    return _Primitives(c.verts, c.win, c.flat, chunks, c.grad, c.grad_ok,
+    return _Primitives(c.verts, c.win, c.flat, chunks, dw, over, c.grad, c.grad_ok,
                        c.back_facing), seen
 
 
@@ -433,7 +477,8 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     in one pass over S×F fragments (:func:`_fragments_at`); a variant's ``color`` is
     applied to its copy."""
     prim = chunk.prim
-    positions = list(dict.fromkeys((v.dx, v.dy) for v in variants))
+    offsets = _sample_offsets(variants)
+    positions = list(dict.fromkeys(offsets))
     offset = np.array(positions, dtype=np.float64)[:, None, None, :]  # S×1×1×2
     # S×F×k: the weights at each sample position
     w = chunk.weights + chunk.dw_dx * offset[..., 0] + chunk.dw_dy * offset[..., 1]
@@ -443,10 +488,201 @@ def _shade_chunk(scene: Scene, draw: Draw, prims: _Primitives, chunk: _Chunk,
     rgba = np.empty((len(variants), len(prim), 4))
     z = np.empty((len(variants), len(prim)))
     for i, v in enumerate(variants):
-        j = positions.index((v.dx, v.dy))
+        j = positions.index(offsets[i])
         z[i] = zs[j]
         rgba[i] = colours[j] if v.color is None else v.color(colours[j].copy())
     return rgba, z
+
+
+def _sample_offsets(variants: Sequence[Variant]) -> list[tuple[float, float]]:
+    """Each variant's sample position, as its offset ``(dx, dy)`` in pixels from the pixel
+    centre: where its fragment colours and depths are evaluated."""
+    return [(v.dx, v.dy) for v in variants]
+
+
+def _weights_at(chunk: _Chunk, dx: float, dy: float) -> Array:
+    """The vertices' weights of a chunk's fragments at the sample moved by ``(dx, dy)``
+    from the pixel centre, ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy`` (the weights are affine in window
+    space)."""
+    return chunk.weights + chunk.dw_dx * dx + chunk.dw_dy * dy
+
+
+def _chunk_depths(draw: Draw, prims: _Primitives, chunk: _Chunk,
+                  offsets: Sequence[tuple[float, float]]) -> Array:
+    """V×F window depths of a chunk's fragments at each variant's sample position
+    (:class:`_Depth`), one evaluation per distinct position; the weights there are formed
+    only where a depth is interpolated from them (lines, points, triangles without a
+    depth plane)."""
+    depth = _Depth(prims, chunk, sorted(draw.state.depth_range))
+    zs = {o: depth.at(None if depth.fz is None else _weights_at(chunk, *o), *o)
+          for o in dict.fromkeys(offsets)}
+    return np.stack([zs[o] for o in offsets])
+
+
+@dataclass
+class _Winners:
+    """Deferred shading's buffer: per variant and pixel, the fragment of the current draw
+    that the pixel keeps so far — the last one, in primitive order, that passed every
+    test — as its primitive (−1: none yet) and its vertices' weights at the pixel centre.
+    Without blending a pixel's colour is that fragment's colour, whatever came before it,
+    so only these fragments need the fragment stage.
+
+    A variant whose fragments have passed exactly as the first variant's, chunk after
+    chunk, keeps the same fragments: it has no buffer of its own (None) until a chunk
+    first tells them apart, when it takes a copy of the first variant's."""
+
+    prim: list[Array | None]  # per variant: N int64
+    weights: list[Array | None]  # per variant: N×k
+
+    @classmethod
+    def empty(cls, variants: int, pixels: int, k: int) -> _Winners:
+        none: list[Array | None] = [None] * (variants - 1)
+        return cls([np.full(pixels, -1, dtype=np.int64), *none],
+                   [np.zeros((pixels, k)), *none])
+
+    def of(self, v: int) -> tuple[Array, Array]:
+        """Variant ``v``'s primitives (N) and centre weights (N×k), by pixel."""
+        prim, weights = self.prim[v], self.weights[v]
+        if prim is None or weights is None:  # the first variant's
+            prim, weights = self.prim[0], self.weights[0]
+        assert prim is not None and weights is not None
+        return prim, weights
+
+    def keep(self, chunk: _Chunk, pixel: Array, passed: Array) -> None:
+        """Take a chunk's fragments that passed (V×F, ``pixel`` F): each pixel's last one
+        replaces what it kept before (chunks come in primitive order). Variants whose
+        fragments passed alike find the same last ones."""
+        n = len(self.of(0)[0])
+        for v in range(1, len(passed)):
+            if self.prim[v] is None and not np.array_equal(passed[v], passed[0]):
+                self.prim[v], self.weights[v] = (a.copy() for a in self.of(0))
+        seen: Array | None = None
+        for v in range(len(passed)):
+            if self.prim[v] is None:
+                continue  # it keeps what the first variant keeps
+            if seen is None or not np.array_equal(passed[v], seen):
+                seen = passed[v]
+                ok = np.flatnonzero(seen)
+                last = ok[last_fragments(pixel[ok], n)]
+                p, prim, weights = pixel[last], chunk.prim[last], chunk.weights[last]
+            own_prim, own_weights = self.of(v)
+            own_prim[p] = prim
+            own_weights[p] = weights
+
+    def at(self, prims: _Primitives, v: int, p: Array, dx: float, dy: float) -> Array:
+        """The weights of variant ``v``'s fragments at the pixels ``p`` at the sample moved
+        by ``(dx, dy)`` from the centre, ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy`` (as
+        :func:`_weights_at`, with the primitive's per-pixel change)."""
+        prim_v, weights_v = self.of(v)
+        prim = prim_v[p]
+        dw_dx, dw_dy = prims.dw
+        return weights_v[p] + dw_dx[prim] * dx + dw_dy[prim] * dy
+
+
+def _shade_winners(scene: Scene, draw: Draw, prims: _Primitives, winners: _Winners,
+                   offsets: Sequence[tuple[float, float]], hdr_max: float
+                   ) -> list[tuple[Array, Array]]:
+    """Stage 4 for the fragments the pixels kept (:class:`_Winners`): per variant, the
+    pixels it wrote and their linear colours, at its sample position. The first variant's
+    fragments (the pixel centre's) go through the fragment stage at every distinct sample
+    position in one pass (:func:`_fragments_at`, S×F); the same primitive at the same pixel
+    and position has the same colour, so a variant that kept the same fragment takes it
+    from there, and only the fragments another variant kept instead are shaded apart."""
+    positions = list(dict.fromkeys(offsets))
+    base = winners.of(0)[0]
+    p0 = np.flatnonzero(base >= 0)
+    row = np.full(len(base), -1, dtype=np.int64)  # pixel → its row among p0
+    row[p0] = np.arange(len(p0))
+    w = np.stack([winners.at(prims, 0, p0, dx, dy) for dx, dy in positions])  # S×F×k
+    at_positions = (_fragments_at(scene, draw, prims, base[p0], w, hdr_max) if len(p0)
+                    else np.zeros((len(positions), 0, 4)))
+    pixels, owns, rows_prim, rows_w = [], [], [], []
+    for v, offset in enumerate(offsets):
+        prim = winners.of(v)[0]
+        p = p0 if prim is base else np.flatnonzero(prim >= 0)
+        own = prim[p] != base[p]
+        pixels.append(p)
+        owns.append(own)
+        rows_prim.append(prim[p[own]])
+        rows_w.append(winners.at(prims, v, p[own], *offset))
+    rows = np.concatenate(rows_prim)
+    apart = (_fragments_at(scene, draw, prims, rows, np.concatenate(rows_w)[None], hdr_max)[0]
+             if len(rows) else np.zeros((0, 4)))
+    own_rgba = np.split(apart, np.cumsum([len(r) for r in rows_prim])[:-1])
+    out = []
+    for v, offset in enumerate(offsets):
+        p, own = pixels[v], owns[v]
+        rgba = np.empty((len(p), 4))
+        rgba[~own] = at_positions[positions.index(offset)][row[p[~own]]]
+        rgba[own] = own_rgba[v]
+        out.append((p, rgba))
+    return out
+
+
+def _store_winners(scene: Scene, draw: Draw, prims: _Primitives, fb: Framebuffer,
+                   winners: _Winners, variants: Sequence[Variant], hdr_max: float) -> None:
+    """The colours of the fragments the pixels kept (:func:`_shade_winners`) into ``fb``,
+    as a fragment that passed every test stores its colour without blending: a variant's
+    ``color`` applied to its copy, encoded, kept as the buffer keeps values, through the
+    colour mask (the disabled channels stay: glColorMask, GL 2.1 §4.2.2)."""
+    mask = np.asarray(draw.state.color_mask)
+    if not mask.any():
+        return
+    shaded = _shade_winners(scene, draw, prims, winners, _sample_offsets(variants), hdr_max)
+    for v, (variant, (p, rgba)) in enumerate(zip(variants, shaded, strict=True)):
+        if variant.color is not None:
+            rgba = variant.color(rgba.copy())
+        stored = fb.store(fb.encode(rgba))
+        fb.color[v, p] = stored if mask.all() else np.where(mask, stored, fb.color[v, p])
+
+
+def _defers(scene: Scene, draw: Draw, prims: _Primitives) -> bool:
+    """Whether a draw is shaded deferred (:func:`_deferred`) rather than fragment by
+    fragment (:func:`_forward`); both make the same frame. Never under blending, which
+    reads every fragment's colour. Otherwise where it saves work: where the triangles must
+    overlap (:func:`overdraw` above 1), so that some fragments are hidden or overdrawn
+    and need no shading; elsewhere shading every fragment costs less than keeping the
+    per-pixel buffer of :class:`_Winners`."""
+    return not draw.state.blend.enabled and prims.overdraw > 1.0
+
+
+def _tests(draw: Draw, variants: Sequence[Variant]) -> tuple[DrawState, Array]:
+    """What stage 5 needs of a draw: its tests, blending and colour mask, and how far each
+    variant's depth test moves the fragment's depth (V)."""
+    return (DrawState(draw.state.depth, draw.state.stencil, draw.state.blend,
+                      draw.state.color_mask), np.array([v.depth_slack for v in variants]))
+
+
+def _forward(scene: Scene, draw: Draw, prims: _Primitives, fb: Framebuffer,
+             variants: Sequence[Variant], hdr_max: float) -> Iterator[tuple[Array, Array]]:
+    """Stages 4–5 for a draw, chunk by chunk: every fragment is shaded
+    (:func:`_shade_chunk`) and goes through the tests, blending and into the buffers.
+    Yields each chunk's pixels (F) and which fragments were written (V×F)."""
+    ds, depth_slack = _tests(draw, variants)
+    for chunk in prims.chunks:
+        rgba, z = _shade_chunk(scene, draw, prims, chunk, variants, hdr_max)
+        pixel = chunk.y * scene.width + chunk.x
+        yield pixel, write_fragments(fb, pixel, rgba, z, ds, depth_slack)
+
+
+def _deferred(scene: Scene, draw: Draw, prims: _Primitives, fb: Framebuffer,
+              variants: Sequence[Variant], hdr_max: float) -> Iterator[tuple[Array, Array]]:
+    """Stages 4–5 for a draw without blending, shading deferred: visibility first — the
+    stencil and depth tests, on depths alone (no test reads a colour) — then the fragment
+    stage for the fragment each pixel keeps (:class:`_Winners`, :func:`_store_winners`).
+    The fragments still meet the tests in primitive order (docs/design.md §2.5), so the
+    frame is the one :func:`_forward` makes; the fragments hidden or overdrawn are never
+    shaded. Yields as :func:`_forward`."""
+    ds, depth_slack = _tests(draw, variants)
+    offsets = _sample_offsets(variants)
+    winners = _Winners.empty(len(variants), fb.color.shape[1], prims.varyings.shape[0])
+    for chunk in prims.chunks:
+        z = _chunk_depths(draw, prims, chunk, offsets)
+        pixel = chunk.y * scene.width + chunk.x
+        passed = write_fragments(fb, pixel, None, z, ds, depth_slack)
+        winners.keep(chunk, pixel, passed)
+        yield pixel, passed
+    _store_winners(scene, draw, prims, fb, winners, variants, hdr_max)
 
 
 def _fragments_at(scene: Scene, draw: Draw, prims: _Primitives, prim: Array, w: Array,
@@ -493,17 +729,19 @@ class _Depth:
         if self.ok is None or not self.ok.all():
             self.fz = prims.win[prim, :, 2][..., None]
 
-    def at(self, w: Array, ox: float, oy: float) -> Array:
-        """The clamped depth at the sample moved by ``(ox, oy)``, with weights ``w`` there."""
+    def at(self, w: Array | None, ox: float, oy: float) -> Array:
+        """The clamped depth at the sample moved by ``(ox, oy)``, with weights ``w`` there
+        (None where no fragment needs them: :attr:`fz` None)."""
         return np.clip(self._unclamped(w, ox, oy), self.lo, self.hi)
 
-    def _unclamped(self, w: Array, ox: float, oy: float) -> Array:
+    def _unclamped(self, w: Array | None, ox: float, oy: float) -> Array:
         if self.ok is None:  # lines and points
-            assert self.fz is not None
+            assert self.fz is not None and w is not None
             return raster.weighted_sum(w, self.fz)[:, 0]
         plane = self.centre + self.gx * ox + self.gy * oy
         if self.fz is None:  # every triangle has its plane
             return plane
+        assert w is not None
         return np.where(self.ok, plane, raster.weighted_sum(w, self.fz)[:, 0])
 
 
@@ -524,19 +762,14 @@ def render(case: Case, precision: Precision = GL,
     out = case.output
     W, H = out.width, out.height
     fb = Framebuffer.cleared(out, len(variants))
-    depth_slack = np.array([v.depth_slack for v in variants])
     written = np.zeros(W * H, dtype=bool)
     hdr_max = _hdr_max(scene)
     seen: list[Primitives] = []
     for draw in scene.draws:
         prims, rasterized = _geometry(scene, draw, precision, hdr_max)
         seen.append(rasterized)
-        ds = DrawState(draw.state.depth, draw.state.stencil, draw.state.blend,
-                       draw.state.color_mask)
-        for chunk in prims.chunks:
-            rgba, z = _shade_chunk(scene, draw, prims, chunk, variants, hdr_max)
-            pixel = chunk.y * W + chunk.x
-            passed = write_fragments(fb, pixel, rgba, z, ds, depth_slack)
+        stages = _deferred if _defers(scene, draw, prims) else _forward
+        for pixel, passed in stages(scene, draw, prims, fb, variants, hdr_max):
             if any(draw.state.color_mask):
                 written[pixel[passed[0]]] = True
 

@@ -232,39 +232,44 @@ class DrawState:
     color_mask: tuple[bool, bool, bool, bool]
 
 
-def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array, z: Array,
+def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array | None, z: Array,
                     state: DrawState, depth_slack: Array | None = None) -> Array:
     """Run a draw's fragments (in primitive order) through the tests and into ``fb``.
 
     ``pixel`` F (flattened index), ``rgba`` V×F×4 linear colour, ``z`` V×F window depth;
     ``depth_slack`` (V) how far each variant's depth test moves the fragment's depth
     (:func:`depth_test`). Returns V×F bool: which fragments were written (passed every
-    test).
+    test). With ``rgba`` None the tests, the stencil and the depth writes run and the
+    colour buffer is left alone: without blending no test reads a colour, so the caller
+    may shade afterwards only the fragments that a pixel keeps (deferred shading).
     """
     passed_all = np.zeros(z.shape, dtype=bool)
     if len(pixel) == 0:
         return passed_all
     if not (state.stencil.test or state.depth.test or state.blend.enabled):
         # nothing reads the buffers: each pixel simply keeps its last fragment
+        passed_all[:] = True
+        if rgba is None:
+            return passed_all
         last = last_fragments(pixel, fb.color.shape[1])
         p = pixel[last]
         stored = fb.store(fb.encode(rgba[:, last]))
         mask = np.asarray(state.color_mask)
         fb.color[:, p] = stored if mask.all() else np.where(mask, stored, fb.color[:, p])
-        passed_all[:] = True
         return passed_all
     z = store_depth(z, fb.output.depth_format)
     for sel in layers(pixel):
-        passed_all[:, sel] = _write_layer(fb, pixel[sel], rgba[:, sel], z[:, sel], state,
-                                          depth_slack)
+        src = None if rgba is None else rgba[:, sel]
+        passed_all[:, sel] = _write_layer(fb, pixel[sel], src, z[:, sel], state, depth_slack)
     return passed_all
 
 
-def _write_layer(fb: Framebuffer, p: Array, src: Array, zf: Array, state: DrawState,
-                 depth_slack: Array | None) -> Array:
+def _write_layer(fb: Framebuffer, p: Array, src: Array | None, zf: Array,
+                 state: DrawState, depth_slack: Array | None) -> Array:
     """One layer of fragments (no pixel twice, :func:`layers`) through the stencil test,
     the depth test (with its stencil operations and depth write) and into the colour
-    buffer, blended and through the colour mask where they passed. Returns V×n passed."""
+    buffer, blended and through the colour mask where they passed (not with ``src``
+    None: the colours come later). Returns V×n passed."""
     st = state.stencil
     ok = np.ones(zf.shape, dtype=bool)
     if st.test:
@@ -282,6 +287,8 @@ def _write_layer(fb: Framebuffer, p: Array, src: Array, zf: Array, state: DrawSt
     passed = s_ok & d_ok
     if state.depth.test and state.depth.write:
         _store_passed(fb.depth, p, passed, zf)
+    if src is None:
+        return passed
     mask = np.asarray(state.color_mask)
     _store_passed(fb.color, p, passed, _shade_into(fb, p, src, state.blend),
                   None if mask.all() else mask)

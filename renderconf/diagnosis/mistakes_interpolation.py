@@ -9,16 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import Any
-
-import numpy as np
 
 from renderconf.diagnosis.case_edits import explicit, map_meshes, with_shading
 from renderconf.diagnosis.model import Mistake
 from renderconf.model.case import Case, Mesh
 from renderconf.reference_impl import pipeline
 
-Array = np.ndarray
 PIPELINE = "renderconf.reference_impl.pipeline"
 
 INTERPOLATION = ("Course: Standard Graphics Pipeline — Rasterization (attribute "
@@ -26,7 +22,7 @@ INTERPOLATION = ("Course: Standard Graphics Pipeline — Rasterization (attribut
 FLAT = ("Course: \"Let there be Light\" — glShadeModel(GL_FLAT). Spec: OpenGL 4.6 §13.6 "
         "(the provoking vertex is the last).")
 
-_shade_chunk = pipeline._shade_chunk
+_sample_offsets = pipeline._sample_offsets
 
 
 def affine(case: Case) -> Case:
@@ -65,13 +61,11 @@ def first_vertex_provoking(case: Case) -> Case:
     return map_meshes(case, _first_vertex_provoking)
 
 
-def at_pixel_corner(scene: Any, draw: Any, prims: Any, chunk: Any,
-                    variants: Sequence[pipeline.Variant], hdr_max: float
-                    ) -> tuple[Array, Array]:
-    """The mistaken fragment stage: attributes and depth evaluated at the pixel's corner
+def at_pixel_corner(variants: Sequence[pipeline.Variant]) -> list[tuple[float, float]]:
+    """The mistaken sample positions: attributes and depth evaluated at the pixel's corner
     (i, j), half a pixel left of and below the centre where coverage was decided."""
-    moved = [dataclasses.replace(v, dx=v.dx - 0.5, dy=v.dy - 0.5) for v in variants]
-    return _shade_chunk(scene, draw, prims, chunk, moved, hdr_max)
+    return _sample_offsets([dataclasses.replace(v, dx=v.dx - 0.5, dy=v.dy - 0.5)
+                            for v in variants])
 
 
 MISTAKES: tuple[Mistake, ...] = (
@@ -112,5 +106,5 @@ MISTAKES: tuple[Mistake, ...] = (
                    "and depths are those of the neighbour below and to the left.",
         fix="Evaluate the barycentric weights at the pixel centre (i + ½, j + ½), where "
             "coverage is decided.",
-        reads=INTERPOLATION, patches=((PIPELINE, "_shade_chunk", at_pixel_corner),)),
+        reads=INTERPOLATION, patches=((PIPELINE, "_sample_offsets", at_pixel_corner),)),
 )

@@ -121,10 +121,30 @@ def shared_edges(fixed: Array, orient: Array, wanted: Array | None = None) -> Ar
         return out
     order = order[np.argsort(h_all[order], kind="stable")]
     h_sorted = h_all[order]
-    pos = np.minimum(np.searchsorted(h_sorted, h_q), len(h_sorted) - 1)
+    pos = np.minimum(search_sorted(h_sorted, h_q), len(h_sorted) - 1)
     cand = order[pos]  # the first edge (in list order) with the hash asked for
     found = (h_sorted[pos] == h_q) & np.all(ends[cand] == reverse, axis=1)
     out.ravel()[np.flatnonzero(look)] = found
+    return out
+
+
+#: Keys beyond which :func:`search_sorted` searches its queries in sorted order: 2^16 keys
+#: of 8 bytes, 512 KiB, about what a core's cache holds.
+CACHED_KEYS = 1 << 16
+
+
+def search_sorted(keys: Array, queries: Array) -> Array:
+    """``np.searchsorted(keys, queries)`` (``keys`` sorted): for each query the first index
+    ``i`` with ``keys[i] ≥ query``. Where the keys outgrow the cache (:data:`CACHED_KEYS`)
+    the queries are searched in increasing order, so that each search starts near where
+    the last one ended (NumPy takes the previous answer as a hint) instead of missing the
+    cache at every step of a fresh binary search; the answers come back in the queries'
+    order either way."""
+    if len(keys) <= CACHED_KEYS:
+        return np.searchsorted(keys, queries)
+    order = np.argsort(queries)
+    out = np.empty(len(queries), dtype=np.intp)
+    out[order] = np.searchsorted(keys, queries[order])
     return out
 
 
@@ -135,7 +155,7 @@ def _asked_for(h_all: Array, h_q: Array) -> Array:
     if len(h_q) * 4 >= len(h_all):
         return np.arange(len(h_all))
     asked = np.sort(h_q)
-    at = np.minimum(np.searchsorted(asked, h_all), len(asked) - 1)
+    at = np.minimum(search_sorted(asked, h_all), len(asked) - 1)
     return np.flatnonzero(asked[at] == h_all)
 
 
