@@ -9,9 +9,10 @@ each case and precision that asked for them; its ``reference`` is the time that 
 took, the same number on every result judged against it, so it is shown once per case
 and precision and is not added again. What is left of the wall time (starting targets,
 saving, the journal, results.json, the report) is the overhead, whose goal is ≤ 20 % of
-the run. The machine's load average is printed beside it, and the CPU time of every
-process of the run with how many times each target's worker was started (a target
-started in both pool processes shows 2).
+the run. The machine's load average is printed beside it, and the CPU time of the
+run's processes (the parts above are wall times, which include waiting for a core on a
+busy machine) with how many times each target's worker was started (a target started in
+both pool processes shows 2).
 
     python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*'] [--report]
                                   [--warm]
@@ -109,8 +110,9 @@ def main() -> None:
           f"({len(renders)}, one per case and precision)")
     print(f"  overhead      {overhead:7.0%}  (goal ≤ {GOAL_OVERHEAD:.0%}: "
           f"{'met' if overhead <= GOAL_OVERHEAD else 'NOT met'})")
-    print(f"  CPU           {cpu_s:7.1f} s  of every process of the run (the report's not "
-          f"counted), {cpu_s - sum(parts.values()):.1f} s of it outside the parts above")
+    print(f"  CPU           {cpu_s:7.1f} s  of the run's processes that were waited for (the "
+          f"report's not counted): {cpu_s / (run_s * os.cpu_count()):.0%} of the "
+          f"{os.cpu_count()} cores' time")
     print(f"  target starts {sum(starts.values()):7d}    "
           + ", ".join(f"{t} {n}" for t, n in sorted(starts.items())))
     for name, why in the_run.meta.get("unavailable_targets", {}).items():
