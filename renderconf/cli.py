@@ -805,17 +805,18 @@ def doctor(as_json: bool, config: Path | None) -> None:
     where stderr is not a terminal).
     """
     names, options = _targets(None, config, every=True)
+    starting: set[Any] = set()  # the probes' target processes now starting
+
     with Progress(len(names), "probing targets", ("available", "unavailable")) as shown:
 
         def probe(name: str) -> dict[str, Any]:
             shown.started(name)
-            row = _probe(name, options.get(name))
+            row = _probe(name, options.get(name), starting)
             shown.finished(name, "available" if row["available"] else "unavailable",
                            row["why"], shown_as=f"{name}: {row['why']}")
             return row
 
-        with cf.ThreadPoolExecutor(DOCTOR_PROBES, thread_name_prefix="doctor") as probes:
-            rows = list(probes.map(probe, names))
+        rows = _probed(names, probe, starting)
     rows.append(_external_row())
     if as_json:
         click.echo(json.dumps(rows, indent=2))
@@ -836,16 +837,43 @@ def doctor(as_json: bool, config: Path | None) -> None:
     Console().print(table)
 
 
-def _probe(name: str, options: dict[str, Any] | None) -> dict[str, Any]:
+def _probed(names: list[str], probe: Any, starting: set[Any]) -> list[dict[str, Any]]:
+    """``probe(name)`` of each of ``names``, :data:`DOCTOR_PROBES` at a time, in their
+    order. A Ctrl-C cancels those not started and kills the target processes in
+    ``starting`` (their starts then end at once), then propagates."""
+    pool = cf.ThreadPoolExecutor(DOCTOR_PROBES, thread_name_prefix="doctor")
+    futures = [pool.submit(probe, name) for name in names]
+    try:
+        while cf.wait(futures, timeout=0.25).not_done:  # short waits: a Ctrl-C gets in
+            pass
+        rows = [f.result() for f in futures]
+    except KeyboardInterrupt:
+        pool.shutdown(wait=False, cancel_futures=True)
+        while not all(f.done() for f in futures):
+            for proc in list(starting):
+                proc.abort()
+            cf.wait(futures, timeout=0.2)
+        raise
+    pool.shutdown()
+    return rows
+
+
+def _probe(name: str, options: dict[str, Any] | None,
+           starting: set[Any] | None = None) -> dict[str, Any]:
     """Start target ``name`` in a process of its own, as a run would, and say what it
-    answers: available or why not, its versions, precision and output."""
+    answers: available or why not, its versions, precision and output. The process is in
+    ``starting`` while it starts (for a Ctrl-C to stop it)."""
     from renderconf import adapters
     from renderconf.running.runner import TargetProcess
 
     proc = TargetProcess(name, timeout_s=120, options=options)
+    if starting is not None:
+        starting.add(proc)
     try:
         proc.ensure()
     finally:
+        if starting is not None:
+            starting.discard(proc)
         proc.close()
     caps = proc.capabilities
     return {

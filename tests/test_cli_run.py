@@ -210,7 +210,7 @@ def test_doctor_lists_the_reference_as_available(doctor: DoctorProbe,
     doctor tests: doctor starts every target); the table is the command printing the
     same rows in this process, each target's probe answered from the shared one."""
     rows = doctor.rows
-    monkeypatch.setattr("renderconf.cli._probe", lambda name, options: rows[name])
+    monkeypatch.setattr("renderconf.cli._probe", lambda name, options, starting: rows[name])
     table = CliRunner().invoke(cli, ["doctor"], env={"COLUMNS": "200"})
     assert table.exit_code == 0, table.output + table.stderr
     # each target as it is probed: a line per target on stderr (no terminal), as each
