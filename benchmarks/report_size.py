@@ -15,6 +15,7 @@ import argparse
 import sys
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 
 # this folder holds scripts named as packages are (pyrender.py, mitsuba.py): the targets'
@@ -71,8 +72,13 @@ def main() -> None:
         print(f"  whole folder  {mb(folder_bytes(out))}")
         roles: dict[str, int] = {}
         for p in (out / "arrays").rglob("*" + ARRAY_SUFFIX):
-            role = "reference side" if p.parent.name == runner.SHARED_ARRAYS else p.stem
-            roles[role] = roles.get(role, 0) + p.stat().st_size
+            if p.parent.name == runner.SHARED_ARRAYS:
+                roles["reference side"] = roles.get("reference side", 0) + p.stat().st_size
+                continue
+            with zipfile.ZipFile(p) as z:  # a result's file: an NPY per role
+                for info in z.infolist():
+                    role = info.filename.removesuffix(".npy")
+                    roles[role] = roles.get(role, 0) + info.compress_size
         print("  arrays by role: " + ", ".join(
             f"{k} {v / 1e6:.2f} MB" for k, v in sorted(roles.items(), key=lambda kv: -kv[1])))
         for name, why in the_run.meta.get("unavailable_targets", {}).items():

@@ -262,6 +262,11 @@ def test_a_results_arrays_are_one_file_that_numpy_reads_by_role(tmp_path: Path) 
     # a file of one array answers for any role (the reference's, shared by content)
     one = results_module.save_array(tmp_path / "one.npz", mask)
     assert results_module.load_array(one, "coverage").tolist() == mask.tolist()
+    # and a file of one named array is that array when no role is asked (a diagnosis')
+    named = results_module.save_array_file(tmp_path / "d.npz", {"mistaken_reference": mask})
+    assert results_module.load_array(named).tolist() == mask.tolist()
+    with pytest.raises(ValueError, match="expected the array 'target'"):
+        results_module.load_array(named, "target")
 
 
 def test_a_file_that_is_not_one_saved_array_is_refused(tmp_path: Path) -> None:

@@ -304,10 +304,13 @@ def load_array_file(path: Path) -> dict[str, np.ndarray]:
 def array_of(arrays: Mapping[str, np.ndarray], role: str | None, path: Path | str
              ) -> np.ndarray:
     """The array of ``role`` among a file's ``arrays`` (:func:`load_array_file`): the one
-    named so, or the file's only array where it holds one (:func:`save_array`'s). Raises
-    ValueError naming ``path`` and what it holds."""
+    named so; else, with no role asked, the file's only array, and for any role the one
+    :func:`save_array` names ``array``. Raises ValueError naming ``path`` and what it
+    holds."""
     if role is not None and role in arrays:
         return arrays[role]
+    if role is None and len(arrays) == 1:
+        return next(iter(arrays.values()))
     if list(arrays) == [ARRAY_MEMBER.removesuffix(".npy")]:
         return arrays["array"]
     wanted = f"the array {role!r} or " if role is not None else ""
