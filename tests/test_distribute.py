@@ -392,6 +392,26 @@ def _pid() -> int:
     return os.getpid()
 
 
+def test_a_group_left_smaller_by_an_unavailable_target_runs_where_it_was_started(
+        tmp_path: Path) -> None:
+    """The reference, an unavailable target and moderngl are one group (the GL one, which
+    the free targets join), probed in one pool process; the unavailable one is dropped, and
+    the group left runs where it was started: each target's worker starts once (a log file
+    a start). Its shards, a group of other targets, were once a new affinity: the other
+    process took the first of them and started the group again, then the first took one
+    too (nothing known of that group's start yet), and every target started twice."""
+    out = tmp_path / "run"
+    targets = ["reference", "badtargets:Unavailable", "moderngl"]
+    the_run = runner.run(load_cases(CASE_IDS), _options(out, targets, jobs=2,
+                                                        only_available=True))
+    assert {r.target for r in the_run.results} == {"reference", "moderngl"}
+    assert all(r.verdict == "pass" for r in the_run.results), \
+        [(r.case_id, r.target, r.reason) for r in the_run.results if r.verdict != "pass"]
+    starts = sorted(log.name.split("-")[0] for log in (out / "logs").glob("*.log"))
+    # the unavailable target is started once too (its probe says it is not available)
+    assert starts == ["badtargets_Unavailable", "moderngl", "reference"], starts
+
+
 def test_tasks_of_one_affinity_run_in_the_process_that_ran_it_before() -> None:
     """Two slots, tasks of affinity A and B sent a pair at a time in either order (each
     pair done before the next): every A runs in one process and every B in the other, so

@@ -1259,10 +1259,13 @@ def _results(shard: Shard, future: cf.Future[list[tuple[Result, Arrays]]],
 
 
 def _stream(pool: distribute.Pool, shards: list[Shard], options: RunOptions,
-            record: Callable[[Result], None]) -> None:
+            record: Callable[[Result], None],
+            probed: Mapping[tuple[str, ...], tuple[str, ...]]) -> None:
     """Run ``shards`` in ``pool``, each group's a few ahead of those running (so that a
     slot finds its own group's next shard until the group has none left); each result
-    to ``record`` as its task comes back."""
+    to ``record`` as its task comes back. A shard's affinity is the group its targets
+    were probed in (``probed``: a group → that group, which held unavailable targets too
+    where some were dropped): the process that started them."""
     queues: dict[tuple[str, ...], collections.deque[Shard]] = {}
     for shard in shards:
         queues.setdefault(shard.targets, collections.deque()).append(shard)
@@ -1277,7 +1280,8 @@ def _stream(pool: distribute.Pool, shards: list[Shard], options: RunOptions,
                     for name in shard.targets:
                         options.started(shard.case.id, name)
                 pending[pool.submit(run_shard, shard, resources=_resources(shard),
-                                    affinity=group, later=len(queue))] = shard
+                                    affinity=probed.get(group, group),
+                                    later=len(queue))] = shard
         for future in _wait(pending):
             for result in _results(pending.pop(future), future, options.out):
                 record(result)
@@ -1313,11 +1317,12 @@ def _run_in(pool: distribute.Pool, cases: list[Case], options: RunOptions,
         if progress is not None:
             progress(result)
 
+    probed = {tuple(t for t in g if t in options.targets): g for g in groups}
     groups = target_groups(options)  # the targets left, once the unavailable are dropped
     shards = [_shard(options, case, g) for case in cases for g in groups]
     ended = False
     try:
-        _stream(pool, shards, options, record)
+        _stream(pool, shards, options, record, probed)
         ended = True
     except KeyboardInterrupt:
         the_run.meta["interrupted"] = True
