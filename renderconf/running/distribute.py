@@ -186,6 +186,9 @@ class _Cost:
         back, times the mean warm task) and the cost ``s`` of starting it in a new slot
         (the mean cold task less the mean warm one), the work ends at ``R / k`` as it is
         and at ``(R + s) / (k + 1)`` with one more slot: sooner exactly when ``R > k·s``.
+        (A run's first task of a group starts its targets and renders nothing: taken as
+        a cold task, it makes ``s`` one warm task short, which matters only where a task
+        costs about as much as a start, and then errs towards taking over.)
         With nothing known of a start yet, yes (a free slot rather than an idle one);
         with a start known but no warm task yet, not before one tells what a task takes
         (a slot free while the first tasks are being handed out does not start a group
