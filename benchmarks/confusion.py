@@ -104,9 +104,10 @@ def planted_result(case: Case, target: str, frame: Frame, references: ReferenceC
     """:func:`judge_result`, except where the pixel counts alone make the frame fail
     (:func:`renderconf.diagnosis.matching.surely_fails`, as diagnosis decides its own
     verdicts) with failing pixels: the verdict is then ``fail``, the judge's, and the
-    metrics are the strict comparison's pixel metrics, the only ones diagnosis reads of
+    metrics are the strict comparison's pixel counts, the only ones diagnosis reads of
     such a result (:func:`~renderconf.diagnosis.matching.bad_pixels`; the mean ΔE2000
-    only where no pixel fails), without the perceptual metrics, the costly part."""
+    only where no pixel fails), without the other statistics and the perceptual metrics,
+    the costly part."""
     if validate_frame(frame, case) is None and not needs_expectation(case, CAPS, frame):
         fails, metrics = matching.surely_fails(case, frame, CAPS,
                                                references.expected(case, CAPS))

@@ -120,8 +120,8 @@ def test_results_json_carries_findings_diagnoses_and_the_mistaken_reference(
         assert r.diagnosis["mistake"] == "y-flip" and r.diagnosis["kind"] == "catalogue"
         assert r.diagnosis["verdict"] in ("pass", "warn") and r.diagnosis["score"] == 1.0
         # the reference rendered with the mistake is the correct reference upside down
-        mistaken_ref = load_array(out / r.arrays["mistaken_reference"])
-        reference = load_array(out / r.arrays["reference"])
+        mistaken_ref = load_array(out / r.arrays["mistaken_reference"], "mistaken_reference")
+        reference = load_array(out / r.arrays["reference"], "reference")
         np.testing.assert_array_equal(mistaken_ref, reference[::-1])
     # a passing result has no diagnosis and no mistaken reference
     passing = [r for r in the_run.results if r.verdict == "pass"]
@@ -342,3 +342,45 @@ def test_the_command_line_prints_the_likely_causes_unless_told_not_to(
         assert [f["mistake"] for f in found] == ["y-flip"]
     else:
         assert "likely causes" not in result.output and found == []
+
+
+def _spoilt(case: Case, ref: Any, rng: np.random.Generator) -> Frame:
+    """``ref``'s frame with some pixels cleared, some colours and depths pushed off, and
+    every pixel whose value the reference does not check (``value_mask`` False) too."""
+    color = np.array(ref.color, dtype=np.float32, copy=True)
+    h, w = color.shape[:2]
+    hit = rng.random((h, w))
+    unchecked = ~np.asarray(ref.value_mask, dtype=bool)
+    assert unchecked.any()
+    color[hit < 0.1] = np.asarray(case.output.clear_color, dtype=np.float32)
+    color[((hit >= 0.1) & (hit < 0.2)) | unchecked, 1] += np.float32(0.05)
+    depth = np.array(ref.depth, dtype=np.float32, copy=True)
+    depth[(hit > 0.9) | unchecked] += np.float32(0.01)
+    return Frame(color=color, encoding=ref.encoding, depth=depth, meta={})
+
+
+@pytest.mark.parametrize("case_id", ["clip.side.two_planes_corner",
+                                     "interp.flat.line_provoking_last",
+                                     "clip.line.clipped_endpoints"])
+def test_the_pixel_counts_are_the_judges(case_id: str) -> None:
+    """Diagnosis' own pixel counts (:func:`renderconf.diagnosis.matching.surely_fails`) —
+    ``must`` missed, ``must-not`` covered, values and depths outside their intervals —
+    equal those of the judge's full comparison (renderconf.judge.compare.compare) of
+    frames with pixels cleared, recoloured and moved in depth, and a frame it calls
+    surely failing is one the judge fails."""
+    from renderconf.expectation import expected_frame
+    from renderconf.judge import compare, judge
+
+    case, caps = BY_ID[case_id], ReferenceAdapter.capabilities
+    expected = {p: expected_frame(case, caps.precision, p) for p in ("strict", "weak")}
+    rng = np.random.default_rng(7)
+    for frame in (_spoilt(case, expected["strict"], rng) for _ in range(3)):
+        fails, counts = matching.surely_fails(case, frame, caps, expected)
+        full = compare.compare(expected["strict"], frame, case).metrics
+        for family, name in (("coverage", "missed_must"), ("coverage", "extra_must_not"),
+                             ("value", "outside"), ("depth", "outside")):
+            assert (counts[family] or {}).get(name) == (full[family] or {}).get(name), \
+                (family, name)
+        assert matching.bad_pixels(counts) == matching.bad_pixels(full) > 0
+        if fails:
+            assert judge(case, frame, caps, expected).verdict == "fail"

@@ -5,6 +5,18 @@ refusals and the worker's failures.
 Skipped, with the reason, where the Blender environment (.venv-blender, ``make setup``)
 is missing. One worker per target serves the module (the targets' fixtures); the library
 runs are made once per session (tests/library_runs.py).
+
+The library runs are of a representative subset of the claimed cases (:func:`representative`:
+about a third of the claimed cases Blender renders; a render costs seconds, a refusal nothing):
+every claimed case Blender refuses (decided before Blender is asked), every case EEVEE is
+known to render otherwise, and — among the cases Blender renders — the first, in library
+order, of each stage, of each feature a claimed case requires and of each check a claimed
+case makes. The subset so exercises what the full run does: each stage, each claimed
+feature (camera, light type, encoding, output format ...) and each check (coverage,
+colour, depth) is rendered and judged on at least one case, and every refusal and known
+difference is still asserted; what it leaves out is a second case of the same stage,
+features and checks. The whole library on either target is ``renderconf run --targets
+blender-eevee,blender-cycles``.
 """
 
 from __future__ import annotations
@@ -22,7 +34,7 @@ import pytest
 from renderconf.adapters import NotSupported, RenderError
 from renderconf.adapters.blender import process
 from renderconf.adapters.blender.target import REASONS, BlenderCycles, BlenderEevee, describe
-from renderconf.model.capabilities import FEATURES
+from renderconf.model.capabilities import FEATURES, Capabilities, requirements
 from renderconf.model.case import Case, parse_case
 from renderconf.model.library import load_library
 from renderconf.running.results import Result
@@ -36,7 +48,6 @@ pytestmark = [pytest.mark.xdist_group("target-blender"),
 
 CASES = load_library()
 BY_ID = {c.id: c for c in CASES}
-CLAIMED = [c for c in CASES if BlenderCycles.capabilities.why_not(c) is None]
 
 #: Claimed cases refused when rendered, with the reason (their content, not their feature
 #: names, is what Blender cannot express).
@@ -66,6 +77,30 @@ REFUSED = {
 EEVEE_FAILS = {"color.xyz.out_of_gamut"}
 
 
+def representative(caps: Capabilities, cases: list[Case]) -> list[Case]:
+    """The claimed cases of ``cases`` a library test renders (the module's docstring):
+    every refused and known-different one, and among the rest the first, in ``cases``'
+    order, of each stage, each required feature and each check not already rendered."""
+    claimed = [c for c in cases if caps.why_not(c) is None]
+    kept = {c.id for c in claimed if c.id in REFUSED | EEVEE_FAILS}
+    seen: set[tuple[str, str]] = set()
+    for case in (c for c in claimed if c.id not in REFUSED):
+        if case.id in kept or _shows(case) - seen:
+            kept.add(case.id)
+            seen |= _shows(case)
+    return [c for c in claimed if c.id in kept]
+
+
+def _shows(case: Case) -> set[tuple[str, str]]:
+    """What rendering ``case`` exercises: its stage, its checks, its required features."""
+    return {("stage", case.stage), *(("check", k) for k in case.case.checks),
+            *(("feature", f) for f in requirements(case))}
+
+
+CYCLES_CASES = representative(BlenderCycles.capabilities, CASES)
+EEVEE_CASES = representative(BlenderEevee.capabilities, CASES)
+
+
 @pytest.fixture(scope="module")
 def cycles() -> BlenderCycles:
     target = BlenderCycles()
@@ -80,25 +115,28 @@ def references() -> ReferenceCache:
     return ReferenceCache()
 
 
-def _timed_library_run(factory: pytest.TempPathFactory, target: str) -> dict[str, Result]:
-    """The session's run of ``target`` on the whole library, its time reported."""
+def _timed_library_run(factory: pytest.TempPathFactory, target: str, cases: list[Case]
+                       ) -> dict[str, Result]:
+    """The session's run of ``target`` on ``cases``, undiagnosed (the tests read verdicts
+    only), its time reported."""
     t0 = time.perf_counter()
-    results = library_runs.library_results(factory, target)
+    results = library_runs.library_results(factory, target, diagnose=False,
+                                           cases=[c.id for c in cases])
     print(f"\n{target} library run: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return results
 
 
 @pytest.fixture(scope="module")
 def cycles_results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Result]:
-    return _timed_library_run(tmp_path_factory, "blender-cycles")
+    return _timed_library_run(tmp_path_factory, "blender-cycles", CYCLES_CASES)
 
 
 @pytest.fixture(scope="module")
 def eevee_results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Result]:
-    return _timed_library_run(tmp_path_factory, "blender-eevee")
+    return _timed_library_run(tmp_path_factory, "blender-eevee", EEVEE_CASES)
 
 
-@pytest.mark.parametrize("case", CLAIMED, ids=[c.id for c in CLAIMED])
+@pytest.mark.parametrize("case", CYCLES_CASES, ids=[c.id for c in CYCLES_CASES])
 def test_cycles_passes_every_case_it_claims(case: Case,
                                             cycles_results: dict[str, Result]) -> None:
     result = cycles_results[case.id]
@@ -109,7 +147,7 @@ def test_cycles_passes_every_case_it_claims(case: Case,
     assert [c.name for c in result.checks] == ["statistical.rejected"]
 
 
-@pytest.mark.parametrize("case", CLAIMED, ids=[c.id for c in CLAIMED])
+@pytest.mark.parametrize("case", EEVEE_CASES, ids=[c.id for c in EEVEE_CASES])
 def test_eevee_on_every_case_it_claims(case: Case, eevee_results: dict[str, Result]) -> None:
     result = eevee_results[case.id]
     if case.id in REFUSED:
@@ -118,6 +156,20 @@ def test_eevee_on_every_case_it_claims(case: Case, eevee_results: dict[str, Resu
     expected = {"fail"} if case.id in EEVEE_FAILS else {"pass", "warn"}
     assert result.verdict in expected, f"{result.verdict}: {result.reason}"
     assert result.informative
+
+
+@pytest.mark.parametrize("target", [BlenderCycles, BlenderEevee])
+def test_the_library_subset_keeps_the_full_runs_coverage(target: type) -> None:
+    """Every stage, required feature and check of the claimed cases Blender renders is
+    rendered by a case of the subset, and every refusal and known difference is in it."""
+    def shown(cases: list[Case]) -> set[tuple[str, str]]:
+        return {k for c in cases if c.id not in REFUSED for k in _shows(c)}
+
+    claimed = [c for c in CASES if target.capabilities.why_not(c) is None]
+    subset = representative(target.capabilities, CASES)
+    assert shown(subset) == shown(claimed)
+    assert {c.id for c in claimed} & (REFUSED | EEVEE_FAILS) <= {c.id for c in subset}
+    assert len(subset) < len(claimed)
 
 
 def test_unclaimed_cases_say_why() -> None:

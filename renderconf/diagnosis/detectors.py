@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderconf.judge.compare import coverage_metrics, covered
+from renderconf.judge.compare import coverage_faults, covered
 from renderconf.model import encoding as transfer
 from renderconf.model.case import Case, MatricesCamera
 from renderconf.model.frame import MUST, Frame, ReferenceFrame
@@ -101,8 +101,10 @@ def shifted(case: Case, sx: float, sy: float) -> Case:
 
 
 def _coverage_errors(case: Case, frame: Frame, ref: ReferenceFrame) -> int:
-    m, _ = coverage_metrics(np.asarray(ref.coverage), covered(frame, case), covered(ref, case))
-    return int(m["missed_must"] + m["extra_must_not"])
+    """``must`` pixels missed and ``must-not`` pixels covered (the judge's counts)."""
+    missed, extra = coverage_faults(np.asarray(ref.coverage), covered(frame, case),
+                                    covered(ref, case))
+    return int(missed.sum() + extra.sum())
 
 
 def offset(failing: list[Failing], precision: Precision, render: Render) -> Mistake | None:

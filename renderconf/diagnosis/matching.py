@@ -52,7 +52,7 @@ from renderconf.judge.validation import validate_frame
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
-from renderconf.model.profiles import PROFILE_TIERS, REFERENCE_PROFILES, STATISTICAL, TIER_REFERENCE
+from renderconf.model.profiles import PROFILE_TIERS, STATISTICAL, TIER_REFERENCE
 from renderconf.running.results import Result
 
 from . import detectors
@@ -70,6 +70,8 @@ KIND_ORDER = {"catalogue": 0, "pair": 1, "detector": 2}
 FAILING = ("fail", "warn")
 PASSING = ("pass",)
 
+#: ``(frame, case) → H×W bool``: the pixels the frame drew (:func:`compare.covered`).
+Covered = Callable[[Frame, Case], np.ndarray]
 #: ``(result) → the target's frame`` of a judged result (None when it cannot be read).
 FramesOf = Callable[[Result], Frame | None]
 #: ``(target) → its capabilities`` (None when unknown).
@@ -157,45 +159,82 @@ def score(under_mistake: judge.Verdict, correct: Result) -> float:
 PIXEL_CHECKS = ("coverage", "color", "depth")
 
 
+def _outside(values: Any, ref: Any, lo: Any, hi: Any, mask: Any) -> int:
+    """The pixels of ``mask`` (None: all) with a value outside the reference's interval
+    (``lo``/``hi`` None: the reference's value itself), counted as
+    :func:`renderconf.judge.compare.value_metrics` and
+    :func:`~renderconf.judge.compare.depth_metrics` count ``outside``."""
+    v = np.asarray(values, dtype=np.float64)
+    r = np.asarray(ref, dtype=np.float64)
+    lo = r if lo is None else np.asarray(lo, dtype=np.float64)
+    hi = r if hi is None else np.asarray(hi, dtype=np.float64)
+    mask = np.ones(v.shape[:2], dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if v.ndim == 2:
+        v, lo, hi = v[..., None], lo[..., None], hi[..., None]
+    return int((compare.interval_excess(v, lo, hi, mask) > 0).any(axis=-1).sum())
+
+
 def _pixel_metrics(case: Case, frame: Frame, frame_covered: np.ndarray,
-                   ref: ReferenceFrame) -> dict[str, Any]:
-    """The coverage, value and depth metrics of :func:`renderconf.judge.compare.compare`,
-    computed by the same functions, without the perceptual metrics (the costly part);
-    ``frame_covered`` is ``compare.covered(frame, case)``, the same for every profile."""
-    out = case.output
-    metrics: dict[str, Any] = {"coverage": None}
+                   ref: ReferenceFrame, covered: Covered = compare.covered) -> dict[str, Any]:
+    """The counts of the strict comparison's pixel metrics that its thresholds and
+    :func:`bad_pixels` read — ``coverage.missed_must``, ``coverage.extra_must_not``,
+    ``value.outside``, ``depth.outside`` — made as :func:`renderconf.judge.compare.compare`
+    makes them (:func:`~renderconf.judge.compare.coverage_faults`,
+    :func:`~renderconf.judge.compare.interval_excess`), without its other statistics and
+    examples, nor the perceptual metrics (the costly part); ``frame_covered`` is
+    ``covered(frame, case)``, the same for every profile (``covered`` is
+    :func:`renderconf.judge.compare.covered` or a cache of it)."""
+    metrics: dict[str, Any] = {"coverage": None, "depth": None}
     if ref.coverage is not None:
-        metrics["coverage"], _ = compare.coverage_metrics(
-            np.asarray(ref.coverage), frame_covered, compare.covered(ref, case))
-    metrics["value"], _ = compare.value_metrics(ref, frame, out.encoding, out.gamma)
-    metrics["depth"], _ = compare.depth_metrics(ref, frame)
+        missed, extra = compare.coverage_faults(np.asarray(ref.coverage), frame_covered,
+                                                covered(ref, case))
+        metrics["coverage"] = {"missed_must": int(missed.sum()),
+                               "extra_must_not": int(extra.sum())}
+    metrics["value"] = {"outside": _outside(frame.color, ref.color, ref.lo, ref.hi,
+                                            ref.value_mask)}
+    if ref.depth is not None and frame.depth is not None:
+        metrics["depth"] = {"outside": _outside(frame.depth, ref.depth, ref.depth_lo,
+                                                ref.depth_hi, ref.value_mask)}
     return metrics
 
 
 def surely_fails(case: Case, frame: Frame, caps: Capabilities,
-                 expected: dict[str, ReferenceFrame]) -> tuple[bool, dict[str, Any]]:
+                 expected: dict[str, ReferenceFrame], covered: Covered = compare.covered
+                 ) -> tuple[bool, dict[str, Any]]:
     """Whether the judge's verdict on ``frame`` against ``expected`` is ``fail`` for
     certain from the pixel counts alone — every tier of the judged profile has a coverage,
     value or depth threshold (:data:`renderconf.judge.policy.THRESHOLDS`) it misses — and
-    the strict comparison's pixel metrics. Diagnosis then need not compute the perceptual
-    metrics: the verdict and the score are what the full judge would give."""
+    the strict comparison's pixel counts (:func:`_pixel_metrics`). Diagnosis then need not
+    compute the perceptual metrics: the verdict and the score are what the full judge would
+    give. A reference profile's counts are made only when a tier asks for them (the
+    strict one always)."""
     profile = judge.judged_profile(case, caps)
-    frame_covered = compare.covered(frame, case)
-    metrics = {p: _pixel_metrics(case, frame, frame_covered, expected[p])
-               for p in REFERENCE_PROFILES}
+    frame_covered = covered(frame, case)
+    metrics: dict[str, dict[str, Any]] = {}
+
+    def counts(p: str) -> dict[str, Any]:
+        if p not in metrics:
+            metrics[p] = _pixel_metrics(case, frame, frame_covered, expected[p], covered)
+        return metrics[p]
+
+    strict = counts("strict")
     pixels = case.output.width * case.output.height
     for tier in PROFILE_TIERS.get(profile, ()):
-        tier_metrics = metrics[TIER_REFERENCE[tier]]
-        missed = False
-        for t in policy.THRESHOLDS[tier]:
-            if t.when not in PIXEL_CHECKS or t.when not in case.case.checks:
-                continue
-            family, _, name = t.metric.partition(".")
-            value = (tier_metrics.get(family) or {}).get(name)
-            missed |= value is not None and value > t.effective_limit(pixels)
-        if not missed:
-            return False, metrics["strict"]
-    return bool(PROFILE_TIERS.get(profile)), metrics["strict"]
+        if not _misses(case, tier, counts(TIER_REFERENCE[tier]), pixels):
+            return False, strict
+    return bool(PROFILE_TIERS.get(profile)), strict
+
+
+def _misses(case: Case, tier: str, tier_metrics: dict[str, Any], pixels: int) -> bool:
+    """Whether ``tier_metrics`` miss a pixel-count threshold of ``tier`` the case checks."""
+    missed = False
+    for t in policy.THRESHOLDS[tier]:
+        if t.when not in PIXEL_CHECKS or t.when not in case.case.checks:
+            continue
+        family, _, name = t.metric.partition(".")
+        value = (tier_metrics.get(family) or {}).get(name)
+        missed |= value is not None and value > t.effective_limit(pixels)
+    return missed
 
 
 def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
@@ -261,11 +300,29 @@ class Matcher:
         return self._correct_of[case.id]
 
     def _unchanged_case(self, c: Candidate, case: Case) -> bool:
-        """:func:`unchanged_case`, worked out once per (mistake, case)."""
+        """:func:`unchanged_case`, worked out once per (mistake, case) — per pool, for a
+        catalogue mistake (it depends on the mistake and the case's content only)."""
         key = (c.id, case.id)
         if key not in self._unchanged:
-            self._unchanged[key] = unchanged_case(c, case)
+            self._unchanged[key] = unchanged_case(c, case) if c.spec is None else \
+                self.pool.remembered(("unchanged", c.spec, self.pool.content_key(case)),
+                                     lambda: unchanged_case(c, case))
         return self._unchanged[key]
+
+    def _covered(self, frame: Frame, case: Case) -> np.ndarray:
+        """:func:`renderconf.judge.compare.covered`, once per pool for a frame object: a
+        target's frame is judged against many mistakes, a mistaken reference for many
+        targets."""
+        return self.pool.remembered(("covered", id(frame), id(case)),
+                                    lambda: compare.covered(frame, case), keep=(frame, case))
+
+    def _changes(self, c: Candidate, image: Frame, correct: ReferenceFrame) -> bool:
+        """:func:`changes`, worked out once per pool for a frame the pool rendered (the
+        same objects, whichever target asks) and once per call for one made here."""
+        if c.spec is None and c.mistake.frame is not None:  # made here (_make_image)
+            return changes(image, correct)
+        return self.pool.remembered(("changes", id(image), id(correct)),
+                                    lambda: changes(image, correct), keep=(image, correct))
 
     def _failed(self, c: Candidate, case: Case, exc: Exception) -> None:
         self.errors.append(f"{c.id} on {case.id} for {self.target}: "
@@ -305,7 +362,7 @@ class Matcher:
             try:
                 if not self._unchanged_case(c, case):
                     image = self._make_image(c, case)
-                    if changes(image, self._correct(case)["strict"]):
+                    if self._changes(c, image, self._correct(case)["strict"]):
                         self._images[key] = image
             except Exception as exc:  # one mistake on one case; the others go on
                 self._failed(c, case, exc)
@@ -357,8 +414,8 @@ class Matcher:
 
     def _fails(self, case: Case, frame: Frame, expected: dict[str, ReferenceFrame]
                ) -> bool:
-        if validate_frame(frame, case) is None and surely_fails(case, frame, self.caps,
-                                                                expected)[0]:
+        if validate_frame(frame, case) is None and surely_fails(
+                case, frame, self.caps, expected, self._covered)[0]:
             return True
         return judge.judge(case, frame, self.caps, expected).verdict == "fail"
 
@@ -380,7 +437,7 @@ class Matcher:
         expected, frame = self._judged_against(c, case, frame)
         color = np.asarray(image.color, dtype=np.float32)
         if validate_frame(frame, case) is None and bad_pixels(result.metrics):
-            fails, metrics = surely_fails(case, frame, self.caps, expected)
+            fails, metrics = surely_fails(case, frame, self.caps, expected, self._covered)
             if fails:
                 return Match("fail", score(judge.Verdict("fail", metrics=metrics), result),
                              color)

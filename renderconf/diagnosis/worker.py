@@ -16,9 +16,10 @@ and a hash of its whole content, as the runner's reference cache is (docs/design
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
-from typing import Any
+from typing import Any, TypeVar
 
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
@@ -30,6 +31,7 @@ from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
 #: :func:`~renderconf.diagnosis.mistaken.combined`), or ``()`` for the unchanged reference
 #: of the case given (a detector hands the case as its mistaken renderer reads it).
 Spec = tuple[str, ...]
+T = TypeVar("T")
 
 
 def _initialise() -> None:
@@ -85,6 +87,7 @@ class MistakePool:
         self._lock = threading.Lock()
         self._futures: dict[tuple[Any, ...], Future[Any]] = {}
         self._keys: dict[int, tuple[Case, str]] = {}  # id(case) → (case, its content key)
+        self._memo: dict[tuple[Any, ...], tuple[Any, tuple[Any, ...]]] = {}
 
     def __enter__(self) -> MistakePool:
         return self
@@ -141,6 +144,22 @@ class MistakePool:
         """The frame a renderer with the mistake ``spec`` draws for ``case``
         (:func:`~renderconf.diagnosis.mistaken.frame`)."""
         return self.frame_soon(spec, case).result()
+
+    def remembered(self, key: tuple[Any, ...], make: Callable[[], T],
+                   keep: tuple[Any, ...] = ()) -> T:
+        """``make()``, worked out once per pool for ``key``: what diagnosis derives from
+        the pool's renders alone (whether a mistaken frame differs from the correct one,
+        whether a mistake changes a case) is the same for every target that asks, and a
+        run or the confusion matrix diagnoses many. ``keep``: objects the key names by
+        ``id``, held for the pool's life so that no other object can take their ids."""
+        with self._lock:
+            hit = self._memo.get(key)
+        if hit is not None:
+            return hit[0]
+        value = make()
+        with self._lock:
+            self._memo[key] = (value, keep)
+        return value
 
     def __len__(self) -> int:
         with self._lock:

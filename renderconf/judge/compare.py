@@ -151,10 +151,10 @@ def coverage_metrics(ref_classes: Array, target_covered: Array,
     colour: a ``must`` pixel that the reference draws in the clear colour (an unlit, black
     part of a surface on a black background) cannot show whether the target drew it, so it
     is counted as ``must_hidden`` and not as missed (the value check still applies there)."""
-    must, may, must_not = ref_classes == MUST, ref_classes == MAY, ref_classes == MUST_NOT
+    must, may = ref_classes == MUST, ref_classes == MAY
     hidden = must & ~ref_visible if ref_visible is not None else np.zeros_like(must)
-    missed = must & ~target_covered & ~hidden
-    extra = must_not & target_covered
+    missed, extra = coverage_faults(ref_classes, target_covered, ref_visible)
+    must_not = ref_classes == MUST_NOT
     may_filled = may & target_covered
     may_empty = may & ~target_covered
     codes = np.zeros(ref_classes.shape, dtype=np.uint8)
@@ -182,13 +182,31 @@ def coverage_metrics(ref_classes: Array, target_covered: Array,
     return metrics, codes
 
 
+def coverage_faults(ref_classes: Array, target_covered: Array,
+                    ref_visible: Array | None = None) -> tuple[Array, Array]:
+    """H×W bool: the ``must`` pixels the target missed (not those the reference draws in
+    the clear colour, ``ref_visible`` False: :func:`coverage_metrics`), and the
+    ``must-not`` pixels it covered."""
+    missed = (ref_classes == MUST) & ~target_covered
+    if ref_visible is not None:
+        missed &= ref_visible
+    return missed, (ref_classes == MUST_NOT) & target_covered
+
+
+def interval_excess(v: Array, lo: Array, hi: Array, mask: Array) -> Array:
+    """H×W×C: how far each value of ``v`` lies outside ``[lo, hi]``,
+    ``max(lo − v, v − hi, 0)``, and 0 off ``mask`` (H×W); ``v``, ``lo``, ``hi`` H×W×C."""
+    excess = np.maximum(np.maximum(lo - v, v - hi), 0.0)
+    excess[~mask] = 0.0
+    return excess
+
+
 def _interval_metrics(v: Array, lo: Array, hi: Array, mask: Array,
                       ref: Array) -> tuple[dict[str, Any], Array]:
     """Values ``v`` (H×W×C) against ``[lo, hi]`` at the pixels of ``mask``."""
     if v.ndim == 2:
         v, lo, hi, ref = v[..., None], lo[..., None], hi[..., None], ref[..., None]
-    excess = np.maximum(np.maximum(lo - v, v - hi), 0.0)
-    excess[~mask] = 0.0
+    excess = interval_excess(v, lo, hi, mask)
     outside_c = excess > 0
     outside = outside_c.any(axis=-1)
     n_checked = int(mask.sum())
