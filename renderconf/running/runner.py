@@ -457,10 +457,11 @@ def _content_name(array: np.ndarray) -> str:
     digest = hashlib.sha256(f"{data.dtype.str}{data.shape}".encode())
     digest.update(memoryview(data).cast("B"))  # the bytes, not a copy of them
     name = digest.hexdigest()[:24]
-    with _named_lock:
-        _named[id(array)] = array, name
-        while len(_named) > 64:
-            _named.popitem(last=False)
+    if not array.flags.writeable:  # a writeable array may change: its name is not kept
+        with _named_lock:
+            _named[id(array)] = array, name
+            while len(_named) > 64:
+                _named.popitem(last=False)
     return name
 
 
