@@ -192,6 +192,7 @@ def _fragment_stage(scene: Scene, draw: Draw, values: Array, hdr_max: float,
 #: The varyings a fragment needs: its colour, and for per-fragment lighting also the world
 #: position and normal (in this order).
 VARYINGS = np.r_[np.arange(4, 8), np.arange(8, 14)]
+assert np.array_equal(VARYINGS, np.arange(4, N_ATTR))  # the columns from 4 on, in order
 
 
 def _interpolate(mode: str, weights: Array, inv_w: Array, values: Array,
@@ -239,6 +240,19 @@ def _window(verts: Array, viewport: tuple[int, int, int, int],
     return transform.viewport_transform(ndc, viewport, depth_range).reshape(-1, k, 3)
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """Row-wise ``a × b`` of K×3 arrays, ``(a₁b₂ − a₂b₁, a₂b₀ − a₀b₂, a₀b₁ − a₁b₀)``: the
+    products and differences of ``np.cross``, without its axis handling (which costs more
+    than the arithmetic on a few triangles)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out = np.empty(a.shape)
+    np.subtract(a1 * b2, a2 * b1, out=out[:, 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
+    return out
+
+
 def depth_gradients(clip_verts: Array, viewport: tuple[int, int, int, int],
                     depth_range: tuple[float, float]) -> tuple[Array, Array]:
     """The window-space depth plane of each triangle (K×3×4 clip-space vertices, before
@@ -252,11 +266,12 @@ def depth_gradients(clip_verts: Array, viewport: tuple[int, int, int, int],
     A triangle that projects to a line has no plane (False)."""
     m = clip_verts[..., [0, 1, 3]]
     rhs = clip_verts[..., 2]
-    scale = np.abs(m).max(axis=2)
+    a = np.abs(m)
+    scale = np.maximum(np.maximum(a[..., 0], a[..., 1]), a[..., 2])  # max |m| per row
     scale = np.where(scale > 0, scale, 1.0)
     m, rhs = m / scale[..., None], rhs / scale
     r0, r1, r2 = m[:, 0], m[:, 1], m[:, 2]
-    c12, c20, c01 = np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)
+    c12, c20, c01 = _cross(r1, r2), _cross(r2, r0), _cross(r0, r1)
     det = np.einsum("ij,ij->i", r0, c12)
     ok = np.abs(det) > 1e-12
     safe = np.where(ok, det, 1.0)[:, None]
@@ -286,13 +301,17 @@ class _Primitives:
     depth_grad: Array | None = None
     depth_ok: Array | None = None
     back_facing: Array | None = None
-    varyings: Array = field(init=False)  # k×P×A: what the fragment stage interpolates
     inv_w: Array = field(init=False)  # P×k: 1/w_clip of each vertex
 
     def __post_init__(self) -> None:
-        cols = VARYINGS[: self.verts.shape[2] - 4]
-        self.varyings = np.ascontiguousarray(self.verts[:, :, cols].transpose(1, 0, 2))
         self.inv_w = 1.0 / self.verts[:, :, 3]
+
+    def varyings(self, prim: Array) -> Array:
+        """F×k×A: what the fragment stage interpolates (:data:`VARYINGS`, the columns from
+        4 on) at the vertices of the primitives ``prim`` (F), laid out vertex-major so
+        that each ``[:, k]`` is contiguous; gathered for these primitives alone."""
+        return np.ascontiguousarray(self.verts[prim, :, 4:].transpose(1, 0, 2)
+                                    ).transpose(1, 0, 2)
 
 
 @dataclass
@@ -569,14 +588,21 @@ class _Winners:
             own_prim[p] = prim
             own_weights[p] = weights
 
-    def at(self, prims: _Primitives, v: int, p: Array, dx: float, dy: float) -> Array:
-        """The weights of variant ``v``'s fragments at the pixels ``p`` at the sample moved
-        by ``(dx, dy)`` from the centre, ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy`` (as
-        :func:`_weights_at`, with the primitive's per-pixel change)."""
+    def at(self, prims: _Primitives, v: int, p: Array,
+           offsets: Sequence[tuple[float, float]]) -> Array:
+        """The weights of variant ``v``'s fragments at the pixels ``p`` at each sample
+        moved by ``(dx, dy)`` from the centre (``offsets``, S), ``λ + ∂λ/∂x·dx + ∂λ/∂y·dy``
+        (as :func:`_weights_at`, with the primitive's per-pixel change): S×F×k. The
+        centre weights and the changes are gathered once for all S."""
         prim_v, weights_v = self.of(v)
         prim = prim_v[p]
-        dw_dx, dw_dy = prims.dw
-        return weights_v[p] + dw_dx[prim] * dx + dw_dy[prim] * dy
+        centre = weights_v[p]
+        dw_dx, dw_dy = prims.dw[0][prim], prims.dw[1][prim]
+        out = np.empty((len(offsets), *centre.shape))
+        for j, (dx, dy) in enumerate(offsets):
+            np.add(centre, dw_dx * dx, out=out[j])
+            out[j] += dw_dy * dy
+        return out
 
 
 def _shade_winners(scene: Scene, draw: Draw, prims: _Primitives, winners: _Winners,
@@ -587,34 +613,40 @@ def _shade_winners(scene: Scene, draw: Draw, prims: _Primitives, winners: _Winne
     fragments (the pixel centre's) go through the fragment stage at every distinct sample
     position in one pass (:func:`_fragments_at`, S×F); the same primitive at the same pixel
     and position has the same colour, so a variant that kept the same fragment takes it
-    from there, and only the fragments another variant kept instead are shaded apart."""
+    from there, and only the fragments another variant kept instead are shaded apart. A
+    variant that kept the first variant's fragments everywhere shares that position's
+    colours (the same array)."""
     positions = list(dict.fromkeys(offsets))
     base = winners.of(0)[0]
     p0 = np.flatnonzero(base >= 0)
-    row = np.full(len(base), -1, dtype=np.int64)  # pixel → its row among p0
-    row[p0] = np.arange(len(p0))
-    w = np.stack([winners.at(prims, 0, p0, dx, dy) for dx, dy in positions])  # S×F×k
+    w = winners.at(prims, 0, p0, positions)  # S×F×k
     at_positions = (_fragments_at(scene, draw, prims, base[p0], w, hdr_max) if len(p0)
                     else np.zeros((len(positions), 0, 4)))
     pixels, owns, rows_prim, rows_w = [], [], [], []
     for v, offset in enumerate(offsets):
         prim = winners.of(v)[0]
         p = p0 if prim is base else np.flatnonzero(prim >= 0)
-        own = prim[p] != base[p]
+        own = None if prim is base else prim[p] != base[p]  # None: none of its own
         pixels.append(p)
         owns.append(own)
-        rows_prim.append(prim[p[own]])
-        rows_w.append(winners.at(prims, v, p[own], *offset))
-    rows = np.concatenate(rows_prim)
+        if own is not None:
+            rows_prim.append(prim[p[own]])
+            rows_w.append(winners.at(prims, v, p[own], [offset])[0])
+    rows = np.concatenate(rows_prim) if rows_prim else np.zeros(0, dtype=np.int64)
     apart = (_fragments_at(scene, draw, prims, rows, np.concatenate(rows_w)[None], hdr_max)[0]
              if len(rows) else np.zeros((0, 4)))
-    own_rgba = np.split(apart, np.cumsum([len(r) for r in rows_prim])[:-1])
+    own_rgba = iter(np.split(apart, np.cumsum([len(r) for r in rows_prim])[:-1]))
+    row = np.full(len(base), -1, dtype=np.int64)  # pixel → its row among p0
+    row[p0] = np.arange(len(p0))
     out = []
-    for v, offset in enumerate(offsets):
-        p, own = pixels[v], owns[v]
+    for offset, p, own in zip(offsets, pixels, owns, strict=True):
+        at_offset = at_positions[positions.index(offset)]
+        if own is None:
+            out.append((p, at_offset))
+            continue
         rgba = np.empty((len(p), 4))
-        rgba[~own] = at_positions[positions.index(offset)][row[p[~own]]]
-        rgba[own] = own_rgba[v]
+        rgba[~own] = at_offset[row[p[~own]]]
+        rgba[own] = next(own_rgba)
         out.append((p, rgba))
     return out
 
@@ -629,10 +661,14 @@ def _store_winners(scene: Scene, draw: Draw, prims: _Primitives, fb: Framebuffer
     if not mask.any():
         return
     shaded = _shade_winners(scene, draw, prims, winners, _sample_offsets(variants), hdr_max)
+    kept: dict[int, Array] = {}  # id of a shared colour array → its stored values
     for v, (variant, (p, rgba)) in enumerate(zip(variants, shaded, strict=True)):
         if variant.color is not None:
-            rgba = variant.color(rgba.copy())
-        stored = fb.store(fb.encode(rgba))
+            stored = fb.store(fb.encode(variant.color(rgba.copy())))
+        elif id(rgba) in kept:  # the same colours as an earlier variant's: stored alike
+            stored = kept[id(rgba)]
+        else:
+            stored = kept[id(rgba)] = fb.store(fb.encode(rgba))
         fb.color[v, p] = stored if mask.all() else np.where(mask, stored, fb.color[v, p])
 
 
@@ -675,7 +711,7 @@ def _deferred(scene: Scene, draw: Draw, prims: _Primitives, fb: Framebuffer,
     shaded. Yields as :func:`_forward`."""
     ds, depth_slack = _tests(draw, variants)
     offsets = _sample_offsets(variants)
-    winners = _Winners.empty(len(variants), fb.color.shape[1], prims.varyings.shape[0])
+    winners = _Winners.empty(len(variants), fb.color.shape[1], prims.verts.shape[1])
     for chunk in prims.chunks:
         z = _chunk_depths(draw, prims, chunk, offsets)
         pixel = chunk.y * scene.width + chunk.x
@@ -692,8 +728,7 @@ def _fragments_at(scene: Scene, draw: Draw, prims: _Primitives, prim: Array, w: 
     Each fragment's colour depends on its own row alone, so the S·F rows go through the
     interpolation and the lighting as one array."""
     s, f = w.shape[:2]
-    # F×k×A, laid out vertex-major so that each values[:, k] is contiguous
-    values = np.ascontiguousarray(prims.varyings[:, prim]).transpose(1, 0, 2)
+    values = prims.varyings(prim)  # F×k×A
     flat_color = prims.flat[prim, COLOR] if scene.shading.interpolation == "flat" else None
     varyings = _interpolate(scene.shading.interpolation, w, prims.inv_w[prim], values,
                             flat_color)
@@ -776,13 +811,13 @@ def render(case: Case, precision: Precision = GL,
     def top_down(a: Array, *trail: int) -> Array:
         return a.reshape(-1, H, W, *trail)[:, ::-1].copy()
 
+    colors, depths = top_down(fb.color, 4), top_down(fb.depth)
     frame = Frame(
-        color=top_down(fb.color[:1], 4)[0].astype(np.float32),
+        color=colors[0].astype(np.float32),
         encoding=out.encoding,
-        depth=top_down(fb.depth[:1])[0].astype(np.float32),
+        depth=depths[0].astype(np.float32),
         stencil=top_down(fb.stencil[:1])[0].astype(np.uint8),
         meta={"renderer": "renderconf reference", **precision.as_dict(),
               "format": out.format, "seconds": time.perf_counter() - t0},
     )
-    return Rendering(frame, top_down(fb.color, 4), top_down(fb.depth), top_down(written)[0],
-                     seen)
+    return Rendering(frame, colors, depths, top_down(written)[0], seen)

@@ -98,14 +98,15 @@ def chunks(sizes: Array, limit: int) -> Iterator[tuple[int, int]]:
 
 def _expand(ids: Array, i0: Array, j0: Array, w: Array, h: Array
             ) -> tuple[Array, Array, Array]:
-    """All (primitive, i, j) of the given boxes, row-major inside each box."""
-    count = w * h
-    total = int(count.sum())
-    rep = np.repeat(np.arange(len(ids)), count)
-    offsets = np.cumsum(count) - count
-    k = np.arange(total) - offsets[rep]
-    ww = w[rep]
-    return ids[rep], i0[rep] + k % ww, j0[rep] + k // ww
+    """All (primitive, i, j) of the given boxes, row-major inside each box: the boxes are
+    expanded into their rows (box b's row r is ``j0_b + r``), the rows into their pixels
+    (row pixel c is ``i0_b + c``), each by repetition — no division by the box width."""
+    box = np.repeat(np.arange(len(ids)), h)  # each row's box
+    row = np.arange(len(box)) - np.repeat(np.cumsum(h) - h, h)
+    width = w[box]
+    col = np.arange(int(width.sum())) - np.repeat(np.cumsum(width) - width, width)
+    return (np.repeat(ids[box], width), np.repeat(i0[box], width) + col,
+            np.repeat(j0[box] + row, width))
 
 
 def candidate_pixels(lo: Array, hi: Array, bits: int, width: int, height: int,
@@ -150,6 +151,40 @@ def edge_values(f: Array, cx: Array, cy: Array) -> list[Array]:
             for a, b in EDGES]
 
 
+#: One edge function as the affine form ``E(p) = d_x·p_y − d_y·p_x + c`` (P each).
+EdgeForm = tuple[Array, Array, Array]
+
+
+def edge_forms(fixed: Array) -> list[EdgeForm]:
+    """The three edge functions of the triangles ``fixed`` (P×3×2 fixed units) in affine
+    form: expanding :func:`edge_function`, ``E(p) = d_x·p_y − d_y·p_x + c`` with
+    ``d = b − a`` and ``c = d_y·a_x − d_x·a_y``. The coordinates are integers, so this is
+    the same exact value, with the constants worked out once per triangle rather than
+    once per candidate pixel."""
+    forms = []
+    for a, b in EDGES:
+        ax, ay = fixed[:, a, 0], fixed[:, a, 1]
+        dx, dy = fixed[:, b, 0] - ax, fixed[:, b, 1] - ay
+        forms.append((dx, dy, dy * ax - dx * ay))
+    return forms
+
+
+def centre_edge_forms(fixed: Array, bits: int) -> list[EdgeForm]:
+    """The edge functions (:func:`edge_forms`) at pixel centres, as affine forms in the
+    pixel indices: with the centre ``p = ((2i + 1)·2^b, (2j + 1)·2^b)``
+    (:func:`pixel_centre_fixed`), ``E = d_x·2^(b+1)·j − d_y·2^(b+1)·i + c + (d_x − d_y)·2^b``
+    — the same integer, without forming the centres of every candidate pixel."""
+    return [(dx << (bits + 1), dy << (bits + 1), c + ((dx - dy) << bits))
+            for dx, dy, c in edge_forms(fixed)]
+
+
+def edge_values_of(forms: list[EdgeForm], prim: Array, cx: Array, cy: Array
+                   ) -> list[Array]:
+    """The three edge functions (:func:`edge_forms`) of the triangles ``prim`` (N) at the
+    centres ``(cx, cy)`` (N each): ``d_x·c_y − d_y·c_x + c``, as :func:`edge_values`."""
+    return [dx[prim] * cy - dy[prim] * cx + c[prim] for dx, dy, c in forms]
+
+
 def tie_bias(fixed: Array, orient: Array, tie_rule: str) -> Array:
     """Per triangle and edge: 0 where a centre exactly on the edge is inside, else 1.
 
@@ -157,8 +192,8 @@ def tie_bias(fixed: Array, orient: Array, tie_rule: str) -> Array:
     ``d = b − a`` is ``orient·(−d_y, d_x)``.
     """
     hx, vy = TIE_RULES[tie_rule]
-    a = fixed[:, [1, 2, 0]]
-    b = fixed[:, [2, 0, 1]]
+    a = np.take(fixed, [1, 2, 0], axis=1)
+    b = np.take(fixed, [2, 0, 1], axis=1)
     d = b - a
     nx = -d[..., 1] * orient[:, None]
     ny = d[..., 0] * orient[:, None]
@@ -202,8 +237,8 @@ def setup_triangles(fixed: Array, area2: Array, bits: int) -> TriangleSetup:
     ``A₂ = E₀₁(v2)``: ``∂λᵢ/∂x = −(b_y − a_y)·S / A₂``, ``∂λᵢ/∂y = (b_x − a_x)·S / A₂`` for
     the edge a → b opposite vertex i, S the fixed units per pixel."""
     orient = np.where(area2 >= 0, 1, -1)
-    a = fixed[:, [1, 2, 0]].astype(np.float64)
-    b = fixed[:, [2, 0, 1]].astype(np.float64)
+    a = np.take(fixed, [1, 2, 0], axis=1).astype(np.float64)
+    b = np.take(fixed, [2, 0, 1], axis=1).astype(np.float64)
     s = fixed_scale(bits)
     safe = np.where(area2 == 0, 1, area2).astype(np.float64)[:, None]
     return TriangleSetup(fixed, orient, area2,
@@ -239,10 +274,10 @@ def triangle_fragment_chunks(setup: TriangleSetup, width: int, height: int, bits
     fixed, orient = setup.fixed, setup.orient
     bias = tie_bias(fixed, orient, tie_rule)
     lo, hi = triangle_boxes(fixed, np.ones(len(fixed)))
+    forms = centre_edge_forms(fixed, bits)
     for prim, px, py in candidate_pixels(lo, hi, bits, width, height,
                                          np.flatnonzero(setup.area2 != 0)):
-        values = edge_values(fixed[prim], pixel_centre_fixed(px, bits),
-                             pixel_centre_fixed(py, bits))
+        values = edge_values_of(forms, prim, px, py)  # at the pixels' centres
         k = np.flatnonzero(inside_triangle(values, orient[prim], bias[prim]))
         area = setup.area2[prim[k]].astype(np.float64)
         bary = np.stack([values[e][k] / area for e in range(3)], axis=1)

@@ -202,7 +202,9 @@ def specular_gl(n: Array, l: Array, h: Array, shininess: float) -> Array:
 
 
 class MaterialColors(NamedTuple):
-    """The material's colours per point, each ``(N, 4)`` RGBA, and its shininess."""
+    """The material's colours per point, each RGBA: ``(N, 4)`` where it follows the
+    points' colours, ``(1, 4)`` — one row that broadcasts to every point — where it is the
+    material's own; and its shininess."""
 
     ambient: Array
     diffuse: Array
@@ -214,12 +216,12 @@ class MaterialColors(NamedTuple):
 def material_colors(material: Material, color_material: str, colors: Array) -> MaterialColors:
     """The material per point: each colour named by ``color_material`` is replaced by the
     point's interpolated colour, the others are the material's (glColorMaterial, GL 2.1
-    §2.14.3)."""
-    n = len(colors)
+    §2.14.3). A colour the points share stays one row: the models' products of constants
+    (``I_D·D``, ``I_A·A``, …) are then formed once, with the same values as row by row."""
     tracked = COLOR_MATERIAL_TRACKS[color_material]
     per_point = {
         name: colors if name in tracked
-        else np.broadcast_to(np.asarray(getattr(material, name), dtype=np.float64), (n, 4))
+        else np.asarray(getattr(material, name), dtype=np.float64)[None]
         for name in ("ambient", "diffuse", "specular", "emission")
     }
     return MaterialColors(**per_point, shininess=material.shininess)
@@ -351,7 +353,7 @@ def shade(model: str, positions: Array, normals: Array | None, colors: Array,
     else:
         raise ValueError(f"unknown shading model {model!r}")
     rgb = np.broadcast_to(rgb, (len(p), 3))
-    return np.concatenate([rgb, m.diffuse[:, 3:4]], axis=1)
+    return np.concatenate([rgb, np.broadcast_to(m.diffuse[:, 3:4], (len(p), 1))], axis=1)
 
 
 # --- two-sided lighting ---------------------------------------------------------------------

@@ -198,8 +198,12 @@ class Framebuffer:
         clear = color.encode(np.asarray(output.clear_color, dtype=np.float64)[None],
                              output.encoding, output.gamma)
         clear_depth = store_depth(np.float64(output.clear_depth), output.depth_format)
-        fb = cls(np.empty((variants, n, 4)), np.full((variants, n), clear_depth),
-                 np.full((variants, n), output.clear_stencil, dtype=np.int64), output)
+        # a zero stencil comes zeroed from the allocator: no pass over it, and the pages
+        # of a variant no stencil operation writes are never touched
+        stencil = (np.zeros((variants, n), dtype=np.int64) if output.clear_stencil == 0
+                   else np.full((variants, n), output.clear_stencil, dtype=np.int64))
+        fb = cls(np.empty((variants, n, 4)), np.full((variants, n), clear_depth), stencil,
+                 output)
         fb.color[:] = fb.store(clear)  # every pixel of every variant: the clear colour
         return fb
 

@@ -43,6 +43,59 @@ def test_edge_function_sign_and_value() -> None:
     assert raster.edge_function(0, 0, 4, 0, 0, 3) == 12
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(*[st.integers(-(1 << 30), 1 << 30)] * 6), min_size=1,
+                max_size=8),
+       st.lists(st.tuples(st.integers(0, 7), st.integers(-(1 << 30), 1 << 30),
+                          st.integers(-(1 << 30), 1 << 30)), min_size=1, max_size=20))
+def test_edge_forms_give_the_edge_functions(tris: list[tuple[int, ...]],
+                                            at: list[tuple[int, int, int]]) -> None:
+    # E(p) = (b_x − a_x)(p_y − a_y) − (b_y − a_y)(p_x − a_x), taken from its definition
+    # with Python integers, for each edge a → b of EDGES: the affine form is that value
+    fixed = np.array(tris, dtype=np.int64).reshape(-1, 3, 2)
+    prim = np.array([i % len(fixed) for i, _, _ in at])
+    cx, cy = np.array([x for _, x, _ in at]), np.array([y for _, _, y in at])
+    got = raster.edge_values_of(raster.edge_forms(fixed), prim, cx, cy)
+    for e, (a, b) in enumerate(raster.EDGES):
+        for n, (t, x, y) in enumerate(zip(prim.tolist(), cx.tolist(), cy.tolist(),
+                                          strict=True)):
+            (ax, ay), (bx, by) = fixed[t, a].tolist(), fixed[t, b].tolist()
+            assert got[e][n] == (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(*[st.integers(-(1 << 20), 1 << 20)] * 6), min_size=1,
+                max_size=4),
+       st.lists(st.tuples(st.integers(0, 3), st.integers(-600, 600), st.integers(-600, 600)),
+                min_size=1, max_size=12),
+       st.integers(0, 8))
+def test_centre_edge_forms_take_pixel_indices(tris: list[tuple[int, ...]],
+                                              at: list[tuple[int, int, int]],
+                                              bits: int) -> None:
+    # pixel (i, j) has its centre at ((2i + 1)·2^b, (2j + 1)·2^b) fixed units
+    fixed = np.array(tris, dtype=np.int64).reshape(-1, 3, 2)
+    prim = np.array([t % len(fixed) for t, _, _ in at])
+    i, j = np.array([x for _, x, _ in at]), np.array([y for _, _, y in at])
+    got = raster.edge_values_of(raster.centre_edge_forms(fixed, bits), prim, i, j)
+    for e, (a, b) in enumerate(raster.EDGES):
+        for n, (t, x, y) in enumerate(zip(prim.tolist(), i.tolist(), j.tolist(),
+                                          strict=True)):
+            (ax, ay), (bx, by) = fixed[t, a].tolist(), fixed[t, b].tolist()
+            cx, cy = (2 * x + 1) << bits, (2 * y + 1) << bits
+            assert got[e][n] == (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+def test_expand_lists_each_box_row_major() -> None:
+    # boxes (primitive, i0, j0, w, h): every pixel of each box, box after box, rows
+    # bottom to top and each row left to right
+    boxes = [(7, 2, 5, 3, 2), (9, 0, 0, 1, 1), (4, 10, 1, 2, 3)]
+    want = [(p, i0 + i, j0 + j) for p, i0, j0, w, h in boxes
+            for j in range(h) for i in range(w)]
+    ids, i0, j0, w, h = (np.array(c) for c in zip(*boxes, strict=True))
+    got = raster._expand(ids, i0, j0, w, h)
+    assert list(zip(*(g.tolist() for g in got), strict=True)) == want
+
+
 @pytest.mark.parametrize(("rule", "expected"), [
     # edges: 0 = v1→v2 (the hypotenuse, a right/top edge), 1 = v2→v0 (x = 0, a left
     # edge), 2 = v0→v1 (y = 0, a bottom edge); 0 means "a centre on it is in"

@@ -233,10 +233,11 @@ def triangle_doubt(prims: Primitives, reference: Precision, target: Precision, w
     reach = _bound_over_box(sub, unc[doubtful], margin)
     lo, hi = raster.triangle_boxes(sub, margin)
     xs, ys = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
+    forms = raster.edge_forms(sub)
     for q, px, py in raster.candidate_pixels(lo, hi, bits, width, height):
         prim = doubtful[q]
         cx, cy = pixel_centre_fixed(px, bits), pixel_centre_fixed(py, bits)
-        values = raster.edge_values(fixed[prim], cx, cy)
+        values = raster.edge_values_of(forms, q, cx, cy)
         near = np.zeros(len(prim), dtype=bool)
         for e in range(3):
             near |= np.abs(values[e]) <= reach[q, e]
