@@ -254,19 +254,15 @@ def test_run_with_a_baseline_fails_only_for_new_failures(cases: Path) -> None:
     first = run_cases(cases, "r1", ["outside", "inside_a"])
     assert first.returncode == 1, first.stdout + first.stderr  # inside_a fails on clearonly
     assert Run.load(cases / "r1" / "results.json").results[3].verdict == "fail"
-    written = renderconf("baseline", "r1", "-o", "b.toml", cwd=cases)
-    assert written.returncode == 0 and "1 entry" in written.stdout, written.stderr
-
-    known = run_cases(cases, "r2", ["outside", "inside_a"], "--baseline", "b.toml")
-    assert known.returncode == 0, known.stdout + known.stderr
-    assert "baseline b.toml: 1 known, 0 flaky, 0 new, 0 fixed" in known.stdout
-    assert classes(cases / "r2")[("inside_a", "clearonly")] == "known"
-    meta = json.loads((cases / "r2" / "results.json").read_text())["run"]["baseline"]
-    assert meta["path"] == "b.toml" and len(meta["sha256"]) == 64
-
+    code, out, err = cli(baseline_command, str(cases / "r1"), "-o", str(cases / "b.toml"))
+    assert code == 0 and "1 entry" in out, err
+    # a run whose only failure is known passes: test_fixed_and_stale_entries_are_reported
     new = run_cases(cases, "r3", ["outside", "inside_a", "inside_b"], "--baseline", "b.toml")
     assert new.returncode == 1, new.stdout + new.stderr
+    assert "baseline b.toml: 1 known, 0 flaky, 1 new, 0 fixed" in new.stdout
     assert "NEW   test.baseline.inside_b @ clearonly: fail" in new.stdout
+    meta = json.loads((cases / "r3" / "results.json").read_text())["run"]["baseline"]
+    assert meta["path"] == "b.toml" and len(meta["sha256"]) == 64
     assert classes(cases / "r3") == {
         ("outside", "reference"): "", ("outside", "clearonly"): "",
         ("inside_a", "reference"): "", ("inside_a", "clearonly"): "known",
@@ -285,8 +281,7 @@ def test_fixed_and_stale_entries_are_reported(cases: Path) -> None:
     assert "FIXED test.baseline.outside @ clearonly: pass" in p.stdout
     assert "FIXED test.baseline.inside_a @ reference: pass" in p.stdout
     assert "stale entry (matches no result): case 'no.such.*'" in p.stderr
-    strict = run_cases(cases, "s", ["outside", "inside_a"], "--baseline", "b.toml",
-                       "--fail-on-fixed")
+    strict = run_cases(cases, "s", ["outside"], "--baseline", "b.toml", "--fail-on-fixed")
     assert strict.returncode == 1, strict.stdout + strict.stderr
 
 

@@ -826,12 +826,15 @@ def _image_submission(folder: Path, images: dict[str, np.ndarray], toml: str = "
     return folder
 
 
-def _grade_cli(subs: Path, rubric: str, cases: list[str], out: Path
+def _grade_cli(subs: Path, rubric: str, cases: list[str], out: Path, jobs: int = 2
                ) -> dict[str, dict[str, Any]]:
+    """``renderconf grade`` of ``subs``: in ``jobs`` worker processes, or in this process
+    (``jobs`` 1: no pool to start, for a test of one submission)."""
     path = out.parent / f"{out.name}-rubric.toml"
     path.write_text(rubric)
     res = CliRunner().invoke(grade_command, [str(subs), "--rubric", str(path), "--cases",
-                                             ",".join(cases), "-o", str(out), "--jobs", "2"])
+                                             ",".join(cases), "-o", str(out), "--jobs",
+                                             str(jobs)])
     assert res.exit_code == 0, res.output + repr(res.exception)
     return {p.name: json.loads((p / "score.json").read_text())
             for p in out.iterdir() if (p / "score.json").is_file()}
@@ -894,9 +897,10 @@ def test_a_submission_cannot_choose_how_it_is_judged(renderer_dir: Path,
     assert "no subpixel_bits; no tie_rule; every feature" in sheet
 
     # the rubric may judge the same image perceptually, and allow unsnapped renderers
+    # (graded in this process: the rubric decides there as in the worker processes above)
     scores = _grade_cli(subs, f'[[cases]]\nmatch = "{XYZ}"\njudged_as = "perceptual"\n'
                               '[precision]\nsubpixel_bits = [8, "float"]\n',
-                        [XYZ], tmp_path / "out2")
+                        [XYZ], tmp_path / "out2", jobs=1)
     for name in ("honest", "unsnapped"):
         c = _case(scores[name], XYZ)
         assert (c["verdict"], c["points"]) == ("pass", 1), (name, c)
@@ -911,12 +915,12 @@ def test_a_submission_cannot_choose_how_it_is_judged(renderer_dir: Path,
 def test_the_rubrics_stage_profile_is_applied(renderer_dir: Path, tmp_path: Path) -> None:
     subs = renderer_dir / "subs"
     _image_submission(subs / "slight", {XYZ: _off(_reference_rgb(XYZ), SLIGHTLY)})
-    strict = _case(_grade_cli(subs, "", [XYZ], tmp_path / "strict")["slight"], XYZ)
+    strict = _case(_grade_cli(subs, "", [XYZ], tmp_path / "strict", jobs=1)["slight"], XYZ)
     # value.outside allows 0 pixels in both tiers, a warn band of no width: t = 1, so the
     # credit is the warn floor, 0.5
     assert (strict["verdict"], strict["points"]) == ("warn", 0.5)
     weak = _case(_grade_cli(subs, '[stages.color]\njudged_as = "weak"\n', [XYZ],
-                            tmp_path / "weak")["slight"], XYZ)
+                            tmp_path / "weak", jobs=1)["slight"], XYZ)
     assert (weak["verdict"], weak["points"]) == ("pass", 1)
     assert (weak["judged_as"], weak["judged_by"]) == ("weak", "stages.color.judged_as")
     run = json.loads((tmp_path / "weak" / "slight" / "report" / "results.json").read_text())
@@ -937,7 +941,7 @@ def test_cases_a_command_submission_declines_earn_nothing_under_exclude(
                       '["clip-space-input", "float-output", "unlit", "depth-test", '
                       '"xyz-colors"]\n')
     scores = _grade_cli(subs, '[rubric]\nnot_supported = "exclude"\n',
-                        [XYZ, HALF_GREY, DEPTH], tmp_path / "out")
+                        [XYZ, HALF_GREY, DEPTH], tmp_path / "out", jobs=1)
     for name in ("declines", "unclaimed"):
         s = scores[name]
         assert _case(s, XYZ)["verdict"] == "pass"

@@ -80,10 +80,13 @@ def test_m_selects_by_stage(pytester: pytest.Pytester) -> None:
     assert none.ret == pytest.ExitCode.NO_TESTS_COLLECTED
 
 
-def test_a_wrong_target_fails_with_the_numbers_and_the_report_page_and_x_stops(
+def test_a_wrong_target_fails_with_the_numbers_the_likely_cause_and_the_report_page(
         pytester: pytest.Pytester) -> None:
+    """A target whose image is shifted: the failure gives the numbers, diagnosis names the
+    shift with what to change and where to read, the report keeps it with the reference
+    rendered with it, and -x stops at the first of the three (all wrong)."""
     result = run(pytester, "badtargets:Shift", "raster.fill_rule.*", "-x")
-    result.assert_outcomes(failed=1)  # of three, all wrong: -x stops at the first
+    result.assert_outcomes(failed=1)
     assert result.ret == pytest.ExitCode.TESTS_FAILED
     first = FILL[0]
     page = Path(".renderconf-report") / "cases" / f"{first}.html"
@@ -91,26 +94,14 @@ def test_a_wrong_target_fails_with_the_numbers_and_the_report_page_and_x_stops(
         f"fail: {first} on badtargets:Shift: coverage: * pixels must be covered "
         "but are not*first at (*, *)*",
         "  coverage.missed_must = * (limit 0, strict: *",
+        "  likely cause: Your image is shifted by *",
+        "    what to change: *pixel at its centre*",
+        "    where to read: Course: *Rasterization*",
         f"  report page: {page}*",
         "*stopping after 1 failures*",
     ])
     if reports_ready():
         assert (pytester.path / page).is_file()
-
-
-def test_a_failure_names_the_likely_cause(pytester: pytest.Pytester) -> None:
-    """A target whose image is shifted: diagnosis names the shift, with what to change and
-    where to read, and the report keeps it with the reference rendered with it."""
-    result = run(pytester, "badtargets:Shift", "raster.fill_rule.*", "-x")
-    result.assert_outcomes(failed=1)
-    result.stdout.fnmatch_lines([
-        f"fail: {FILL[0]} on badtargets:Shift: coverage: *",
-        "  coverage.missed_must = * (limit 0, strict: *",
-        "  likely cause: Your image is shifted by *",
-        "    what to change: *pixel at its centre*",
-        "    where to read: Course: *Rasterization*",
-        "  report page: *",
-    ])
     saved = Run.load(pytester.path / ".renderconf-report" / "results.json")
     (r,) = saved.results
     assert r.diagnosis is not None and r.diagnosis["title"].startswith("Your image is shifted")

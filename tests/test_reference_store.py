@@ -355,18 +355,22 @@ def _verdicts(run_dir: Path) -> list[str]:
     return [r["verdict"] for r in document["results"]]
 
 
-@pytest.mark.parametrize("jobs", ["1", "2"])
-def test_run_judges_against_the_store_it_is_given(tmp_path: Path, jobs: str) -> None:
+def test_run_judges_against_the_store_it_is_given(tmp_path: Path) -> None:
     """``run --reference-cache DIR`` keeps its references in DIR and a later run, in this
-    process or in pool processes, judges against what DIR holds: with every stored
-    frame's colours and intervals turned upside down (1 - x), the reference target's own
-    exact frame fails where it passed."""
+    process (``--jobs 1``) or in pool processes (``--jobs 2``), judges against what DIR
+    holds: with every stored frame's colours and intervals turned upside down (1 - x),
+    the reference target's own exact frame fails where it passed."""
     store = tmp_path / "store"
     case = "raster.fill_rule.fan"
-    first = _renderconf_run(case, "--targets", "reference", "-o", "a", "--reference-cache",
-                            str(store), cwd=tmp_path)
+    first = _renderconf_run(case, "--targets", "reference", "-o", "a", "--jobs", "1",
+                            "--reference-cache", str(store), cwd=tmp_path)
     assert first.returncode == 0, first.stdout + first.stderr
     assert _verdicts(tmp_path / "a") == ["pass"]
+    # in pool processes without the store the same case passes: a fail below came from
+    # what the store held (the first run is the same check for --jobs 1)
+    plain = _renderconf_run(case, "--targets", "reference", "-o", "c", "--jobs", "2",
+                            cwd=tmp_path)
+    assert plain.returncode == 0 and _verdicts(tmp_path / "c") == ["pass"]
     entries = sorted(store.rglob("*.npz"))
     assert entries, "the run stored no reference"
     for entry in entries:
@@ -375,14 +379,11 @@ def test_run_judges_against_the_store_it_is_given(tmp_path: Path, jobs: str) -> 
         for key in ("color", "lo", "hi"):
             arrays[key] = 1.0 - arrays[key]
         np.savez(entry, **arrays)
-    again = _renderconf_run(case, "--targets", "reference", "-o", "b", "--jobs", jobs,
-                            "--reference-cache", str(store), cwd=tmp_path)
-    assert again.returncode == 1, again.stdout + again.stderr
-    assert _verdicts(tmp_path / "b") == ["fail"]
-    # without the store the same case passes: the fail came from what the store held
-    plain = _renderconf_run(case, "--targets", "reference", "-o", "c", "--jobs", jobs,
-                            cwd=tmp_path)
-    assert plain.returncode == 0 and _verdicts(tmp_path / "c") == ["pass"]
+    for jobs in ("1", "2"):
+        again = _renderconf_run(case, "--targets", "reference", "-o", f"b{jobs}", "--jobs",
+                                jobs, "--reference-cache", str(store), cwd=tmp_path)
+        assert again.returncode == 1, (jobs, again.stdout + again.stderr)
+        assert _verdicts(tmp_path / f"b{jobs}") == ["fail"], jobs
 
 
 def test_a_reference_cache_that_cannot_be_made_is_a_usage_error(tmp_path: Path) -> None:

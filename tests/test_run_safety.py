@@ -2,7 +2,9 @@
 run`` in real processes. Every case × target gets a result (an exception is that case's
 error, and a non-zero exit); file names made from ids and commands are bounded; duplicate
 ids, a folder of someone else's, a file as ``-o`` and a second run into a folder being
-written are refused with exit status 2 and nothing removed; result files are 0644."""
+written are refused with exit status 2 and nothing removed; result files are 0644. (Where
+one test checks several refusals, one is in a real process and the others' wording is
+read in this process, click's runner.)"""
 
 from __future__ import annotations
 
@@ -22,9 +24,11 @@ from typing import Any
 import badtargets
 import pytest
 import test_external
+from click.testing import CliRunner
 from conftest import SYSTEM_PYTHON
 from test_runner import _journaled
 
+from renderconf.cli import cli
 from renderconf.errors import UsageError
 from renderconf.model import case as case_module
 from renderconf.model.library import find_entries
@@ -83,6 +87,15 @@ def _env(path: tuple[Path, ...] = ()) -> dict[str, str]:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(entries), "COLUMNS": "200"}
     env.pop("RENDERCONF_DEBUG", None)
     return env
+
+
+def usage_in_process(*args: str) -> tuple[int, str]:
+    """``renderconf ARGS`` refused in this process (click's runner): its exit status and
+    stderr. The command line is the one a real process gets; each test that uses this
+    also runs one refusal in a real process, to see that no traceback gets out."""
+    done = CliRunner().invoke(cli, list(args))
+    assert done.exception is None or isinstance(done.exception, SystemExit), done.exception
+    return done.exit_code, done.stderr
 
 
 def write_case(folder: Path, case_id: str, name: str = "case.toml") -> Path:
@@ -238,10 +251,10 @@ def test_two_case_files_with_one_id_are_refused_naming_both(tmp_path: Path) -> N
     library = next(iter(find_entries([badtargets.VICTIM])))
     copy = tmp_path / "copy.toml"
     shutil.copy(library.source, copy)
-    p = renderconf("run", badtargets.VICTIM, str(copy), "--targets", "reference", "-o",
-                   str(out), cwd=tmp_path)
-    assert p.returncode == EXIT_USAGE, p.stdout + p.stderr
-    assert library.source in p.stderr and str(copy) in p.stderr
+    code, stderr = usage_in_process("run", badtargets.VICTIM, str(copy), "--targets",
+                                    "reference", "-o", str(out))
+    assert code == EXIT_USAGE and library.source in stderr and str(copy) in stderr, stderr
+    assert not out.exists()
     # one file named twice is one case
     p = renderconf("run", str(first), str(tmp_path / "mine" / ".." / "mine" / "case.toml"),
                    "--targets", "reference", "-o", str(out), cwd=tmp_path)
@@ -290,12 +303,16 @@ def test_o_naming_a_file_or_a_folder_that_cannot_be_made_exits_2(tmp_path: Path)
     if os.path.ismount("/sys") and not os.path.exists("/sys/renderconf-test"):
         # sysfs takes no new folder, not even from root
         unwritable.append((Path("/sys/renderconf-test/report"), "cannot make the folder: "))
-    for out, message in unwritable:
-        p = renderconf("run", badtargets.VICTIM, "--targets", "reference", "-o", str(out),
-                       cwd=tmp_path)
-        assert p.returncode == EXIT_USAGE, (out, p.stdout + p.stderr)
-        assert "Traceback" not in p.stderr + p.stdout
-        assert f"Error: {out}: {message}" in p.stderr, p.stderr
+    (out, message), *others = unwritable
+    p = renderconf("run", badtargets.VICTIM, "--targets", "reference", "-o", str(out),
+                   cwd=tmp_path)
+    assert p.returncode == EXIT_USAGE, (out, p.stdout + p.stderr)
+    assert "Traceback" not in p.stderr + p.stdout  # a real process: no traceback
+    assert f"Error: {out}: {message}" in p.stderr, p.stderr
+    for out, message in others:  # the same command line's handling, in this process
+        code, stderr = usage_in_process("run", badtargets.VICTIM, "--targets", "reference",
+                                        "-o", str(out))
+        assert code == EXIT_USAGE and f"Error: {out}: {message}" in stderr, (out, stderr)
     assert file.read_text() == "keep me\n"
 
 
