@@ -49,6 +49,22 @@ def plane_offset(name: str) -> float:
     return W_EPSILON if name == "w" else 0.0
 
 
+#: Each tuple of planes :data:`PLANES` has been, by its id: the tuple, and its planes as
+#: the columns of one 4×N matrix with their offsets (N).
+_MATRICES: dict[int, tuple[tuple[tuple[str, Array], ...], Array, Array]] = {}
+
+
+def plane_matrix() -> tuple[Array, Array]:
+    """The planes of :data:`PLANES`, as it is when called, as the columns of one 4×N
+    matrix, and their offsets (:func:`plane_offset`, N); formed once per tuple."""
+    planes = PLANES
+    known = _MATRICES.get(id(planes))
+    if known is None or known[0] is not planes:
+        known = _MATRICES[id(planes)] = (planes, np.array([p for _, p in planes]).T,
+                                         np.array([plane_offset(n) for n, _ in planes]))
+    return known[1], known[2]
+
+
 def outcodes(clip: Array) -> Array:
     """Each vertex's outcode (Cohen–Sutherland): bit i set when the vertex (``clip`` is
     …×4) is outside plane i of :data:`PLANES` (``dᵢ < 0``, :func:`plane_distances`); …,
@@ -59,12 +75,11 @@ def outcodes(clip: Array) -> Array:
     alone when none is set at any (bitwise OR is 0) — so a draw works them out once per
     vertex and gathers them per primitive (``codes[indices]``). Each distance is
     ``w − offset`` or ``w ± c`` for one coordinate c (the coefficients are 0 and ±1), so it
-    does not matter how the products are summed, nor how the array is laid out."""
-    xyzw = np.ascontiguousarray(clip[..., :4])
-    codes = np.zeros(xyzw.shape[:-1], dtype=np.uint8)
-    for i, (name, plane) in enumerate(PLANES):
-        codes |= (plane_distances(xyzw, plane, plane_offset(name)) < 0.0).astype(np.uint8) << i
-    return codes
+    does not matter how the products are summed, nor how the array is laid out: all seven
+    are worked out as one product with the planes' matrix."""
+    matrix, offsets = plane_matrix()
+    outside = clip[..., :4] @ matrix - offsets < 0.0  # …×7, plane i in column i
+    return np.packbits(outside, axis=-1, bitorder="little")[..., 0]  # column i → bit i
 
 
 #: The outcode bits of the six planes ``−w ≤ x, y, z ≤ w`` (all but ``w ≥ W_EPSILON``).
@@ -147,33 +162,51 @@ def clip_triangles(vertices: Array, codes: Array | None = None) -> Clipped:
         n = len(vertices)
         return Clipped(vertices, np.arange(n), np.zeros((n, 3), dtype=bool))
     inside = np.flatnonzero(~crossing)
-    parts_v = [vertices[inside]]
-    parts_src = [inside]
-    parts_gen = [np.zeros((len(inside), 3), dtype=bool)]
     todo = np.flatnonzero(crossing)
-    if len(todo):
-        m = 3 + len(PLANES)
-        poly = np.zeros((len(todo), m, vertices.shape[2]))
-        poly[:, :3] = vertices[todo]
-        gen = np.zeros((len(todo), m), dtype=bool)
-        count = np.full(len(todo), 3, dtype=np.int64)
-        for name, plane in PLANES:
-            poly, count, gen = _clip_polygons_against(poly, count, gen, plane,
-                                                      plane_offset(name))
-            poly, gen = poly[:, :m], gen[:, :m]
-        # fan: (v0, v_i, v_{i+1}) for i = 1 .. count-2
-        for i in range(1, m - 1):
-            has = count > i + 1
-            sel = np.flatnonzero(has)
-            idx = np.array([0, i, i + 1])
-            parts_v.append(poly[sel][:, idx])
-            parts_src.append(todo[sel])
-            parts_gen.append(gen[sel][:, idx])
-    verts = np.concatenate(parts_v) if parts_v else np.zeros((0, 3, vertices.shape[2]))
-    src = np.concatenate(parts_src).astype(np.int64)
-    gen_all = np.concatenate(parts_gen)
+    poly, count, gen = _clip_polygons(vertices[todo], c[todo])
+    fan_v, fan_row, fan_gen = _fan(poly, count, gen)
+    verts = np.concatenate([vertices[inside], fan_v])
+    src = np.concatenate([inside, todo[fan_row]]).astype(np.int64)
+    gen_all = np.concatenate([np.zeros((len(inside), 3), dtype=bool), fan_gen])
     order = np.argsort(src, kind="stable")  # draw order is primitive order
     return Clipped(verts[order], src[order], gen_all[order])
+
+
+def _clip_polygons(tris: Array, codes: Array) -> tuple[Array, Array, Array]:
+    """Cut T triangles (T×3×A, their outcodes ``codes`` T×3) against the planes of
+    :data:`PLANES` in turn: T×M×A polygons, M = 3 + 7, with their vertex counts (T) and
+    which vertices the clipper made (T×M bool).
+
+    Until a pass has cut something the polygons are the triangles themselves, and a pass
+    is skipped exactly when no vertex is outside its plane — the outcode bit says so from
+    the same distances (:func:`outcodes`: their signs do not depend on how the products
+    are summed), so such a pass is known to be skipped without working them out again.
+    """
+    m = 3 + len(PLANES)
+    poly = np.zeros((len(tris), m, tris.shape[2]))
+    poly[:, :3] = tris
+    gen = np.zeros((len(tris), m), dtype=bool)
+    count = np.full(len(tris), 3, dtype=np.int64)
+    outside = int(np.bitwise_or.reduce(codes, axis=None))  # planes some vertex is outside
+    cut = False
+    for i, (name, plane) in enumerate(PLANES):
+        if not cut and not outside >> i & 1:
+            continue  # the pass would give the triangles back as they are
+        out, count, gen = _clip_polygons_against(poly, count, gen, plane, plane_offset(name))
+        cut = cut or out is not poly
+        poly, gen = out[:, :m], gen[:, :m]
+    return poly, count, gen
+
+
+def _fan(poly: Array, count: Array, gen: Array) -> tuple[Array, Array, Array]:
+    """Fan-triangulate T polygons (T×M×A with ``count`` vertices each): triangles
+    ``(v₀, vᵢ, vᵢ₊₁)`` for i = 1 … count − 2, in polygon order and then in order of i; the
+    triangles (F×3×A), the polygon each came from (F) and their vertices' generated flags
+    (F×3)."""
+    i = np.arange(1, poly.shape[1] - 1)
+    row, k = np.nonzero(count[:, None] > i + 1)  # row-major: by polygon, then by i
+    corner = np.stack([np.zeros_like(k), k + 1, k + 2], axis=1)  # (0, i, i + 1), i = k + 1
+    return poly[row[:, None], corner], row, gen[row[:, None], corner]
 
 
 def clip_lines(vertices: Array) -> Clipped:

@@ -41,7 +41,7 @@ import numpy as np
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame
 from renderconf.model.precision import GL, Precision
-from renderconf.model.scene import Draw, Scene, resolve
+from renderconf.model.scene import COLOR_MATERIAL_TRACKS, Draw, Scene, resolve
 from renderconf.reference_impl import clip, color, raster, shade, transform
 from renderconf.reference_impl.visibility import (
     DrawState,
@@ -306,11 +306,12 @@ class _Primitives:
     def __post_init__(self) -> None:
         self.inv_w = 1.0 / self.verts[:, :, 3]
 
-    def varyings(self, prim: Array) -> Array:
+    def varyings(self, prim: Array, skip: int = 0) -> Array:
         """F×k×A: what the fragment stage interpolates (:data:`VARYINGS`, the columns from
-        4 on) at the vertices of the primitives ``prim`` (F), laid out vertex-major so
-        that each ``[:, k]`` is contiguous; gathered for these primitives alone."""
-        return np.ascontiguousarray(self.verts[prim, :, 4:].transpose(1, 0, 2)
+        4 on, but the first ``skip`` of them) at the vertices of the primitives ``prim``
+        (F), laid out vertex-major so that each ``[:, k]`` is contiguous; gathered for
+        these primitives alone."""
+        return np.ascontiguousarray(self.verts[prim, :, 4 + skip:].transpose(1, 0, 2)
                                     ).transpose(1, 0, 2)
 
 
@@ -728,15 +729,29 @@ def _fragments_at(scene: Scene, draw: Draw, prims: _Primitives, prim: Array, w: 
     Each fragment's colour depends on its own row alone, so the S·F rows go through the
     interpolation and the lighting as one array."""
     s, f = w.shape[:2]
-    values = prims.varyings(prim)  # F×k×A
-    flat_color = prims.flat[prim, COLOR] if scene.shading.interpolation == "flat" else None
-    varyings = _interpolate(scene.shading.interpolation, w, prims.inv_w[prim], values,
-                            flat_color)
+    mode = scene.shading.interpolation
     two_sided = scene.shading.two_sided and prims.back_facing is not None
     back = np.tile(prims.back_facing[prim], s) if two_sided else None
-    rows = varyings.reshape(s * f, varyings.shape[-1])  # sample-major: row j·F + i
+    if _reads_color(scene, draw):
+        flat_color = prims.flat[prim, COLOR] if mode == "flat" else None
+        varyings = _interpolate(mode, w, prims.inv_w[prim], prims.varyings(prim), flat_color)
+        rows = varyings.reshape(s * f, varyings.shape[-1])  # sample-major: row j·F + i
+    else:  # position and normal alone, each column as it would be among all of them
+        smooth = "smooth" if mode == "flat" else mode  # flat concerns the colour only
+        geometric = _interpolate(smooth, w, prims.inv_w[prim], prims.varyings(prim, 4), None)
+        rows = np.zeros((s * f, 4 + geometric.shape[-1]))  # the colour, never read, 0
+        rows[:, 4:] = geometric.reshape(s * f, geometric.shape[-1])
     rgba = _fragment_stage(scene, draw, rows, hdr_max, back)
     return rgba.reshape(s, f, 4)
+
+
+def _reads_color(scene: Scene, draw: Draw) -> bool:
+    """Whether the fragment stage reads the interpolated colour: unlit and per-vertex lit
+    fragments take it as their colour; lit per fragment, only the material colours that
+    glColorMaterial makes follow it do (GL 2.1 §2.14.3) — with none tracked, the lit
+    colour and its alpha (the diffuse material's) come from position and normal alone."""
+    tracked = COLOR_MATERIAL_TRACKS[scene.shading.color_material]
+    return not _lit_per_fragment(scene, draw) or bool(tracked)
 
 
 class _Depth:

@@ -249,3 +249,87 @@ def test_clipped_triangle_attributes_match_the_unclipped_triangle(interpolation:
         lam = q / q.sum(axis=1, keepdims=True)
     expected = lam  # the colours are the unit vectors: RGB = the weights
     np.testing.assert_allclose(img[j, i, :3], expected, atol=2e-3)
+
+
+# --------------------------------------------------------------------------------------
+# The clipper against a one-polygon-at-a-time Sutherland–Hodgman
+# --------------------------------------------------------------------------------------
+
+def _sutherland_hodgman(v: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The textbook loop for one triangle (3×A): for each plane of ``clip.PLANES`` in turn,
+    walk the edges a → b, keep a when ``d(a) ≥ 0`` and add ``a + t·(b − a)``,
+    ``t = d(a) / (d(a) − d(b))``, where the edge crosses; then the fan (v₀, vᵢ, vᵢ₊₁).
+    Returns the fan's triangles, each with its generated flags."""
+    poly = [(row, False) for row in v]
+    for name, plane in clip.PLANES:
+        off = clip.plane_offset(name)
+        out = []
+        for j, (a, a_gen) in enumerate(poly):
+            b = poly[(j + 1) % len(poly)][0]
+            da, db = float(a[:4] @ plane) - off, float(b[:4] @ plane) - off
+            if da >= 0:
+                out.append((a, a_gen))
+            if (da >= 0) != (db >= 0):
+                out.append((a + da / (da - db) * (b - a), True))
+        poly = out
+    return [(np.stack([poly[0][0], poly[i][0], poly[i + 1][0]]),
+             np.array([poly[0][1], poly[i][1], poly[i + 1][1]]))
+            for i in range(1, len(poly) - 1)]
+
+
+@settings(max_examples=150, deadline=None)
+@given(tris=triangles, seed=st.integers(0, 2**32 - 1))
+def test_clip_triangles_equals_the_one_polygon_loop(tris: list, seed: int) -> None:
+    """Every pass, run polygon by polygon, gives the same triangles, sources and flags as
+    the batched clipper, which skips the passes no vertex is outside of."""
+    v = np.array(tris, dtype=np.float64)
+    attrs = np.random.default_rng(seed).uniform(-1, 1, (len(v), 3, 3))
+    prims = np.concatenate([v, attrs], axis=2)
+    out = clip.clip_triangles(prims)
+    expected = [(k, t, g) for k in range(len(prims)) for t, g in _sutherland_hodgman(prims[k])]
+    assert out.source.tolist() == [k for k, _, _ in expected]
+    for got_v, got_g, (_, t, g) in zip(out.vertices, out.generated, expected, strict=True):
+        np.testing.assert_array_equal(got_v, t)
+        assert got_g.tolist() == g.tolist()
+
+
+def test_a_pass_no_vertex_is_outside_works_out_no_distances(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    """A triangle that crosses only the near plane (its outcodes say so) is cut by the near
+    pass; the five passes before it are known from the outcodes to change nothing, so only
+    the near and far passes work out distances (the far one: the near pass made vertices)."""
+    crossing_near = tri((0, 0, -2, 1), (0.5, 0, 0.5, 1), (0, 0.5, 0.5, 1))
+    codes = clip.outcodes(crossing_near)
+    calls: list[int] = []
+    plane_distances = clip.plane_distances
+
+    def counted(c: np.ndarray, plane: np.ndarray, offset: float = 0.0) -> np.ndarray:
+        calls.append(1)
+        return plane_distances(c, plane, offset)
+
+    monkeypatch.setattr(clip, "plane_distances", counted)
+    out = clip.clip_triangles(crossing_near, codes)
+    assert len(calls) == 2
+    assert out.generated.any() and (out.vertices[..., 2] >= -out.vertices[..., 3] - 1e-15).all()
+
+
+def test_outcodes_are_the_signs_of_each_planes_distance() -> None:
+    """Bit i of a vertex's outcode is ``dᵢ < 0`` for plane i alone (``w ≥ ε`` first, then
+    left, right, bottom, top, near, far), on the planes themselves (d = 0 is inside), at
+    signed zeros, infinities and NaN."""
+    rng = np.random.default_rng(7)
+    v = rng.uniform(-2, 2, (400, 4))
+    v[:40, 0] = -v[:40, 3]  # on the left plane
+    v[40:60, 2] = v[40:60, 3]  # on the far plane
+    v[60:70] = -0.0
+    v[70:75, 1] = np.inf
+    v[75:80, 3] = np.nan
+    v[80:85, 3] = clip.W_EPSILON
+    with np.errstate(invalid="ignore"):  # ∞·0 is NaN in both
+        codes = clip.outcodes(v)
+        d = [clip.plane_distances(v, p, clip.plane_offset(n)) for n, p in clip.PLANES]
+    assert codes.dtype == np.uint8 and codes.shape == (400,)
+    for i, (name, _) in enumerate(clip.PLANES):
+        outside = d[i] < 0.0
+        assert ((codes >> i) & 1).astype(bool).tolist() == outside.tolist(), name
+    assert (codes[:40] & 0b10 == 0).all() and (codes[60:70] == 1).all()

@@ -4,11 +4,15 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from renderconf.model.case import Light, Material, Shading
+from renderconf.model.case import Case, Light, Material, Shading, load_case
+from renderconf.model.precision import GL
+from renderconf.reference_impl import raster
+from renderconf.reference_impl.pipeline import render
 from renderconf.reference_impl.shade import (
     apply_hdr,
     attenuation,
@@ -20,6 +24,7 @@ from renderconf.reference_impl.shade import (
     spot_factor,
 )
 
+CASES = Path(__file__).resolve().parent.parent / "cases"
 Z = (0.0, 0.0, 1.0)
 BLACK = (0.0, 0.0, 0.0, 1.0)
 WHITE = (1.0, 1.0, 1.0, 1.0)
@@ -442,3 +447,42 @@ def test_normalize_off_uses_the_normals_length():
     out = shade("phong", np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]]), np.ones((1, 4)),
                 SPECULAR_ONLY, [sun(Z)], sh, np.zeros(3), np.array(Z))
     assert out[0, 0] == pytest.approx(7.0, rel=1e-14)
+
+
+# --- what the fragment stage reads ------------------------------------------------------------
+
+def _with_grid_color(case: Case, rgba: tuple[float, float, float, float],
+                     color_material: str) -> Case:
+    """``case`` with its (one, generated) mesh painted ``rgba`` and ``color_material``."""
+    m = case.mesh[0]
+    painted = m.model_copy(update={"generator": m.generator.model_copy(update={"color": rgba})})
+    shading = case.shading.model_copy(update={"color_material": color_material})
+    return case.model_copy(update={"mesh": [painted], "shading": shading})
+
+
+def test_untracked_vertex_colours_are_neither_read_nor_interpolated(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Lit per fragment with glColorMaterial tracking nothing, the material alone gives the
+    colour and its alpha (the diffuse material's, GL 2.1 §2.14.3): any vertex colour gives
+    the same frame, and only position and normal (3 + 3 columns) are interpolated. When
+    the diffuse colour follows the vertex colour, the colour is interpolated too (4 more)
+    and a red vertex colour leaves only red light."""
+    case = load_case(CASES / "shading" / "spot_cutoff_hard_edge.toml")
+    assert case.shading.frequency == "per-fragment"
+    columns: list[int] = []
+    smooth = raster.interpolate_smooth
+
+    def counted(weights: np.ndarray, inv_w: np.ndarray, values: np.ndarray) -> np.ndarray:
+        columns.append(values.shape[-1])
+        return smooth(weights, inv_w, values)
+
+    monkeypatch.setattr(raster, "interpolate_smooth", counted)
+    white = render(_with_grid_color(case, WHITE, "none"), GL).frame
+    red = render(_with_grid_color(case, (1.0, 0.0, 0.0, 0.5), "none"), GL).frame
+    assert set(columns) == {6}
+    np.testing.assert_array_equal(white.color, red.color)
+    assert white.color[..., :3].max() > 0.1  # the spot lights part of the floor
+    columns.clear()
+    tracked = render(_with_grid_color(case, (1.0, 0.0, 0.0, 0.5), "diffuse"), GL).frame
+    assert set(columns) == {10}
+    assert tracked.color[..., 1:3].max() < white.color[..., 1:3].max()
