@@ -30,7 +30,7 @@ def main() -> None:
     ap.add_argument("pytest_args", nargs="*", help="more pytest arguments (after --)")
     args = ap.parse_args()
     command = [sys.executable, "-m", "pytest", "-n", str(args.workers), "--dist", "loadgroup",
-               "-q", "-p", "no:cacheprovider", f"--durations={args.slowest}",
+               "-q", "-rfE", "-p", "no:cacheprovider", f"--durations={args.slowest}",
                *args.pytest_args]
     before = os.getloadavg()
     start = time.perf_counter()
@@ -47,6 +47,8 @@ def main() -> None:
     print(f"  goal          {GOAL_S:7.1f} s  {'met' if wall <= GOAL_S else 'NOT met'} at this "
           f"load (the goal is for a loaded machine: both cores busy besides the suite)")
     print(f"  result        {summary.strip('= ')} (exit {done.returncode})")
+    for line in (line for line in lines if line.startswith(("FAILED ", "ERROR "))):
+        print(f"  {line}")
     for line in slow:
         print(f"    {line}")
 

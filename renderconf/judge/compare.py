@@ -284,6 +284,16 @@ def depth_metrics(ref: ReferenceFrame, test: Frame) -> tuple[dict[str, Any] | No
 # Perceptual metrics
 # --------------------------------------------------------------------------------------
 
+def load_libraries() -> None:
+    """Import what the perceptual metrics import on first use (scikit-image, colour-
+    science, FLIP): a process that is about to judge frames pays it as part of its start
+    (a pool process's targets' probe), not in its first case."""
+    import flip_evaluator  # noqa: F401
+    from skimage.metrics import structural_similarity  # noqa: F401
+
+    transfer.colour_science()
+
+
 def ssim(a: Array, b: Array) -> tuple[dict[str, Any], Array | None]:
     """SSIM (Wang, Bovik, Sheikh & Simoncelli 2004) of two H×W×3 display images in [0, 1]:
     scikit-image's ``structural_similarity`` with a 7×7 uniform window (``data_range=1``,

@@ -56,6 +56,7 @@ import numpy as np
 
 from renderconf import __version__
 from renderconf.errors import UsageError
+from renderconf.judge import compare
 from renderconf.judge.verdict import Verdict
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
@@ -1150,9 +1151,13 @@ def _process_targets(shard: Shard) -> dict[str, TargetProcess]:
 
 
 def probe_targets(shard: Shard) -> dict[str, TargetState]:
-    """Start the shard's targets here (they are kept) and say how they started."""
+    """Start the shard's targets here (they are kept) and say how they started; and load
+    what judging imports on first use, so that the process's first case (which the pool
+    times as a warm task) is like its others."""
     distribute.can_start_processes()
-    return {name: TargetState.of(proc) for name, proc in _process_targets(shard).items()}
+    states = {name: TargetState.of(proc) for name, proc in _process_targets(shard).items()}
+    compare.load_libraries()
+    return states
 
 
 def run_shard(shard: Shard) -> list[tuple[Result, Arrays]]:
