@@ -364,8 +364,10 @@ def test_two_jobs_judge_like_one(tmp_path: Path) -> None:
     assert [v[:2] for v in one] == [(c, t) for c in ids for t in targets]
     assert two == one
     assert {v[2] for v in one} == {"pass", "fail", "not-supported"}
-    # two jobs: two worker processes per target
-    assert len(list((tmp_path / "jobs2" / "logs").glob("badtargets_Shift-*.log"))) == 2
+    # two jobs: the pool's processes, each target started in one of them, or in both where
+    # the second's taking over pays (distribute._Cost: on four small cases it does not)
+    assert Run.load(tmp_path / "jobs2" / "results.json").meta["pool"]["slots"] == 2
+    assert 1 <= len(list((tmp_path / "jobs2" / "logs").glob("badtargets_Shift-*.log"))) <= 2
 
 
 # --- an interrupted run ------------------------------------------------------------------
