@@ -253,8 +253,9 @@ def _temporary(path: Path) -> tuple[int, str]:
 
 #: The suffix of a saved array file (:func:`save_array_file`).
 ARRAY_SUFFIX = ".npz"
-#: The name of the one NPY inside a file of one array (:func:`save_array`).
-ARRAY_MEMBER = "array.npy"
+#: The name of the one array of a file of one (:func:`save_array`), and its NPY's.
+ONE_ARRAY = "array"
+ARRAY_MEMBER = f"{ONE_ARRAY}.npy"
 #: How a zip file starts (a local file header, PKWARE APPNOTE §4.3.7).
 _ZIP_MAGIC = b"PK\x03\x04"
 
@@ -278,7 +279,7 @@ def save_array_file(path: Path, arrays: Mapping[str, np.ndarray]) -> Path:
 
 def save_array(path: Path, array: np.ndarray) -> Path:
     """Write ``array`` alone (:func:`save_array_file`), as the NPY :data:`ARRAY_MEMBER`."""
-    return save_array_file(path, {ARRAY_MEMBER.removesuffix(".npy"): array})
+    return save_array_file(path, {ONE_ARRAY: array})
 
 
 def load_array_file(path: Path) -> dict[str, np.ndarray]:
@@ -290,7 +291,7 @@ def load_array_file(path: Path) -> dict[str, np.ndarray]:
     run's small arrays, which a report reads thousands of)."""
     data = Path(path).read_bytes()
     if not data.startswith(_ZIP_MAGIC):  # a plain NPY, or numpy says what it is not
-        return {"array": np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)}
+        return {ONE_ARRAY: np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)}
     out = {}
     with zipfile.ZipFile(io.BytesIO(data)) as z:
         for member in z.namelist():
@@ -311,8 +312,8 @@ def array_of(arrays: Mapping[str, np.ndarray], role: str | None, path: Path | st
         return arrays[role]
     if role is None and len(arrays) == 1:
         return next(iter(arrays.values()))
-    if list(arrays) == [ARRAY_MEMBER.removesuffix(".npy")]:
-        return arrays["array"]
+    if list(arrays) == [ONE_ARRAY]:
+        return arrays[ONE_ARRAY]
     wanted = f"the array {role!r} or " if role is not None else ""
     raise ValueError(f"{path}: expected {wanted}one array named {ARRAY_MEMBER!r}, found "
                      f"{sorted(arrays)}")

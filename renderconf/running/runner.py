@@ -72,8 +72,9 @@ from renderconf.running.results import (
     Journal,
     Result,
     Run,
+    array_of,
     in_run_order,
-    load_array,
+    load_array_file,
     make_folder,
     safe_name,
     save_array,
@@ -1366,9 +1367,15 @@ def saved_frame(run_dir: Path, case: Case, result: Result) -> Frame | None:
     if rel is None:
         return None
     depth = result.arrays.get("target_depth")
-    return Frame(color=load_array(run_dir / rel, "target"), encoding=case.output.encoding,
-                 depth=load_array(run_dir / depth, "target_depth") if depth is not None
-                 else None)
+    files: dict[str, dict[str, np.ndarray]] = {}  # each read once: frame and depth share one
+
+    def read(path: str, role: str) -> np.ndarray:
+        if path not in files:
+            files[path] = load_array_file(run_dir / path)
+        return array_of(files[path], role, path)
+
+    return Frame(color=read(rel, "target"), encoding=case.output.encoding,
+                 depth=read(depth, "target_depth") if depth is not None else None)
 
 
 def diagnose_run(the_run: Run, cases: list[Case], caps: dict[str, Capabilities | None],
