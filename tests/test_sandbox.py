@@ -103,7 +103,8 @@ def test_nothing_of_renderconfs_installation_or_the_host_is_visible() -> None:
         assert control[str(in_tmp / "note")]["readable"]
         done, seen = boxed("probe", *paths)
         assert done.returncode == 0, done.stderr
-        assert {p: e for p, e in seen["paths"].items() if e["exists"]} == {}
+        assert "paths" in seen, done.stdout
+        assert seen["paths"] == {}  # the probe reports only the paths that exist
     finally:
         for folder in (secret, in_tmp):
             (folder / "note").unlink()
@@ -143,7 +144,7 @@ def test_a_confined_renderer_sees_its_folder_and_nothing_it_names_elsewhere(
     with pytest.raises(adapters.RenderError) as err:  # it writes no image, only its report
         adapter.render(clear_case())
     report = json.loads(err.value.log.split("stdout (tail):\n", 1)[1].strip().splitlines()[-1])
-    assert report["paths"][str(outside)]["exists"] is False
+    assert str(outside) not in report["paths"]  # the probe reports only what exists
     free = adapters.create("f", {"command": f"sh render.sh probe {outside} {{job}}",
                                  "base_dir": own})
     with pytest.raises(adapters.RenderError) as err:
@@ -176,9 +177,9 @@ def test_it_runs_as_an_unprivileged_user_and_reads_no_root_only_file(
 # --- host sockets -----------------------------------------------------------------------
 
 @pytest.fixture
-def unix_listeners() -> Iterator[tuple[Path, str, list[str]]]:
+def unix_listeners() -> Iterator[tuple[Path, str, list[str], threading.Semaphore]]:
     """A Unix-socket server on a path under /var/tmp and one in the abstract namespace;
-    what each was sent is recorded."""
+    what each was sent is recorded, and the semaphore released once per message heard."""
     folder = Path(tempfile.mkdtemp(prefix="renderconf-sock-", dir="/var/tmp"))
     folder.chmod(0o755)
     path = folder / "listener.sock"
@@ -193,6 +194,7 @@ def unix_listeners() -> Iterator[tuple[Path, str, list[str]]]:
         s.settimeout(0.2)
         servers.append(s)
     heard: list[str] = []
+    arrived = threading.Semaphore(0)
     stop = threading.Event()
 
     def serve() -> None:
@@ -204,10 +206,11 @@ def unix_listeners() -> Iterator[tuple[Path, str, list[str]]]:
                     continue
                 heard.append(conn.recv(64).decode(errors="replace"))
                 conn.close()
+                arrived.release()
 
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
-    yield path, abstract, heard
+    yield path, abstract, heard, arrived
     stop.set()
     thread.join(5)
     for s in servers:
@@ -217,12 +220,15 @@ def unix_listeners() -> Iterator[tuple[Path, str, list[str]]]:
 
 
 @needs_bwrap
-def test_no_host_unix_socket_is_reachable(unix_listeners: tuple[Path, str, list[str]]
-                                          ) -> None:
-    path, abstract, heard = unix_listeners
+def test_no_host_unix_socket_is_reachable(
+        unix_listeners: tuple[Path, str, list[str], threading.Semaphore]) -> None:
+    path, abstract, heard, arrived = unix_listeners
     assert unboxed("unix", str(path))["connected"]  # the control reaches both
     assert unboxed("abstract", abstract)["connected"]
+    # the server has read both messages (a connect returns before the accept)
+    assert arrived.acquire(timeout=120) and arrived.acquire(timeout=120)
     control_count = len(heard)
+    assert control_count == 2, heard
     _, by_path = boxed("unix", str(path))
     _, by_name = boxed("abstract", abstract)
     assert by_path["connected"] is False and by_name["connected"] is False

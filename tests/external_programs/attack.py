@@ -19,10 +19,14 @@ import time
 
 
 def probe(paths: list[str]) -> dict:
-    """For each path: does it exist, can it be read (a file's first byte, a folder's list)."""
+    """For each path that exists: can it be read (a file's first byte, a folder's list).
+    A path that does not exist is left out, so that the report stays short however many
+    paths are asked about (the box keeps only the tail of what a program prints)."""
     seen = {}
     for p in paths:
-        entry = {"exists": os.path.lexists(p), "readable": False}
+        if not os.path.lexists(p):
+            continue
+        entry = {"exists": True, "readable": False}
         try:
             if os.path.isdir(p):
                 os.listdir(p)
