@@ -302,17 +302,28 @@ class _Primitives:
     depth_ok: Array | None = None
     back_facing: Array | None = None
     inv_w: Array = field(init=False)  # P×k: 1/w_clip of each vertex
+    by_vertex: Array = field(init=False)  # k×P×A: the vertex values, vertex-major
 
     def __post_init__(self) -> None:
         self.inv_w = 1.0 / self.verts[:, :, 3]
+        self.by_vertex = np.ascontiguousarray(self.verts.transpose(1, 0, 2))
+
+    @cached_property
+    def depth_planes(self) -> tuple[Array, ...]:
+        """Per triangle, its depth plane (:class:`_Depth`) as five contiguous arrays (P
+        each): the first vertex's window x, y and depth, and the plane's gradient along x
+        and y."""
+        assert self.depth_grad is not None
+        columns = (self.win[:, 0, 0], self.win[:, 0, 1], self.win[:, 0, 2],
+                   self.depth_grad[:, 0], self.depth_grad[:, 1])
+        return tuple(np.ascontiguousarray(c) for c in columns)
 
     def varyings(self, prim: Array, skip: int = 0) -> Array:
         """F×k×A: what the fragment stage interpolates (:data:`VARYINGS`, the columns from
         4 on, but the first ``skip`` of them) at the vertices of the primitives ``prim``
         (F), laid out vertex-major so that each ``[:, k]`` is contiguous; gathered for
-        these primitives alone."""
-        return np.ascontiguousarray(self.verts[prim, :, 4 + skip:].transpose(1, 0, 2)
-                                    ).transpose(1, 0, 2)
+        these primitives alone, from the vertex-major copy made once per draw."""
+        return np.take(self.by_vertex[:, :, 4 + skip:], prim, axis=1).transpose(1, 0, 2)
 
 
 @dataclass
@@ -771,11 +782,9 @@ class _Depth:
         self.ok: Array | None = None
         self.fz: Array | None = None  # F×k×1 vertex depths, where some fragment needs them
         if prims.depth_grad is not None and prims.depth_ok is not None:
-            ref = prims.win[prim, 0]
-            g = prims.depth_grad[prim]
-            self.gx, self.gy, self.ok = g[:, 0], g[:, 1], prims.depth_ok[prim]
-            self.centre = (ref[:, 2] + self.gx * (chunk.x + 0.5 - ref[:, 0])
-                           + self.gy * (chunk.y + 0.5 - ref[:, 1]))
+            x0, y0, z0, gx, gy = (a[prim] for a in prims.depth_planes)
+            self.gx, self.gy, self.ok = gx, gy, prims.depth_ok[prim]
+            self.centre = z0 + gx * (chunk.x + 0.5 - x0) + gy * (chunk.y + 0.5 - y0)
         if self.ok is None or not self.ok.all():
             self.fz = prims.win[prim, :, 2][..., None]
 

@@ -28,7 +28,10 @@ Conventions (OpenGL's):
 
 The loop over candidate pixels is vectorised: the candidates of many primitives are
 examined at once, in chunks whose bounding boxes hold a bounded number of pixels
-(:func:`candidate_pixels`), so memory stays bounded whatever the input.
+(:func:`candidate_pixels`), so memory stays bounded whatever the input. Triangles cut each
+row of their box down to the span their edges allow before any pixel is formed
+(:func:`row_spans`): along a row an edge function is affine in the column, so the inside
+test is a bound on the column — the same exact integer test, solved once per row.
 """
 
 from __future__ import annotations
@@ -263,25 +266,79 @@ def triangle_boxes(fixed: Array, margin: Array) -> tuple[Array, Array]:
     return lo - m, hi + m
 
 
+#: One edge function along a row of pixel centres: ``E(i) = a − b·i`` (one per row).
+RowForm = tuple[Array, Array]
+
+
+def row_forms(forms: list[EdgeForm], prim: Array, j: Array) -> list[RowForm]:
+    """The edge functions of :func:`centre_edge_forms` along the rows ``j`` of the
+    triangles ``prim`` (R each): in a row the edge function is affine in the column,
+    ``E(i) = D_x·j + C − D_y·i``, so ``a = D_x·j + C`` and ``b = D_y``."""
+    return [(dx[prim] * j + c[prim], dy[prim]) for dx, dy, c in forms]
+
+
+def row_spans(rows: list[RowForm], orient: Array, bias: Array, i0: Array, i1: Array
+              ) -> tuple[Array, Array]:
+    """The columns of each row whose centres the row's triangle covers, as one span
+    ``[lo, hi]`` (empty when ``lo > hi``) within ``[i0, i1]`` (R each, as ``orient`` and
+    the R×3 ``bias`` of the rows' triangles).
+
+    With ``E(i) = a − b·i`` (:func:`row_forms`) the inside test ``orient·E − bias ≥ 0`` is
+    ``s·i ≤ q``, ``s = orient·b`` and ``q = orient·a − bias``: an upper bound ``i ≤ ⌊q/s⌋``
+    where ``s > 0``, a lower bound ``i ≥ ⌈q/s⌉`` where ``s < 0``, and all of the row or none
+    where ``s = 0`` (an edge along the row). The three bounds meet in one span, as a
+    triangle is convex; the divisions are integer floor divisions, so the span holds
+    exactly the centres :func:`inside_triangle` accepts."""
+    lo, hi = i0, i1
+    for e, (a, b) in enumerate(rows):
+        s = orient * b
+        q = orient * a - bias[:, e]
+        safe = np.where(s == 0, 1, s)
+        hi = np.where(s > 0, np.minimum(hi, q // safe), hi)  # ⌊q/s⌋
+        lo = np.where(s < 0, np.maximum(lo, -((-q) // safe)), lo)  # ⌈q/s⌉
+        hi = np.where((s == 0) & (q < 0), lo - 1, hi)
+    return lo, hi
+
+
+def triangle_rows(lo: Array, hi: Array, bits: int, width: int, height: int, ids: Array
+                  ) -> tuple[Array, Array, Array, Array]:
+    """``(prim, j, i0, i1)`` of every row of the triangles' boxes ``[lo, hi]`` (P×2 fixed
+    units; the triangles ``ids``) that crosses the framebuffer, with the box's column range
+    ``[i0, i1]`` (R each), in primitive order and bottom to top (:func:`pixel_boxes`)."""
+    i0, i1, j0, j1 = pixel_boxes(lo, hi, bits, width, height)
+    sel = ids[(i1[ids] >= i0[ids]) & (j1[ids] >= j0[ids])]
+    h = j1[sel] - j0[sel] + 1
+    prim = np.repeat(sel, h)
+    j = np.arange(len(prim)) - np.repeat(np.cumsum(h) - h, h) + j0[prim]
+    return prim, j, i0[prim], i1[prim]
+
+
 def triangle_fragment_chunks(setup: TriangleSetup, width: int, height: int, bits: int,
                              tie_rule: str) -> Iterator[TriangleFragments]:
-    """Cover pixel centres with triangles by edge functions (module docstring): for every
-    candidate centre of a triangle's bounding box, the three edge functions, the inside
-    test with the tie rule, and ``λᵢ = Eᵢ / A₂``. Zero-area triangles produce nothing.
+    """Cover pixel centres with triangles by edge functions (module docstring): each row
+    of a triangle's bounding box is cut down to the span of centres inside
+    (:func:`row_spans`), and at each centre of a span ``λᵢ = Eᵢ / A₂``. Zero-area
+    triangles produce nothing.
 
-    Fragments come in memory-bounded chunks, in primitive order.
+    Fragments come in memory-bounded chunks of whole rows, in primitive order and, inside
+    a triangle, row by row from the bottom and left to right in a row.
     """
     fixed, orient = setup.fixed, setup.orient
     bias = tie_bias(fixed, orient, tie_rule)
     lo, hi = triangle_boxes(fixed, np.ones(len(fixed)))
     forms = centre_edge_forms(fixed, bits)
-    for prim, px, py in candidate_pixels(lo, hi, bits, width, height,
-                                         np.flatnonzero(setup.area2 != 0)):
-        values = edge_values_of(forms, prim, px, py)  # at the pixels' centres
-        k = np.flatnonzero(inside_triangle(values, orient[prim], bias[prim]))
-        area = setup.area2[prim[k]].astype(np.float64)
-        bary = np.stack([values[e][k] / area for e in range(3)], axis=1)
-        yield TriangleFragments(prim[k], px[k], py[k], bary)
+    prim, j, i0, i1 = triangle_rows(lo, hi, bits, width, height,
+                                    np.flatnonzero(setup.area2 != 0))
+    for a, b in chunks(i1 - i0 + 1, CHUNK_PIXELS):
+        p = prim[a:b]
+        rows = row_forms(forms, p, j[a:b])
+        first, last = row_spans(rows, orient[p], bias[p], i0[a:b], i1[a:b])
+        n = np.maximum(last - first + 1, 0)
+        px = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + np.repeat(first, n)
+        area = np.repeat(setup.area2[p].astype(np.float64), n)
+        values = [np.repeat(ra, n) - np.repeat(rb, n) * px for ra, rb in rows]
+        bary = np.stack([v / area for v in values], axis=1)
+        yield TriangleFragments(np.repeat(p, n), px, np.repeat(j[a:b], n), bary)
 
 
 # --------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from casebuild import (
     win_mesh,
     yup,
 )
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from oracle import expected_of, image_of
 
@@ -83,6 +83,42 @@ def test_centre_edge_forms_take_pixel_indices(tris: list[tuple[int, ...]],
             (ax, ay), (bx, by) = fixed[t, a].tolist(), fixed[t, b].tolist()
             cx, cy = (2 * x + 1) << bits, (2 * y + 1) << bits
             assert got[e][n] == (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(*[st.integers(-40, 300)] * 6), min_size=1, max_size=6),
+       st.sampled_from(sorted(TIE_RULES)), st.integers(0, 3))
+# edges along a row and a column of centres (odd coordinates at 0 bits), both windings:
+# the tie rule alone decides those centres
+@example([(1, 1, 21, 1, 1, 15)], "left-bottom", 0)
+@example([(1, 15, 21, 15, 1, 1)], "right-top", 0)
+@example([(1, 1, 1, 15, 21, 1)], "left-top", 0)
+def test_row_spans_hold_exactly_the_centres_inside(tris: list[tuple[int, ...]], rule: str,
+                                                   bits: int) -> None:
+    # vertices on a coarse fixed grid, so that many pixel centres lie exactly on edges and
+    # many edges run along rows or columns: every fragment the spans give, in order, is
+    # the one the per-pixel test over the triangle's whole box gives (inside_triangle on
+    # the edge functions from their definition, the tie rule's bias), with λ = E / A₂
+    fixed = (np.array(tris, dtype=np.int64) << bits).reshape(-1, 3, 2)
+    area2 = raster.edge_function(*(fixed[:, k, c] for k in (0, 1) for c in (0, 1)),
+                                 fixed[:, 2, 0], fixed[:, 2, 1])
+    setup = raster.setup_triangles(fixed, area2, bits)
+    size = 24
+    got = [(int(t), int(x), int(y), *map(float, bary)) for f in
+           raster.triangle_fragment_chunks(setup, size, size, bits, rule)
+           for t, x, y, bary in zip(f.prim, f.x, f.y, f.bary, strict=True)]
+    bias = raster.tie_bias(fixed, setup.orient, rule)
+    want = []
+    for t in np.flatnonzero(area2 != 0).tolist():
+        for y in range(size):
+            for x in range(size):
+                cx, cy = (2 * x + 1) << bits, (2 * y + 1) << bits
+                values = [int(raster.edge_function(*fixed[t, a], *fixed[t, b], cx, cy))
+                          for a, b in raster.EDGES]
+                if all(int(setup.orient[t]) * v - int(bias[t, e]) >= 0
+                       for e, v in enumerate(values)):
+                    want.append((t, x, y, *(v / int(area2[t]) for v in values)))
+    assert got == want
 
 
 def test_expand_lists_each_box_row_major() -> None:
