@@ -579,11 +579,11 @@ class _Winners:
         assert prim is not None and weights is not None
         return prim, weights
 
-    def keep(self, chunk: _Chunk, pixel: Array, passed: Array) -> None:
+    def keep(self, chunk: _Chunk, pixel: Array, passed: Array, scratch: Array) -> None:
         """Take a chunk's fragments that passed (V×F, ``pixel`` F): each pixel's last one
         replaces what it kept before (chunks come in primitive order). Variants whose
-        fragments passed alike find the same last ones."""
-        n = len(self.of(0)[0])
+        fragments passed alike find the same last ones (:func:`last_fragments`, with the
+        frame's ``scratch``)."""
         for v in range(1, len(passed)):
             if self.prim[v] is None and not np.array_equal(passed[v], passed[0]):
                 self.prim[v], self.weights[v] = (a.copy() for a in self.of(0))
@@ -594,7 +594,7 @@ class _Winners:
             if seen is None or not np.array_equal(passed[v], seen):
                 seen = passed[v]
                 ok = np.flatnonzero(seen)
-                last = ok[last_fragments(pixel[ok], n)]
+                last = ok[last_fragments(pixel[ok], scratch)]
                 p, prim, weights = pixel[last], chunk.prim[last], chunk.weights[last]
             own_prim, own_weights = self.of(v)
             own_prim[p] = prim
@@ -728,7 +728,7 @@ def _deferred(scene: Scene, draw: Draw, prims: _Primitives, fb: Framebuffer,
         z = _chunk_depths(draw, prims, chunk, offsets)
         pixel = chunk.y * scene.width + chunk.x
         passed = write_fragments(fb, pixel, None, z, ds, depth_slack)
-        winners.keep(chunk, pixel, passed)
+        winners.keep(chunk, pixel, passed, fb.scratch)
         yield pixel, passed
     _store_winners(scene, draw, prims, fb, winners, variants, hdr_max)
 

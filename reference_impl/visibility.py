@@ -26,7 +26,7 @@ through the tests side by side, since a moved sample can change a depth test's o
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -164,12 +164,18 @@ def layer_ranks(pixel: Array) -> tuple[Array, Array]:
     return order, rank
 
 
-def last_fragments(pixel: Array, n_pixels: int) -> Array:
+def last_fragments(pixel: Array, scratch: Array) -> Array:
     """The index of each pixel's last fragment (the largest index ``i`` with
-    ``pixel[i] = p``), by pixel, for the pixels that have one (``pixel`` < ``n_pixels``)."""
-    last = np.full(n_pixels, -1, dtype=np.int64)
-    np.maximum.at(last, pixel, np.arange(len(pixel)))
-    return last[last >= 0]
+    ``pixel[i] = p``), in fragment order: the fragments ``i`` that are their pixel's
+    largest index. ``scratch`` holds −1 for every pixel (at least ``max(pixel) + 1``
+    entries, :meth:`Framebuffer.scratch`); only the entries of ``pixel`` are touched, and
+    they are left −1 again, so that one buffer serves a whole frame, chunk after chunk,
+    in time that grows with the fragments, not with the frame."""
+    index = np.arange(len(pixel))
+    np.maximum.at(scratch, pixel, index)
+    last = np.flatnonzero(scratch[pixel] == index)
+    scratch[pixel] = -1
+    return last
 
 
 def layers(pixel: Array) -> list[Array]:
@@ -191,6 +197,10 @@ class Framebuffer:
     depth: Array  # V×N float64, values the depth format can hold (:func:`store_depth`)
     stencil: Array  # V×N int64
     output: Output
+    scratch: Array = field(init=False)  # N int64, −1: :func:`last_fragments`' buffer
+
+    def __post_init__(self) -> None:
+        self.scratch = np.full(self.color.shape[1], -1, dtype=np.int64)
 
     @classmethod
     def cleared(cls, output: Output, variants: int) -> Framebuffer:
@@ -255,7 +265,7 @@ def write_fragments(fb: Framebuffer, pixel: Array, rgba: Array | None, z: Array,
         passed_all[:] = True
         if rgba is None:
             return passed_all
-        last = last_fragments(pixel, fb.color.shape[1])
+        last = last_fragments(pixel, fb.scratch)
         p = pixel[last]
         stored = fb.store(fb.encode(rgba[:, last]))
         mask = np.asarray(state.color_mask)

@@ -112,13 +112,14 @@ def test_vertex_extremes_are_the_minimum_and_maximum_over_the_vertices() -> None
 
 def test_last_fragments_are_each_pixels_last_index() -> None:
     rng = np.random.default_rng(3)
-    pixel = rng.integers(0, 50, size=400)
-    last: dict[int, int] = {}
-    for i, p in enumerate(pixel.tolist()):
-        last[p] = i
-    want = [last[p] for p in sorted(last)]
-    assert visibility.last_fragments(pixel, 64).tolist() == want
-    assert visibility.last_fragments(np.zeros(0, dtype=np.int64), 4).tolist() == []
+    scratch = np.full(64, -1, dtype=np.int64)
+    for pixel in (rng.integers(0, 50, size=400), rng.integers(0, 64, size=30)):
+        last: dict[int, int] = {}
+        for i, p in enumerate(pixel.tolist()):
+            last[p] = i
+        assert visibility.last_fragments(pixel, scratch).tolist() == sorted(last.values())
+        assert (scratch == -1).all()  # left as it was found, for the next chunk
+    assert visibility.last_fragments(np.zeros(0, dtype=np.int64), scratch).tolist() == []
 
 
 def test_layers_hold_each_pixels_kth_fragment_in_primitive_order() -> None:

@@ -74,15 +74,16 @@ def supersampled_case(case: Case, s: int) -> Case:
 def expectation(case: Case, s: int = SUPERSAMPLING) -> Expectation:
     """The pixel integrals of ``case`` by the midpoint rule on the reference's ``s``×
     frame, with their allowance (module docstring)."""
-    from renderconf.expectation.expected import expected_frame
+    from renderconf.expectation.coverage import coverage_classes
     from renderconf.model.precision import GL
+    from renderconf.reference_impl.pipeline import render
 
-    fine = expected_frame(supersampled_case(case, s), GL, "strict", tolerances=False)
+    # the centre samples and their coverage classes alone: no tolerance interval enters
+    fine = render(supersampled_case(case, s), GL)
     h, w = case.output.height, case.output.width
-    sub = np.asarray(fine.color, dtype=np.float64)[..., :3].reshape(h, s, w, s, 3)
+    sub = np.asarray(fine.frame.color, dtype=np.float64)[..., :3].reshape(h, s, w, s, 3)
     mean = sub.mean(axis=(1, 3))
-    assert fine.coverage is not None
-    classes = np.asarray(fine.coverage).reshape(h, s, w, s)
+    classes = coverage_classes(fine, GL, GL).reshape(h, s, w, s)
     edge = ~(classes == classes[:, :1, :, :1]).all(axis=(1, 3))
     jump = sub.max(axis=(1, 3)) - sub.min(axis=(1, 3))
     allowance = (np.where(edge[..., None], jump / s, 0.0)
