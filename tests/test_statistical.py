@@ -73,6 +73,25 @@ def flat_expectation(value: float = 0.3, allowance: float = 1e-5, h: int = 32,
                                   np.zeros((h, w), bool), 8)
 
 
+@pytest.mark.parametrize("tests", [1, 12, 3 * 64 * 64, 3 * 256 * 256])
+def test_the_critical_value_is_the_students_t_quantile(tests: int) -> None:
+    """P(|T| > t) = α / tests, against closed forms of Student's t: with one degree of
+    freedom (Cauchy) F(t) = ½ + atan(t)/π, so for the upper tail q, t = tan(π(½ − q)) =
+    1 / tan(πq); with two, F(t) = ½ + t / (2√(2 + t²)), so t = (1 − 2q) / √(2q(1 − q)) (both
+    written so that no 1 − q rounds away the tail); and against SciPy's own distribution
+    for more degrees of freedom."""
+    from scipy import stats
+
+    q = statistical.ALPHA / tests / 2.0
+    assert statistical.critical_value(1, tests) == pytest.approx(1.0 / np.tan(np.pi * q),
+                                                                 rel=1e-9)
+    assert statistical.critical_value(2, tests) == pytest.approx(
+        (1.0 - 2.0 * q) / np.sqrt(2.0 * q * (1.0 - q)), rel=1e-9)
+    for dof in (3, 15, 63):
+        assert statistical.critical_value(dof, tests) == pytest.approx(
+            float(stats.t.isf(q, dof)), rel=1e-12)
+
+
 def test_a_correct_noisy_renderer_fails_at_most_alpha_of_the_time() -> None:
     """Renders drawn from N(μ, σ²) with μ the expectation: Bonferroni bounds the chance of
     any rejection by α = 0.001, so 400 images (3072 pixel-channels each) give about 0.4

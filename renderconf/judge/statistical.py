@@ -41,10 +41,13 @@ ALPHA = 1e-3
 
 def critical_value(dof: int, tests: int, alpha: float = ALPHA) -> float:
     """Two-sided Student-t quantile with ``dof`` degrees of freedom at level
-    ``alpha / tests`` (Bonferroni): ``t`` with ``P(|T| > t) = alpha / tests``."""
-    from scipy import stats
+    ``alpha / tests`` (Bonferroni): ``t`` with ``P(|T| > t) = alpha / tests``. By the
+    symmetry of T the upper quantile at ``q`` is minus the lower one, ``−F⁻¹(q)``, with
+    ``F⁻¹`` SciPy's ``special.stdtrit`` (what ``scipy.stats.t.isf`` computes, without
+    importing ``scipy.stats``: a third of a second in every process that judges)."""
+    from scipy import special
 
-    return float(stats.t.isf(alpha / (2.0 * tests), dof))
+    return float(-special.stdtrit(dof, alpha / (2.0 * tests)))
 
 
 def test(samples: Array, expected: Expectation, alpha: float = ALPHA
