@@ -7,6 +7,7 @@ an interrupted run keeps what it did; ``--jobs 2`` judges like ``--jobs 1``.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import signal
@@ -17,6 +18,7 @@ import zipfile
 from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import badtargets
 import numpy as np
@@ -526,3 +528,62 @@ def test_an_interrupt_while_the_targets_start_leaves_an_empty_run(tmp_path: Path
     saved = _valid(out / "results.json")
     assert saved.results == [] and not saved.meta.get("stale")
     assert saved.meta.get("interrupted") is True
+
+
+# --- starting workers ----------------------------------------------------------------------
+
+def test_a_script_without_a_main_guard_runs_once_however_many_workers_it_starts(
+        tmp_path: Path) -> None:
+    # a spawned child re-runs its parent's main script unless told otherwise: here every
+    # run of the script's body adds a line, and the script starts a target's worker and a
+    # run's pool of two processes; the body must have run once, in the script's process
+    marks = tmp_path / "marks.txt"
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import os\n"
+        "from pathlib import Path\n"
+        "from renderconf.model.library import find_entries\n"
+        "from renderconf.running import runner\n"
+        f"with open({str(marks)!r}, 'a') as f:\n"
+        "    f.write(str(os.getpid()) + '\\n')\n"
+        "cases = [e.case for e in find_entries(['raster.fill_rule.shared_diagonal'])]\n"
+        "proc = runner.TargetProcess('reference')\n"
+        "print(proc.render(cases[0]).status)\n"
+        "proc.close()\n"
+        f"done = runner.run(cases, runner.RunOptions(targets=['reference'], jobs=2, "
+        f"out=Path({str(tmp_path / 'out')!r}), argv=['test']))\n"
+        "print(done.results[0].verdict)\n")
+    got = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=600, cwd=tmp_path)
+    assert got.returncode == 0, got.stderr
+    assert got.stdout.split() == ["ok", "pass"], got.stderr
+    assert len(marks.read_text().split()) == 1, marks.read_text()
+
+
+def test_a_worker_that_cannot_be_started_makes_its_target_unavailable_with_the_reason(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    ctx = runner.spawn_context()
+
+    class Refusing:
+        """The spawn context, but the OS refuses every process started (EAGAIN: no more
+        processes for this user)."""
+
+        def Pipe(self) -> object:
+            return ctx.Pipe()
+
+        def Process(self, *args: Any, **kwargs: Any) -> Any:
+            proc = ctx.Process(*args, **kwargs)
+
+            def refuse() -> None:
+                raise BlockingIOError(errno.EAGAIN, "Resource temporarily unavailable")
+            proc.start = refuse
+            return proc
+
+    monkeypatch.setattr(runner, "spawn_context", Refusing)
+    proc = runner.TargetProcess("reference")
+    try:
+        assert proc.ensure() is False
+        assert "could not be started" in proc.why
+        assert "Resource temporarily unavailable" in proc.why
+    finally:
+        proc.close()

@@ -18,14 +18,17 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
-from multiprocessing import get_context
 from typing import Any, TypeVar
 
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
 from renderconf.model.precision import Precision
 from renderconf.model.profiles import REFERENCE_PROFILES
-from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
+from renderconf.running.processes import (
+    leave_sigint_to_parent,
+    sigint_blocked,
+    spawn_context,
+)
 
 #: What a pool renders: the catalogue ids of one mistake (a pair: two ids, made with
 #: :func:`~renderconf.diagnosis.mistaken.combined`), or ``()`` for the unchanged reference
@@ -103,7 +106,7 @@ class MistakePool:
                     raise RuntimeError("the diagnosis pool is closed")
                 if self._executor is None:
                     self._executor = ProcessPoolExecutor(
-                        max_workers=self.jobs, mp_context=get_context("spawn"),
+                        max_workers=self.jobs, mp_context=spawn_context(),
                         initializer=_initialise)
                 with sigint_blocked():
                     future = self._executor.submit(fn, *args)

@@ -36,7 +36,11 @@ from renderconf.running.dask_pool import (  # re-exported: the API of pools
     DAEMON_SETTING,
     NoWorker,
 )
-from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
+from renderconf.running.processes import (
+    leave_sigint_to_parent,
+    sigint_blocked,
+    spawn_context,
+)
 
 T = TypeVar("T")
 
@@ -270,7 +274,7 @@ class ProcessPool:
 
     @staticmethod
     def _new() -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
+        return cf.ProcessPoolExecutor(1, mp_context=spawn_context(),
                                       initializer=leave_sigint_to_parent)
 
     def submit(self, fn: Callable[..., T], /, *args: Any,

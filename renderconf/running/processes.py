@@ -1,12 +1,37 @@
-"""Worker processes and Ctrl-C: the parent stops its workers itself, so a worker must never
-die of a SIGINT sent to the whole process group — not even while its interpreter is still
-starting. Used by the runner's target workers and diagnosis's mistake workers."""
+"""Worker processes: how they are spawned, and Ctrl-C. The parent stops its workers
+itself, so a worker must never die of a SIGINT sent to the whole process group — not even
+while its interpreter is still starting. Used by the runner's target workers, the run's
+pool processes and diagnosis's mistake workers."""
 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing as mp
 import signal
+import sys
 from collections.abc import Iterator
+from importlib.machinery import ModuleSpec
+from multiprocessing.context import SpawnContext
+
+
+def spawn_context() -> SpawnContext:
+    """multiprocessing's ``spawn`` context, its children told not to run this process's
+    main script.
+
+    A spawned child first re-runs the parent's ``__main__`` by its path (as
+    ``__mp_main__``), for what the parent's main module defines; renderconf's workers
+    receive only what the package itself defines, so that run is pure cost: for the
+    ``renderconf`` command it imports the whole command line (the runner, the judge, the
+    reports), about 0.1 s of CPU in every target worker and pool process a run starts, and
+    a script that calls renderconf without an ``if __name__ == "__main__"`` guard would run
+    again in each child. A main module that has a ``__spec__`` (``python -m``) is found by
+    name instead, and one named ``__main__`` is never re-run (CPython's
+    ``multiprocessing.spawn._fixup_main_from_name``): so a main script without one is given
+    a spec of that name, as ``python -m`` gives its module. Nothing else reads it."""
+    main = sys.modules.get("__main__")
+    if main is not None and getattr(main, "__spec__", None) is None:
+        main.__spec__ = ModuleSpec("__main__", None)
+    return mp.get_context("spawn")
 
 
 @contextlib.contextmanager

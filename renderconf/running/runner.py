@@ -34,7 +34,6 @@ import datetime as _dt
 import fcntl
 import hashlib
 import json
-import multiprocessing as mp
 import os
 import platform
 import shutil
@@ -61,8 +60,8 @@ from renderconf.judge.verdict import Verdict
 from renderconf.model.capabilities import Capabilities
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
-from renderconf.running import distribute
-from renderconf.running.processes import leave_sigint_to_parent, sigint_blocked
+from renderconf.running import distribute, worker
+from renderconf.running.processes import sigint_blocked, spawn_context
 from renderconf.running.references import ReferenceCache, judged, shared_cache
 from renderconf.running.results import (
     ARRAY_SUFFIX,
@@ -94,83 +93,11 @@ RUN_OUTPUTS = ("results.json", JOURNAL, "junit.xml", "index.html", "arrays", "ca
 MARKER = ".renderconf-run"
 
 
-# --------------------------------------------------------------------------------------
-# The worker process
-# --------------------------------------------------------------------------------------
-
-def _worker_main(target: str, options: dict[str, Any], conn: Connection, log_path: str,
-                 scratch: str) -> None:
-    """Serve render requests for one target until told to stop. Everything the process
-    prints, native libraries included, goes to ``log_path``; its temporary files go to
-    ``scratch``, which the parent removes even when it has to kill the worker.
-
-    A Ctrl-C is the parent's to handle (it stops its workers itself): the process was
-    started with SIGINT blocked (:func:`~renderconf.running.processes.sigint_blocked`), and
-    ignoring it here drops one that came while the interpreter was still starting.
-
-    The worker leads a session of its own (``setsid``), so its process group is the
-    worker and everything it starts (a Blender, a browser): the parent kills that group
-    (:func:`_kill_tree`), and a terminal's Ctrl-C reaches the parent alone. Being out of
-    the parent's group, it would outlive a parent killed outright (``kill -9`` of the
-    run's group, a CI job's timeout) in the middle of a render: so it ends its group
-    itself when the parent ends (:func:`_end_with_parent`)."""
-    os.setsid()
-    _end_with_parent()
-    leave_sigint_to_parent()
-    os.environ["TMPDIR"] = scratch
-    tempfile.tempdir = None
-    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-    os.dup2(fd, 1)
-    os.dup2(fd, 2)
-    from renderconf import adapters
-    try:
-        adapter = adapters.create(target, options)
-        ok, why = adapter.available()
-        conn.send(("hello", ok, why, adapter.capabilities, _safe_info(adapter) if ok else {}))
-        if not ok:
-            return
-    except Exception as exc:  # reported to the parent as the target's state
-        conn.send(("hello", False, f"{type(exc).__name__}: {exc}", None, {}))
-        return
-    while True:
-        try:
-            msg = conn.recv()
-        except EOFError:
-            break
-        if msg[0] == "stop":
-            break
-        case: Case = msg[1]
-        t0 = time.perf_counter()
-        try:
-            frame = adapter.render(case)
-            conn.send(("ok", frame, time.perf_counter() - t0))
-        except adapters.NotSupported as exc:
-            conn.send(("not-supported", str(exc), time.perf_counter() - t0))
-        except adapters.RenderError as exc:  # the renderer's failure, with its own log
-            conn.send(("error", str(exc), exc.log))
-        except Exception as exc:  # one case's failure is that case's error
-            conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
-    adapter.close()
-
-
-def _end_with_parent() -> None:
-    """In a worker: a daemon thread waits on the parent process's sentinel (a pipe that
-    becomes readable when the parent ends, however it ends) and then SIGKILLs the worker's
-    own process group — the worker and what it started."""
-    parent = mp.parent_process()
-    if parent is None:
-        return
-
-    def watch() -> None:
-        parent.join()
-        os.killpg(os.getpgid(0), signal.SIGKILL)
-    threading.Thread(target=watch, name="renderconf-parent-watch", daemon=True).start()
-
-
 def _kill_tree(proc: Any) -> None:
     """SIGKILL to the worker's process group — the worker and what it started — then to
-    the worker itself, in case it had not yet made its group (:func:`_worker_main`); a
-    group or process already gone is no error."""
+    the worker itself, in case it had not yet made its group
+    (:func:`renderconf.running.worker.serve`); a group or process already gone is no
+    error."""
     with contextlib.suppress(OSError, ValueError, AttributeError):
         if proc.pid is not None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -186,13 +113,6 @@ def _new_log(path: Path) -> None:
         os.fchmod(fd, FILE_MODE)
     finally:
         os.close(fd)
-
-
-def _safe_info(adapter: Any) -> dict[str, str]:
-    try:
-        return {str(k): str(v) for k, v in adapter.info().items()}
-    except Exception as exc:
-        return {"info_error": f"{type(exc).__name__}: {exc}"}
 
 
 @dataclass
@@ -249,7 +169,7 @@ class TargetProcess:
 
     def _spawn(self) -> Connection:
         """Make the log file and the scratch folder and start the worker process."""
-        ctx = mp.get_context("spawn")
+        ctx = spawn_context()
         parent, child = ctx.Pipe()
         self._conn = parent
         try:
@@ -258,7 +178,7 @@ class TargetProcess:
                                         f"{self._starts}.log")
             _new_log(self._log)
             self._scratch = tempfile.mkdtemp(prefix="renderconf-scratch-")
-            self._proc = ctx.Process(target=_worker_main,
+            self._proc = ctx.Process(target=worker.serve,
                                      args=(self.target, self.options, child, str(self._log),
                                            self._scratch), daemon=True)
             with sigint_blocked():
@@ -323,8 +243,8 @@ class TargetProcess:
             conn, self._conn = self._conn, None
             scratch, self._scratch = self._scratch, None
         killed = proc is not None and proc.is_alive()
-        if proc is not None:  # a worker that ended may leave children in its group
-            _kill_tree(proc)
+        if proc is not None and proc.pid is not None:  # it was started; an ended worker
+            _kill_tree(proc)                           # may leave children in its group
             proc.join(60)
         if conn is not None:
             with contextlib.suppress(OSError):
