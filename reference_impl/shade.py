@@ -66,12 +66,20 @@ def dot(a: Array, b: Array) -> Array:
     return np.einsum("ij,ij->i", a, b)
 
 
+def length(v: Array) -> Array:
+    """``|v| = √(x² + y² + z²)`` row-wise for ``(N, 3)`` (or a single ``(3,)``), the squares
+    added in that order: the value ``np.linalg.norm(v, axis=-1)`` computes, without its
+    reduction over a short axis (a third of the time)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.sqrt(x * x + y * y + z * z)
+
+
 def normalize(v: Array) -> Array:
     """``v / |v|`` row-wise for ``(N, 3)`` (or a single ``(3,)``). A zero vector stays zero
     (it has no direction; every cosine with it is then 0)."""
     v = np.asarray(v, dtype=np.float64)
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.divide(v, length, out=np.zeros_like(v), where=length > 0)
+    n = length(v)[..., None]
+    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
 def reflect(l: Array, n: Array) -> Array:
@@ -113,7 +121,7 @@ def light_vectors(light: Light, positions: Array) -> tuple[Array, Array]:
         return np.broadcast_to(l, positions.shape), np.full(len(positions), np.inf)
     assert light.position is not None
     to_light = np.asarray(light.position, dtype=np.float64) - positions
-    return normalize(to_light), np.linalg.norm(to_light, axis=-1)
+    return normalize(to_light), length(to_light)
 
 
 def attenuation(light: Light, d: Array) -> Array:
