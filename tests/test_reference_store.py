@@ -313,8 +313,12 @@ def _peek_options(tmp_path: Path, cache: Path, store: Path | None) -> dict[str, 
     command, as a renderer of one's own would run (not confined to its folder)."""
     sub_dir = tmp_path / "subs" / "peeker"
     sub_dir.mkdir(parents=True)
+    # the program is the submission's own file: one in renderconf's checkout is hidden
+    # from the box wherever the checkout's metadata (an egg-info) lists its sources
+    program = sub_dir / BEHAVE.name
+    program.write_text(BEHAVE.read_text())
     entry = next(cache.rglob("frame.txt"))
-    command = shlex.join([SYSTEM_PYTHON, str(BEHAVE), "peek", "{job}", str(entry)])
+    command = shlex.join([SYSTEM_PYTHON, str(program), "peek", "{job}", str(entry)])
     (sub_dir / "submission.toml").write_text(f"command = {command!r}\n")
     sub = load_submission(sub_dir)
     options = grade.GradeOptions(out=tmp_path / "out", reference_cache=store)
