@@ -106,8 +106,8 @@ def main() -> None:
     print(f"  goal          {GOAL_S:7.1f} s  {'met' if wall <= GOAL_S else 'NOT met'}")
     for k, v in parts.items():
         print(f"  {k:13} {v:7.1f} s summed over results")
-    print(f"  {'':13} {reference:7.1f} s of it the reference's strict renders "
-          f"({len(renders)}, one per case and precision)")
+    print(f"  {'':13} {reference:7.1f} s of it the reference's renders "
+          f"({len(renders)}, one per case and precision: strict and weak together)")
     print(f"  overhead      {overhead:7.0%}  (goal ≤ {GOAL_OVERHEAD:.0%}: "
           f"{'met' if overhead <= GOAL_OVERHEAD else 'NOT met'})")
     print(f"  CPU           {cpu_s:7.1f} s  of the run's processes that were waited for (the "

@@ -213,3 +213,47 @@ def test_profile_overrides_reach_the_model() -> None:
     inside = strict.coverage == MUST
     assert inside.any()
     assert np.all((weak.hi - weak.lo)[inside] > (strict.hi - strict.lo)[inside])
+
+
+def _one_case_of_each_kind() -> list:
+    """A library case of each stage, and the first with 8-bit output, blending, a stencil
+    test, lines, points and two draws: the paths by which a profile's variants could
+    reach another's."""
+    from renderconf.model.library import load_library
+
+    cases = load_library()
+    kinds = {
+        **{f"stage {s}": (lambda c, s=s: c.stage == s) for s in sorted({c.stage for c in cases})},
+        "unorm8": lambda c: c.output.format == "unorm8",
+        "blend": lambda c: any(m.state.blend.enabled for m in c.mesh),
+        "stencil": lambda c: any(m.state.stencil.test for m in c.mesh),
+        "lines": lambda c: any(m.primitive == "lines" for m in c.mesh),
+        "points": lambda c: any(m.primitive == "points" for m in c.mesh),
+        "two draws": lambda c: len(c.mesh) > 1,
+    }
+    chosen = {}
+    for kind, wanted in kinds.items():
+        found = next((c for c in cases if wanted(c)), None)
+        assert found is not None, kind
+        chosen[found.id] = found
+    return list(chosen.values())
+
+
+@pytest.mark.parametrize("precision", [GL, Precision(4, None), Precision(8, "left-top")],
+                         ids=["gl", "4-bits", "left-top"])
+def test_profiles_rendered_together_are_each_the_profile_alone(precision: Precision) -> None:
+    # one render with the union of the profiles' variants against one render per profile:
+    # every array of every frame the same, bit for bit
+    from renderconf.expectation import expected_frames
+
+    for case in _one_case_of_each_kind():
+        together = expected_frames(case, precision, ("strict", "weak", "perceptual"))
+        for profile, frame in together.items():
+            alone = expected_frame(case, precision, profile)
+            for name in ("color", "depth", "stencil", "coverage", "lo", "hi", "value_mask",
+                         "depth_lo", "depth_hi"):
+                a, b = getattr(alone, name), getattr(frame, name)
+                assert (a is None) == (b is None), (case.id, profile, name)
+                if a is not None:
+                    assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), \
+                        (case.id, profile, name)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from renderconf.diagnosis.model import Mistake
-from renderconf.expectation import expected_frame, reference_precision
+from renderconf.expectation import expected_frames, reference_precision
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
 from renderconf.model.precision import GL, Precision
@@ -123,13 +123,22 @@ def expected(mistake: Mistake, case: Case, precision: Precision, profile: str
     it: a mistake with one is recognised by undoing it on the target's frame
     (:func:`undone`) and judging that against this frame — the correct reference's, for a
     mistake that is a frame step alone."""
+    return expected_all(mistake, case, precision, (profile,))[profile]
+
+
+def expected_all(mistake: Mistake, case: Case, precision: Precision,
+                 profiles: tuple[str, ...]) -> dict[str, ReferenceFrame]:
+    """:func:`expected` for each of ``profiles``, from one render of the mistaken case
+    (:func:`renderconf.expectation.expected_frames`)."""
     target, reference = _precisions(mistake, precision)
     with applied(mistake):
-        out = expected_frame(mistaken_case(mistake, case), target, profile,
-                             reference=reference)
-    out.encoding = case.output.encoding
-    out.meta = {**out.meta, "mistake": mistake.id, "target_precision": precision.as_dict()}
-    return out
+        frames = expected_frames(mistaken_case(mistake, case), target, profiles,
+                                 reference=reference)
+    for out in frames.values():
+        out.encoding = case.output.encoding
+        out.meta = {**out.meta, "mistake": mistake.id,
+                    "target_precision": precision.as_dict()}
+    return frames
 
 
 def undone(mistake: Mistake, case: Case, target_frame: Frame) -> Frame:

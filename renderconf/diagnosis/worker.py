@@ -61,13 +61,12 @@ def _expected(spec: Spec, case: Case, precision: Precision,
               profiles: tuple[str, ...]) -> dict[str, ReferenceFrame]:
     """In a worker: the expected frames of ``case`` rendered with the mistake ``spec``."""
     if not spec:
-        from renderconf.expectation import expected_frame
+        from renderconf.expectation import expected_frames
 
-        return {p: expected_frame(case, precision, p) for p in profiles}
+        return expected_frames(case, precision, profiles)
     from renderconf.diagnosis import mistaken
 
-    mistake = _mistake(spec)
-    return {p: mistaken.expected(mistake, case, precision, p) for p in profiles}
+    return mistaken.expected_all(_mistake(spec), case, precision, profiles)
 
 
 def _frame(spec: Spec, case: Case) -> Frame:

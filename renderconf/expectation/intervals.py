@@ -116,12 +116,14 @@ def arithmetic_error(rgba: Array, model: PrecisionModel) -> Array:
     return model.color_abs + model.color_rel * np.abs(rgba)
 
 
-def color_interval(variants: Array, model: PrecisionModel, unorm8: bool) -> tuple[Array, Array]:
-    """``[lo, hi]`` from the V×…×4 stored values of all variants. For float32 output the
-    range is widened by the arithmetic error; for ``unorm8`` the arithmetic variants already
-    went through the 8-bit buffer, so a value far from a rounding midpoint keeps its one
-    code and one near a midpoint gets both."""
-    lo, hi = variants.min(axis=0), variants.max(axis=0)
+def color_interval(extremes: tuple[Array, Array], model: PrecisionModel, unorm8: bool
+                   ) -> tuple[Array, Array]:
+    """``[lo, hi]`` from the smallest and largest stored values over the variants
+    (``extremes``, …×4 each). For float32 output the range is widened by the arithmetic
+    error; for ``unorm8`` the arithmetic variants already went through the 8-bit buffer,
+    so a value far from a rounding midpoint keeps its one code and one near a midpoint gets
+    both."""
+    lo, hi = extremes
     if unorm8:
         # k/255 read back as float32 may come out one float32 step either way
         return lo - UNORM8_READBACK_SLACK, hi + UNORM8_READBACK_SLACK
@@ -133,5 +135,8 @@ def color_interval(variants: Array, model: PrecisionModel, unorm8: bool) -> tupl
 UNORM8_READBACK_SLACK = 2.0**-20
 
 
-def depth_interval(variants: Array, model: PrecisionModel) -> tuple[Array, Array]:
-    return variants.min(axis=0) - model.depth_abs, variants.max(axis=0) + model.depth_abs
+def depth_interval(extremes: tuple[Array, Array], model: PrecisionModel
+                   ) -> tuple[Array, Array]:
+    """``[lo, hi]`` from the smallest and largest depth over the variants, widened by
+    ``depth_abs``."""
+    return extremes[0] - model.depth_abs, extremes[1] + model.depth_abs

@@ -69,12 +69,25 @@ class ReferenceCache:
 
         def make() -> ReferenceFrame:
             return expected_frame(case, caps.precision, profile)
-        precision = json.dumps(caps.precision.as_dict(), sort_keys=True)
-        return self._cached((case.content_key, precision, profile), make)
+        return self._cached(_key(case, caps, profile), make)
 
     def expected(self, case: Case, caps: Capabilities) -> dict[str, ReferenceFrame]:
-        """Reference profile → the reference frame, for each profile the judge reads."""
-        return {p: self.get(case, caps, p) for p in REFERENCE_PROFILES}
+        """Reference profile → the reference frame, for each profile the judge reads. The
+        frames missing from the cache are rendered together, in one render
+        (:func:`~renderconf.expectation.expected_frames`): the first key to be made makes
+        them all, and the others take theirs from it."""
+        from renderconf.expectation import expected_frames
+
+        made: dict[str, ReferenceFrame] = {}
+        lock = threading.Lock()
+
+        def make(profile: str) -> ReferenceFrame:
+            with lock:
+                if not made:
+                    made.update(expected_frames(case, caps.precision, REFERENCE_PROFILES))
+                return made[profile]
+        return {p: self._cached(_key(case, caps, p), lambda p=p: make(p))
+                for p in REFERENCE_PROFILES}
 
     def statistical(self, case: Case) -> Expectation:
         """The statistical expectation of ``case``
@@ -87,6 +100,11 @@ class ReferenceCache:
     def __len__(self) -> int:
         with self._lock:
             return len(self._frames)
+
+
+def _key(case: Case, caps: Capabilities, profile: str) -> tuple[str, str, str]:
+    """A reference frame's key: the case's content, the declared precision, the profile."""
+    return case.content_key, json.dumps(caps.precision.as_dict(), sort_keys=True), profile
 
 
 def _read_only(value: Any) -> None:
