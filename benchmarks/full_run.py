@@ -1,21 +1,24 @@
 """A full run: every library case on every target available here, as `renderconf run` does.
 
-Prints the wall time beside the goal (docs/design.md §8.1: ≤ 30 s for all cases × all
-targets with ``--jobs 2`` on 2 cores), and where the time went, summed over the results
-(``Result.seconds``, whichever process made them): the targets' own rendering and the
-judging. A result's ``compare`` is the time it took to get its expected frames and judge
-against them, so the reference's renders are inside the judging of the first result of
-each case and precision that asked for them; its ``reference`` is the time that render
-took, the same number on every result judged against it, so it is shown once per case
-and precision and is not added again. What is left of the wall time (starting targets,
-saving, the journal, results.json, the report) is the overhead, whose goal is ≤ 20 % of
-the run. The machine's load average is printed beside it, and the CPU time of the
-run's processes (the parts above are wall times, which include waiting for a core on a
-busy machine) with how many times each target's worker was started (a target started in
-both pool processes shows 2).
+As the command does by default, the run diagnoses its failing results (``--no-diagnose``
+leaves that out) and writes the HTML report (``--no-report``). Prints the wall time beside
+the goal (docs/design.md §8.1: ≤ 30 s for all cases × all targets with ``--jobs 2`` on 2
+cores), and where the time went, summed over the results (``Result.seconds``, whichever
+process made them): the targets' own rendering and the judging. A result's ``compare`` is
+the time it took to get its expected frames and judge against them, so the reference's
+renders are inside the judging of the first result of each case and precision that asked
+for them; its ``reference`` is the time that render took, the same number on every result
+judged against it, so it is shown once per case and precision and is not added again.
+Diagnosis (naming the mistakes the failing frames match: judging them again against
+mistaken references) is shown on its own and counted as judging. What is left of the wall
+time (starting targets, saving, the journal, results.json, the report) is the overhead,
+whose goal is ≤ 20 % of the run. The machine's load average is printed beside it, and the
+CPU time of the run's processes (the parts above are wall times, which include waiting for
+a core on a busy machine) with how many times each target's worker was started (a target
+started in both pool processes shows 2).
 
-    python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*'] [--report]
-                                  [--warm]
+    python benchmarks/full_run.py [--jobs 2] [--targets a,b] [--cases 'shade.*']
+                                  [--no-diagnose] [--no-report] [--warm]
 """
 
 from __future__ import annotations
@@ -59,7 +62,10 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--targets", default=TARGETS, help=f"comma-separated (default {TARGETS})")
     ap.add_argument("--cases", default="*", help="a case pattern (default: all)")
-    ap.add_argument("--report", action="store_true", help="also write the HTML report")
+    ap.add_argument("--report", action=argparse.BooleanOptionalAction, default=True,
+                    help="write the HTML report, as the command does (default: on)")
+    ap.add_argument("--diagnose", action=argparse.BooleanOptionalAction, default=True,
+                    help="diagnose the failing results, as the command does (default: on)")
     ap.add_argument("--warm", action="store_true",
                     help="judge against an on-disk reference store (run --reference-cache) "
                          "filled by an untimed run first: a second run of the same cases")
@@ -69,7 +75,7 @@ def main() -> None:
         out = Path(tmp) / "run"
         store = Path(tmp) / "store" if args.warm else None
         options = runner.RunOptions(targets=args.targets.split(","), out=out, jobs=args.jobs,
-                                    only_available=True, diagnose=False, argv=["benchmark"],
+                                    only_available=True, diagnose=args.diagnose, argv=["benchmark"],
                                     reference_store=store)
         if args.warm:
             runner.run(cases, replace(options, out=Path(tmp) / "prime"))
@@ -97,12 +103,18 @@ def main() -> None:
     # the parts are summed over jobs running side by side: their share of the wall time
     # is their sum divided by the jobs
     busy = sum(parts.values()) / max(args.jobs, 1)
-    overhead = max(0.0, wall - busy) / wall if wall else 0.0
+    diagnosis = the_run.meta.get("diagnosis") or {}
+    diagnosis_s = float(diagnosis.get("seconds", 0.0))
+    overhead = max(0.0, wall - busy - diagnosis_s) / wall if wall else 0.0
     print(f"{len(cases)} cases × {len(targets)} targets ({', '.join(targets)}), "
           f"--jobs {args.jobs}, load average {load:.2f} at the start"
           + (", references from a warm on-disk store" if args.warm else ""))
     print(f"  run           {run_s:7.1f} s" + (f"  + report {report_s:.1f} s" if args.report
                                                 else ""))
+    if args.diagnose:
+        diagnosed = sum(1 for r in the_run.results if r.diagnosis)
+        print(f"  {'':13} {diagnosis_s:7.1f} s of it diagnosis ({diagnosed} results named a "
+              f"mistake, {diagnosis.get('findings', 0)} findings)")
     print(f"  goal          {GOAL_S:7.1f} s  {'met' if wall <= GOAL_S else 'NOT met'}")
     for k, v in parts.items():
         print(f"  {k:13} {v:7.1f} s summed over results")
