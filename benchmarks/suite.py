@@ -29,7 +29,11 @@ def main() -> None:
     ap.add_argument("--slowest", type=int, default=15, help="tests listed by duration")
     ap.add_argument("pytest_args", nargs="*", help="more pytest arguments (after --)")
     args = ap.parse_args()
-    command = [sys.executable, "-m", "pytest", "-n", str(args.workers), "--dist", "loadgroup",
+    # the console script, as make test runs it: ``python -m pytest`` would put the checkout
+    # on sys.path, where its egg-info (which lists every source file, tests/ too) is found
+    # before the installed metadata, and the box then hides the test programs it runs
+    command = [str(Path(sys.executable).with_name("pytest")), "-n", str(args.workers),
+               "--dist", "loadgroup",
                "-q", "-rfE", "-p", "no:cacheprovider", f"--durations={args.slowest}",
                *args.pytest_args]
     before = os.getloadavg()
