@@ -587,22 +587,23 @@ def test_runs_share_one_reference_cache(tmp_path: Path, monkeypatch: pytest.Monk
     from renderconf import expectation
     from renderconf.model.profiles import REFERENCE_PROFILES
 
-    calls: list[str] = []
-    real = expectation.expected_frame
+    calls: list[tuple[str, tuple[str, ...]]] = []
+    real = expectation.expected_frames
 
-    def counting(case: Any, *args: Any, **kw: Any) -> Any:
-        calls.append(case.id)
-        return real(case, *args, **kw)
+    def counting(case: Any, precision: Any, profiles: tuple[str, ...], **kw: Any) -> Any:
+        calls.append((case.id, tuple(profiles)))
+        return real(case, precision, profiles, **kw)
 
-    monkeypatch.setattr(expectation, "expected_frame", counting)
+    monkeypatch.setattr(expectation, "expected_frames", counting)
     cache = runner.ReferenceCache()
     cases = _cases([UNLIT])
     for i in range(2):
         run = runner.run(cases, runner.RunOptions(
             targets=["reference"], out=tmp_path / f"r{i}", argv=["t"], references=cache))
         assert [r.verdict for r in run.results] == ["pass"]
-    # one frame per profile the policy reads, rendered by the first run only
-    assert calls == [UNLIT] * len(REFERENCE_PROFILES)
+    # the profiles the policy reads, rendered together by the first run only, and a frame
+    # of each kept
+    assert calls == [(UNLIT, tuple(REFERENCE_PROFILES))]
     assert len(cache) == len(REFERENCE_PROFILES)
 
 
