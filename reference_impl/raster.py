@@ -99,15 +99,31 @@ def chunks(sizes: Array, limit: int) -> Iterator[tuple[int, int]]:
         start = stop
 
 
+def run_offsets(sizes: Array) -> Array:
+    """Each item's place in its run, for runs of ``sizes`` items one after another:
+    ``0, 1, …, sizes[r] − 1`` for each run r, concatenated."""
+    return np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+
+
+def boxes_on_screen(lo: Array, hi: Array, bits: int, width: int, height: int,
+                    ids: Array | None = None) -> tuple[Array, Array, Array, Array, Array]:
+    """The primitives ``ids`` (all by default) whose pixel box (:func:`pixel_boxes` of
+    ``[lo, hi]``) holds a pixel of the framebuffer, and the boxes ``i0, i1, j0, j1`` of all
+    primitives."""
+    i0, i1, j0, j1 = pixel_boxes(lo, hi, bits, width, height)
+    sel = np.arange(len(lo)) if ids is None else ids
+    return sel[(i1[sel] >= i0[sel]) & (j1[sel] >= j0[sel])], i0, i1, j0, j1
+
+
 def _expand(ids: Array, i0: Array, j0: Array, w: Array, h: Array
             ) -> tuple[Array, Array, Array]:
     """All (primitive, i, j) of the given boxes, row-major inside each box: the boxes are
     expanded into their rows (box b's row r is ``j0_b + r``), the rows into their pixels
     (row pixel c is ``i0_b + c``), each by repetition — no division by the box width."""
     box = np.repeat(np.arange(len(ids)), h)  # each row's box
-    row = np.arange(len(box)) - np.repeat(np.cumsum(h) - h, h)
+    row = run_offsets(h)
     width = w[box]
-    col = np.arange(int(width.sum())) - np.repeat(np.cumsum(width) - width, width)
+    col = run_offsets(width)
     return (np.repeat(ids[box], width), np.repeat(i0[box], width) + col,
             np.repeat(j0[box] + row, width))
 
@@ -118,9 +134,7 @@ def candidate_pixels(lo: Array, hi: Array, bits: int, width: int, height: int,
     ``[lo, hi]`` (P×2 fixed units; only the primitives ``ids``, all by default), in
     primitive order and row-major inside a box, in pieces of about :data:`CHUNK_PIXELS`; a
     box too big for one piece is cut into bands of rows."""
-    i0, i1, j0, j1 = pixel_boxes(lo, hi, bits, width, height)
-    sel = np.arange(len(lo)) if ids is None else ids
-    sel = sel[(i1[sel] >= i0[sel]) & (j1[sel] >= j0[sel])]
+    sel, i0, i1, j0, j1 = boxes_on_screen(lo, hi, bits, width, height, ids)
     w = i1[sel] - i0[sel] + 1
     h = j1[sel] - j0[sel] + 1
     for a, b in chunks(w * h, CHUNK_PIXELS):
@@ -204,15 +218,6 @@ def tie_bias(fixed: Array, orient: Array, tie_rule: str) -> Array:
     return np.where(included, 0, 1).astype(np.int64)
 
 
-def inside_triangle(values: list[Array], orient: Array, bias: Array) -> Array:
-    """A centre is inside when ``orient·Eₑ − biasₑ ≥ 0`` for all three edges: strictly
-    inside, or on an edge that the tie rule gives to the triangle (:func:`tie_bias`)."""
-    inside = np.ones(len(orient), dtype=bool)
-    for e in range(3):
-        inside &= orient * values[e] - bias[:, e] >= 0
-    return inside
-
-
 @dataclass
 class TriangleFragments:
     """Fragments of a triangle list, in primitive order: ``prim``, ``x``, ``y`` (pixel,
@@ -288,7 +293,8 @@ def row_spans(rows: list[RowForm], orient: Array, bias: Array, i0: Array, i1: Ar
     where ``s > 0``, a lower bound ``i ≥ ⌈q/s⌉`` where ``s < 0``, and all of the row or none
     where ``s = 0`` (an edge along the row). The three bounds meet in one span, as a
     triangle is convex; the divisions are integer floor divisions, so the span holds
-    exactly the centres :func:`inside_triangle` accepts."""
+    exactly the centres inside: strictly inside, or on an edge that the tie rule gives to
+    the triangle (:func:`tie_bias`)."""
     lo, hi = i0, i1
     for e, (a, b) in enumerate(rows):
         s = orient * b
@@ -305,12 +311,10 @@ def triangle_rows(lo: Array, hi: Array, bits: int, width: int, height: int, ids:
     """``(prim, j, i0, i1)`` of every row of the triangles' boxes ``[lo, hi]`` (P×2 fixed
     units; the triangles ``ids``) that crosses the framebuffer, with the box's column range
     ``[i0, i1]`` (R each), in primitive order and bottom to top (:func:`pixel_boxes`)."""
-    i0, i1, j0, j1 = pixel_boxes(lo, hi, bits, width, height)
-    sel = ids[(i1[ids] >= i0[ids]) & (j1[ids] >= j0[ids])]
+    sel, i0, i1, j0, j1 = boxes_on_screen(lo, hi, bits, width, height, ids)
     h = j1[sel] - j0[sel] + 1
     prim = np.repeat(sel, h)
-    j = np.arange(len(prim)) - np.repeat(np.cumsum(h) - h, h) + j0[prim]
-    return prim, j, i0[prim], i1[prim]
+    return prim, run_offsets(h) + j0[prim], i0[prim], i1[prim]
 
 
 def triangle_fragment_chunks(setup: TriangleSetup, width: int, height: int, bits: int,
@@ -334,7 +338,7 @@ def triangle_fragment_chunks(setup: TriangleSetup, width: int, height: int, bits
         rows = row_forms(forms, p, j[a:b])
         first, last = row_spans(rows, orient[p], bias[p], i0[a:b], i1[a:b])
         n = np.maximum(last - first + 1, 0)
-        px = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + np.repeat(first, n)
+        px = run_offsets(n) + np.repeat(first, n)
         area = np.repeat(setup.area2[p].astype(np.float64), n)
         values = [np.repeat(ra, n) - np.repeat(rb, n) * px for ra, rb in rows]
         bary = np.stack([v / area for v in values], axis=1)
@@ -438,8 +442,7 @@ def band_candidates(uv: Array, ids: Array, u0: Array, n: Array, bits: int
     """``(prim, u, v)`` of the pixels near the line of each segment ``ids`` at the ``n``
     major positions from ``u0``."""
     prim = np.repeat(ids, n)
-    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-    pu = u0[prim] + k
+    pu = u0[prim] + run_offsets(n)
     a, b = uv[prim, 0], uv[prim, 1]
     du = (b[:, 0] - a[:, 0]).astype(np.float64)
     slope = np.where(du != 0, (b[:, 1] - a[:, 1]) / np.where(du != 0, du, 1.0), 0.0)

@@ -97,8 +97,8 @@ def test_row_spans_hold_exactly_the_centres_inside(tris: list[tuple[int, ...]], 
                                                    bits: int) -> None:
     # vertices on a coarse fixed grid, so that many pixel centres lie exactly on edges and
     # many edges run along rows or columns: every fragment the spans give, in order, is
-    # the one the per-pixel test over the triangle's whole box gives (inside_triangle on
-    # the edge functions from their definition, the tie rule's bias), with λ = E / A₂
+    # the one the per-pixel test over the triangle's whole box gives (orient·E − bias
+    # ≥ 0 on the edge functions from their definition, the tie rule's bias), with λ = E / A₂
     fixed = (np.array(tris, dtype=np.int64) << bits).reshape(-1, 3, 2)
     area2 = raster.edge_function(*(fixed[:, k, c] for k in (0, 1) for c in (0, 1)),
                                  fixed[:, 2, 0], fixed[:, 2, 1])
