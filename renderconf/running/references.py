@@ -78,14 +78,12 @@ class ReferenceCache:
         them all, and the others take theirs from it."""
         from renderconf.expectation import expected_frames
 
-        made: dict[str, ReferenceFrame] = {}
-        lock = threading.Lock()
+        made: dict[str, ReferenceFrame] = {}  # this call's keys are made one by one
 
         def make(profile: str) -> ReferenceFrame:
-            with lock:
-                if not made:
-                    made.update(expected_frames(case, caps.precision, REFERENCE_PROFILES))
-                return made[profile]
+            if not made:
+                made.update(expected_frames(case, caps.precision, REFERENCE_PROFILES))
+            return made[profile]
         return {p: self._cached(_key(case, caps, p), lambda p=p: make(p))
                 for p in REFERENCE_PROFILES}
 
