@@ -417,7 +417,8 @@ class Matcher:
         if validate_frame(frame, case) is None and surely_fails(
                 case, frame, self.caps, expected, self._covered)[0]:
             return True
-        return judge.judge(case, frame, self.caps, expected).verdict == "fail"
+        return judge.judge(case, frame, self.caps, expected,
+                           all_metrics=False).verdict == "fail"
 
     def _judged_against(self, c: Candidate, case: Case, frame: Frame
                         ) -> tuple[dict[str, ReferenceFrame], Frame]:
@@ -436,12 +437,14 @@ class Matcher:
                image: Frame) -> Match:
         expected, frame = self._judged_against(c, case, frame)
         color = np.asarray(image.color, dtype=np.float32)
-        if validate_frame(frame, case) is None and bad_pixels(result.metrics):
+        pixels_fail = bool(bad_pixels(result.metrics))
+        if validate_frame(frame, case) is None and pixels_fail:
             fails, metrics = surely_fails(case, frame, self.caps, expected, self._covered)
             if fails:
                 return Match("fail", score(judge.Verdict("fail", metrics=metrics), result),
                              color)
-        verdict = judge.judge(case, frame, self.caps, expected)
+        # the score reads the mean ΔE2000 only where no pixel of the correct result fails
+        verdict = judge.judge(case, frame, self.caps, expected, all_metrics=not pixels_fail)
         return Match(verdict.verdict, score(verdict, result), color)
 
 

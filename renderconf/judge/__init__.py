@@ -35,7 +35,8 @@ def needs_expectation(case: Case, caps: Capabilities, frame: Frame) -> bool:
 
 def judge(case: Case, frame: Frame, caps: Capabilities,
           expected: dict[str, ReferenceFrame],
-          statistical_expectation: Expectation | None = None) -> Verdict:
+          statistical_expectation: Expectation | None = None, *,
+          all_metrics: bool = True) -> Verdict:
     """The verdict on a target's ``frame`` of ``case``: ``error`` when the frame cannot be
     judged (:func:`~renderconf.judge.validation.validate_frame`), else the frame compared
     with the reference frame of each of :data:`REFERENCE_PROFILES` in ``expected``
@@ -44,12 +45,22 @@ def judge(case: Case, frame: Frame, caps: Capabilities,
     (``caps.checks_made``; a check it cannot make is named in the reason, e.g. "depth not
     checked: the target does not read back depth"). A target judged ``statistical`` whose frame
     carries independent renders needs ``statistical_expectation``
-    (:func:`needs_expectation`)."""
+    (:func:`needs_expectation`).
+
+    With ``all_metrics`` False only what the verdict needs is computed (diagnosis judges
+    thousands of frames for their verdicts alone): the perceptual metrics only where the
+    policy applies a perceptual threshold
+    (:func:`~renderconf.judge.policy.reads_perceptual`), and there one at a time, cheapest
+    first, until the verdict is ``fail`` whatever the rest would be (:func:`_lazily`). The
+    verdict is the same; a failing one may name fewer failures and carry fewer metrics."""
     problem = validate_frame(frame, case)
     if problem is not None:
         return Verdict("error", problem, failures=[problem])
     profile = judged_profile(case, caps)
-    comparisons = {p: compare.compare(expected[p], frame, case) for p in REFERENCE_PROFILES}
+    comparisons = {p: compare.compare(expected[p], frame, case, all_metrics)
+                   for p in REFERENCE_PROFILES}
+    if not all_metrics and policy.reads_perceptual(case, profile, caps.checks_made(case)):
+        _lazily(case, frame, expected, comparisons, profile, caps.checks_made(case))
     strict = comparisons["strict"]
     if _tested(case, caps, frame):
         if statistical_expectation is None:
@@ -67,3 +78,21 @@ def judge(case: Case, frame: Frame, caps: Capabilities,
     notes = [f"{check} not checked: {why}" for check, why in caps.unchecked(case).items()]
     reason = "; ".join([reason, *notes] if reason else notes)
     return Verdict(verdict, reason, checks, failures, strict.metrics, strict.maps)
+
+
+def _lazily(case: Case, frame: Frame, expected: dict[str, ReferenceFrame],
+            comparisons: dict[str, compare.Comparison], profile: str,
+            checks_made: tuple[str, ...]) -> None:
+    """The perceptual metrics into ``comparisons``, one at a time
+    (:func:`renderconf.judge.compare.perceptual_of`), until the verdict is ``fail`` on what
+    is there. That is final: a metric not yet computed is not judged
+    (:func:`~renderconf.judge.policy.evaluate_tier`), and one more check can only make a
+    tier fail, never pass."""
+    steps = {p: compare.perceptual_of(expected[p], frame, case) for p in comparisons}
+    for _ in compare.PERCEPTUAL_ORDER:
+        if policy.decide(case, comparisons, profile, checks_made)[0] == "fail":
+            return
+        for p, step in steps.items():
+            metrics, maps = next(step)
+            comparisons[p].metrics.update(metrics)
+            comparisons[p].maps.update(maps)

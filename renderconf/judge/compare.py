@@ -471,16 +471,21 @@ class _Recent:
             self._items.clear()
 
 
-#: The last few perceptual results, by the bytes of both images: the runner compares a
-#: frame once per tolerance profile, and the reference's image (its centre samples) is the
-#: same for every profile, so the perceptual metrics are computed once.
-_PERCEPTUAL_CACHE = _Recent(4)
+#: The last few perceptual metrics, by the bytes of both images and the metric's name: the
+#: runner compares a frame once per tolerance profile, and the reference's image (its
+#: centre samples) is the same for every profile, so each metric is computed once.
+_PERCEPTUAL_CACHE = _Recent(12)
 #: What :func:`compare` derives from one frame alone — its coverage, its colours decoded
 #: to linear light — by the frame's digest: a target's frame is compared once per
 #: profile, and a case's reference with every target's frame.
 _DERIVED = _Recent(16)
 
 Digest = tuple[Any, ...]
+#: The perceptual metrics, cheapest first (64×64 on one thread: SSIM ~2 ms, ΔE2000 ~4 ms,
+#: FLIP ~12 ms; benchmarks/compare.py): :func:`perceptual_steps` yields them in this order.
+PERCEPTUAL_ORDER = ("ssim", "deltae", "flip")
+#: One perceptual metric of one pair of images: its numbers and its map (None: undefined).
+Metric = tuple[dict[str, Any], Array | None]
 
 
 def _digest(a: Array) -> Digest:
@@ -498,52 +503,110 @@ def _derived(key: tuple[Any, ...], make: Callable[[], Array]) -> Array:
     return value
 
 
+def perceptual_steps(a_stored: Array, b_stored: Array, encoding: str, gamma: float = 2.2,
+                     digests: tuple[Digest, Digest] | None = None
+                     ) -> Iterator[tuple[dict[str, Any], dict[str, Array]]]:
+    """SSIM, ΔE2000 and FLIP of reference ``a`` and test ``b`` (stored values; alpha
+    ignored) one at a time, in :data:`PERCEPTUAL_ORDER`: each step yields ``({name:
+    numbers}, {name: map})`` (no map where the metric is undefined; maps are read-only:
+    they may be shared between comparisons), and computes nothing until it is asked for —
+    a caller that has what it needs stops early. ``digests``: those of ``a`` and ``b``
+    (:func:`_digest`) when already at hand."""
+    a_key, b_key = digests if digests is not None else (_digest(a_stored), _digest(b_stored))
+    key = (a_key, b_key, encoding, float(gamma))
+    pair: _Pair | None = None
+    for name in PERCEPTUAL_ORDER:
+        hit = _PERCEPTUAL_CACHE.get((*key, name))
+        if hit is None:
+            pair = pair or _Pair(a_stored, b_stored, encoding, gamma)
+            hit = pair.metric(name)
+            if hit[1] is not None:
+                hit[1].flags.writeable = False
+            _PERCEPTUAL_CACHE.put((*key, name), hit)
+        yield {name: copy.deepcopy(hit[0])}, ({} if hit[1] is None else {name: hit[1]})
+
+
 def perceptual(a_stored: Array, b_stored: Array, encoding: str, gamma: float = 2.2,
                digests: tuple[Digest, Digest] | None = None
                ) -> tuple[dict[str, Any], dict[str, Array]]:
-    """SSIM, ΔE2000 and FLIP of reference ``a`` and test ``b`` (stored values; alpha
-    ignored), and their maps (read-only: they may be shared between comparisons).
-    ``digests``: those of ``a`` and ``b`` (:func:`_digest`) when already at hand."""
-    a_key, b_key = digests if digests is not None else (_digest(a_stored), _digest(b_stored))
-    key = (a_key, b_key, encoding, float(gamma))
-    hit = _PERCEPTUAL_CACHE.get(key)
-    if hit is not None:
-        return copy.deepcopy(hit[0]), dict(hit[1])
-    metrics, maps = _perceptual(a_stored, b_stored, encoding, gamma)
-    for m in maps.values():
-        m.flags.writeable = False
-    _PERCEPTUAL_CACHE.put(key, (copy.deepcopy(metrics), dict(maps)))
+    """SSIM, ΔE2000 and FLIP of reference ``a`` and test ``b``, and their maps: every step
+    of :func:`perceptual_steps`."""
+    return _gathered(perceptual_steps(a_stored, b_stored, encoding, gamma, digests))
+
+
+def _gathered(steps: Iterator[tuple[dict[str, Any], dict[str, Array]]]
+              ) -> tuple[dict[str, Any], dict[str, Array]]:
+    metrics: dict[str, Any] = {}
+    maps: dict[str, Array] = {}
+    for m, mp in steps:
+        metrics.update(m)
+        maps.update(mp)
     return metrics, maps
+
+
+class _Pair:
+    """Two stored images about to be compared perceptually: whether their colours are the
+    same (then :func:`_identical_metric` knows each metric without computing it), and
+    otherwise both decoded to linear light and to display values, once, when a metric
+    first needs them."""
+
+    def __init__(self, a_stored: Array, b_stored: Array, encoding: str, gamma: float
+                 ) -> None:
+        self.a, self.b, self.encoding, self.gamma = a_stored, b_stored, encoding, gamma
+        self.same = np.array_equal(_rgb(a_stored), _rgb(b_stored))
+
+    @functools.cached_property
+    def linear(self) -> tuple[Array, Array]:
+        return (to_linear(self.a, self.encoding, self.gamma),
+                to_linear(self.b, self.encoding, self.gamma))
+
+    @functools.cached_property
+    def display(self) -> tuple[Array, Array]:
+        (a_lin, b_lin) = self.linear
+        return (to_display(self.a, self.encoding, self.gamma, a_lin),
+                to_display(self.b, self.encoding, self.gamma, b_lin))
+
+    def metric(self, name: str) -> Metric:
+        if self.same:
+            return _identical_metric(name, self.a.shape[0], self.a.shape[1])
+        if name == "ssim":
+            return ssim(*self.display)
+        if name == "deltae":
+            return deltae(*self.linear)
+        if name == "flip":
+            return flip(*self.display)
+        raise ValueError(f"no perceptual metric {name!r}; expected one of {PERCEPTUAL_ORDER}")
 
 
 def _perceptual(a_stored: Array, b_stored: Array, encoding: str,
                 gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
     """SSIM, ΔE2000 and FLIP, computed unless the colours of both are the same
-    (:func:`_identical`)."""
-    if np.array_equal(_rgb(a_stored), _rgb(b_stored)):
-        return _identical(a_stored.shape[0], a_stored.shape[1])
-    return _computed(a_stored, b_stored, encoding, gamma)
+    (:func:`_identical`); nothing cached."""
+    pair = _Pair(a_stored, b_stored, encoding, gamma)
+    return _as_dicts((name, pair.metric(name)) for name in PERCEPTUAL_ORDER)
 
 
 def _computed(a_stored: Array, b_stored: Array, encoding: str,
               gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
     """SSIM, ΔE2000 and FLIP of two images, computed by the libraries."""
-    a_lin, b_lin = to_linear(a_stored, encoding, gamma), to_linear(b_stored, encoding, gamma)
-    a_disp = to_display(a_stored, encoding, gamma, a_lin)
-    b_disp = to_display(b_stored, encoding, gamma, b_lin)
+    pair = _Pair(a_stored, b_stored, encoding, gamma)
+    pair.same = False
+    return _as_dicts((name, pair.metric(name)) for name in PERCEPTUAL_ORDER)
+
+
+def _as_dicts(named: Iterator[tuple[str, Metric]]) -> tuple[dict[str, Any], dict[str, Array]]:
     metrics: dict[str, Any] = {}
     maps: dict[str, Array] = {}
-    metrics["ssim"], smap = ssim(a_disp, b_disp)
-    if smap is not None:
-        maps["ssim"] = smap
-    metrics["deltae"], maps["deltae"] = deltae(a_lin, b_lin)
-    metrics["flip"], maps["flip"] = flip(a_disp, b_disp)
+    for name, (numbers, m) in named:
+        metrics[name] = numbers
+        if m is not None:
+            maps[name] = m
     return metrics, maps
 
 
-def _identical(height: int, width: int) -> tuple[dict[str, Any], dict[str, Array]]:
-    """The perceptual metrics of two images whose colours are the same, without computing
-    them: a target that draws what the reference draws (the reference itself, and most
+def _identical_metric(name: str, height: int, width: int) -> Metric:
+    """A perceptual metric of two images whose colours are the same, without computing
+    it: a target that draws what the reference draws (the reference itself, and most
     frames of an exact renderer on simple cases) is a third of a run's comparisons.
 
     Each is exact in floating point, not only in the limit. SSIM: with ``x = y`` scikit-image
@@ -554,24 +617,31 @@ def _identical(height: int, width: int) -> tuple[dict[str, Any], dict[str, Array
     features are the same, so the colour error is 0 and ``0^(1 − feature error) = 0``.
     A test holds these equal to what the libraries compute."""
     shape = (height, width)
-    metrics: dict[str, Any] = {}
-    maps: dict[str, Array] = {}
-    win = ssim_window(height, width)
-    metrics["ssim"], smap = _ssim_summary(1.0, np.ones(shape, np.float32) if win else None,
-                                          win)
-    if smap is not None:
-        maps["ssim"] = smap
-    metrics["deltae"], maps["deltae"] = _deltae_summary(np.zeros(shape, np.float32))
-    metrics["flip"], maps["flip"] = _flip_summary(0.0, np.zeros(shape, np.float32))
-    return metrics, maps
+    if name == "ssim":
+        win = ssim_window(height, width)
+        return _ssim_summary(1.0, np.ones(shape, np.float32) if win else None, win)
+    if name == "deltae":
+        return _deltae_summary(np.zeros(shape, np.float32))
+    if name == "flip":
+        return _flip_summary(0.0, np.zeros(shape, np.float32))
+    raise ValueError(f"no perceptual metric {name!r}; expected one of {PERCEPTUAL_ORDER}")
+
+
+def _identical(height: int, width: int) -> tuple[dict[str, Any], dict[str, Array]]:
+    """Every perceptual metric of two images whose colours are the same
+    (:func:`_identical_metric`)."""
+    return _as_dicts((n, _identical_metric(n, height, width)) for n in PERCEPTUAL_ORDER)
 
 
 # --------------------------------------------------------------------------------------
 # Entry points
 # --------------------------------------------------------------------------------------
 
-def compare(ref: ReferenceFrame, test: Frame, case: Case) -> Comparison:
-    """Every metric of ``test`` against the reference frame ``ref`` of ``case``.
+def compare(ref: ReferenceFrame, test: Frame, case: Case, perceptual_metrics: bool = True
+            ) -> Comparison:
+    """Every metric of ``test`` against the reference frame ``ref`` of ``case``; with
+    ``perceptual_metrics`` False, all but SSIM, ΔE2000 and FLIP (the costly part; their
+    keys are then absent).
 
     Raises ValueError when :func:`~renderconf.judge.validation.validate_frame` finds the
     test frame unusable (the judge checks first and makes that an ``error`` verdict)."""
@@ -602,18 +672,30 @@ def compare(ref: ReferenceFrame, test: Frame, case: Case) -> Comparison:
     metrics["depth"], depth_map = depth_metrics(ref, test)
     if depth_map is not None:
         maps["depth_errors"] = depth_map
-    # Where coverage is "may" either answer is right and the coverage check judges it;
-    # the perceptual metrics see the reference's value there, so they measure the rest.
+    if perceptual_metrics:
+        pm, pmaps = _gathered(perceptual_of(ref, test, case, (r_key, t_key)))
+        metrics.update(pm)
+        maps.update(pmaps)
+    return Comparison(metrics, maps)
+
+
+def perceptual_of(ref: ReferenceFrame, test: Frame, case: Case,
+                  digests: tuple[Digest, Digest] | None = None
+                  ) -> Iterator[tuple[dict[str, Any], dict[str, Array]]]:
+    """The perceptual metrics :func:`compare` gives ``test`` against ``ref``, one at a
+    time (:func:`perceptual_steps`). Where coverage is "may" either answer is right and the
+    coverage check judges it: the perceptual metrics see the reference's value there, so
+    they measure the rest. ``digests``: those of ``ref.color`` and ``test.color``."""
+    r_key, t_key = digests if digests is not None else (_digest(ref.color),
+                                                        _digest(test.color))
     shown, shown_key = test.color, t_key
     if ref.coverage is not None:
         may = np.asarray(ref.coverage) == MAY
         if may.any():
             shown = np.where(may[..., None], ref.color, test.color).astype(np.float32)
             shown_key = _digest(shown)
-    pm, pmaps = perceptual(ref.color, shown, out.encoding, out.gamma, (r_key, shown_key))
-    metrics.update(pm)
-    maps.update(pmaps)
-    return Comparison(metrics, maps)
+    return perceptual_steps(ref.color, shown, case.output.encoding, case.output.gamma,
+                            (r_key, shown_key))
 
 
 def compare_images(a: Array, b: Array, encoding: str = "srgb",

@@ -152,6 +152,18 @@ def _applies(t: Threshold, case: Case, profile: str, checks: Collection[str]) ->
     return t.when in checks
 
 
+def reads_perceptual(case: Case, profile: str | None = None,
+                     checks_made: Collection[str] | None = None) -> bool:
+    """Whether a verdict on ``case`` judged with ``profile`` (None: the case's own) reads a
+    perceptual metric: some tier of the profile has a perceptual threshold that applies
+    (``checks_made`` as in :func:`evaluate_tier`). When none does, SSIM, ΔE2000 and FLIP
+    are shown beside the verdict and never change it."""
+    profile = profile or case.tolerance.profile
+    made = case.case.checks if checks_made is None else checks_made
+    return any(t.when == "perceptual" and _applies(t, case, profile, made)
+               for tier in PROFILE_TIERS[profile] for t in THRESHOLDS[tier])
+
+
 def _comparison_for(tier: str, comparisons: dict[str, Comparison]) -> Comparison:
     """The comparison a tier's thresholds read: the one made with the intervals of its
     reference profile (:data:`~renderconf.model.profiles.TIER_REFERENCE`)."""
