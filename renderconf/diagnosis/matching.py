@@ -64,6 +64,10 @@ from .worker import MistakePool, Spec
 EXPLAINS = 0.9
 #: How many of the best single mistakes are tried in pairs.
 PAIR_SINGLES = 4
+#: How many passing cases a candidate is tried on at once when looking for the cases it
+#: contradicts (:func:`_contradictions`): enough to keep the pool's processes busy, few
+#: enough that little is rendered in vain once the candidate is ruled out.
+CONTRADICTION_WINDOW = 8
 #: The order of kinds among findings that explain and contradict as many cases.
 KIND_ORDER = {"catalogue": 0, "pair": 1, "detector": 2}
 #: The verdicts diagnosis looks at, and those that count as the target passing a case.
@@ -532,15 +536,25 @@ def _try(matcher: Matcher, tallies: list[Tally], cases: list[tuple[Case, Result]
 
 def _contradictions(matcher: Matcher, tallies: list[Tally], target: TargetCases,
                     counter: Steps) -> None:
-    """The passing cases each explaining candidate would break."""
+    """The passing cases each explaining candidate would break — as many as decide whether
+    it is kept: once it contradicts more cases than it explains it is not
+    (:meth:`Tally.kept`), whatever the other cases say, and they are not tried. A kept
+    candidate has been tried on every passing case. The cases are asked of the pool
+    :data:`CONTRADICTION_WINDOW` at a time."""
     useful = [t for t in tallies if t.explains and not t.contradicts]
     counter.plan(len(useful) * len(target.passing))
-    shown = _shown(matcher, useful, target.passing)
-    counter.done += len(useful) * len(target.passing) - len(shown)
-    for t, case, result in shown:
-        counter.step(f"{t.candidate.id} on {case.id} @ {matcher.target}")
-        if matcher.contradicts(t.candidate, case, result):
-            t.contradicts.append(case.id)
+    for t in useful:
+        todo = list(target.passing)
+        while todo and len(t.contradicts) <= len(t.explains):
+            window, todo = todo[:CONTRADICTION_WINDOW], todo[CONTRADICTION_WINDOW:]
+            shown = _shown(matcher, [t], window)
+            counter.done += len(window) - len(shown)
+            for _, case, result in shown:
+                counter.step(f"{t.candidate.id} on {case.id} @ {matcher.target}")
+                if len(t.contradicts) <= len(t.explains) and \
+                        matcher.contradicts(t.candidate, case, result):
+                    t.contradicts.append(case.id)
+        counter.done += len(todo)
 
 
 def _pairs(singles: list[Tally], n_failing: int) -> list[Candidate]:
