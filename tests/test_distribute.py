@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -284,6 +285,53 @@ def test_daemonic_workers_are_refused_with_the_setting_that_fixes_it(
                        _options(tmp_path / "out", ["reference"], cluster=address))
     finally:
         _stop(procs)
+
+
+# --------------------------------------------------------------------------------------
+# A pool that lingers (the run's, while its targets close and the run is diagnosed)
+# --------------------------------------------------------------------------------------
+
+def _waits(go: Any) -> bool:
+    """In a pool process: block until ``go`` is set."""
+    return bool(go.wait(timeout=RUN_TIMEOUT_S))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_a_pool_told_to_end_without_waiting_ends_when_shut_down_again() -> None:
+    """``shutdown(wait=False)`` returns while a task still runs (it waits on an event only
+    the test sets); the task still finishes, and the next ``shutdown()`` returns only once
+    the process has ended."""
+    import multiprocessing as mp
+
+    pool = distribute.ProcessPool(1)
+    with mp.get_context("spawn").Manager() as manager:
+        go = manager.Event()
+        pid = pool.submit(os.getpid).result(timeout=START_TIMEOUT_S)
+        running = pool.submit(_waits, go)
+        pool.shutdown(wait=False)
+        assert not running.done() and _alive(pid)
+        go.set()
+        pool.shutdown()
+        assert running.result(timeout=0) is True
+        assert not _alive(pid)
+
+
+def test_a_run_returns_once_its_pool_processes_have_ended(tmp_path: Path) -> None:
+    """The run's pool lingers while the run is diagnosed (docs/design.md, "Running"), and
+    the run returns only after its processes have ended."""
+    import multiprocessing as mp
+
+    before = {p.pid for p in mp.active_children()}
+    options = replace(_options(tmp_path / "out", ["reference"], jobs=2), diagnose=True)
+    runner.run(load_cases(CASE_IDS[:1]), options)
+    assert {p.pid for p in mp.active_children()} <= before
 
 
 # --------------------------------------------------------------------------------------

@@ -132,7 +132,8 @@ class DaskPool:
             raise UsageError(f"{CLUSTER_OPTION}: worker(s) {', '.join(daemonic)}: "
                              f"{DAEMON_MESSAGE}")
 
-    def shutdown(self) -> None:
+    def shutdown(self, kill: bool = False, wait: bool = True) -> None:
+        """Close the client (the cluster's workers are the cluster's to end)."""
         with contextlib.suppress(Exception):  # a scheduler already gone has nothing left
             self.client.close()
 

@@ -77,6 +77,11 @@ class Pool(Protocol):
         still to come, which a pool may weigh when it places tasks)."""
         ...
 
+    def shutdown(self, kill: bool = False, wait: bool = True) -> None:
+        """No more tasks: let the workers end (``kill``: stop them now), waiting for them
+        unless ``wait`` is False; again, after one that did not wait: wait for them."""
+        ...
+
 
 def resources_for(target: str, options: Mapping[str, Any] | None = None
                   ) -> dict[str, float]:
@@ -101,8 +106,12 @@ def can_start_processes() -> None:
 
 
 @contextlib.contextmanager
-def open_pool(jobs: int, cluster: str | None = None) -> Iterator[Pool]:
-    """A pool for the ``with`` block, shut down after it.
+def open_pool(jobs: int, cluster: str | None = None, *, linger: bool = False
+              ) -> Iterator[Pool]:
+    """A pool for the ``with`` block, shut down after it. With ``linger``, local worker
+    processes are told to end when the block ends but not waited for — they close their
+    targets (a browser, a GPU device) while the caller goes on — and the caller's own
+    ``pool.shutdown()`` waits for them later.
 
     ``cluster`` None: ``jobs`` local worker processes (the spawn context; ``jobs == 1``
     runs tasks in one thread of this process, as a run always did); ``"local:N"``: a Dask
@@ -118,7 +127,7 @@ def open_pool(jobs: int, cluster: str | None = None) -> Iterator[Pool]:
         except BaseException:
             pool.shutdown(kill=True)
             raise
-        pool.shutdown()
+        pool.shutdown(wait=not linger)
         return
     local = LOCAL.match(cluster.strip())
     if local is None and not ADDRESS.match(cluster.strip()):
@@ -146,8 +155,8 @@ class ThreadPool:
                affinity: Hashable = None, later: int = 0) -> cf.Future[T]:
         return self._executor.submit(fn, *args)
 
-    def shutdown(self, kill: bool = False) -> None:
-        self._executor.shutdown(wait=not kill, cancel_futures=True)
+    def shutdown(self, kill: bool = False, wait: bool = True) -> None:
+        self._executor.shutdown(wait=wait and not kill, cancel_futures=True)
 
 
 @dataclass
@@ -271,6 +280,9 @@ class ProcessPool:
         self._waiting: collections.deque[_Task] = collections.deque()
         self._costs: collections.defaultdict[Hashable, _Cost] = \
             collections.defaultdict(_Cost)
+        #: after a shutdown that did not wait: each executor's manager thread and
+        #: processes, which the executor forgets once told to shut down
+        self._ending: list[tuple[threading.Thread | None, list[Any]]] = []
 
     @staticmethod
     def _new() -> cf.ProcessPoolExecutor:
@@ -367,10 +379,11 @@ class ProcessPool:
                 slot.ran = set()
         broken.shutdown(wait=False)
 
-    def shutdown(self, kill: bool = False) -> None:
+    def shutdown(self, kill: bool = False, wait: bool = True) -> None:
         """Let the worker processes end (each closes what it started), or with ``kill``
         (an interrupted run) stop them now: tasks not started are cancelled, running
-        ones killed."""
+        ones killed. Without ``wait`` the processes are told to end and not waited for;
+        calling it again (with ``wait``) waits for them."""
         with self._lock:
             self._closed = True
             executors = [s.executor for s in self._slots]
@@ -378,10 +391,19 @@ class ProcessPool:
         for task in waiting:
             task.outcome.cancel() or task.outcome.set_exception(
                 cf.CancelledError("the pool was shut down"))
-        if kill:  # the processes first: shutting down forgets them (Python 3.11)
-            for executor in executors:
-                for proc in list((getattr(executor, "_processes", None) or {}).values()):
+        # what each executor runs, taken first: shutting down forgets it (Python 3.11)
+        ending = self._ending + [
+            (getattr(e, "_executor_manager_thread", None),
+             list((getattr(e, "_processes", None) or {}).values())) for e in executors]
+        if kill:
+            for _, procs in ending:
+                for proc in procs:
                     with contextlib.suppress(OSError, ValueError, AttributeError):
                         proc.kill()
         for executor in executors:
-            executor.shutdown(wait=True, cancel_futures=True)
+            executor.shutdown(wait=wait, cancel_futures=True)
+        self._ending = [] if wait else ending
+        if wait:
+            for thread, _ in ending:
+                if thread is not None and thread is not threading.current_thread():
+                    thread.join()

@@ -1268,11 +1268,18 @@ def run_pooled(cases: list[Case], options: RunOptions,
     processes, or ``options.cluster``); diagnosis after, here, as for any run."""
     if not cases:  # nothing to shard: the run in this process says so
         return _run(cases, replace(options, jobs=1, cluster=None), progress)
-    with distribute.open_pool(options.jobs, options.cluster) as pool:
+    # the pool's processes close their targets while the run is diagnosed
+    with distribute.open_pool(options.jobs, options.cluster, linger=True) as pool:
         the_run, options, states = _run_in(pool, cases, options, progress)
-    if options.diagnose:
-        diagnose_run(the_run, cases, {t: states[t].capabilities for t in options.targets},
-                     options.references or ReferenceCache(), options)
+    try:
+        if options.diagnose:
+            diagnose_run(the_run, cases,
+                         {t: states[t].capabilities for t in options.targets},
+                         options.references or ReferenceCache(), options)
+    except BaseException:
+        pool.shutdown(kill=True)
+        raise
+    pool.shutdown()
     return the_run
 
 
