@@ -234,6 +234,24 @@ class TargetProcess:
             return ""
         return self._log.read_text(errors="replace")[-n:]
 
+    def _log_size(self) -> int:
+        """The worker's log's size in bytes now (0 when there is none)."""
+        try:
+            return self._log.stat().st_size if self._log is not None else 0
+        except OSError:
+            return 0
+
+    def _log_since(self, offset: int, n: int = 4000) -> str:
+        """The last ``n`` characters the worker logged after byte ``offset``."""
+        if self._log is None:
+            return ""
+        try:
+            with self._log.open("rb") as f:
+                f.seek(offset)
+                return f.read().decode(errors="replace")[-n:]
+        except OSError:
+            return ""
+
     def _kill(self) -> None:
         """Kill the worker and let go of its pipe, scratch folder and box. Safe from any
         thread and more than once: each thing is taken under the lock and let go by one
@@ -259,7 +277,7 @@ class TargetProcess:
         if not self.ensure():
             return Outcome("error", message=f"target {self.target} unavailable: {self.why}")
         assert self._conn is not None
-        log_start = len(self._tail(10**9))
+        log_start = self._log_size()  # not the whole log read again for every case
         t0 = time.perf_counter()
         try:
             self._conn.send(("render", case))
@@ -272,7 +290,7 @@ class TargetProcess:
             code = self._proc.exitcode if self._proc is not None else None
             self._proc.join(5) if self._proc is not None else None
             code = self._proc.exitcode if self._proc is not None else code
-            log = self._tail(10**9)[log_start:][-4000:]
+            log = self._log_since(log_start)
             self._kill()
             return Outcome("error", message=f"crash: the target's process died (exit code "
                            f"{code})", log=log, seconds=time.perf_counter() - t0)
