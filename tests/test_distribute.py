@@ -319,8 +319,9 @@ def test_a_pool_told_to_end_without_waiting_ends_when_shut_down_again() -> None:
         assert not running.done() and _alive(pid)
         go.set()
         pool.shutdown()
-        assert running.result(timeout=0) is True
         assert not _alive(pid)
+        # its answer comes through the pool's own thread, which may run a moment later
+        assert running.result(timeout=RUN_TIMEOUT_S) is True
 
 
 def test_a_run_returns_once_its_pool_processes_have_ended(tmp_path: Path) -> None:
