@@ -356,6 +356,15 @@ def _spoilt(case: Case, ref: Any, rng: np.random.Generator) -> Frame:
     color[((hit >= 0.1) & (hit < 0.2)) | unchecked, 1] += np.float32(0.05)
     depth = np.array(ref.depth, dtype=np.float32, copy=True)
     depth[(hit > 0.9) | unchecked] += np.float32(0.01)
+    # on the intervals' edges: at hi and lo exactly (inside), and one float32 step beyond
+    hi, lo = np.asarray(ref.hi, np.float32), np.asarray(ref.lo, np.float32)
+    edge = (hit >= 0.2) & (hit < 0.4)
+    color[edge] = np.where(hit[edge][:, None] < 0.3, hi[edge], lo[edge])
+    beyond = (hit >= 0.4) & (hit < 0.45)
+    color[beyond, 0] = np.nextafter(hi[beyond, 0], np.float32(np.inf))
+    below = (hit >= 0.45) & (hit < 0.5)
+    depth[below] = np.nextafter(np.asarray(ref.depth_lo, np.float32)[below],
+                                np.float32(-np.inf))
     return Frame(color=color, encoding=ref.encoding, depth=depth, meta={})
 
 
@@ -384,3 +393,28 @@ def test_the_pixel_counts_are_the_judges(case_id: str) -> None:
         assert matching.bad_pixels(counts) == matching.bad_pixels(full) > 0
         if fails:
             assert judge(case, frame, caps, expected).verdict == "fail"
+
+
+def test_same_is_allclose_without_relative_tolerance() -> None:
+    """``matching._same`` against numpy's ``allclose(rtol=0, atol=1e-7, equal_nan=True)``
+    on arrays that differ by less than, exactly at and beyond the tolerance, with NaN and
+    infinities in one or both, float32 and float64, and mixed."""
+    rng = np.random.default_rng(3)
+    specials = np.array([np.nan, np.inf, -np.inf, 0.0, 1.0])
+    tried = {True: 0, False: 0}
+    for trial in range(400):
+        dtype_a = (np.float32, np.float64)[trial % 2]
+        dtype_b = (np.float32, np.float64)[(trial // 2) % 2]
+        a = rng.uniform(-1, 1, (8, 8, 4)).astype(dtype_a)
+        step = rng.choice([0.0, 5e-8, 1e-7, 2e-7, 1e-3])
+        b = (a + np.asarray(step, dtype=dtype_a) * rng.choice([-1, 1], a.shape)).astype(dtype_b)
+        for _ in range(int(rng.integers(0, 3))):
+            i = tuple(rng.integers(0, s) for s in a.shape)
+            a[i] = rng.choice(specials)
+            b[i] = rng.choice([a[i], rng.choice(specials)])
+        expected = bool(np.allclose(a, b, rtol=0.0, atol=1e-7, equal_nan=True))
+        assert matching._same(a, b) == expected, (trial, step)
+        tried[expected] += 1
+    assert tried[True] > 50 and tried[False] > 50
+    assert matching._same(None, None) and not matching._same(None, np.zeros(1))
+    assert not matching._same(np.zeros((2, 2)), np.zeros((2, 3)))

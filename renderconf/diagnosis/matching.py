@@ -168,14 +168,19 @@ def _outside(values: Any, ref: Any, lo: Any, hi: Any, mask: Any) -> int:
     (``lo``/``hi`` None: the reference's value itself), counted as
     :func:`renderconf.judge.compare.value_metrics` and
     :func:`~renderconf.judge.compare.depth_metrics` count ``outside``."""
-    v = np.asarray(values, dtype=np.float64)
-    r = np.asarray(ref, dtype=np.float64)
-    lo = r if lo is None else np.asarray(lo, dtype=np.float64)
-    hi = r if hi is None else np.asarray(hi, dtype=np.float64)
-    mask = np.ones(v.shape[:2], dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    if v.ndim == 2:
-        v, lo, hi = v[..., None], lo[..., None], hi[..., None]
-    return int((compare.interval_excess(v, lo, hi, mask) > 0).any(axis=-1).sum())
+    # interval_excess is max(lo − v, v − hi, 0), and in IEEE arithmetic (gradual
+    # underflow) a − b > 0 exactly when a > b: so a value lies outside exactly when
+    # v < lo or v > hi, compared in the arrays' own types (numpy compares float32 with
+    # float64 exactly), without the float64 copies and the subtractions
+    v = np.asarray(values)
+    lo = np.asarray(ref if lo is None else lo)
+    hi = np.asarray(ref if hi is None else hi)
+    out = (v < lo) | (v > hi)
+    if out.ndim == 3:
+        out = compare.any_channel(out)
+    if mask is not None:
+        out &= np.asarray(mask, dtype=bool)
+    return int(np.count_nonzero(out))
 
 
 def _pixel_metrics(case: Case, frame: Frame, frame_covered: np.ndarray,
@@ -241,10 +246,26 @@ def _misses(case: Case, tier: str, tier_metrics: dict[str, Any], pixels: int) ->
     return missed
 
 
+#: Two images whose values all lie within this of each other are the same to diagnosis.
+SAME_ATOL = 1e-7
+
+
 def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    """Whether two arrays (or two Nones) are the same: of one shape, each pair of values
+    within :data:`SAME_ATOL`, the same infinity or both NaN — ``np.allclose(a, b, rtol=0,
+    atol=SAME_ATOL, equal_nan=True)``, with its temporaries made only where a pair is not
+    within the tolerance (diagnosis asks this of thousands of frames)."""
     if a is None or b is None:
         return a is None and b is None
-    return a.shape == b.shape and bool(np.allclose(a, b, rtol=0.0, atol=1e-7, equal_nan=True))
+    if a.shape != b.shape:
+        return False
+    a, b = np.asarray(a), np.asarray(b)
+    with np.errstate(invalid="ignore", over="ignore"):
+        close = np.abs(a - b) <= SAME_ATOL
+    if close.all():
+        return True
+    x, y = a[~close], b[~close]
+    return bool(((x == y) | (np.isnan(x) & np.isnan(y))).all())
 
 
 def changes(image: Frame, correct: ReferenceFrame) -> bool:

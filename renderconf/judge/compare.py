@@ -92,6 +92,15 @@ def _argmin_xy(a: Array) -> list[int]:
     return [int(x), int(y)]
 
 
+def any_channel(b: Array) -> Array:
+    """H×W×C bool → H×W: whether any channel is set, as C − 1 ORs of H×W planes (numpy's
+    ``any`` along a last axis of 4 is ten times slower)."""
+    out = np.array(b[..., 0], dtype=bool, copy=True)
+    for c in range(1, b.shape[-1]):
+        out |= b[..., c]
+    return out
+
+
 def clear_stored(case: Case) -> Array:
     """The case's clear colour as a frame stores it: encoded, and for ``unorm8`` quantised
     (and divided by 255 again)."""
@@ -106,7 +115,7 @@ def covered(frame: Frame, case: Case) -> Array:
     """H×W bool: where the frame differs from the stored clear colour by more than
     :data:`COVERAGE_THRESHOLD` in any channel — the pixels the target drew."""
     c = np.asarray(frame.color, dtype=np.float64)
-    return (np.abs(c - clear_stored(case)) > COVERAGE_THRESHOLD).any(axis=-1)
+    return any_channel(np.abs(c - clear_stored(case)) > COVERAGE_THRESHOLD)
 
 
 def _rgb(a: Array) -> Array:
@@ -208,7 +217,7 @@ def _interval_metrics(v: Array, lo: Array, hi: Array, mask: Array,
         v, lo, hi, ref = v[..., None], lo[..., None], hi[..., None], ref[..., None]
     excess = interval_excess(v, lo, hi, mask)
     outside_c = excess > 0
-    outside = outside_c.any(axis=-1)
+    outside = any_channel(outside_c)
     n_checked = int(mask.sum())
     err = np.abs(v - ref)[mask]
     ys, xs = np.nonzero(outside)
@@ -721,7 +730,7 @@ def compare_images(a: Array, b: Array, encoding: str = "srgb",
     metrics: dict[str, Any] = {
         "value": {
             "pixels": int(a.shape[0] * a.shape[1]),
-            "differing": int((err > 0).any(axis=-1).sum()),
+            "differing": int(any_channel(err > 0).sum()),
             "max_abs_error": num(err.max()),
             "mean_abs_error": num(err.mean()),
             "max_abs_error_linear": num(lin.max()),
