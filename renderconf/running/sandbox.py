@@ -155,7 +155,13 @@ def grader_paths() -> tuple[Path, ...]:
 
 
 def _within(path: Path, folder: Path) -> bool:
-    return path == folder or folder in path.parents
+    """Whether ``path`` is ``folder`` or lies under it, by their names: ``folder in
+    path.parents``, on the strings of absolute paths (pathlib's form was most of the
+    Python work of starting a box)."""
+    p, f = str(path), str(folder)
+    if not (p.startswith("/") and f.startswith("/")):
+        return path == folder or folder in path.parents
+    return p == f or p.startswith(f if f.endswith("/") else f + "/")
 
 
 def _outermost(paths: Iterable[Path]) -> list[Path]:
@@ -182,8 +188,15 @@ def in_system(path: Path) -> bool:
     itself, a link not followed (where it points is another question)."""
     where = Path(os.path.realpath(Path(path).parent)) / Path(path).name
     named = Path(os.path.abspath(path))
-    return any(_within(p, Path(s)) or _within(p, Path(os.path.realpath(s)))
-               for s in SYSTEM_PATHS if os.path.lexists(s) for p in (where, named))
+    return any(_within(p, s) for s in _system_roots() for p in (where, named))
+
+
+@functools.cache
+def _system_roots() -> tuple[Path, ...]:
+    """Each of :data:`SYSTEM_PATHS` there is, as named and where it leads: worked out once
+    a process, like :func:`grader_paths` (the system folders do not move while it runs)."""
+    return tuple(r for s in SYSTEM_PATHS if os.path.lexists(s)
+                 for r in (Path(s), Path(os.path.realpath(s))))
 
 
 def visibility_problem(path: Path) -> str | None:
@@ -579,6 +592,11 @@ def _release(root: Path, mounted: bool) -> None:
     ``rm``, which walks any depth without recursion and never follows a link."""
     if mounted:
         _umount(root)
+        try:  # detached at once: the folder under it is empty, and one rmdir removes it
+            os.rmdir(root)
+            return
+        except OSError:
+            pass  # something is in it after all: rm below
     with contextlib.suppress(OSError, subprocess.SubprocessError):
         subprocess.run(["rm", "-rf", "--one-file-system", "--", str(root)],
                        stdin=subprocess.DEVNULL, capture_output=True, timeout=600,
@@ -952,6 +970,37 @@ class _Tail(threading.Thread):
         return bytes(self.kept).decode("utf-8", errors="replace")[-TAIL_CHARS:]
 
 
+class _Overtime:
+    """A timer that kills a box's process group once ``seconds`` have passed and the
+    process is still running (``fired`` then set): the caller waits on the process
+    itself, and learns that it ended the moment it does."""
+
+    def __init__(self, pid: int, seconds: float) -> None:
+        self.pid = pid
+        self.fired = threading.Event()
+        self._timer = threading.Timer(seconds, self._kill)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _running(self) -> bool:
+        """Whether the process has not ended yet (looked at, not reaped: WNOWAIT)."""
+        try:
+            return os.waitid(os.P_PID, self.pid,
+                             os.WEXITED | os.WNOHANG | os.WNOWAIT) is None
+        except ChildProcessError:  # reaped already: it ended
+            return False
+
+    def _kill(self) -> None:
+        if self._running():
+            self.fired.set()
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.pid, signal.SIGKILL)
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+        self._timer.join()  # a kill under way is finished before the caller reads fired
+
+
 def _run_boxed(argv: list[str], job: JobDir, limits: Limits, environment: dict[str, str],
                cgroup: Cgroup | None, nproc: int | None) -> Completed:
     tree = isolation().tree if cgroup is not None else "rlimit"
@@ -970,12 +1019,11 @@ def _run_boxed(argv: list[str], job: JobDir, limits: Limits, environment: dict[s
     out, err = _Tail(proc.stdout), _Tail(proc.stderr)
     out.start()
     err.start()
-    timed_out = False
+    over = _Overtime(proc.pid, limits.wall_s)
     try:
-        proc.wait(timeout=limits.wall_s)
-    except subprocess.TimeoutExpired:
-        timed_out = True
+        proc.wait()  # blocked in waitpid until it ends or the timer kills it: no polling
     finally:
+        over.cancel()
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(proc.pid, signal.SIGKILL)  # it and whatever it started
         if cgroup is not None:
@@ -988,6 +1036,7 @@ def _run_boxed(argv: list[str], job: JobDir, limits: Limits, environment: dict[s
     for pipe in (proc.stdout, proc.stderr):
         with contextlib.suppress(OSError):
             pipe.close()
+    timed_out = over.fired.is_set()
     return Completed(None if timed_out else proc.returncode, timed_out, seconds,
                      stdout, stderr,
                      out_of_memory=cgroup is not None and cgroup.out_of_memory(),
