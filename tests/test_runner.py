@@ -337,6 +337,27 @@ def test_target_process_restarts_after_a_crash(tmp_path: Path) -> None:
     assert proc._proc is None
 
 
+def test_a_render_asked_ahead_answers_its_own_case_only(tmp_path: Path) -> None:
+    """The next case asked of the worker ahead (while the run judges the one before) is
+    the answer of a render of that case; a render of another case instead does not take
+    it for its own: the answer asked ahead is waited for and dropped, on the same worker."""
+    a, b = load_cases(["raster.fill_rule.shared_diagonal", "raster.line.axis_aligned"])
+    proc = runner.TargetProcess("reference", TIMEOUT_S, tmp_path)
+    try:
+        plain = {c.id: proc.render(c) for c in (a, b)}
+        assert not np.array_equal(plain[a.id].frame.color, plain[b.id].frame.color)
+        proc.ask_ahead(a)
+        other = proc.render(b)
+        proc.ask_ahead(a)
+        own = proc.render(a)
+        for got, case in ((other, b), (own, a)):
+            assert got.status == "ok" and got.frame is not None
+            assert np.array_equal(got.frame.color, plain[case.id].frame.color), case.id
+        assert proc._starts == 1
+    finally:
+        proc.close()
+
+
 def test_evaluate_without_a_run_folder_saves_nothing(tmp_path: Path) -> None:
     case = load_cases(CASE_IDS[:1])[0]
     proc = runner.TargetProcess("reference", TIMEOUT_S, tmp_path / "logs")

@@ -166,12 +166,16 @@ class TargetProcess:
         self._starts = 0
         self._kill_lock = threading.Lock()
         self._stop_sent: Connection | None = None  # the pipe "stop" was sent on
+        #: a render asked ahead (:meth:`ask_ahead`): the case, when it was asked, and the
+        #: log's size then; its answer is the next one on the pipe
+        self._asked: tuple[Case, float, int] | None = None
 
     def _spawn(self) -> Connection:
         """Make the log file and the scratch folder and start the worker process."""
         ctx = spawn_context()
         parent, child = ctx.Pipe()
         self._conn = parent
+        self._asked = None  # a new worker has been asked nothing
         try:
             make_folder(self.log_dir)
             self._log = self.log_dir / (f"{safe_name(self.target)}-{os.getpid()}-{id(self)}-"
@@ -260,6 +264,7 @@ class TargetProcess:
             proc, self._proc = self._proc, None
             conn, self._conn = self._conn, None
             scratch, self._scratch = self._scratch, None
+            self._asked = None
         killed = proc is not None and proc.is_alive()
         if proc is not None and proc.pid is not None:  # it was started; an ended worker
             _kill_tree(proc)                           # may leave children in its group
@@ -273,15 +278,60 @@ class TargetProcess:
             from renderconf.running import sandbox
             sandbox.sweep()
 
+    def ask_ahead(self, case: Case) -> None:
+        """Ask the running worker for ``case``'s frame now, without waiting for it: the
+        next :meth:`render` of that case takes the answer, so the worker renders while
+        the caller judges the case before. Nothing is asked where the worker is not
+        running, the target cannot render the case, or a render is asked already. The
+        time limit counts from now."""
+        proc, conn = self._proc, self._conn
+        caps = self.capabilities
+        if self._asked is not None or conn is None or proc is None or not proc.is_alive() \
+                or not self.available or caps is None or caps.why_not(case):
+            return
+        log_start, t0 = self._log_size(), time.perf_counter()
+        try:
+            conn.send(("render", case))
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            self._kill()  # render starts a fresh worker and says what happened
+            return
+        self._asked = (case, t0, log_start)
+
+    def _answer_ahead(self, case: Case) -> tuple[float, int] | None:
+        """When ``case`` was asked ahead and the log's size then; a render asked ahead
+        for another case is waited for and its answer dropped (the worker answers in
+        order), and a worker that gives none in time is killed."""
+        asked, self._asked = self._asked, None
+        if asked is None:
+            return None
+        if asked[0] is case:
+            return asked[1], asked[2]
+        conn = self._conn
+        try:
+            if conn is None or not conn.poll(max(0.0, self.timeout_s - (
+                    time.perf_counter() - asked[1]))):
+                raise TimeoutError
+            conn.recv()
+        except Exception:  # no answer, or one that cannot be read: start afresh
+            self._kill()
+            self.ensure()
+        return None
+
     def render(self, case: Case) -> Outcome:
         if not self.ensure():
             return Outcome("error", message=f"target {self.target} unavailable: {self.why}")
-        assert self._conn is not None
-        log_start = self._log_size()  # not the whole log read again for every case
-        t0 = time.perf_counter()
+        ahead = self._answer_ahead(case)
+        if self._conn is None:  # the worker asked ahead for another case was lost
+            return Outcome("error", message=f"target {self.target} unavailable: {self.why}")
+        if ahead is not None:
+            t0, log_start = ahead
+        else:
+            log_start = self._log_size()  # not the whole log read again for every case
+            t0 = time.perf_counter()
         try:
-            self._conn.send(("render", case))
-            if not self._conn.poll(self.timeout_s):
+            if ahead is None:
+                self._conn.send(("render", case))
+            if not self._conn.poll(max(0.0, self.timeout_s - (time.perf_counter() - t0))):
                 self._kill()
                 return Outcome("error", message=f"timeout: no frame after {self.timeout_s:g} s",
                                seconds=time.perf_counter() - t0)
@@ -298,7 +348,7 @@ class TargetProcess:
             return Outcome("ok", frame=msg[1], seconds=msg[2])
         if msg[0] == "not-supported":
             return Outcome("not-supported", message=msg[1], seconds=msg[2])
-        return Outcome("error", message=msg[1], log=msg[2], seconds=time.perf_counter() - t0)
+        return Outcome("error", message=msg[1], log=msg[2], seconds=msg[3])
 
     def abort(self) -> None:
         """Kill the worker process now, from any thread: a start waiting for its hello
@@ -432,14 +482,16 @@ def _failed(case: Case, target: str, exc: Exception) -> Result:
                         f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
-def evaluated(case: Case, target: TargetProcess, references: ReferenceCache
-              ) -> tuple[Result, Arrays]:
+def evaluated(case: Case, target: TargetProcess, references: ReferenceCache,
+              then: Case | None = None) -> tuple[Result, Arrays]:
     """Render ``case`` on ``target`` and judge it, the arrays not saved yet (role →
     array, for :func:`saved`); never raises: what goes wrong on the way (the target, the
     comparison, an answer from the worker that cannot be read) is this case's ``error``,
-    with the message and the traceback, and no arrays."""
+    with the message and the traceback, and no arrays. ``then``: the case this target
+    renders next, asked of it (:meth:`TargetProcess.ask_ahead`) once this one's frame is
+    in, so that it renders while this one is judged."""
     try:
-        return _evaluate(case, target, references)
+        return _evaluate(case, target, references, then)
     except Exception as exc:
         return _failed(case, target.target, exc), {}
 
@@ -456,12 +508,12 @@ def saved(result: Result, arrays: Arrays, run_dir: Path, case: Case) -> Result:
 
 
 def evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
-             run_dir: Path | None = None) -> Result:
+             run_dir: Path | None = None, then: Case | None = None) -> Result:
     """Render ``case`` on ``target``, judge it and save its arrays into ``run_dir`` (none
     when None); never raises. Whatever goes wrong on the way (the target, the
     comparison, saving the arrays, an answer from the worker that cannot be read) is this
     case's ``error``, with the message and the traceback."""
-    result, arrays = evaluated(case, target, references)
+    result, arrays = evaluated(case, target, references, then)
     return saved(result, arrays, run_dir, case) if run_dir is not None else result
 
 
@@ -477,8 +529,8 @@ def info_values(meta: dict[str, Any]) -> dict[str, str | float]:
     return {k: value(v) for k, v in meta.items()}
 
 
-def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache
-              ) -> tuple[Result, Arrays]:
+def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache,
+              then: Case | None = None) -> tuple[Result, Arrays]:
     base: dict[str, Any] = dict(case_id=case.id, target=target.target, stage=case.stage,
                                 title=case.case.title, metrics={"case": _case_summary(case)})
     available = target.ensure()
@@ -489,6 +541,8 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache
                       reason=f"target {target.target} unavailable: {target.why}"), {}
     assert caps is not None
     if missing:
+        if then is not None:
+            target.ask_ahead(then)
         return Result(**base, verdict="not-supported", reason=missing,
                       target_info=target.info), {}
     base["emulated"] = caps.emulated_for(case)
@@ -496,6 +550,8 @@ def _evaluate(case: Case, target: TargetProcess, references: ReferenceCache
     # is left out of the verdict, which names it (docs/design.md §4.2)
     base["metrics"]["case"]["checked"] = list(caps.checks_made(case))
     outcome = target.render(case)
+    if then is not None:  # the next case renders while this one is judged
+        target.ask_ahead(then)
     seconds = {"target": outcome.seconds}
     if outcome.status != "ok":
         verdict = "not-supported" if outcome.status == "not-supported" else "error"
@@ -935,13 +991,17 @@ def _run(cases: list[Case], options: RunOptions,
     crashed: list[str] = []  # why the run stopped before its cases were done
 
     def work() -> None:
-        for case in cases:
+        for i, case in enumerate(cases):
+            # one target (a submission being graded): its next case renders while this
+            # one is judged; with more, the others' cases come between
+            then = cases[i + 1] if i + 1 < len(cases) and len(options.targets) == 1 \
+                else None
             for name in options.targets:
                 if stop.is_set():
                     return
                 if options.started is not None:
                     options.started(case.id, name)
-                result = evaluate(case, pool[name], references, out)
+                result = evaluate(case, pool[name], references, out, then)
                 if stop.is_set():  # interrupted mid-case: the shutdown's doing, not the target's
                     return
                 with lock:

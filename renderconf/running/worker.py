@@ -74,9 +74,10 @@ def serve(target: str, options: dict[str, Any], conn: Connection, log_path: str,
         except adapters.NotSupported as exc:
             conn.send(("not-supported", str(exc), time.perf_counter() - t0))
         except adapters.RenderError as exc:  # the renderer's failure, with its own log
-            conn.send(("error", str(exc), exc.log))
+            conn.send(("error", str(exc), exc.log, time.perf_counter() - t0))
         except Exception as exc:  # one case's failure is that case's error
-            conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+            conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc(),
+                       time.perf_counter() - t0))
     adapter.close()
 
 
