@@ -291,8 +291,9 @@ def test_daemonic_workers_are_refused_with_the_setting_that_fixes_it(
 # A pool that lingers (the run's, while its targets close and the run is diagnosed)
 # --------------------------------------------------------------------------------------
 
-def _waits(go: Any) -> bool:
-    """In a pool process: block until ``go`` is set."""
+def _waits(started: Any, go: Any) -> bool:
+    """In a pool process: say it has started, then block until ``go`` is set."""
+    started.set()
     return bool(go.wait(timeout=RUN_TIMEOUT_S))
 
 
@@ -312,9 +313,10 @@ def test_a_pool_told_to_end_without_waiting_ends_when_shut_down_again() -> None:
 
     pool = distribute.ProcessPool(1)
     with mp.get_context("spawn").Manager() as manager:
-        go = manager.Event()
+        started, go = manager.Event(), manager.Event()
         pid = pool.submit(os.getpid).result(timeout=START_TIMEOUT_S)
-        running = pool.submit(_waits, go)
+        running = pool.submit(_waits, started, go)
+        assert started.wait(timeout=START_TIMEOUT_S)  # running: a shutdown cancels it not
         pool.shutdown(wait=False)
         assert not running.done() and _alive(pid)
         go.set()
