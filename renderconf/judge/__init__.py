@@ -57,10 +57,11 @@ def judge(case: Case, frame: Frame, caps: Capabilities,
     if problem is not None:
         return Verdict("error", problem, failures=[problem])
     profile = judged_profile(case, caps)
+    made = caps.checks_made(case)
     comparisons = {p: compare.compare(expected[p], frame, case, all_metrics)
                    for p in REFERENCE_PROFILES}
-    if not all_metrics and policy.reads_perceptual(case, profile, caps.checks_made(case)):
-        _lazily(case, frame, expected, comparisons, profile, caps.checks_made(case))
+    if not all_metrics and policy.reads_perceptual(case, profile, made):
+        _lazily(case, frame, expected, comparisons, profile, made)
     strict = comparisons["strict"]
     if _tested(case, caps, frame):
         if statistical_expectation is None:
@@ -69,8 +70,7 @@ def judge(case: Case, frame: Frame, caps: Capabilities,
         assert frame.samples is not None
         strict.metrics["statistical"], strict.maps["statistical_t"] = statistical.test(
             frame.samples, statistical_expectation)
-    verdict, checks, failures = policy.decide(case, comparisons, profile,
-                                              caps.checks_made(case))
+    verdict, checks, failures = policy.decide(case, comparisons, profile, made)
     reason = "; ".join(failures[:3]) if failures else ""
     if verdict == "warn" and not reason:
         failing = [c.name for c in checks if not c.passed and c.policy == "strict"]

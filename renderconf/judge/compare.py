@@ -35,7 +35,7 @@ import functools
 import hashlib
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -532,7 +532,7 @@ def perceptual_steps(a_stored: Array, b_stored: Array, encoding: str, gamma: flo
             if hit[1] is not None:
                 hit[1].flags.writeable = False
             _PERCEPTUAL_CACHE.put((*key, name), hit)
-        yield {name: copy.deepcopy(hit[0])}, ({} if hit[1] is None else {name: hit[1]})
+        yield _step(name, (copy.deepcopy(hit[0]), hit[1]))
 
 
 def perceptual(a_stored: Array, b_stored: Array, encoding: str, gamma: float = 2.2,
@@ -543,8 +543,16 @@ def perceptual(a_stored: Array, b_stored: Array, encoding: str, gamma: float = 2
     return _gathered(perceptual_steps(a_stored, b_stored, encoding, gamma, digests))
 
 
-def _gathered(steps: Iterator[tuple[dict[str, Any], dict[str, Array]]]
+def _step(name: str, metric: Metric) -> tuple[dict[str, Any], dict[str, Array]]:
+    """One metric as a step of :func:`perceptual_steps`: ``({name: numbers}, {name: map})``,
+    no map where it is undefined."""
+    numbers, m = metric
+    return {name: numbers}, ({} if m is None else {name: m})
+
+
+def _gathered(steps: Iterable[tuple[dict[str, Any], dict[str, Array]]]
               ) -> tuple[dict[str, Any], dict[str, Array]]:
+    """The steps' metrics and maps, together."""
     metrics: dict[str, Any] = {}
     maps: dict[str, Array] = {}
     for m, mp in steps:
@@ -559,10 +567,12 @@ class _Pair:
     otherwise both decoded to linear light and to display values, once, when a metric
     first needs them."""
 
-    def __init__(self, a_stored: Array, b_stored: Array, encoding: str, gamma: float
-                 ) -> None:
+    def __init__(self, a_stored: Array, b_stored: Array, encoding: str, gamma: float,
+                 same: bool | None = None) -> None:
+        """``same``: whether the colours are the same, when the caller says (None: they
+        are compared)."""
         self.a, self.b, self.encoding, self.gamma = a_stored, b_stored, encoding, gamma
-        self.same = np.array_equal(_rgb(a_stored), _rgb(b_stored))
+        self.same = np.array_equal(_rgb(a_stored), _rgb(b_stored)) if same is None else same
 
     @functools.cached_property
     def linear(self) -> tuple[Array, Array]:
@@ -592,25 +602,14 @@ def _perceptual(a_stored: Array, b_stored: Array, encoding: str,
     """SSIM, ΔE2000 and FLIP, computed unless the colours of both are the same
     (:func:`_identical`); nothing cached."""
     pair = _Pair(a_stored, b_stored, encoding, gamma)
-    return _as_dicts((name, pair.metric(name)) for name in PERCEPTUAL_ORDER)
+    return _gathered(_step(name, pair.metric(name)) for name in PERCEPTUAL_ORDER)
 
 
 def _computed(a_stored: Array, b_stored: Array, encoding: str,
               gamma: float = 2.2) -> tuple[dict[str, Any], dict[str, Array]]:
     """SSIM, ΔE2000 and FLIP of two images, computed by the libraries."""
-    pair = _Pair(a_stored, b_stored, encoding, gamma)
-    pair.same = False
-    return _as_dicts((name, pair.metric(name)) for name in PERCEPTUAL_ORDER)
-
-
-def _as_dicts(named: Iterator[tuple[str, Metric]]) -> tuple[dict[str, Any], dict[str, Array]]:
-    metrics: dict[str, Any] = {}
-    maps: dict[str, Array] = {}
-    for name, (numbers, m) in named:
-        metrics[name] = numbers
-        if m is not None:
-            maps[name] = m
-    return metrics, maps
+    pair = _Pair(a_stored, b_stored, encoding, gamma, same=False)
+    return _gathered(_step(name, pair.metric(name)) for name in PERCEPTUAL_ORDER)
 
 
 def _identical_metric(name: str, height: int, width: int) -> Metric:
@@ -639,7 +638,7 @@ def _identical_metric(name: str, height: int, width: int) -> Metric:
 def _identical(height: int, width: int) -> tuple[dict[str, Any], dict[str, Array]]:
     """Every perceptual metric of two images whose colours are the same
     (:func:`_identical_metric`)."""
-    return _as_dicts((n, _identical_metric(n, height, width)) for n in PERCEPTUAL_ORDER)
+    return _gathered(_step(n, _identical_metric(n, height, width)) for n in PERCEPTUAL_ORDER)
 
 
 # --------------------------------------------------------------------------------------
