@@ -234,9 +234,8 @@ class TargetProcess:
         return self.available
 
     def _tail(self, n: int = 4000) -> str:
-        if self._log is None or not self._log.exists():
-            return ""
-        return self._log.read_text(errors="replace")[-n:]
+        """The last ``n`` characters of the worker's log."""
+        return self._log_since(0, n)
 
     def _log_size(self) -> int:
         """The worker's log's size in bytes now (0 when there is none)."""
