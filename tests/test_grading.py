@@ -1360,10 +1360,25 @@ def test_shares_of_a_total_add_up_after_rounding() -> None:
     assert grading.rubric.apportion([30 / 7] * 7) == [4.29] * 4 + [4.28] * 3
     # at 0.5: 10/3 = 6.67 halves each: 6 + 6 + 6 = 18 of 20, the first two get one more
     assert grading.rubric.apportion([10 / 3] * 3, 0.5) == [3.5, 3.5, 3.0]
+    assert grading.rubric.apportion([]) == []  # a total none of whose cases is graded
     assert grading.round_points(10.1842, 0.5) == 10.0
     assert grading.round_points(10.25, 0.5) == 10.5  # halves away from zero
     assert grading.round_points(0.1 + 0.2, 0.1) == 0.3  # no binary residue
     assert grading.points_text(15.0) == "15" and grading.points_text(7.5) == "7.5"
+
+
+def test_a_stage_total_without_graded_cases_gives_no_points_and_no_crash() -> None:
+    """``grade --cases`` may leave a stage with a ``total`` none of its cases: the other
+    cases keep their points, and a submission scored 0 (the grader's own failure) is
+    scored too."""
+    rubric = grading.parse_rubric({"stages": {"shading": {"total": 30}}}, "r.toml")
+    cases = [c for c in _cases([UNLIT, LAMBERT]) if c.stage != "shading"]
+    assert cases
+    assert rubric.max_points(cases) == {c.id: 1.0 for c in cases}
+    results = {c.id: Result(c.id, "t", c.stage, c.case.title, "error", reason="r")
+               for c in cases}
+    parts = grading.score_results(rubric, cases, results)
+    assert [(s.points, s.max_points) for s in parts] == [(0.0, 1.0)] * len(cases)
 
 
 def _numbers(data: Any, keys: set[str]) -> list[float]:

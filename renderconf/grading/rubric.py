@@ -236,7 +236,9 @@ def apportion(shares: Sequence[float], step: float = DEFAULT_STEP) -> list[float
     not 7 × 4.29 = 30.03."""
     units = [_units(s, step) for s in shares]
     floors = [int(u.to_integral_value(rounding=ROUND_FLOOR)) for u in units]
-    left = int(sum(units).quantize(Decimal(1), rounding=ROUND_HALF_UP)) - sum(floors)
+    # no shares (a stage with a total none of whose cases is graded) sum to Decimal 0
+    left = int(sum(units, Decimal(0)).quantize(Decimal(1), rounding=ROUND_HALF_UP)) \
+        - sum(floors)
     order = sorted(range(len(units)), key=lambda i: (-(units[i] - floors[i]), i))
     for i in order[:max(0, left)]:
         floors[i] += 1
