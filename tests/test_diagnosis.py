@@ -20,6 +20,7 @@ import pytest
 
 from renderconf.adapters.reference import ReferenceAdapter
 from renderconf.diagnosis import detectors, matching, mistaken
+from renderconf.diagnosis.catalogue import by_id
 from renderconf.diagnosis.model import Finding
 from renderconf.diagnosis.worker import MistakePool
 from renderconf.judge.verdict import Verdict
@@ -204,6 +205,69 @@ def test_patches_are_applied_in_the_pool_never_here() -> None:
     assert not np.array_equal(mistaken_ref["strict"].color, correct.color)
     with pytest.raises(RuntimeError, match="closed"):
         pool.expected(("y-flip",), case, CAPS.precision)
+
+
+# --------------------------------------------------------------------------------------
+# Mistaken references on disk
+# --------------------------------------------------------------------------------------
+
+def _mistaken_entry(root: Path, kind: str, spec: str, case: Case, *rest: str) -> Path:
+    """Where the store in ``root`` keeps a mistaken reference (docs/diagnosis.md)."""
+    from renderconf.running.reference_store import ReferenceStore, mistaken_code_hash
+
+    store = ReferenceStore(root, code=mistaken_code_hash())
+    return store.path([kind, spec, case.content_key, *rest])
+
+
+def test_mistaken_references_are_kept_on_disk_and_read_back(tmp_path: Path) -> None:
+    """A pool with a store keeps what it renders there, under the mistake's key: the
+    frame a renderer with the mistake draws, and each profile's expected frame. A second
+    pool (new processes) reads them from there rather than rendering them: a frame planted
+    in the store under the mistake's key is what it hands out."""
+    from renderconf.running.reference_store import load_entry, save_entry
+
+    case, spec = BY_ID["clip.near.clip_space_crossing"], ("no-near-clipping",)
+    precision = json.dumps(CAPS.precision.as_dict(), sort_keys=True)
+    with MistakePool(1, store=tmp_path) as pool:
+        frame = pool.frame(spec, case)
+        expected = pool.expected(spec, case, CAPS.precision)
+    frame_file = _mistaken_entry(tmp_path, "mistaken-frame", spec[0], case)
+    stored = load_entry(frame_file)
+    assert isinstance(stored, Frame) and np.array_equal(stored.color, frame.color)
+    mistaken.allow_patches()
+    try:  # made here, independently of the pool: what a renderer with the mistake draws
+        here = mistaken.frame(by_id(spec[0]), case)
+    finally:
+        mistaken.allow_patches(False)
+    assert np.array_equal(stored.color, here.color)
+    assert np.array_equal(stored.depth, here.depth)
+    for profile, made in expected.items():
+        entry = load_entry(_mistaken_entry(tmp_path, "mistaken", spec[0], case, precision,
+                                           profile))
+        assert entry is not None and np.array_equal(entry.lo, made.lo), profile
+    # the same key with another frame in it: a second pool serves that, unrendered
+    planted = Frame(color=np.full_like(frame.color, 0.25), encoding=frame.encoding,
+                    depth=frame.depth, meta={"planted": True})
+    assert save_entry(frame_file, planted)
+    with MistakePool(1, store=tmp_path) as again:
+        assert np.all(again.frame(spec, case).color == np.float32(0.25))
+    with MistakePool(1) as no_store:  # and a pool without a store renders it
+        assert np.array_equal(no_store.frame(spec, case).color, here.color)
+
+
+def test_a_run_with_a_reference_cache_keeps_its_mistaken_references(tmp_path: Path
+                                                                     ) -> None:
+    """Diagnosis keeps the mistaken references where the run keeps the correct ones."""
+    picked = cases(["clip.near.clip_space_crossing", "clip.near.clipped_depth",
+                    "color.srgb.half_grey"])
+    store = tmp_path / "store"
+    the_run = runner.run(picked, runner.RunOptions(
+        targets=["mutants:NoNearClipping"], out=tmp_path / "run", timeout_s=300,
+        reference_store=store))
+    failing = [r.case_id for r in the_run.results if r.verdict in ("fail", "warn")]
+    assert failing and the_run.findings
+    assert _mistaken_entry(store, "mistaken-frame", "no-near-clipping",
+                           BY_ID[failing[0]]).is_file()
 
 
 # --------------------------------------------------------------------------------------

@@ -276,6 +276,30 @@ def test_a_change_to_the_reference_code_changes_every_key(tmp_path: Path,
     assert calls == [1, 1]  # the old frame is not served for the new code
 
 
+def test_a_change_to_a_mistake_changes_mistaken_keys_only(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """A mistaken reference's code hash covers renderconf/diagnosis/ besides the
+    reference: changing a mistake changes it, and leaves the correct references' keys."""
+    copies = {}
+    for name in reference_store.CODE_PACKAGES + reference_store.MISTAKE_PACKAGES:
+        copies[name] = tmp_path / "code" / name
+        shutil.copytree(reference_store._package_folder(name), copies[name],
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(reference_store, "_package_folder", lambda name: copies[name])
+    correct, mistaken = reference_store.reference_code_hash(), \
+        reference_store.mistaken_code_hash()
+    assert correct != mistaken
+    shading = copies["renderconf.diagnosis"] / "mistakes_shading.py"
+    shading.write_text(shading.read_text() + "\n# a change\n")
+    assert reference_store.reference_code_hash() == correct
+    assert reference_store.mistaken_code_hash() != mistaken
+    raster = copies["renderconf.reference_impl"] / "raster.py"
+    changed = reference_store.mistaken_code_hash()
+    raster.write_text(raster.read_text() + "\n# a change\n")
+    assert reference_store.mistaken_code_hash() != changed
+
+
 def test_the_version_and_each_part_are_in_the_key(monkeypatch: pytest.MonkeyPatch) -> None:
     import renderconf
 

@@ -15,9 +15,12 @@ and a hash of its whole content, as the runner's reference cache is (docs/design
 
 from __future__ import annotations
 
+import functools
+import json
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
 from typing import Any, TypeVar
 
 from renderconf.model.case import Case
@@ -57,9 +60,43 @@ def _mistake(spec: Spec) -> Any:
     raise ValueError(f"a mistake is one catalogue id or a pair of them, got {spec!r}")
 
 
-def _expected(spec: Spec, case: Case, precision: Precision,
-              profiles: tuple[str, ...]) -> dict[str, ReferenceFrame]:
-    """In a worker: the expected frames of ``case`` rendered with the mistake ``spec``."""
+@functools.cache
+def _store(folder: str) -> Any:
+    """In a worker: the on-disk store in ``folder``, its keys made with the mistakes' code
+    hash (:func:`~renderconf.running.reference_store.mistaken_code_hash`, read once)."""
+    from renderconf.running.reference_store import ReferenceStore, mistaken_code_hash
+
+    return ReferenceStore(Path(folder), code=mistaken_code_hash())
+
+
+def _stored(folder: str | None, parts: list[str], make: Callable[[], T]) -> T:
+    """``make()``, read from the store in ``folder`` where it was made before, and kept
+    there once made (None: no store)."""
+    return make() if folder is None else _store(folder).fetch(parts, make)
+
+
+def _parts(kind: str, spec: Spec, key: str) -> list[str]:
+    return [kind, "+".join(spec) or "-", key]
+
+
+def _expected(spec: Spec, case: Case, precision: Precision, profiles: tuple[str, ...],
+              key: str, folder: str | None) -> dict[str, ReferenceFrame]:
+    """In a worker: the expected frames of ``case`` (content key ``key``) rendered with
+    the mistake ``spec``, each profile's read from the store in ``folder`` where it holds
+    it; those it lacks are made together, in one render."""
+    made: dict[str, ReferenceFrame] = {}
+
+    def make(profile: str) -> ReferenceFrame:
+        if not made:
+            made.update(_render_expected(spec, case, precision, profiles))
+        return made[profile]
+    precision_json = json.dumps(precision.as_dict(), sort_keys=True)
+    return {p: _stored(folder, [*_parts("mistaken", spec, key), precision_json, p],
+                       lambda p=p: make(p)) for p in profiles}
+
+
+def _render_expected(spec: Spec, case: Case, precision: Precision,
+                     profiles: tuple[str, ...]) -> dict[str, ReferenceFrame]:
     if not spec:
         from renderconf.expectation import expected_frames
 
@@ -69,11 +106,13 @@ def _expected(spec: Spec, case: Case, precision: Precision,
     return mistaken.expected_all(_mistake(spec), case, precision, profiles)
 
 
-def _frame(spec: Spec, case: Case) -> Frame:
-    """In a worker: what a renderer with the mistake ``spec`` draws for ``case``."""
+def _frame(spec: Spec, case: Case, key: str, folder: str | None) -> Frame:
+    """In a worker: what a renderer with the mistake ``spec`` draws for ``case`` (content
+    key ``key``), read from the store in ``folder`` where it holds it."""
     from renderconf.diagnosis import mistaken
 
-    return mistaken.frame(_mistake(spec), case)
+    return _stored(folder, _parts("mistaken-frame", spec, key),
+                   lambda: mistaken.frame(_mistake(spec), case))
 
 
 class MistakePool:
@@ -82,8 +121,12 @@ class MistakePool:
     manager, or :meth:`close` it. Closing (also on Ctrl-C) cancels what has not started
     and waits for the rest."""
 
-    def __init__(self, jobs: int = 1) -> None:
+    def __init__(self, jobs: int = 1, store: Path | str | None = None) -> None:
         self.jobs = max(1, int(jobs))
+        #: the folder of an on-disk store (renderconf/running/reference_store.py) the
+        #: workers read what they make from, and keep it in: shared by every run and
+        #: submission that names it (None: made afresh by every pool)
+        self.store = None if store is None else str(store)
         self._executor: ProcessPoolExecutor | None = None  # started on the first request
         self._closed = False
         self._lock = threading.Lock()
@@ -127,8 +170,10 @@ class MistakePool:
     def expected_soon(self, spec: Spec, case: Case, precision: Precision
                       ) -> Future[dict[str, ReferenceFrame]]:
         """:meth:`expected`, started and not waited for (ask for many, then read them)."""
-        key = ("expected", tuple(spec), self.content_key(case), precision)
-        return self._submit(key, _expected, tuple(spec), case, precision, REFERENCE_PROFILES)
+        content = self.content_key(case)
+        return self._submit(("expected", tuple(spec), content, precision), _expected,
+                            tuple(spec), case, precision, REFERENCE_PROFILES, content,
+                            self.store)
 
     def expected(self, spec: Spec, case: Case, precision: Precision
                  ) -> dict[str, ReferenceFrame]:
@@ -139,8 +184,9 @@ class MistakePool:
 
     def frame_soon(self, spec: Spec, case: Case) -> Future[Frame]:
         """:meth:`frame`, started and not waited for."""
-        return self._submit(("frame", tuple(spec), self.content_key(case)), _frame,
-                            tuple(spec), case)
+        content = self.content_key(case)
+        return self._submit(("frame", tuple(spec), content), _frame, tuple(spec), case,
+                            content, self.store)
 
     def frame(self, spec: Spec, case: Case) -> Frame:
         """The frame a renderer with the mistake ``spec`` draws for ``case``

@@ -11,7 +11,11 @@ The key of a value is the SHA-256 of (:func:`entry_key`)
     renderconf/expectation/ and renderconf's version),
 
 so that a changed case, a changed reference and a changed renderconf each make a new key
-and a stale frame is never served. The file is ``FOLDER/KEY[:2]/KEY.npz``: the value's
+and a stale frame is never served. Diagnosis keeps the references it renders with a known
+mistake here too (renderconf/diagnosis/worker.py): their keys begin with ``mistaken`` or
+``mistaken-frame`` and the mistake's catalogue ids, and their code hash
+(:func:`mistaken_code_hash`) covers renderconf/diagnosis/ as well, where the mistakes are
+made. The file is ``FOLDER/KEY[:2]/KEY.npz``: the value's
 arrays, each under its field's name, and a JSON document ``__meta__`` (the kind, the
 fields that are None, the others' values), read with ``allow_pickle=False``: nothing in a
 file can run code. A file is written to a temporary name beside it and renamed into place
@@ -44,9 +48,10 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from renderconf.model.frame import Expectation, ReferenceFrame
+from renderconf.model.frame import Expectation, Frame, ReferenceFrame
 
-__all__ = ["CODE_PACKAGES", "ReferenceStore", "entry_key", "reference_code_hash"]
+__all__ = ["CODE_PACKAGES", "MISTAKE_PACKAGES", "ReferenceStore", "entry_key",
+           "mistaken_code_hash", "reference_code_hash"]
 
 
 def _package_folder(name: str) -> Path:
@@ -67,22 +72,36 @@ CODE_PACKAGES: tuple[str, ...] = ("renderconf.reference_impl", "renderconf.expec
 #: mesh reader (trimesh) the reference's frames depend on.
 CODE_LIBRARIES: tuple[str, ...] = ("numpy", "trimesh")
 #: The kinds of value a store holds, by the name its files give them.
-KINDS: dict[str, type] = {"reference-frame": ReferenceFrame, "expectation": Expectation}
+KINDS: dict[str, type] = {"reference-frame": ReferenceFrame, "expectation": Expectation,
+                          "frame": Frame}
 META = "__meta__"
 T = TypeVar("T")
 
 
-def reference_code_hash() -> str:
+#: The packages whose source is part, besides :data:`CODE_PACKAGES`, of the key of a
+#: reference rendered with a known mistake (:func:`mistaken_code_hash`): the mistakes.
+MISTAKE_PACKAGES: tuple[str, ...] = ("renderconf.diagnosis",)
+
+
+def reference_code_hash(packages: tuple[str, ...] = CODE_PACKAGES) -> str:
     """SHA-256 of renderconf's version, the versions of :data:`CODE_LIBRARIES`, and every
-    ``.py`` file of the packages :data:`CODE_PACKAGES` (its path relative to its package
-    and its bytes, in sorted order): what changes whenever the reference could render
-    differently. Read afresh each call (a few milliseconds; a store reads it once)."""
+    ``.py`` file of ``packages`` (its path relative to its package and its bytes, in
+    sorted order; :data:`CODE_PACKAGES` by default): what changes whenever the reference
+    could render differently. Read afresh each call (a few milliseconds; a store reads it
+    once)."""
     from importlib.metadata import version
 
     from renderconf import __version__
 
     versions = ";".join([__version__, *(f"{lib}={version(lib)}" for lib in CODE_LIBRARIES)])
-    return _code_hash(tuple(_package_folder(p) for p in CODE_PACKAGES), versions)
+    return _code_hash(tuple(_package_folder(p) for p in packages), versions)
+
+
+def mistaken_code_hash() -> str:
+    """:func:`reference_code_hash` over the reference's packages and
+    :data:`MISTAKE_PACKAGES`: what a mistaken reference (docs/diagnosis.md) depends on —
+    the reference, and how each mistake changes it."""
+    return reference_code_hash(CODE_PACKAGES + MISTAKE_PACKAGES)
 
 
 def _code_hash(folders: tuple[Path, ...], version: str) -> str:

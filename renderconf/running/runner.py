@@ -1352,7 +1352,8 @@ def run_pooled(cases: list[Case], options: RunOptions,
         if options.diagnose:
             diagnose_run(the_run, cases,
                          {t: states[t].capabilities for t in options.targets},
-                         options.references or ReferenceCache(), options)
+                         options.references or _references(options.reference_store),
+                         options)
     except BaseException:
         pool.shutdown(kill=True)
         raise
@@ -1397,7 +1398,9 @@ def diagnose_run(the_run: Run, cases: list[Case], caps: dict[str, Capabilities |
         from renderconf.diagnosis import matching
         from renderconf.diagnosis.worker import MistakePool
 
-        with MistakePool(options.jobs) as pool:
+        # the mistaken references are kept where the correct ones are, when on disk
+        store = references.store.root if references.store is not None else None
+        with MistakePool(options.jobs, store=store) as pool:
             found = matching.diagnose(
                 cases, the_run.results,
                 lambda r: saved_frame(options.out, by_id[r.case_id], r), caps.get,
