@@ -255,15 +255,18 @@ def test_mistaken_references_are_kept_on_disk_and_read_back(tmp_path: Path) -> N
         assert np.array_equal(no_store.frame(spec, case).color, here.color)
 
 
-def test_a_run_with_a_reference_cache_keeps_its_mistaken_references(tmp_path: Path
-                                                                     ) -> None:
-    """Diagnosis keeps the mistaken references where the run keeps the correct ones."""
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_run_with_a_reference_cache_keeps_its_mistaken_references(tmp_path: Path,
+                                                                     jobs: int) -> None:
+    """Diagnosis keeps the mistaken references where the run keeps the correct ones, in
+    a run of one process and in a pooled one (whose diagnosis runs in the calling
+    process, beside the pool's)."""
     picked = cases(["clip.near.clip_space_crossing", "clip.near.clipped_depth",
                     "color.srgb.half_grey"])
     store = tmp_path / "store"
     the_run = runner.run(picked, runner.RunOptions(
         targets=["mutants:NoNearClipping"], out=tmp_path / "run", timeout_s=300,
-        reference_store=store))
+        reference_store=store, jobs=jobs))
     failing = [r.case_id for r in the_run.results if r.verdict in ("fail", "warn")]
     assert failing and the_run.findings
     assert _mistaken_entry(store, "mistaken-frame", "no-near-clipping",
