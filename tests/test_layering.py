@@ -21,11 +21,12 @@ ALLOWED: dict[str, set[str]] = {
     "renderconf.expectation": {"renderconf.model", "renderconf.reference_impl"},
     "renderconf.judge": {"renderconf.model"},
     # known mistakes are variants of the reference, judged like any frame; the runner
-    # hands diagnosis a run's results and reads its findings back
+    # hands diagnosis a run's results and reads its findings back; mistaken references
+    # are kept in the store of frames the correct ones are kept in
     "renderconf.diagnosis": {"renderconf.model", "renderconf.reference_impl",
                              "renderconf.expectation", "renderconf.judge",
                              "renderconf.running.results", "renderconf.running.processes",
-                             "renderconf.imageio"},
+                             "renderconf.running.reference_store", "renderconf.imageio"},
     # an external program's renderer file and its sandbox are what the external adapter runs
     "renderconf.adapters": {"renderconf.model", "renderconf.imageio",
                             "renderconf.running.sandbox", "renderconf.running.renderers"},
