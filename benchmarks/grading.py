@@ -9,7 +9,12 @@ printed as well). Where minirast is not built (``make -C examples/renderers``), 
 copies are shader submissions (examples/shaders/phong_per_fragment.*) on the moderngl
 target instead, and the output says so.
 
-    python benchmarks/grading.py [--copies 20] [--jobs 2] [--keep DIR]
+With ``--variants`` the submissions are the example renderer and its variants with a known
+mistake (examples/renderers/renderer.toml) in turn: a class whose failing submissions are
+diagnosed, the mistaken references shared through the reference store as the correct
+ones are.
+
+    python benchmarks/grading.py [--copies 20] [--jobs 2] [--keep DIR] [--variants]
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import tempfile
 import time
 import tomllib
 from pathlib import Path
+from typing import Any
 
 from renderconf import grading
 from renderconf.model.library import load_library
@@ -42,23 +48,36 @@ def _toml_value(value: object) -> str:
     return repr(value)
 
 
-def make_submissions(folder: Path, copies: int) -> str:
-    """``copies`` submission folders; returns what they are."""
+def _submission_toml(name: str, table: dict[str, Any]) -> str:
+    """A command submission's ``submission.toml`` for the renderer file's table of
+    ``name``, its program beside it."""
+    lines = [f'command = "{name} {{job}}"']
+    lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()
+              if k not in ("command", "capabilities", "limits")]
+    for section in ("capabilities", "limits"):
+        if section in table:
+            lines.append(f"[{section}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in table[section].items()]
+    return "\n".join(lines) + "\n"
+
+
+def make_submissions(folder: Path, copies: int, variants: bool = False) -> str:
+    """``copies`` submission folders; returns what they are. With ``variants``, the
+    example renderer and each of its variants with a known mistake in turn (a class in
+    which most submissions fail somewhere and are diagnosed)."""
     if MINIRAST.is_file() and os.access(MINIRAST, os.X_OK):
-        table = tomllib.loads(RENDERER_TOML.read_text())["renderers"]["minirast"]
-        lines = ['command = "minirast {job}"']
-        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()
-                  if k not in ("command", "capabilities", "limits")]
-        for section in ("capabilities", "limits"):
-            if section in table:
-                lines.append(f"[{section}]")
-                lines += [f"{k} = {_toml_value(v)}" for k, v in table[section].items()]
-        text = "\n".join(lines) + "\n"
+        tables = tomllib.loads(RENDERER_TOML.read_text())["renderers"]
+        names = [n for n in tables if n.startswith("minirast")
+                 and (MINIRAST.parent / n).is_file()] if variants else ["minirast"]
         for i in range(copies):
+            name = names[i % len(names)]
             sub = folder / f"student{i:03d}"
             sub.mkdir(parents=True)
-            shutil.copy2(MINIRAST, sub / "minirast")
-            (sub / "submission.toml").write_text(text)
+            shutil.copy2(MINIRAST.parent / name, sub / name)
+            (sub / "submission.toml").write_text(_submission_toml(name, tables[name]))
+        if variants:
+            return (f"{copies} submissions, the example renderer and its {len(names) - 1} "
+                    f"variants with a known mistake in turn ({', '.join(names)})")
         return f"{copies} copies of the example renderer ({MINIRAST.relative_to(ROOT)})"
     for i in range(copies):
         sub = folder / f"student{i:03d}"
@@ -122,6 +141,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=120.0)
     ap.add_argument("--keep", type=Path, help="write the submissions and grades here")
+    ap.add_argument("--variants", action="store_true",
+                    help="grade the example renderer and its variants with a known mistake "
+                         "in turn (failing submissions, diagnosed), not copies of it")
     args = ap.parse_args()
 
     base = args.keep or Path(tempfile.mkdtemp(prefix="renderconf-bench-grading-"))
@@ -129,7 +151,7 @@ def main() -> None:
     for p in (subs, out, cache):
         if p.exists():
             shutil.rmtree(p)
-    what = make_submissions(subs, args.copies)
+    what = make_submissions(subs, args.copies, args.variants)
     print(f"graded: {what}")
     print(f"cases: {len(load_library())} (the whole library), --jobs {args.jobs} "
           f"({'processes' if args.jobs > 1 else 'this process'}), {os.cpu_count()} CPUs, "
