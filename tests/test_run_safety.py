@@ -26,6 +26,7 @@ import pytest
 import test_external
 from click.testing import CliRunner
 from conftest import SYSTEM_PYTHON
+from foreground import foreground
 from test_runner import _journaled
 
 from renderconf.cli import cli
@@ -320,7 +321,7 @@ def test_o_naming_a_file_or_a_folder_that_cannot_be_made_exits_2(tmp_path: Path)
 def _background_run(args: list[str], cwd: Path) -> Iterator[subprocess.Popen[str]]:
     """``renderconf run ARGS`` in a session of its own, stopped (SIGINT to its group, as a
     Ctrl-C) if it is still running at the end."""
-    proc = subprocess.Popen(_command(["run", *args]), cwd=cwd, env=_env(),
+    proc = subprocess.Popen(foreground(_command(["run", *args])), cwd=cwd, env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:

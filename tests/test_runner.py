@@ -23,6 +23,7 @@ from typing import Any
 import badtargets
 import numpy as np
 import pytest
+from foreground import foreground
 
 from renderconf.model.case import Case
 from renderconf.model.library import find_entries
@@ -406,9 +407,9 @@ def _renderconf_run(args: list[str], cwd: Path, gate: Path | None = None
         [*first, str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])])}
     if gate is not None:
         env["RENDERCONF_TEST_GATE"] = str(gate)
-    return subprocess.Popen([sys.executable, "-m", "renderconf", "run", *args], cwd=cwd,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    return subprocess.Popen(foreground([sys.executable, "-m", "renderconf", "run", *args]),
+                            cwd=cwd, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
 def _interrupt(proc: subprocess.Popen[str], then: Callable[[], None] | None = None
