@@ -21,7 +21,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from renderconf.model.case import Case
 from renderconf.model.frame import Frame, ReferenceFrame
@@ -32,6 +32,9 @@ from renderconf.running.processes import (
     sigint_blocked,
     spawn_context,
 )
+
+if TYPE_CHECKING:
+    from renderconf.running.reference_store import ReferenceStore
 
 #: What a pool renders: the catalogue ids of one mistake (a pair: two ids, made with
 #: :func:`~renderconf.diagnosis.mistaken.combined`), or ``()`` for the unchanged reference
@@ -61,7 +64,7 @@ def _mistake(spec: Spec) -> Any:
 
 
 @functools.cache
-def _store(folder: str) -> Any:
+def _store(folder: str) -> ReferenceStore:
     """In a worker: the on-disk store in ``folder``, its keys made with the mistakes' code
     hash (:func:`~renderconf.running.reference_store.mistaken_code_hash`, read once)."""
     from renderconf.running.reference_store import ReferenceStore, mistaken_code_hash
