@@ -16,7 +16,6 @@ and a hash of its whole content, as the runner's reference cache is (docs/design
 from __future__ import annotations
 
 import functools
-import json
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -87,15 +86,11 @@ def _expected(spec: Spec, case: Case, precision: Precision, profiles: tuple[str,
     """In a worker: the expected frames of ``case`` (content key ``key``) rendered with
     the mistake ``spec``, each profile's read from the store in ``folder`` where it holds
     it; those it lacks are made together, in one render."""
-    made: dict[str, ReferenceFrame] = {}
+    from renderconf.running.reference_store import made_together, precision_part
 
-    def make(profile: str) -> ReferenceFrame:
-        if not made:
-            made.update(_render_expected(spec, case, precision, profiles))
-        return made[profile]
-    precision_json = json.dumps(precision.as_dict(), sort_keys=True)
-    return {p: _stored(folder, [*_parts("mistaken", spec, key), precision_json, p],
-                       lambda p=p: make(p)) for p in profiles}
+    make = made_together(lambda: _render_expected(spec, case, precision, profiles))
+    parts = [*_parts("mistaken", spec, key), precision_part(precision)]
+    return {p: _stored(folder, [*parts, p], lambda p=p: make(p)) for p in profiles}
 
 
 def _render_expected(spec: Spec, case: Case, precision: Precision,

@@ -49,9 +49,10 @@ from typing import Any, TypeVar
 import numpy as np
 
 from renderconf.model.frame import Expectation, Frame, ReferenceFrame
+from renderconf.model.precision import Precision
 
 __all__ = ["CODE_PACKAGES", "MISTAKE_PACKAGES", "ReferenceStore", "entry_key",
-           "mistaken_code_hash", "reference_code_hash"]
+           "made_together", "mistaken_code_hash", "precision_part", "reference_code_hash"]
 
 
 def _package_folder(name: str) -> Path:
@@ -112,6 +113,24 @@ def _code_hash(folders: tuple[Path, ...], version: str) -> str:
             digest.update(b"\0" + path.relative_to(folder).as_posix().encode() + b"\0")
             digest.update(path.read_bytes())
     return digest.hexdigest()
+
+
+def precision_part(precision: Precision) -> str:
+    """The part of a key that names a precision: its subpixel bits and tie rule as JSON,
+    sorted."""
+    return json.dumps(precision.as_dict(), sort_keys=True)
+
+
+def made_together(make_all: Callable[[], dict[str, T]]) -> Callable[[str], T]:
+    """``make(name)`` for values that one piece of work makes together (one render gives
+    every profile's frame): the first call makes them all, the later ones take theirs."""
+    made: dict[str, T] = {}
+
+    def make(name: str) -> T:
+        if not made:
+            made.update(make_all())
+        return made[name]
+    return make
 
 
 def entry_key(parts: Iterable[str], code: str) -> str:

@@ -7,7 +7,6 @@ other runs and other processes read them instead of rendering them again."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -22,7 +21,7 @@ from renderconf.model.case import Case
 from renderconf.model.frame import Expectation, Frame, ReferenceFrame
 from renderconf.model.profiles import REFERENCE_PROFILES, STATISTICAL
 
-from .reference_store import ReferenceStore
+from .reference_store import ReferenceStore, made_together, precision_part
 
 __all__ = ["ReferenceCache", "judged", "shared_cache"]
 
@@ -78,12 +77,7 @@ class ReferenceCache:
         them all, and the others take theirs from it."""
         from renderconf.expectation import expected_frames
 
-        made: dict[str, ReferenceFrame] = {}  # this call's keys are made one by one
-
-        def make(profile: str) -> ReferenceFrame:
-            if not made:
-                made.update(expected_frames(case, caps.precision, REFERENCE_PROFILES))
-            return made[profile]
+        make = made_together(lambda: expected_frames(case, caps.precision, REFERENCE_PROFILES))
         return {p: self._cached(_key(case, caps, p), lambda p=p: make(p))
                 for p in REFERENCE_PROFILES}
 
@@ -102,7 +96,7 @@ class ReferenceCache:
 
 def _key(case: Case, caps: Capabilities, profile: str) -> tuple[str, str, str]:
     """A reference frame's key: the case's content, the declared precision, the profile."""
-    return case.content_key, json.dumps(caps.precision.as_dict(), sort_keys=True), profile
+    return case.content_key, precision_part(caps.precision), profile
 
 
 def _read_only(value: Any) -> None:
